@@ -1,1 +1,85 @@
-fn main() {}
+//! `deltacell`: the cell controller's one binary. Each subcommand is a thin shell
+//! around the library crates.
+
+mod gains;
+mod sim;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use deltacell_config::ConfigError;
+
+/// Cell controller for a 3-DOF Delta robot with model-based iterative learning control.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the scenario in one process (plant, controllers and trajectory in one
+    /// loop, no IPC) and write summary.json, iterations.csv and trace.csv.
+    Sim(sim::SimArgs),
+    /// Check the convergence conditions (10), (12)-(15) of the paper's theorem for
+    /// the configured model-based ILC gains.
+    Gains(gains::GainsArgs),
+}
+
+/// How a subcommand failed, and so the exit code.
+#[derive(Debug)]
+pub(crate) enum Failure {
+    /// Bad input (config or flags): exit 2, nothing started.
+    Input(String),
+    /// The run itself failed: exit 1.
+    Run(anyhow::Error),
+}
+
+impl From<ConfigError> for Failure {
+    fn from(e: ConfigError) -> Self {
+        Self::Input(e.to_string())
+    }
+}
+
+impl From<anyhow::Error> for Failure {
+    fn from(e: anyhow::Error) -> Self {
+        Self::Run(e)
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Sim(args) => sim::run(&args),
+        Command::Gains(args) => gains::run(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::Input(msg)) => {
+            eprintln!("deltacell: error: {msg}");
+            ExitCode::from(2)
+        }
+        Err(Failure::Run(e)) => {
+            eprintln!("deltacell: error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// The default output folder of a cell: `runs/<cell>/`.
+pub(crate) fn default_out_dir(cell: &str) -> PathBuf {
+    PathBuf::from("runs").join(cell)
+}
+
+/// Writes to stdout; a reader that went away (`| head`) is not an error.
+pub(crate) fn print_out(text: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        if e.kind() != std::io::ErrorKind::BrokenPipe {
+            eprintln!("deltacell: cannot write to stdout: {e}");
+        }
+    }
+}

@@ -39,7 +39,11 @@ fn samples(robot: &Delta) -> Vec<(Pose, Vector3<f64>)> {
         let qd = Vector3::new((0.7 * k).sin(), (1.3 * k).cos(), (0.4 * k + 1.0).sin()) * 3.0;
         out.push((pose, qd));
     }
-    assert!(out.len() > 200, "the grid must cover the workspace: {}", out.len());
+    assert!(
+        out.len() > 200,
+        "the grid must cover the workspace: {}",
+        out.len()
+    );
     out
 }
 
@@ -87,7 +91,10 @@ fn jacobian_derivative_matches_finite_differences_of_j() {
         let minus = robot.pose(&(pose.q - qd * h)).unwrap();
         let fd = (plus.jacobian() - minus.jacobian()) / (2.0 * h);
         let jdot = pose.jacobian_dot(&qd);
-        assert!((fd - jdot).norm() < 1e-6 * (1.0 + jdot.norm()), "{fd} vs {jdot}");
+        assert!(
+            (fd - jdot).norm() < 1e-6 * (1.0 + jdot.norm()),
+            "{fd} vs {jdot}"
+        );
         assert!((jdot * qd - pose.jdot_qdot(&qd)).norm() < 1e-10 * (1.0 + jdot.norm()));
     }
 }
@@ -125,7 +132,10 @@ fn mdot_minus_two_c_is_skew_symmetric() {
         let mdot = (mp - mm) / (2.0 * h);
         let c = robot.coriolis_matrix(&pose, &qd);
         let n: Matrix3<f64> = mdot - c * 2.0;
-        assert!((n + n.transpose()).norm() < 1e-6 * (1.0 + mdot.norm()), "{n}");
+        assert!(
+            (n + n.transpose()).norm() < 1e-6 * (1.0 + mdot.norm()),
+            "{n}"
+        );
         assert!((c * qd - robot.coriolis(&pose, &qd)).norm() < 1e-12 * (1.0 + c.norm()));
     }
 }
@@ -167,7 +177,10 @@ fn unreachable_points_are_errors_not_nan() {
         Vector3::new(0.0, 0.0, 0.0),
         Vector3::new(0.0, 0.5, -0.3),
     ] {
-        assert!(matches!(robot.igm(&p), Err(KinematicsError::Unreachable { .. })), "{p}");
+        assert!(
+            matches!(robot.igm(&p), Err(KinematicsError::Unreachable { .. })),
+            "{p}"
+        );
     }
     assert_eq!(
         robot.igm(&Vector3::new(f64::NAN, 0.0, -0.3)),

@@ -65,9 +65,19 @@ impl PickPlacePath {
         }
         let half = 0.5 * tl;
         let hump = if tau < half {
-            Quintic { start: 0.0, end: self.transit_height, duration: half }.eval(tau)
+            Quintic {
+                start: 0.0,
+                end: self.transit_height,
+                duration: half,
+            }
+            .eval(tau)
         } else {
-            Quintic { start: self.transit_height, end: 0.0, duration: half }.eval(tau - half)
+            Quintic {
+                start: self.transit_height,
+                end: 0.0,
+                duration: half,
+            }
+            .eval(tau - half)
         };
         w.p.z += hump[0];
         w.v.z += hump[1];

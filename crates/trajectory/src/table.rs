@@ -89,11 +89,9 @@ impl ReferenceTable {
         for i in 0..n as usize {
             let t = i as f64 * period;
             let r = reference(robot, &path.eval(t), t)?;
-            let pose = robot.pose_at(&r.q, &r.x).map_err(|source| PathError::Kinematics {
-                t,
-                p: r.x,
-                source,
-            })?;
+            let pose = robot
+                .pose_at(&r.q, &r.x)
+                .map_err(|source| PathError::Kinematics { t, p: r.x, source })?;
             let condition = pose.condition_number();
             if condition.is_nan() || condition > max_condition {
                 return Err(PathError::NearSingular {

@@ -15,7 +15,11 @@ fn case1() -> PickPlacePath {
 
 #[test]
 fn quintic_starts_and_ends_at_rest_on_its_boundary_values() {
-    let q = Quintic { start: -0.15, end: 0.15, duration: 0.4 };
+    let q = Quintic {
+        start: -0.15,
+        end: 0.15,
+        duration: 0.4,
+    };
     assert_eq!(q.eval(0.0), [-0.15, 0.0, 0.0]);
     let [p, v, a] = q.eval(0.4);
     assert!((p - 0.15).abs() < 1e-15 && v.abs() < 1e-12 && a.abs() < 1e-12);
@@ -26,14 +30,21 @@ fn quintic_starts_and_ends_at_rest_on_its_boundary_values() {
 
 #[test]
 fn quintic_derivatives_match_finite_differences() {
-    let q = Quintic { start: 0.3, end: -0.1, duration: 0.7 };
+    let q = Quintic {
+        start: 0.3,
+        end: -0.1,
+        duration: 0.7,
+    };
     let h = 1e-6;
     for k in 1..70 {
         let t = f64::from(k) * 0.01;
         let [_, v, a] = q.eval(t);
         let fd_v = (q.eval(t + h)[0] - q.eval(t - h)[0]) / (2.0 * h);
         let fd_a = (q.eval(t + h)[1] - q.eval(t - h)[1]) / (2.0 * h);
-        assert!((fd_v - v).abs() < 1e-7 && (fd_a - a).abs() < 1e-6, "t = {t}");
+        assert!(
+            (fd_v - v).abs() < 1e-7 && (fd_a - a).abs() < 1e-6,
+            "t = {t}"
+        );
     }
 }
 
@@ -48,7 +59,10 @@ fn path_goes_out_and_back_with_the_transit_hump() {
     assert!((at(0.6).p.z - (-0.37 + 0.04)).abs() < 1e-15);
     for t in [0.0, 0.2, 0.4, 0.6] {
         let w = at(t);
-        assert!(w.v.z.abs() < 1e-12 && w.a.z.abs() < 1e-9, "z at rest at {t}");
+        assert!(
+            w.v.z.abs() < 1e-12 && w.a.z.abs() < 1e-9,
+            "z at rest at {t}"
+        );
     }
 }
 

@@ -1,0 +1,211 @@
+//! `deltacell sim`: every controller of the scenario against its own fresh plant, in
+//! one process, one thread per controller.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Args;
+use deltacell_config::{ControllerSpec, MAX_ITERATIONS, Scenario};
+use deltacell_model::Delta;
+use deltacell_report::{
+    ControllerResult, Recorder, SampleRecord, Summary, iteration_table, side_by_side, write_run,
+};
+use deltacell_sim::{Event, Plant, run_iterations};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+
+use crate::{Failure, default_out_dir, print_out};
+
+/// Flags of `deltacell sim`.
+#[derive(Debug, Args)]
+pub(crate) struct SimArgs {
+    /// Scenario file (TOML), e.g. configs/case1.toml.
+    config: PathBuf,
+    /// Output folder [default: runs/<cell name>/].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Run only this controller (its `name` in the config), or `all`.
+    #[arg(long, default_value = "all")]
+    controller: String,
+    /// Override `[cell] iterations`.
+    #[arg(long)]
+    iterations: Option<u32>,
+    /// Override `[cell] seed`.
+    #[arg(long)]
+    seed: Option<u64>,
+}
+
+/// Applies the flags shared by the commands that run the cell to a loaded scenario.
+pub(crate) fn apply_overrides(
+    scenario: &mut Scenario,
+    iterations: Option<u32>,
+    seed: Option<u64>,
+) -> Result<(), Failure> {
+    if let Some(n) = iterations {
+        if !(1..=MAX_ITERATIONS).contains(&n) {
+            return Err(Failure::Input(format!(
+                "--iterations {n}: expected 1 ≤ N ≤ {MAX_ITERATIONS}"
+            )));
+        }
+        scenario.iterations = n;
+    }
+    if let Some(s) = seed {
+        scenario.seed = s;
+        scenario.plant.seed = s;
+    }
+    Ok(())
+}
+
+/// The controllers `--controller` selects.
+pub(crate) fn select<'a>(
+    scenario: &'a Scenario,
+    which: &str,
+) -> Result<Vec<&'a ControllerSpec>, Failure> {
+    if which == "all" {
+        return Ok(scenario.controllers.iter().collect());
+    }
+    match scenario.controllers.iter().find(|c| c.name == which) {
+        Some(c) => Ok(vec![c]),
+        None => Err(Failure::Input(format!(
+            "--controller {which}: no such controller in {}; expected `all` or one of: {}",
+            scenario.file.display(),
+            scenario
+                .controllers
+                .iter()
+                .map(|c| c.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ))),
+    }
+}
+
+/// Runs one controller of the scenario to completion (or to its first failure).
+fn run_controller(
+    scenario: &Scenario,
+    spec: &ControllerSpec,
+    bar: &ProgressBar,
+) -> ControllerResult {
+    let mut plant = Plant::new(scenario.robot, scenario.plant.clone());
+    let mut controller = scenario.build_controller(spec);
+    let mut recorder = Recorder::new(
+        Delta::new(scenario.robot),
+        &scenario.traced_iterations(),
+        scenario.iterations,
+        scenario.references.len(),
+    );
+    let outcome = run_iterations(
+        &mut controller,
+        &mut plant,
+        &scenario.references,
+        scenario.iterations,
+        |event| {
+            match event {
+                Event::Sample {
+                    reference,
+                    state,
+                    applied,
+                } => recorder.sample(&SampleRecord {
+                    k: state.k,
+                    i: state.i,
+                    t: state.t,
+                    q_ref: reference.q,
+                    x_ref: reference.x,
+                    q: state.q,
+                    tau: applied.torque,
+                    limited: applied.limited,
+                })?,
+                Event::IterationEnd { k } => {
+                    if let Some(m) = recorder.end_iteration(k) {
+                        bar.set_message(format!(
+                            "RMSE x {:.3} mm, z {:.3} mm",
+                            m.rmse_mm.x, m.rmse_mm.z
+                        ));
+                    }
+                    bar.inc(1);
+                }
+            }
+            Ok(())
+        },
+    );
+    bar.finish();
+    let (iterations, trace) = recorder.into_parts();
+    ControllerResult {
+        name: spec.name.clone(),
+        kind: spec.kind().to_string(),
+        iterations,
+        failure: outcome.err().map(|e| e.to_string()),
+        trace,
+    }
+}
+
+pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
+    let mut scenario = Scenario::load(&args.config)?;
+    apply_overrides(&mut scenario, args.iterations, args.seed)?;
+    let specs = select(&scenario, &args.controller)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| default_out_dir(&scenario.name));
+
+    let started = Instant::now();
+    let progress = MultiProgress::new();
+    let style = ProgressStyle::with_template("{prefix:>8} [{bar:30}] {pos}/{len} {msg}")
+        .expect("static template")
+        .progress_chars("=> ");
+    let scenario_ref = &scenario;
+    let results: Vec<ControllerResult> = std::thread::scope(|scope| {
+        let handles: Vec<_> = specs
+            .iter()
+            .map(|spec| {
+                let bar = progress.add(ProgressBar::new(u64::from(scenario_ref.iterations)));
+                bar.set_style(style.clone());
+                bar.set_prefix(spec.name.clone());
+                scope.spawn(move || run_controller(scenario_ref, spec, &bar))
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("controller thread panicked"))
+            .collect()
+    });
+    let elapsed = started.elapsed();
+
+    let wanted = [1, 10, 30, 50];
+    let mut text = String::new();
+    for r in &results {
+        text.push_str(&iteration_table(r, &wanted));
+        text.push('\n');
+    }
+    text.push_str(&side_by_side(&results));
+    print_out(&text);
+
+    let summary = Summary {
+        mode: "sim".into(),
+        config: scenario.file.display().to_string(),
+        cell: scenario.name.clone(),
+        seed: scenario.seed,
+        period_s: scenario.period,
+        controllers: results,
+    };
+    write_run(&out, &summary).with_context(|| format!("writing results to {}", out.display()))?;
+    print_out(&format!(
+        "\n{} controller(s) × {} iterations in {:.2} s; wrote {}/{{summary.json, iterations.csv, trace.csv}}\n",
+        summary.controllers.len(),
+        scenario.iterations,
+        elapsed.as_secs_f64(),
+        out.display()
+    ));
+    let failed: Vec<String> = summary
+        .controllers
+        .iter()
+        .filter_map(|c| c.failure.as_ref().map(|f| format!("{}: {f}", c.name)))
+        .collect();
+    if failed.is_empty() {
+        Ok(())
+    } else {
+        Err(Failure::Run(anyhow::anyhow!(
+            "run stopped early: {}",
+            failed.join("; ")
+        )))
+    }
+}

@@ -1,0 +1,21 @@
+//! The scenario file of a cell run (`configs/*.toml`): serde structs that refuse
+//! unknown keys, defaults from the paper and `delta-model.md`, and a validation that
+//! checks every range and the reachability of the path, then hands out the library
+//! objects a run needs.
+//!
+//! Every error is one line naming the file and the key, with the expected range:
+//! a bad config never reaches a running cell.
+//!
+//! ```
+//! let s = deltacell_config::Scenario::from_toml_str(
+//!     std::path::Path::new("mini.toml"),
+//!     "[[controller]]\nname = \"mbilc\"\nkind = \"mbilc\"\n",
+//! ).unwrap();
+//! assert_eq!(s.name, "mini");
+//! assert_eq!(s.references.len(), 800);
+//! ```
+
+mod raw;
+mod scenario;
+
+pub use scenario::{ConfigError, ControllerGains, ControllerSpec, MAX_ITERATIONS, Scenario};

@@ -1,0 +1,259 @@
+//! The file as written: every section optional, every key with its default.
+
+use std::fmt;
+
+use nalgebra::Vector3;
+use serde::Deserialize;
+use serde::de::{self, Deserializer, SeqAccess, Visitor};
+
+/// `[cell]`
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub(crate) struct Cell {
+    pub name: Option<String>,
+    pub period_s: f64,
+    pub substeps: u32,
+    pub iterations: u32,
+    pub seed: u64,
+}
+
+impl Default for Cell {
+    fn default() -> Self {
+        Self {
+            name: None,
+            period_s: 1e-3,
+            substeps: 10,
+            iterations: 90,
+            seed: 1,
+        }
+    }
+}
+
+/// `[robot]`
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub(crate) struct Robot {
+    pub upper_arm_m: f64,
+    pub forearm_m: f64,
+    pub radius_offset_m: f64,
+    pub upper_arm_mass_kg: f64,
+    pub forearm_mass_kg: f64,
+    pub elbow_mass_kg: f64,
+    pub platform_mass_kg: f64,
+    pub actuator_inertia_kgm2: f64,
+    pub torque_limit_nm: f64,
+}
+
+impl Default for Robot {
+    fn default() -> Self {
+        let p = deltacell_model::DeltaParams::default();
+        Self {
+            upper_arm_m: p.geometry.upper_arm,
+            forearm_m: p.geometry.forearm,
+            radius_offset_m: p.geometry.radius_offset,
+            upper_arm_mass_kg: p.masses.upper_arm,
+            forearm_mass_kg: p.masses.forearm,
+            elbow_mass_kg: p.masses.elbow,
+            platform_mass_kg: p.masses.platform,
+            actuator_inertia_kgm2: p.masses.actuator_inertia,
+            torque_limit_nm: 50.0,
+        }
+    }
+}
+
+/// `[model_error]`
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub(crate) struct ModelError {
+    pub fraction: f64,
+}
+
+impl Default for ModelError {
+    fn default() -> Self {
+        Self { fraction: 0.1 }
+    }
+}
+
+/// `[disturbance]`
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub(crate) struct Disturbance {
+    pub amplitude_nm: f64,
+    pub frequency_hz: f64,
+}
+
+impl Default for Disturbance {
+    fn default() -> Self {
+        Self {
+            amplitude_nm: 0.2,
+            frequency_hz: 1.0,
+        }
+    }
+}
+
+/// `[[payload]]`
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct Payload {
+    pub from_iteration: u32,
+    pub to_iteration: u32,
+    pub mass_kg: f64,
+}
+
+/// `[trajectory]`
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub(crate) struct Trajectory {
+    pub start_m: [f64; 3],
+    pub end_m: [f64; 3],
+    pub transit_height_m: f64,
+    pub leg_duration_s: f64,
+    pub max_condition: f64,
+}
+
+impl Default for Trajectory {
+    fn default() -> Self {
+        Self {
+            start_m: [-0.15, 0.0, -0.37],
+            end_m: [0.15, 0.0, -0.37],
+            transit_height_m: 0.04,
+            leg_duration_s: 0.4,
+            max_condition: 100.0,
+        }
+    }
+}
+
+/// The controller kinds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub(crate) enum Kind {
+    Mbilc,
+    Pid,
+    Pdilc,
+}
+
+/// The robust term's switching function.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub(crate) enum RobustKind {
+    Sat,
+    Sign,
+}
+
+/// `[[controller]]`: every gain optional here; which ones a kind accepts is
+/// checked in validation, so the message can name the kind.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct Controller {
+    pub name: String,
+    pub kind: Kind,
+    pub kp: Option<Diag>,
+    pub kd: Option<Diag>,
+    pub ki: Option<Diag>,
+    pub lambda: Option<Diag>,
+    pub gamma: Option<Diag>,
+    pub zeta: Option<f64>,
+    pub mu: Option<f64>,
+    pub robust: Option<RobustKind>,
+    pub sat_width: Option<f64>,
+}
+
+/// `[theorem]`
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub(crate) struct Theorem {
+    pub k_c1: f64,
+    pub k_c2: f64,
+    pub k_g: f64,
+    pub k_big_g: f64,
+    pub v_m: f64,
+    pub alpha: f64,
+    pub k_m: f64,
+    pub l_d: f64,
+    pub gamma_margin: f64,
+}
+
+impl Default for Theorem {
+    fn default() -> Self {
+        let c = deltacell_control::gains::TheoremConstants::paper();
+        Self {
+            k_c1: c.k_c1,
+            k_c2: c.k_c2,
+            k_g: c.k_g,
+            k_big_g: c.k_big_g,
+            v_m: c.v_m,
+            alpha: c.alpha,
+            k_m: c.k_m,
+            l_d: c.l_d,
+            gamma_margin: c.gamma_margin,
+        }
+    }
+}
+
+/// `[output]`
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub(crate) struct Output {
+    pub trace_iterations: Vec<u32>,
+}
+
+impl Default for Output {
+    fn default() -> Self {
+        Self {
+            trace_iterations: vec![1, 10, 30, 50],
+        }
+    }
+}
+
+/// The whole file.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub(crate) struct File {
+    pub cell: Cell,
+    pub robot: Robot,
+    pub model_error: ModelError,
+    pub disturbance: Disturbance,
+    pub payload: Vec<Payload>,
+    pub trajectory: Trajectory,
+    pub controller: Vec<Controller>,
+    pub theorem: Theorem,
+    pub output: Output,
+}
+
+/// A diagonal gain matrix: one number for all joints, or one per joint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Diag(pub Vector3<f64>);
+
+impl<'de> Deserialize<'de> for Diag {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = Diag;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a number, or an array of 3 numbers (one per joint)")
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<Diag, E> {
+                Ok(Diag(Vector3::repeat(v)))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<Diag, E> {
+                Ok(Diag(Vector3::repeat(v as f64)))
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<Diag, E> {
+                Ok(Diag(Vector3::repeat(v as f64)))
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Diag, A::Error> {
+                let mut out = Vector3::zeros();
+                for j in 0..3 {
+                    out[j] = seq
+                        .next_element::<f64>()?
+                        .ok_or_else(|| de::Error::invalid_length(j, &self))?;
+                }
+                if seq.next_element::<f64>()?.is_some() {
+                    return Err(de::Error::invalid_length(4, &self));
+                }
+                Ok(Diag(out))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}

@@ -1,0 +1,590 @@
+use std::path::{Path, PathBuf};
+
+use deltacell_control::gains::TheoremConstants;
+use deltacell_control::{
+    AnyController, MbIlc, MbIlcGains, PdIlc, PdIlcGains, Pid, PidGains, Robust,
+};
+use deltacell_model::{Delta, DeltaParams, Geometry, Masses};
+use deltacell_sim::{Disturbance, PayloadStep, PlantConfig};
+use deltacell_trajectory::{PickPlacePath, ReferenceTable};
+use nalgebra::Vector3;
+use thiserror::Error;
+
+use crate::raw::{self, Diag, Kind, RobustKind};
+
+/// Most iterations a run may ask for (memory for metrics is reserved up front).
+pub const MAX_ITERATIONS: u32 = 100_000;
+
+/// A config that cannot be used: which file, which key, what was expected.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[error("{}: {}", file.display(), detail)]
+pub struct ConfigError {
+    /// The file.
+    pub file: PathBuf,
+    /// The key (`section.key`, `controller[2].kp`), when the error has one.
+    pub key: Option<String>,
+    /// One line: the key, the value and the expected range.
+    pub detail: String,
+}
+
+/// The gains of one configured controller.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ControllerGains {
+    /// Model-based ILC.
+    MbIlc(MbIlcGains),
+    /// PID.
+    Pid(PidGains),
+    /// PD + PD-type ILC.
+    PdIlc(PdIlcGains),
+}
+
+/// One `[[controller]]` of the file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControllerSpec {
+    /// Its name, unique in the file.
+    pub name: String,
+    /// Its gains (and so its kind).
+    pub gains: ControllerGains,
+}
+
+impl ControllerSpec {
+    /// `mbilc`, `pid` or `pdilc`.
+    #[must_use]
+    pub fn kind(&self) -> &'static str {
+        match self.gains {
+            ControllerGains::MbIlc(_) => "mbilc",
+            ControllerGains::Pid(_) => "pid",
+            ControllerGains::PdIlc(_) => "pdilc",
+        }
+    }
+}
+
+/// A validated scenario: everything a run of the cell needs, already checked.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// The file it came from.
+    pub file: PathBuf,
+    /// The cell's name (`[cell] name`, default the file's stem).
+    pub name: String,
+    /// Control period h (s).
+    pub period: f64,
+    /// Iterations to run.
+    pub iterations: u32,
+    /// Seed of every random draw.
+    pub seed: u64,
+    /// The actual robot, without payload.
+    pub robot: DeltaParams,
+    /// Share of the model the controllers do not know: M_n = (1 − f)M.
+    pub model_error: f64,
+    /// The plant's integration, limits, disturbance and payload.
+    pub plant: PlantConfig,
+    /// The task-space path.
+    pub path: PickPlacePath,
+    /// The joint references of one iteration.
+    pub references: ReferenceTable,
+    /// The controllers, in file order.
+    pub controllers: Vec<ControllerSpec>,
+    /// The constants of the convergence theorem.
+    pub theorem: TheoremConstants,
+    /// Iterations whose samples go to `trace.csv` (the last is always added).
+    pub trace_iterations: Vec<u32>,
+}
+
+/// Range checks that name the key.
+struct Check<'a> {
+    file: &'a Path,
+}
+
+impl Check<'_> {
+    fn fail(&self, key: &str, detail: String) -> ConfigError {
+        ConfigError {
+            file: self.file.to_path_buf(),
+            key: Some(key.to_string()),
+            detail: format!("`{key}`: {detail}"),
+        }
+    }
+
+    /// `lo < v <= hi` (`lo_open`) or `lo <= v <= hi`, finite.
+    fn range(
+        &self,
+        key: &str,
+        v: f64,
+        lo: f64,
+        lo_open: bool,
+        hi: f64,
+        unit: &str,
+    ) -> Result<f64, ConfigError> {
+        let ok = v.is_finite() && (if lo_open { v > lo } else { v >= lo }) && v <= hi;
+        if ok {
+            Ok(v)
+        } else {
+            let op = if lo_open { "<" } else { "≤" };
+            Err(self.fail(
+                key,
+                format!(
+                    "{v} is out of range: expected a finite number {lo} {op} value ≤ {hi} ({unit})"
+                ),
+            ))
+        }
+    }
+
+    fn positive(&self, key: &str, v: f64, hi: f64, unit: &str) -> Result<f64, ConfigError> {
+        self.range(key, v, 0.0, true, hi, unit)
+    }
+
+    fn non_negative(&self, key: &str, v: f64, hi: f64, unit: &str) -> Result<f64, ConfigError> {
+        self.range(key, v, 0.0, false, hi, unit)
+    }
+
+    fn vector(
+        &self,
+        key: &str,
+        v: Vector3<f64>,
+        lo: f64,
+        lo_open: bool,
+        hi: f64,
+        unit: &str,
+    ) -> Result<Vector3<f64>, ConfigError> {
+        for j in 0..3 {
+            self.range(key, v[j], lo, lo_open, hi, unit)?;
+        }
+        Ok(v)
+    }
+}
+
+/// Largest gain accepted (anything larger is a typo, not a tuning).
+const MAX_GAIN: f64 = 1e9;
+
+impl Scenario {
+    /// Reads and validates `path`.
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming the file, the key and the expected range.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            file: path.to_path_buf(),
+            key: None,
+            detail: format!("cannot read: {e}"),
+        })?;
+        Self::from_toml_str(path, &text)
+    }
+
+    /// Validates `text` as if read from `path` (which names the cell by default).
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming the file, the key and the expected range.
+    pub fn from_toml_str(path: &Path, text: &str) -> Result<Self, ConfigError> {
+        let file = parse(path, text)?;
+        validate(path, file)
+    }
+
+    /// The controllers' nominal model: the actual robot scaled by 1 − model error.
+    #[must_use]
+    pub fn nominal_robot(&self) -> Delta {
+        Delta::new(self.robot.scaled(1.0 - self.model_error))
+    }
+
+    /// A fresh instance of `spec`, sized for this scenario's iterations.
+    #[must_use]
+    pub fn build_controller(&self, spec: &ControllerSpec) -> AnyController {
+        let n = self.references.len();
+        match spec.gains {
+            ControllerGains::MbIlc(g) => {
+                AnyController::MbIlc(MbIlc::new(g, self.nominal_robot(), n))
+            }
+            ControllerGains::Pid(g) => AnyController::Pid(Pid::new(g, self.period)),
+            ControllerGains::PdIlc(g) => AnyController::PdIlc(PdIlc::new(g, n)),
+        }
+    }
+
+    /// The iterations traced in this run: the configured ones that run, and the last.
+    #[must_use]
+    pub fn traced_iterations(&self) -> Vec<u32> {
+        let mut t: Vec<u32> = self
+            .trace_iterations
+            .iter()
+            .copied()
+            .filter(|k| *k <= self.iterations)
+            .chain(std::iter::once(self.iterations))
+            .collect();
+        t.sort_unstable();
+        t.dedup();
+        t
+    }
+}
+
+fn parse(path: &Path, text: &str) -> Result<raw::File, ConfigError> {
+    let fail = |key: Option<String>, detail: String| ConfigError {
+        file: path.to_path_buf(),
+        key,
+        detail,
+    };
+    let line_of = |span: Option<std::ops::Range<usize>>| {
+        span.map(|s| text[..s.start.min(text.len())].lines().count().max(1))
+    };
+    let de = toml::Deserializer::parse(text).map_err(|e| {
+        let line = line_of(e.span()).map_or(String::new(), |l| format!("line {l}: "));
+        fail(
+            None,
+            format!("{line}not valid TOML: {}", one_line(e.message())),
+        )
+    })?;
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let key = e.path().to_string();
+        let inner = e.inner();
+        let line = line_of(inner.span()).map_or(String::new(), |l| format!("line {l}: "));
+        fail(
+            Some(key.clone()),
+            format!("{line}`{key}`: {}", one_line(inner.message())),
+        )
+    })
+}
+
+fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
+    let c = Check { file: path };
+
+    let name = match f.cell.name {
+        Some(n) => n,
+        None => path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("cell")
+            .to_string(),
+    };
+    if name.is_empty()
+        || name.len() > 64
+        || !name
+            .chars()
+            .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_')
+    {
+        return Err(c.fail(
+            "cell.name",
+            format!("{name:?}: expected 1 to 64 characters of a-z, A-Z, 0-9, '-', '_' (it names services and files)"),
+        ));
+    }
+    let period = c.range("cell.period_s", f.cell.period_s, 1e-5, false, 0.1, "s")?;
+    if !(1..=1000).contains(&f.cell.substeps) {
+        return Err(c.fail(
+            "cell.substeps",
+            format!("{}: expected an integer 1 ≤ value ≤ 1000", f.cell.substeps),
+        ));
+    }
+    if !(1..=MAX_ITERATIONS).contains(&f.cell.iterations) {
+        return Err(c.fail(
+            "cell.iterations",
+            format!(
+                "{}: expected an integer 1 ≤ value ≤ {MAX_ITERATIONS}",
+                f.cell.iterations
+            ),
+        ));
+    }
+
+    let r = &f.robot;
+    let robot = DeltaParams {
+        geometry: Geometry {
+            upper_arm: c.positive("robot.upper_arm_m", r.upper_arm_m, 10.0, "m")?,
+            forearm: c.positive("robot.forearm_m", r.forearm_m, 10.0, "m")?,
+            radius_offset: c.non_negative("robot.radius_offset_m", r.radius_offset_m, 10.0, "m")?,
+        },
+        masses: Masses {
+            upper_arm: c.non_negative("robot.upper_arm_mass_kg", r.upper_arm_mass_kg, 1e3, "kg")?,
+            forearm: c.non_negative("robot.forearm_mass_kg", r.forearm_mass_kg, 1e3, "kg")?,
+            elbow: c.non_negative("robot.elbow_mass_kg", r.elbow_mass_kg, 1e3, "kg")?,
+            platform: c.non_negative("robot.platform_mass_kg", r.platform_mass_kg, 1e3, "kg")?,
+            actuator_inertia: c.non_negative(
+                "robot.actuator_inertia_kgm2",
+                r.actuator_inertia_kgm2,
+                1e3,
+                "kg·m²",
+            )?,
+            payload: 0.0,
+        },
+    };
+    if Delta::new(robot).arm_inertia() <= 0.0 {
+        return Err(c.fail(
+            "robot.actuator_inertia_kgm2",
+            "the arms have no inertia (I_m and all arm masses are 0): expected I_m > 0 or an arm mass > 0".into(),
+        ));
+    }
+    let torque_limit = c.positive("robot.torque_limit_nm", r.torque_limit_nm, 1e6, "N·m")?;
+    let model_error = c.range(
+        "model_error.fraction",
+        f.model_error.fraction,
+        0.0,
+        false,
+        0.99,
+        "share of the model",
+    )?;
+    let disturbance = Disturbance {
+        amplitude: c.non_negative(
+            "disturbance.amplitude_nm",
+            f.disturbance.amplitude_nm,
+            1e6,
+            "N·m",
+        )?,
+        frequency: c.non_negative(
+            "disturbance.frequency_hz",
+            f.disturbance.frequency_hz,
+            0.5 / period,
+            "Hz, below Nyquist",
+        )?,
+    };
+
+    let mut payload = Vec::with_capacity(f.payload.len());
+    for (n, p) in f.payload.iter().enumerate() {
+        let key = |k: &str| format!("payload[{n}].{k}");
+        if p.from_iteration < 1 {
+            return Err(c.fail(
+                &key("from_iteration"),
+                format!("{}: expected an iteration ≥ 1", p.from_iteration),
+            ));
+        }
+        if p.to_iteration < p.from_iteration {
+            return Err(c.fail(
+                &key("to_iteration"),
+                format!(
+                    "{}: expected an iteration ≥ from_iteration = {}",
+                    p.to_iteration, p.from_iteration
+                ),
+            ));
+        }
+        payload.push(PayloadStep {
+            from_iteration: p.from_iteration,
+            to_iteration: p.to_iteration,
+            mass: c.non_negative(&key("mass_kg"), p.mass_kg, 1e3, "kg")?,
+        });
+    }
+
+    let t = &f.trajectory;
+    let start = c.vector(
+        "trajectory.start_m",
+        Vector3::from(t.start_m),
+        -10.0,
+        false,
+        10.0,
+        "m",
+    )?;
+    let end = c.vector(
+        "trajectory.end_m",
+        Vector3::from(t.end_m),
+        -10.0,
+        false,
+        10.0,
+        "m",
+    )?;
+    let path_spec = PickPlacePath {
+        start,
+        end,
+        transit_height: c.non_negative(
+            "trajectory.transit_height_m",
+            t.transit_height_m,
+            10.0,
+            "m",
+        )?,
+        leg_duration: c.positive("trajectory.leg_duration_s", t.leg_duration_s, 3600.0, "s")?,
+    };
+    let max_condition = c.range(
+        "trajectory.max_condition",
+        t.max_condition,
+        1.0,
+        false,
+        1e6,
+        "cond(J)",
+    )?;
+    let references = ReferenceTable::sample(&Delta::new(robot), &path_spec, period, max_condition)
+        .map_err(|e| c.fail("trajectory", format!("{e}; expected a path inside the workspace of [robot], cond(J) ≤ trajectory.max_condition")))?;
+
+    if f.controller.is_empty() {
+        return Err(c.fail(
+            "controller",
+            "no controller configured: expected at least one [[controller]] table with `name` and `kind` (mbilc, pid, pdilc)".into(),
+        ));
+    }
+    let mut controllers: Vec<ControllerSpec> = Vec::with_capacity(f.controller.len());
+    for (n, rc) in f.controller.iter().enumerate() {
+        let spec = controller(&c, n, rc)?;
+        if controllers.iter().any(|s| s.name == spec.name) {
+            return Err(c.fail(
+                &format!("controller[{n}].name"),
+                format!("{:?} is used twice: expected unique names", spec.name),
+            ));
+        }
+        controllers.push(spec);
+    }
+
+    let th = &f.theorem;
+    let big = 1e9;
+    let theorem = TheoremConstants {
+        k_c1: c.positive("theorem.k_c1", th.k_c1, big, "kg·m²")?,
+        k_c2: c.positive("theorem.k_c2", th.k_c2, big, "kg·m²")?,
+        k_g: c.positive("theorem.k_g", th.k_g, big, "kg·m²/s²")?,
+        k_big_g: c.positive("theorem.k_big_g", th.k_big_g, big, "kg·m²/s²")?,
+        v_m: c.positive("theorem.v_m", th.v_m, big, "rad/s")?,
+        alpha: c.positive("theorem.alpha", th.alpha, big, "kg·m²")?,
+        k_m: c.positive("theorem.k_m", th.k_m, big, "kg·m²/rad")?,
+        l_d: c.non_negative("theorem.l_d", th.l_d, big, "N·m")?,
+        gamma_margin: c.positive("theorem.gamma_margin", th.gamma_margin, big, "rad/s²")?,
+    };
+
+    for (n, k) in f.output.trace_iterations.iter().enumerate() {
+        if *k < 1 || *k > MAX_ITERATIONS {
+            return Err(c.fail(
+                &format!("output.trace_iterations[{n}]"),
+                format!("{k}: expected an iteration 1 ≤ value ≤ {MAX_ITERATIONS}"),
+            ));
+        }
+    }
+
+    Ok(Scenario {
+        file: path.to_path_buf(),
+        name,
+        period,
+        iterations: f.cell.iterations,
+        seed: f.cell.seed,
+        robot,
+        model_error,
+        plant: PlantConfig {
+            period,
+            substeps: f.cell.substeps,
+            torque_limit,
+            disturbance,
+            payload,
+            seed: f.cell.seed,
+        },
+        path: path_spec,
+        references,
+        controllers,
+        theorem,
+        trace_iterations: f.output.trace_iterations,
+    })
+}
+
+fn controller(
+    c: &Check<'_>,
+    n: usize,
+    rc: &raw::Controller,
+) -> Result<ControllerSpec, ConfigError> {
+    let key = |k: &str| format!("controller[{n}].{k}");
+    if rc.name.is_empty()
+        || !rc
+            .name
+            .chars()
+            .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_')
+    {
+        return Err(c.fail(
+            &key("name"),
+            format!(
+                "{:?}: expected a non-empty name of a-z, A-Z, 0-9, '-', '_'",
+                rc.name
+            ),
+        ));
+    }
+    let (kind, accepted): (&str, &[&str]) = match rc.kind {
+        Kind::Mbilc => (
+            "mbilc",
+            &[
+                "kp",
+                "kd",
+                "lambda",
+                "gamma",
+                "zeta",
+                "mu",
+                "robust",
+                "sat_width",
+            ],
+        ),
+        Kind::Pid => ("pid", &["kp", "kd", "ki"]),
+        Kind::Pdilc => ("pdilc", &["kp", "kd", "lambda", "gamma"]),
+    };
+    let given = [
+        ("kp", rc.kp.is_some()),
+        ("kd", rc.kd.is_some()),
+        ("ki", rc.ki.is_some()),
+        ("lambda", rc.lambda.is_some()),
+        ("gamma", rc.gamma.is_some()),
+        ("zeta", rc.zeta.is_some()),
+        ("mu", rc.mu.is_some()),
+        ("robust", rc.robust.is_some()),
+        ("sat_width", rc.sat_width.is_some()),
+    ];
+    if let Some((k, _)) = given.iter().find(|(k, set)| *set && !accepted.contains(k)) {
+        return Err(c.fail(
+            &key(k),
+            format!(
+                "not a gain of kind `{kind}`: expected one of {}",
+                accepted.join(", ")
+            ),
+        ));
+    }
+    let gain = |k: &str, v: Option<Diag>, default: Vector3<f64>, unit: &str| {
+        c.vector(
+            &key(k),
+            v.map_or(default, |d| d.0),
+            0.0,
+            false,
+            MAX_GAIN,
+            unit,
+        )
+    };
+    let gains = match rc.kind {
+        Kind::Mbilc => {
+            let d = MbIlcGains::paper();
+            let robust = match rc.robust.unwrap_or(RobustKind::Sat) {
+                RobustKind::Sign => {
+                    if rc.sat_width.is_some() {
+                        return Err(c.fail(&key("sat_width"), "only used with robust = \"sat\"; expected no sat_width with robust = \"sign\"".into()));
+                    }
+                    Robust::Sign
+                }
+                RobustKind::Sat => {
+                    let default_width = match d.robust {
+                        Robust::Saturation { width } => width,
+                        Robust::Sign => 0.05,
+                    };
+                    Robust::Saturation {
+                        width: c.positive(
+                            &key("sat_width"),
+                            rc.sat_width.unwrap_or(default_width),
+                            MAX_GAIN,
+                            "rad/s",
+                        )?,
+                    }
+                }
+            };
+            ControllerGains::MbIlc(MbIlcGains {
+                kp: gain("kp", rc.kp, d.kp, "1/s²")?,
+                kd: gain("kd", rc.kd, d.kd, "1/s")?,
+                lambda: gain("lambda", rc.lambda, d.lambda, "1/s²")?,
+                gamma: gain("gamma", rc.gamma, d.gamma, "1/s")?,
+                zeta: c.positive(&key("zeta"), rc.zeta.unwrap_or(d.zeta), MAX_GAIN, "1/s")?,
+                mu: c.non_negative(&key("mu"), rc.mu.unwrap_or(d.mu), MAX_GAIN, "rad/s²")?,
+                robust,
+            })
+        }
+        Kind::Pid => {
+            let d = PidGains::paper();
+            ControllerGains::Pid(PidGains {
+                kp: gain("kp", rc.kp, d.kp, "N·m/rad")?,
+                kd: gain("kd", rc.kd, d.kd, "N·m·s/rad")?,
+                ki: gain("ki", rc.ki, d.ki, "N·m/(rad·s)")?,
+            })
+        }
+        Kind::Pdilc => {
+            let d = PdIlcGains::paper();
+            ControllerGains::PdIlc(PdIlcGains {
+                kp: gain("kp", rc.kp, d.kp, "N·m/rad")?,
+                kd: gain("kd", rc.kd, d.kd, "N·m·s/rad")?,
+                lambda: gain("lambda", rc.lambda, d.lambda, "N·m/rad")?,
+                gamma: gain("gamma", rc.gamma, d.gamma, "N·m·s/rad")?,
+            })
+        }
+    };
+    Ok(ControllerSpec {
+        name: rc.name.clone(),
+        gains,
+    })
+}

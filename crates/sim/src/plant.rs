@@ -1,0 +1,222 @@
+use std::f64::consts::TAU;
+
+use deltacell_model::{Delta, DeltaParams, KinematicsError};
+use nalgebra::Vector3;
+use rand_chacha::ChaCha8Rng;
+use rand_core::{Rng, SeedableRng};
+use thiserror::Error;
+
+/// The paper's external disturbance d_j(t) = amplitude · ρ_k · sin(2π f t) on every
+/// joint, ρ_k uniform in [0, 1) and drawn once per iteration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Disturbance {
+    /// Amplitude (N·m).
+    pub amplitude: f64,
+    /// Frequency f (Hz).
+    pub frequency: f64,
+}
+
+/// A payload carried from iteration `from_iteration` to `to_iteration`, inclusive.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PayloadStep {
+    /// First iteration carrying it (1-based).
+    pub from_iteration: u32,
+    /// Last iteration carrying it.
+    pub to_iteration: u32,
+    /// Mass (kg).
+    pub mass: f64,
+}
+
+/// How the plant integrates and what it adds to the ideal robot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantConfig {
+    /// Control period h (s): the torque is held over it.
+    pub period: f64,
+    /// RK4 substeps per period.
+    pub substeps: u32,
+    /// Per-joint torque limit (N·m); larger commands are clipped and counted.
+    pub torque_limit: f64,
+    /// External disturbance.
+    pub disturbance: Disturbance,
+    /// Payload schedule; overlapping entries add up.
+    pub payload: Vec<PayloadStep>,
+    /// Seed of the disturbance generator.
+    pub seed: u64,
+}
+
+impl PlantConfig {
+    /// Payload carried during iteration `k` (kg).
+    #[must_use]
+    pub fn payload_at(&self, k: u32) -> f64 {
+        self.payload
+            .iter()
+            .filter(|p| (p.from_iteration..=p.to_iteration).contains(&k))
+            .map(|p| p.mass)
+            .sum()
+    }
+}
+
+/// What the plant measures at a sample: the state the controller receives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantState {
+    /// Iteration (1-based).
+    pub k: u32,
+    /// Sample index within the iteration.
+    pub i: usize,
+    /// Time into the iteration (s).
+    pub t: f64,
+    /// Joint angles (rad).
+    pub q: Vector3<f64>,
+    /// Joint velocities (rad/s).
+    pub qd: Vector3<f64>,
+}
+
+/// Why the plant stopped. `Copy`: raised inside the cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Error)]
+pub enum PlantError {
+    /// The command holds a NaN or an infinity: refused, nothing integrated.
+    #[error("non-finite torque command {0:?}")]
+    NonFiniteCommand([f64; 3]),
+    /// The robot left its workspace or reached a singularity during integration.
+    #[error("robot left the workspace: {0}")]
+    Kinematics(#[from] KinematicsError),
+    /// The integrated state became non-finite.
+    #[error("integration diverged")]
+    Diverged,
+}
+
+/// The outcome of one period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Applied {
+    /// The torque actually applied (after clipping), N·m.
+    pub torque: Vector3<f64>,
+    /// Whether any joint was clipped at the limit.
+    pub limited: bool,
+}
+
+/// The simulated robot.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    robot: Delta,
+    config: PlantConfig,
+    rng: ChaCha8Rng,
+    /// ρ_k of the current iteration.
+    rho: f64,
+    state: PlantState,
+}
+
+impl Plant {
+    /// The actual robot `params` (without payload; the schedule adds it) under `config`.
+    #[must_use]
+    pub fn new(params: DeltaParams, config: PlantConfig) -> Self {
+        let rng = ChaCha8Rng::seed_from_u64(config.seed);
+        Self {
+            robot: Delta::new(params),
+            config,
+            rng,
+            rho: 0.0,
+            state: PlantState {
+                k: 0,
+                i: 0,
+                t: 0.0,
+                q: Vector3::zeros(),
+                qd: Vector3::zeros(),
+            },
+        }
+    }
+
+    /// Starts iteration `k` at (q0, q̇0), the paper's resetting condition (A2): sets
+    /// the payload of the schedule and draws this iteration's ρ_k.
+    pub fn begin_iteration(&mut self, k: u32, q0: Vector3<f64>, qd0: Vector3<f64>) {
+        self.robot.set_payload(self.config.payload_at(k));
+        self.rho = uniform01(&mut self.rng);
+        self.state = PlantState {
+            k,
+            i: 0,
+            t: 0.0,
+            q: q0,
+            qd: qd0,
+        };
+    }
+
+    /// The state at the current sample.
+    #[must_use]
+    pub fn state(&self) -> &PlantState {
+        &self.state
+    }
+
+    /// ρ_k of the current iteration.
+    #[must_use]
+    pub fn disturbance_scale(&self) -> f64 {
+        self.rho
+    }
+
+    /// The actual robot, with the current payload.
+    #[must_use]
+    pub fn robot(&self) -> &Delta {
+        &self.robot
+    }
+
+    /// Disturbance torque at time `t` of the current iteration.
+    #[must_use]
+    pub fn disturbance(&self, t: f64) -> f64 {
+        let d = self.config.disturbance;
+        d.amplitude * self.rho * (TAU * d.frequency * t).sin()
+    }
+
+    /// Total mechanical energy (J) of the current state.
+    ///
+    /// # Errors
+    /// If the state is not a valid configuration.
+    pub fn energy(&self) -> Result<f64, KinematicsError> {
+        let pose = self.robot.pose(&self.state.q)?;
+        Ok(self.robot.kinetic_energy(&pose, &self.state.qd) + self.robot.potential_energy(&pose))
+    }
+
+    /// Applies `command` (clipped at the torque limit) over one period and advances
+    /// to the next sample. A non-finite command is refused before anything moves.
+    ///
+    /// # Errors
+    /// [`PlantError`]; the state is left at the last good sample.
+    pub fn step(&mut self, command: &Vector3<f64>) -> Result<Applied, PlantError> {
+        if !command.iter().all(|v| v.is_finite()) {
+            return Err(PlantError::NonFiniteCommand((*command).into()));
+        }
+        let limit = self.config.torque_limit;
+        let torque = command.map(|v| v.clamp(-limit, limit));
+        let limited = torque != *command;
+        let dt = self.config.period / f64::from(self.config.substeps);
+        let (mut q, mut qd) = (self.state.q, self.state.qd);
+        let t0 = self.state.t;
+        for s in 0..self.config.substeps {
+            let t = t0 + f64::from(s) * dt;
+            let f = |q: &Vector3<f64>, qd: &Vector3<f64>, t: f64| {
+                let pose = self.robot.pose(q)?;
+                let tau = torque - Vector3::repeat(self.disturbance(t));
+                self.robot.forward_dynamics(&pose, qd, &tau)
+            };
+            let a1 = f(&q, &qd, t)?;
+            let (q2, v2) = (q + qd * (0.5 * dt), qd + a1 * (0.5 * dt));
+            let a2 = f(&q2, &v2, t + 0.5 * dt)?;
+            let (q3, v3) = (q + v2 * (0.5 * dt), qd + a2 * (0.5 * dt));
+            let a3 = f(&q3, &v3, t + 0.5 * dt)?;
+            let (q4, v4) = (q + v3 * dt, qd + a3 * dt);
+            let a4 = f(&q4, &v4, t + dt)?;
+            q += (qd + (v2 + v3) * 2.0 + v4) * (dt / 6.0);
+            qd += (a1 + (a2 + a3) * 2.0 + a4) * (dt / 6.0);
+        }
+        if !q.iter().chain(qd.iter()).all(|v| v.is_finite()) {
+            return Err(PlantError::Diverged);
+        }
+        self.state.q = q;
+        self.state.qd = qd;
+        self.state.i += 1;
+        self.state.t = self.state.i as f64 * self.config.period;
+        Ok(Applied { torque, limited })
+    }
+}
+
+/// A uniform draw in [0, 1) from the top 53 bits of the generator.
+fn uniform01(rng: &mut ChaCha8Rng) -> f64 {
+    (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
