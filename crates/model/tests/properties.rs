@@ -217,11 +217,13 @@ fn unreachable_points_are_errors_not_nan() {
 fn platform_in_the_elbow_plane_is_a_parallel_singularity() {
     // L = 0.3, l = 0.25, R' = 0.1: with every q = 60° the elbows lie on a horizontal
     // circle of radius R' + L cos q = l around the platform centre.
-    let mut params = DeltaParams::default();
-    params.geometry = Geometry {
-        upper_arm: 0.3,
-        forearm: 0.25,
-        radius_offset: 0.1,
+    let params = DeltaParams {
+        geometry: Geometry {
+            upper_arm: 0.3,
+            forearm: 0.25,
+            radius_offset: 0.1,
+        },
+        ..DeltaParams::default()
     };
     let robot = Delta::new(params);
     let q = Vector3::repeat(60f64.to_radians());

@@ -9,10 +9,10 @@ fn columns<'a>(result: &'a ControllerResult, wanted: &[u32]) -> Vec<&'a Iteratio
         .iter()
         .filter(|m| wanted.contains(&m.k))
         .collect();
-    if let Some(last) = result.iterations.last() {
-        if cols.last().map(|m| m.k) != Some(last.k) {
-            cols.push(last);
-        }
+    if let Some(last) = result.iterations.last()
+        && cols.last().map(|m| m.k) != Some(last.k)
+    {
+        cols.push(last);
     }
     cols
 }

@@ -1,0 +1,141 @@
+//! The per-cycle path allocates nothing: a counting global allocator around the
+//! controller step, the plant step and the recorder, after one warm-up iteration.
+
+#![allow(unsafe_code)] // a GlobalAlloc impl is unsafe by definition
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use deltacell_control::{
+    AnyController, Controller, JointState, MbIlc, MbIlcGains, PdIlc, PdIlcGains, Pid, PidGains,
+    Robust,
+};
+use deltacell_model::{Delta, DeltaParams};
+use deltacell_sim::{Disturbance, Plant, PlantConfig};
+use deltacell_trajectory::{PickPlacePath, ReferenceTable};
+use nalgebra::Vector3;
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    /// Only the test thread's allocations count, not the harness's.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+// SAFETY: forwards to the system allocator unchanged; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.with(Cell::get) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.with(Cell::get) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn counted<R>(f: impl FnOnce() -> R) -> (R, usize) {
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    COUNTING.with(|c| c.set(true));
+    let r = f();
+    COUNTING.with(|c| c.set(false));
+    (r, ALLOCATIONS.load(Ordering::Relaxed) - before)
+}
+
+#[test]
+fn controller_and_plant_steps_allocate_nothing() {
+    let params = DeltaParams::default();
+    let robot = Delta::new(params);
+    let nominal = Delta::new(params.scaled(0.9));
+    let path = PickPlacePath {
+        start: Vector3::new(-0.15, 0.0, -0.37),
+        end: Vector3::new(0.15, 0.0, -0.37),
+        transit_height: 0.04,
+        leg_duration: 0.4,
+    };
+    let table = ReferenceTable::sample(&robot, &path, 1e-3, 100.0).unwrap();
+    let n = table.len();
+    let controllers = [
+        AnyController::MbIlc(MbIlc::new(MbIlcGains::paper(), nominal, n)),
+        AnyController::MbIlc(MbIlc::new(
+            MbIlcGains {
+                robust: Robust::Sign,
+                ..MbIlcGains::paper()
+            },
+            nominal,
+            n,
+        )),
+        AnyController::Pid(Pid::new(PidGains::paper(), 1e-3)),
+        AnyController::PdIlc(PdIlc::new(PdIlcGains::paper(), n)),
+    ];
+    // Sanity check of the counter itself: it sees an allocation.
+    let (_, seen) = counted(|| vec![1u8; 16]);
+    assert_eq!(seen, 1);
+
+    for mut controller in controllers {
+        let cfg = PlantConfig {
+            period: 1e-3,
+            substeps: 10,
+            torque_limit: 50.0,
+            disturbance: Disturbance {
+                amplitude: 0.2,
+                frequency: 1.0,
+            },
+            payload: vec![],
+            seed: 3,
+        };
+        let mut plant = Plant::new(params, cfg);
+        let mut recorder = deltacell_report::Recorder::new(robot, &[2], 3, n);
+        for k in 1..=3u32 {
+            let start = table.as_slice()[0];
+            plant.begin_iteration(k, start.q, start.qd);
+            controller.begin_iteration(k);
+            let (steps, allocations) = counted(|| {
+                let mut steps = 0;
+                for (i, r) in table.as_slice().iter().enumerate() {
+                    let s = *plant.state();
+                    let tau = controller
+                        .step(i, &JointState { q: s.q, qd: s.qd }, r)
+                        .unwrap();
+                    let applied = plant.step(&tau).unwrap();
+                    recorder
+                        .sample(&deltacell_report::SampleRecord {
+                            k,
+                            i,
+                            t: s.t,
+                            q_ref: r.q,
+                            x_ref: r.x,
+                            q: s.q,
+                            tau: applied.torque,
+                            limited: applied.limited,
+                        })
+                        .unwrap();
+                    steps += 1;
+                }
+                recorder.end_iteration(k);
+                steps
+            });
+            assert_eq!(steps, n);
+            assert_eq!(
+                allocations, 0,
+                "{controller:?}: {allocations} allocations in iteration {k}"
+            );
+        }
+    }
+}

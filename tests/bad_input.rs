@@ -1,0 +1,194 @@
+//! Every class of bad input: a one-line message naming the file and the key, exit
+//! code 2, no panic, nothing written.
+
+mod common;
+
+use std::path::Path;
+
+use common::{config, run, stderr};
+
+/// Case 1 with `edit` applied, written to `dir/name.toml`.
+fn broken(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> String {
+    let base = std::fs::read_to_string(config("case1.toml")).unwrap();
+    let text = edit(base);
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, text).unwrap();
+    path.to_str().unwrap().to_string()
+}
+
+/// Runs `sim` and `gains` on the file and checks the refusal.
+fn refused(dir: &Path, file: &str, extra: &[&str], key: &str) {
+    let out = dir.join("out");
+    for cmd in ["sim", "gains"] {
+        let mut args = vec![cmd, file];
+        if cmd == "sim" {
+            args.extend(["--out", out.to_str().unwrap()]);
+            args.extend(extra);
+        }
+        let o = run(dir, &args);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{cmd} {file}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "one line: {err}");
+        assert!(err.contains(key), "message must name `{key}`: {err}");
+        assert!(
+            o.stdout.is_empty(),
+            "nothing on stdout: {}",
+            String::from_utf8_lossy(&o.stdout)
+        );
+        assert!(!out.exists(), "no partial output");
+    }
+}
+
+#[test]
+fn unknown_key_is_refused() {
+    let d = tempfile::tempdir().unwrap();
+    let f = broken(d.path(), "unknown", |s| {
+        s.replace("forearm_m = 0.380", "forearm_m = 0.380\nforarm_mass = 1.0")
+    });
+    refused(d.path(), &f, &[], "robot.forarm_mass");
+    refused(d.path(), &f, &[], "unknown.toml");
+}
+
+#[test]
+fn wrong_type_is_refused() {
+    let d = tempfile::tempdir().unwrap();
+    let f = broken(d.path(), "wrong_type", |s| {
+        s.replace("period_s = 0.001", "period_s = \"fast\"")
+    });
+    refused(d.path(), &f, &[], "cell.period_s");
+    let f = broken(d.path(), "wrong_gain", |s| {
+        s.replace("kp = 600.0", "kp = [600.0, 600.0]")
+    });
+    refused(d.path(), &f, &[], "controller[0].kp");
+}
+
+#[test]
+fn non_finite_values_are_refused() {
+    let d = tempfile::tempdir().unwrap();
+    let f = broken(d.path(), "nan", |s| {
+        s.replace("upper_arm_m = 0.205", "upper_arm_m = nan")
+    });
+    refused(d.path(), &f, &[], "robot.upper_arm_m");
+    let f = broken(d.path(), "inf", |s| s.replace("mu = 0.05", "mu = inf"));
+    refused(d.path(), &f, &[], "controller[0].mu");
+}
+
+#[test]
+fn out_of_range_values_are_refused() {
+    let d = tempfile::tempdir().unwrap();
+    for (name, from, to, key) in [
+        (
+            "fraction",
+            "fraction = 0.1",
+            "fraction = 1.5",
+            "model_error.fraction",
+        ),
+        (
+            "negative_mass",
+            "elbow_mass_kg = 0.015",
+            "elbow_mass_kg = -0.015",
+            "robot.elbow_mass_kg",
+        ),
+        (
+            "zero_period",
+            "period_s = 0.001",
+            "period_s = 0.0",
+            "cell.period_s",
+        ),
+        (
+            "no_iterations",
+            "iterations = 90",
+            "iterations = 0",
+            "cell.iterations",
+        ),
+        (
+            "limit",
+            "torque_limit_nm = 50.0",
+            "torque_limit_nm = -1.0",
+            "robot.torque_limit_nm",
+        ),
+        ("gain", "kd = 0.18", "kd = -0.18", "controller[1].kd"),
+        (
+            "wrong_kind_gain",
+            "ki = 2.0",
+            "ki = 2.0\nlambda = 1.0",
+            "controller[1].lambda",
+        ),
+        (
+            "kind",
+            "kind = \"pid\"",
+            "kind = \"pi\"",
+            "controller[1].kind",
+        ),
+    ] {
+        let f = broken(d.path(), name, |s| {
+            assert!(s.contains(from), "{from}");
+            s.replacen(from, to, 1)
+        });
+        refused(d.path(), &f, &[], key);
+    }
+}
+
+#[test]
+fn unreachable_or_singular_path_is_refused() {
+    let d = tempfile::tempdir().unwrap();
+    let f = broken(d.path(), "unreachable", |s| {
+        s.replace("end_m = [0.15, 0.0, -0.37]", "end_m = [0.15, 0.0, -0.95]")
+    });
+    refused(d.path(), &f, &[], "trajectory");
+    // The paper's printed lengths: upper arm 0.380 m, forearm 0.205 m.
+    let f = broken(d.path(), "singular", |s| {
+        s.replace("upper_arm_m = 0.205", "upper_arm_m = 0.380")
+            .replace("forearm_m = 0.380", "forearm_m = 0.205")
+    });
+    refused(d.path(), &f, &[], "cond(J)");
+}
+
+#[test]
+fn empty_controller_list_is_refused() {
+    let d = tempfile::tempdir().unwrap();
+    let f = broken(d.path(), "none", |s| {
+        s.split("[[controller]]").next().unwrap().to_string() + "[theorem]\n"
+    });
+    refused(d.path(), &f, &[], "controller");
+    std::fs::write(d.path().join("empty.toml"), "controller = []\n").unwrap();
+    refused(
+        d.path(),
+        d.path().join("empty.toml").to_str().unwrap(),
+        &[],
+        "`controller`",
+    );
+}
+
+#[test]
+fn broken_toml_and_missing_file_are_refused() {
+    let d = tempfile::tempdir().unwrap();
+    let f = broken(d.path(), "syntax", |s| s.replace("[robot]", "[robot"));
+    refused(d.path(), &f, &[], "line 14");
+    refused(
+        d.path(),
+        d.path().join("missing.toml").to_str().unwrap(),
+        &[],
+        "missing.toml",
+    );
+}
+
+#[test]
+fn bad_flags_are_refused() {
+    let d = tempfile::tempdir().unwrap();
+    let cfg = config("case1.toml");
+    let out = d.path().join("out");
+    for (flags, needle) in [
+        (vec!["--controller", "lqr"], "--controller lqr"),
+        (vec!["--iterations", "0"], "--iterations 0"),
+        (vec!["--seed", "minus-one"], "--seed"),
+    ] {
+        let mut args = vec!["sim", cfg.to_str().unwrap(), "--out", out.to_str().unwrap()];
+        args.extend(flags);
+        let o = run(d.path(), &args);
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        assert!(stderr(&o).contains(needle), "{}", stderr(&o));
+        assert!(!out.exists());
+    }
+}

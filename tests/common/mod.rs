@@ -1,0 +1,79 @@
+//! Helpers shared by the integration tests: run the real `deltacell` binary with a
+//! watchdog, in a scratch folder of its own.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// The binary under test.
+pub fn exe() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_deltacell"))
+}
+
+/// The repository root (for `configs/`).
+pub fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// A scenario file of the repository.
+pub fn config(name: &str) -> PathBuf {
+    root().join("configs").join(name)
+}
+
+/// Runs `deltacell args…` in `cwd`, killing it if it outlives `limit` (a hang is a
+/// failure, not a stuck CI job).
+pub fn run_in(cwd: &Path, args: &[&str], limit: Duration) -> Output {
+    let mut child = Command::new(exe())
+        .args(args)
+        .current_dir(cwd)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn deltacell");
+    let start = Instant::now();
+    loop {
+        if child.try_wait().expect("wait").is_some() {
+            return child.wait_with_output().expect("output");
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let out = child.wait_with_output().expect("output");
+            panic!(
+                "deltacell {args:?} still running after {limit:?}; stderr: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// Runs with a generous watchdog.
+pub fn run(cwd: &Path, args: &[&str]) -> Output {
+    run_in(cwd, args, Duration::from_secs(600))
+}
+
+/// stderr as text.
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Reads `summary.json` of a run folder.
+pub fn summary(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json");
+    serde_json::from_str(&text).expect("summary.json is JSON")
+}
+
+/// RMSE (mm) along `axis` of controller `name` at iteration `k` (1-based).
+pub fn rmse(summary: &serde_json::Value, name: &str, k: usize, axis: &str) -> f64 {
+    let c = summary["controllers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["name"] == name)
+        .unwrap_or_else(|| panic!("no controller {name}"));
+    let it = &c["iterations"][k - 1];
+    assert_eq!(it["k"].as_u64(), Some(k as u64));
+    it["rmse_mm"][axis].as_f64().unwrap()
+}
