@@ -8,17 +8,12 @@ use deltacell_control::{
     Controller, JointState, MbIlc, MbIlcGains, PdIlc, PdIlcGains, Pid, PidGains,
 };
 use deltacell_model::{Delta, DeltaParams};
-use deltacell_sim::{Disturbance, Plant, PlantConfig};
+use deltacell_sim::{Plant, PlantConfig};
 use deltacell_trajectory::{PickPlacePath, ReferenceTable};
 use nalgebra::Vector3;
 
 fn table(robot: &Delta) -> ReferenceTable {
-    let path = PickPlacePath {
-        start: Vector3::new(-0.15, 0.0, -0.37),
-        end: Vector3::new(0.15, 0.0, -0.37),
-        transit_height: 0.04,
-        leg_duration: 0.4,
-    };
+    let path = PickPlacePath::paper();
     ReferenceTable::sample(robot, &path, 1e-3, 100.0).unwrap()
 }
 
@@ -111,18 +106,7 @@ fn plant(c: &mut Criterion) {
     let robot = Delta::new(params);
     let q0 = robot.igm(&Vector3::new(0.0, 0.0, -0.37)).unwrap();
     let hold = robot.gravity(&robot.pose(&q0).unwrap());
-    let cfg = PlantConfig {
-        period: 1e-3,
-        substeps: 10,
-        torque_limit: 50.0,
-        disturbance: Disturbance {
-            amplitude: 0.2,
-            frequency: 1.0,
-        },
-        payload: vec![],
-        seed: 1,
-    };
-    let mut plant = Plant::new(params, cfg);
+    let mut plant = Plant::new(params, PlantConfig::default());
     let mut k = 1;
     plant.begin_iteration(k, q0, Vector3::zeros());
     c.bench_function("plant/one period (10 RK4 substeps)", |b| {

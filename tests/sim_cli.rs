@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{config, rmse, run, stderr, summary};
+use common::{config, rmse, run, sim, stderr, summary};
 use deltacell_model::{Delta, DeltaParams};
 use nalgebra::Vector3;
 
@@ -19,16 +19,7 @@ fn controller<'a>(s: &'a serde_json::Value, name: &str) -> &'a serde_json::Value
 #[test]
 fn case1_model_based_ilc_converges_and_beats_both_baselines() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("case1");
-    let o = run(
-        dir.path(),
-        &[
-            "sim",
-            config("case1.toml").to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    let (o, out) = sim(dir.path(), "case1.toml", "case1", &[]);
     assert!(o.status.success(), "{}", stderr(&o));
     let s = summary(&out);
     assert_eq!(s["mode"], "sim");
@@ -81,19 +72,11 @@ fn case1_model_based_ilc_converges_and_beats_both_baselines() {
 #[test]
 fn trace_holds_the_traced_iterations_at_full_precision() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("t");
-    let o = run(
+    let (o, out) = sim(
         dir.path(),
-        &[
-            "sim",
-            config("case1.toml").to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--controller",
-            "mbilc",
-            "--iterations",
-            "12",
-        ],
+        "case1.toml",
+        "t",
+        &["--controller", "mbilc", "--iterations", "12"],
     );
     assert!(o.status.success(), "{}", stderr(&o));
     let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap();
@@ -124,17 +107,11 @@ fn trace_holds_the_traced_iterations_at_full_precision() {
 #[test]
 fn case2_model_based_ilc_recovers_after_the_payload_step() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("case2");
-    let o = run(
+    let (o, out) = sim(
         dir.path(),
-        &[
-            "sim",
-            config("case2.toml").to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--controller",
-            "mbilc",
-        ],
+        "case2.toml",
+        "case2",
+        &["--controller", "mbilc"],
     );
     assert!(o.status.success(), "{}", stderr(&o));
     let s = summary(&out);
@@ -148,21 +125,12 @@ fn case2_model_based_ilc_recovers_after_the_payload_step() {
 #[test]
 fn same_seed_gives_identical_files_and_another_seed_another_disturbance() {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = config("case1.toml");
     let go = |name: &str, seed: &str| {
-        let out = dir.path().join(name);
-        let o = run(
+        let (o, out) = sim(
             dir.path(),
-            &[
-                "sim",
-                cfg.to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
-                "--iterations",
-                "4",
-                "--seed",
-                seed,
-            ],
+            "case1.toml",
+            name,
+            &["--iterations", "4", "--seed", seed],
         );
         assert!(o.status.success(), "{}", stderr(&o));
         let read = |f: &str| std::fs::read(out.join(f)).unwrap();
@@ -183,18 +151,7 @@ fn a_controller_that_drives_the_robot_out_of_its_workspace_is_reported_with_its_
     // Case 2 with the paper's PD-ILC gains and I_m = 0.3: the baseline diverges and
     // the plant stops it when the arms can no longer be assembled.
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("c2");
-    let o = run(
-        dir.path(),
-        &[
-            "sim",
-            config("case2.toml").to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--controller",
-            "pdilc",
-        ],
-    );
+    let (o, out) = sim(dir.path(), "case2.toml", "c2", &["--controller", "pdilc"]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("pdilc: iteration"), "{}", stderr(&o));
     let s = summary(&out);

@@ -54,6 +54,16 @@ pub fn run(cwd: &Path, args: &[&str]) -> Output {
     run_in(cwd, args, Duration::from_secs(600))
 }
 
+/// Runs `deltacell sim configs/<config> --out <dir>/<out> extra…`; returns the
+/// output and the run folder.
+pub fn sim(dir: &Path, config_name: &str, out: &str, extra: &[&str]) -> (Output, PathBuf) {
+    let cfg = config(config_name);
+    let out = dir.join(out);
+    let mut args = vec!["sim", cfg.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    (run(dir, &args), out)
+}
+
 /// stderr as text.
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()

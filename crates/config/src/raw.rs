@@ -19,12 +19,13 @@ pub(crate) struct Cell {
 
 impl Default for Cell {
     fn default() -> Self {
+        let p = deltacell_sim::PlantConfig::default();
         Self {
             name: None,
-            period_s: 1e-3,
-            substeps: 10,
+            period_s: p.period,
+            substeps: p.substeps,
             iterations: 90,
-            seed: 1,
+            seed: p.seed,
         }
     }
 }
@@ -56,7 +57,7 @@ impl Default for Robot {
             elbow_mass_kg: p.masses.elbow,
             platform_mass_kg: p.masses.platform,
             actuator_inertia_kgm2: p.masses.actuator_inertia,
-            torque_limit_nm: 50.0,
+            torque_limit_nm: deltacell_sim::PlantConfig::default().torque_limit,
         }
     }
 }
@@ -84,9 +85,10 @@ pub(crate) struct Disturbance {
 
 impl Default for Disturbance {
     fn default() -> Self {
+        let d = deltacell_sim::PlantConfig::default().disturbance;
         Self {
-            amplitude_nm: 0.2,
-            frequency_hz: 1.0,
+            amplitude_nm: d.amplitude,
+            frequency_hz: d.frequency,
         }
     }
 }
@@ -113,11 +115,12 @@ pub(crate) struct Trajectory {
 
 impl Default for Trajectory {
     fn default() -> Self {
+        let p = deltacell_trajectory::PickPlacePath::paper();
         Self {
-            start_m: [-0.15, 0.0, -0.37],
-            end_m: [0.15, 0.0, -0.37],
-            transit_height_m: 0.04,
-            leg_duration_s: 0.4,
+            start_m: p.start.into(),
+            end_m: p.end.into(),
+            transit_height_m: p.transit_height,
+            leg_duration_s: p.leg_duration,
             max_condition: 100.0,
         }
     }

@@ -49,25 +49,36 @@ impl LearningMemory {
         self.current_len = 0;
     }
 
-    /// Sample `i` of the previous iteration, if it ran that far.
+    /// Arimoto's PD-type update at sample `i`:
+    /// u_{k+1}(i) = u_k(i) + Λq̃_k(i) + Γq̃̇_k(i) + extra(sample i of iteration k),
+    /// with u_1 = 0 where the previous iteration did not reach `i`. Stores this
+    /// iteration's (u, q̃, q̃̇, z) in the slot and returns u_{k+1}(i).
     ///
     /// # Errors
     /// [`ControlError::SampleOutOfRange`] if `i` exceeds the capacity.
-    pub(crate) fn previous(&self, i: usize) -> Result<Option<Slot>, ControlError> {
-        match self.slots.get(i) {
-            None => Err(ControlError::SampleOutOfRange {
-                index: i,
-                capacity: self.slots.len(),
-            }),
-            Some(s) if i < self.previous_len => Ok(Some(*s)),
-            Some(_) => Ok(None),
-        }
-    }
-
-    /// Stores sample `i` of the current iteration (the index was checked by
-    /// [`Self::previous`]).
-    pub(crate) fn store(&mut self, i: usize, slot: Slot) {
-        self.slots[i] = slot;
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn learn(
+        &mut self,
+        i: usize,
+        lambda: &Vector3<f64>,
+        gamma: &Vector3<f64>,
+        e: Vector3<f64>,
+        ed: Vector3<f64>,
+        z: Vector3<f64>,
+        extra: impl FnOnce(&Slot) -> Vector3<f64>,
+    ) -> Result<Vector3<f64>, ControlError> {
+        let capacity = self.slots.len();
+        let slot = self
+            .slots
+            .get_mut(i)
+            .ok_or(ControlError::SampleOutOfRange { index: i, capacity })?;
+        let u = if i < self.previous_len {
+            slot.u + lambda.component_mul(&slot.e) + gamma.component_mul(&slot.ed) + extra(slot)
+        } else {
+            Vector3::zeros()
+        };
+        *slot = Slot { u, e, ed, z };
         self.current_len = self.current_len.max(i + 1);
+        Ok(u)
     }
 }

@@ -2,7 +2,7 @@ use deltacell_model::Delta;
 use deltacell_trajectory::Reference;
 use nalgebra::Vector3;
 
-use crate::learning::{LearningMemory, Slot};
+use crate::learning::LearningMemory;
 use crate::{ControlError, Controller, JointState, tracking_errors};
 
 /// The robust term's switching function φ in μ·φ(z̃).
@@ -112,14 +112,11 @@ impl Controller for MbIlc {
         let (e, ed) = tracking_errors(state, reference)?;
         let z = ed + e * g.zeta;
         // u_{k+1}(t) = u_k + Λq̃_k + Γq̃̇_k + μ φ(z_{k+1} − z_k); u_1 = 0.
-        let u = match self.memory.previous(i)? {
-            Some(prev) => {
-                let robust = (z - prev.z).map(|x| g.robust.apply(x)) * g.mu;
-                prev.u + g.lambda.component_mul(&prev.e) + g.gamma.component_mul(&prev.ed) + robust
-            }
-            None => Vector3::zeros(),
-        };
-        self.memory.store(i, Slot { u, e, ed, z });
+        let u = self
+            .memory
+            .learn(i, &g.lambda, &g.gamma, e, ed, z, |prev| {
+                (z - prev.z).map(|x| g.robust.apply(x)) * g.mu
+            })?;
         let pose = self.nominal.pose(&state.q)?;
         let mass = self.nominal.mass_matrix(&pose);
         Ok(mass * (g.kp.component_mul(&e) + g.kd.component_mul(&ed) + u))

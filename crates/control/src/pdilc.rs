@@ -1,7 +1,7 @@
 use deltacell_trajectory::Reference;
 use nalgebra::Vector3;
 
-use crate::learning::{LearningMemory, Slot};
+use crate::learning::LearningMemory;
 use crate::{ControlError, Controller, JointState, tracking_errors};
 
 /// Gains of the PD + PD-type ILC baseline.
@@ -62,21 +62,11 @@ impl Controller for PdIlc {
     ) -> Result<Vector3<f64>, ControlError> {
         let g = &self.gains;
         let (e, ed) = tracking_errors(state, reference)?;
-        let u = match self.memory.previous(i)? {
-            Some(prev) => {
-                prev.u + g.lambda.component_mul(&prev.e) + g.gamma.component_mul(&prev.ed)
-            }
-            None => Vector3::zeros(),
-        };
-        self.memory.store(
-            i,
-            Slot {
-                u,
-                e,
-                ed,
-                z: Vector3::zeros(),
-            },
-        );
+        let u = self
+            .memory
+            .learn(i, &g.lambda, &g.gamma, e, ed, Vector3::zeros(), |_| {
+                Vector3::zeros()
+            })?;
         Ok(g.kp.component_mul(&e) + g.kd.component_mul(&ed) + u)
     }
 }

@@ -44,6 +44,24 @@ pub struct PlantConfig {
     pub seed: u64,
 }
 
+impl Default for PlantConfig {
+    /// The paper's setting with delta-model.md's defaults: h = 1 ms, 10 RK4 substeps,
+    /// 50 N·m limit, d = 0.2·ρ_k·sin(2πt) N·m, no payload, seed 1.
+    fn default() -> Self {
+        Self {
+            period: 1e-3,
+            substeps: 10,
+            torque_limit: 50.0,
+            disturbance: Disturbance {
+                amplitude: 0.2,
+                frequency: 1.0,
+            },
+            payload: Vec::new(),
+            seed: 1,
+        }
+    }
+}
+
 impl PlantConfig {
     /// Payload carried during iteration `k` (kg).
     #[must_use]

@@ -12,9 +12,8 @@ use deltacell_control::{
     Robust,
 };
 use deltacell_model::{Delta, DeltaParams};
-use deltacell_sim::{Disturbance, Plant, PlantConfig};
+use deltacell_sim::{Plant, PlantConfig};
 use deltacell_trajectory::{PickPlacePath, ReferenceTable};
-use nalgebra::Vector3;
 
 struct Counting;
 
@@ -63,12 +62,7 @@ fn controller_and_plant_steps_allocate_nothing() {
     let params = DeltaParams::default();
     let robot = Delta::new(params);
     let nominal = Delta::new(params.scaled(0.9));
-    let path = PickPlacePath {
-        start: Vector3::new(-0.15, 0.0, -0.37),
-        end: Vector3::new(0.15, 0.0, -0.37),
-        transit_height: 0.04,
-        leg_duration: 0.4,
-    };
+    let path = PickPlacePath::paper();
     let table = ReferenceTable::sample(&robot, &path, 1e-3, 100.0).unwrap();
     let n = table.len();
     let controllers = [
@@ -90,15 +84,8 @@ fn controller_and_plant_steps_allocate_nothing() {
 
     for mut controller in controllers {
         let cfg = PlantConfig {
-            period: 1e-3,
-            substeps: 10,
-            torque_limit: 50.0,
-            disturbance: Disturbance {
-                amplitude: 0.2,
-                frequency: 1.0,
-            },
-            payload: vec![],
             seed: 3,
+            ..PlantConfig::default()
         };
         let mut plant = Plant::new(params, cfg);
         let mut recorder = deltacell_report::Recorder::new(robot, &[2], 3, n);

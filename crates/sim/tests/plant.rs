@@ -1,21 +1,11 @@
 //! The plant: energy, limits, refusals, payload and the seeded disturbance.
 
 use deltacell_model::{Delta, DeltaParams};
-use deltacell_sim::{Disturbance, PayloadStep, Plant, PlantConfig, PlantError};
+use deltacell_sim::{PayloadStep, Plant, PlantConfig, PlantError};
 use nalgebra::Vector3;
 
 fn config() -> PlantConfig {
-    PlantConfig {
-        period: 1e-3,
-        substeps: 10,
-        torque_limit: 50.0,
-        disturbance: Disturbance {
-            amplitude: 0.2,
-            frequency: 1.0,
-        },
-        payload: vec![],
-        seed: 1,
-    }
+    PlantConfig::default()
 }
 
 fn start(robot: &Delta) -> Vector3<f64> {

@@ -30,6 +30,18 @@ pub struct PickPlacePath {
 }
 
 impl PickPlacePath {
+    /// The path of the paper's Case 1: (−0.15, 0, −0.37) m → (0.15, 0, −0.37) m and
+    /// back, 0.04 m transit height, 0.4 s per leg (delta-model.md's reading).
+    #[must_use]
+    pub fn paper() -> Self {
+        Self {
+            start: Vector3::new(-0.15, 0.0, -0.37),
+            end: Vector3::new(0.15, 0.0, -0.37),
+            transit_height: 0.04,
+            leg_duration: 0.4,
+        }
+    }
+
     /// Duration of one iteration: out and back.
     #[must_use]
     pub fn duration(&self) -> f64 {

@@ -5,12 +5,7 @@ use deltacell_trajectory::{PathError, PickPlacePath, Quintic, ReferenceTable};
 use nalgebra::Vector3;
 
 fn case1() -> PickPlacePath {
-    PickPlacePath {
-        start: Vector3::new(-0.15, 0.0, -0.37),
-        end: Vector3::new(0.15, 0.0, -0.37),
-        transit_height: 0.04,
-        leg_duration: 0.4,
-    }
+    PickPlacePath::paper()
 }
 
 #[test]
