@@ -1,7 +1,7 @@
 use std::fmt::Write as _;
-use std::fs;
-use std::io::{self, Write};
-use std::path::Path;
+use std::fs::{self, File};
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
@@ -50,77 +50,209 @@ const ITERATIONS_HEADER: &str = "controller,kind,k,rmse_x_mm,rmse_y_mm,rmse_z_mm
 rmse_q1_rad,rmse_q2_rad,rmse_q3_rad,torque_rms_1_nm,torque_rms_2_nm,torque_rms_3_nm,torque_max_nm,torque_limit_hits";
 
 /// Writes `summary.json`, `iterations.csv` and `trace.csv` into `dir` (created if
-/// needed). Each file is written to a temporary name and renamed, so a reader never
-/// sees half a file.
+/// needed) from a complete summary, through the same [`RunWriter`] a logger uses
+/// while the cell runs, so both produce the same bytes.
 ///
 /// # Errors
 /// Any I/O error, with the file it concerns.
 pub fn write_run(dir: &Path, summary: &Summary) -> io::Result<()> {
-    fs::create_dir_all(dir)?;
-    let json = serde_json::to_string_pretty(summary).map_err(io::Error::other)?;
-    write_atomic(&dir.join("summary.json"), json.as_bytes())?;
-    write_atomic(
-        &dir.join("iterations.csv"),
-        iterations_csv(summary).as_bytes(),
-    )?;
-    write_atomic(&dir.join("trace.csv"), trace_csv(summary).as_bytes())?;
-    Ok(())
+    let mut w = RunWriter::create(dir, RunHeader::of(summary))?;
+    for c in &summary.controllers {
+        w.begin_controller(&c.name, &c.kind)?;
+        let mut rows = c.trace.as_slice();
+        for m in &c.iterations {
+            let n = rows.iter().take_while(|r| r.sample.k == m.k).count();
+            w.iteration(m, &rows[..n])?;
+            rows = &rows[n..];
+        }
+        w.end_controller(c.failure.clone())?;
+    }
+    w.finish().map(|_| ())
+}
+
+/// The fields of `summary.json` that describe the run rather than its results.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunHeader {
+    /// `sim`, `lockstep` or `realtime`.
+    pub mode: String,
+    /// The config file, as given.
+    pub config: String,
+    /// The cell's name.
+    pub cell: String,
+    /// The seed of the disturbance.
+    pub seed: u64,
+    /// Control period (s).
+    pub period_s: f64,
+}
+
+impl RunHeader {
+    fn of(s: &Summary) -> Self {
+        Self {
+            mode: s.mode.clone(),
+            config: s.config.clone(),
+            cell: s.cell.clone(),
+            seed: s.seed,
+            period_s: s.period_s,
+        }
+    }
+}
+
+/// Writes a run's files as it goes: after every iteration `iterations.csv` and
+/// `trace.csv` are flushed and `summary.json` is replaced atomically, so a run that
+/// dies leaves every completed iteration on disk.
+#[derive(Debug)]
+pub struct RunWriter {
+    dir: PathBuf,
+    summary: Summary,
+    iterations: BufWriter<File>,
+    trace: BufWriter<File>,
+    line: String,
+}
+
+impl RunWriter {
+    /// Creates `dir` and the three files (with their headers).
+    ///
+    /// # Errors
+    /// Any I/O error, naming the file.
+    pub fn create(dir: &Path, header: RunHeader) -> io::Result<Self> {
+        fs::create_dir_all(dir).map_err(|e| ctx(dir, e))?;
+        let open = |name: &str, head: &str| -> io::Result<BufWriter<File>> {
+            let path = dir.join(name);
+            let mut f = BufWriter::new(File::create(&path).map_err(|e| ctx(&path, e))?);
+            writeln!(f, "{head}").map_err(|e| ctx(&path, e))?;
+            Ok(f)
+        };
+        let mut w = Self {
+            dir: dir.to_path_buf(),
+            iterations: open("iterations.csv", ITERATIONS_HEADER)?,
+            trace: open("trace.csv", TRACE_HEADER)?,
+            summary: Summary {
+                mode: header.mode,
+                config: header.config,
+                cell: header.cell,
+                seed: header.seed,
+                period_s: header.period_s,
+                controllers: Vec::new(),
+            },
+            line: String::with_capacity(512),
+        };
+        w.flush()?;
+        Ok(w)
+    }
+
+    /// Starts the results of the next controller.
+    ///
+    /// # Errors
+    /// Any I/O error.
+    pub fn begin_controller(&mut self, name: &str, kind: &str) -> io::Result<()> {
+        self.summary.controllers.push(ControllerResult {
+            name: name.to_string(),
+            kind: kind.to_string(),
+            iterations: Vec::new(),
+            failure: None,
+            trace: Vec::new(),
+        });
+        self.flush()
+    }
+
+    /// Adds one completed iteration of the current controller and the trace rows
+    /// recorded in it.
+    ///
+    /// # Errors
+    /// Any I/O error; also if no controller was begun.
+    pub fn iteration(&mut self, m: &IterationMetrics, trace: &[TraceRow]) -> io::Result<()> {
+        let c = self
+            .summary
+            .controllers
+            .last_mut()
+            .ok_or_else(|| io::Error::other("iteration before begin_controller"))?;
+        c.iterations.push(*m);
+        self.line.clear();
+        iterations_row(&mut self.line, &c.name, &c.kind, m);
+        self.iterations.write_all(self.line.as_bytes())?;
+        for r in trace {
+            self.line.clear();
+            trace_row(&mut self.line, &c.name, r);
+            self.trace.write_all(self.line.as_bytes())?;
+        }
+        self.flush()
+    }
+
+    /// Closes the current controller, with the reason it stopped early if it did.
+    ///
+    /// # Errors
+    /// Any I/O error.
+    pub fn end_controller(&mut self, failure: Option<String>) -> io::Result<()> {
+        if let Some(c) = self.summary.controllers.last_mut() {
+            c.failure = failure;
+        }
+        self.flush()
+    }
+
+    /// The summary as written so far.
+    #[must_use]
+    pub fn summary(&self) -> &Summary {
+        &self.summary
+    }
+
+    /// Flushes everything and returns the summary.
+    ///
+    /// # Errors
+    /// Any I/O error.
+    pub fn finish(mut self) -> io::Result<Summary> {
+        self.flush()?;
+        Ok(self.summary)
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        self.iterations.flush()?;
+        self.trace.flush()?;
+        let json = serde_json::to_string_pretty(&self.summary).map_err(io::Error::other)?;
+        write_atomic(&self.dir.join("summary.json"), json.as_bytes())
+    }
+}
+
+fn ctx(path: &Path, e: io::Error) -> io::Error {
+    io::Error::new(e.kind(), format!("{}: {e}", path.display()))
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
     let tmp = path.with_extension("tmp");
-    let ctx = |e: io::Error| io::Error::new(e.kind(), format!("{}: {e}", path.display()));
-    let mut f = fs::File::create(&tmp).map_err(ctx)?;
-    f.write_all(bytes).map_err(ctx)?;
-    f.sync_all().map_err(ctx)?;
-    fs::rename(&tmp, path).map_err(ctx)
+    fs::write(&tmp, bytes).map_err(|e| ctx(&tmp, e))?;
+    fs::rename(&tmp, path).map_err(|e| ctx(path, e))
 }
 
-fn iterations_csv(summary: &Summary) -> String {
-    let mut s = String::from(ITERATIONS_HEADER);
-    s.push('\n');
-    for c in &summary.controllers {
-        for m in &c.iterations {
-            let _ = writeln!(
-                s,
-                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-                c.name,
-                c.kind,
-                m.k,
-                m.rmse_mm.x,
-                m.rmse_mm.y,
-                m.rmse_mm.z,
-                m.maxae_mm.x,
-                m.maxae_mm.y,
-                m.maxae_mm.z,
-                m.rmse_joint_rad[0],
-                m.rmse_joint_rad[1],
-                m.rmse_joint_rad[2],
-                m.torque_rms_nm[0],
-                m.torque_rms_nm[1],
-                m.torque_rms_nm[2],
-                m.torque_max_nm,
-                m.torque_limit_hits
-            );
-        }
-    }
-    s
+fn iterations_row(s: &mut String, name: &str, kind: &str, m: &IterationMetrics) {
+    let _ = writeln!(
+        s,
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        name,
+        kind,
+        m.k,
+        m.rmse_mm.x,
+        m.rmse_mm.y,
+        m.rmse_mm.z,
+        m.maxae_mm.x,
+        m.maxae_mm.y,
+        m.maxae_mm.z,
+        m.rmse_joint_rad[0],
+        m.rmse_joint_rad[1],
+        m.rmse_joint_rad[2],
+        m.torque_rms_nm[0],
+        m.torque_rms_nm[1],
+        m.torque_rms_nm[2],
+        m.torque_max_nm,
+        m.torque_limit_hits
+    );
 }
 
 /// Full f64 precision: Rust's `Display` for f64 prints the shortest string that
 /// parses back to the same bits.
-fn trace_csv(summary: &Summary) -> String {
-    let mut s = String::from(TRACE_HEADER);
-    s.push('\n');
-    for c in &summary.controllers {
-        for r in &c.trace {
-            let p = &r.sample;
-            let _ = write!(s, "{},{},{},{}", c.name, p.k, p.i, p.t);
-            for v in [&p.q_ref, &p.q, &p.tau, &p.x_ref, &r.x] {
-                let _ = write!(s, ",{},{},{}", v.x, v.y, v.z);
-            }
-            s.push('\n');
-        }
+fn trace_row(s: &mut String, name: &str, r: &TraceRow) {
+    let p = &r.sample;
+    let _ = write!(s, "{},{},{},{}", name, p.k, p.i, p.t);
+    for v in [&p.q_ref, &p.q, &p.tau, &p.x_ref, &r.x] {
+        let _ = write!(s, ",{},{},{}", v.x, v.y, v.z);
     }
-    s
+    s.push('\n');
 }

@@ -1,0 +1,27 @@
+use nix::sys::time::TimeSpec;
+use nix::time::{ClockId, ClockNanosleepFlags, clock_gettime, clock_nanosleep};
+
+/// CLOCK_MONOTONIC in nanoseconds: the time base of every timestamp on the wire
+/// (the same clock in every process of the machine).
+#[must_use]
+pub fn monotonic_ns() -> u64 {
+    // CLOCK_MONOTONIC cannot fail on Linux with a valid clock id.
+    let t = clock_gettime(ClockId::CLOCK_MONOTONIC).expect("CLOCK_MONOTONIC");
+    t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
+}
+
+/// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns`
+/// (`clock_nanosleep` with TIMER_ABSTIME): a loop paced this way does not drift,
+/// whatever each wake-up costs. Returns at once if the deadline has passed.
+pub fn sleep_until_ns(deadline_ns: u64) {
+    let ts = TimeSpec::new(
+        (deadline_ns / 1_000_000_000) as libc::time_t,
+        (deadline_ns % 1_000_000_000) as libc::c_long,
+    );
+    // EINTR: a signal arrived; the caller's loop re-checks the clock.
+    let _ = clock_nanosleep(
+        ClockId::CLOCK_MONOTONIC,
+        ClockNanosleepFlags::TIMER_ABSTIME,
+        &ts,
+    );
+}

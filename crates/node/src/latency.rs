@@ -1,0 +1,82 @@
+use hdrhistogram::Histogram;
+use serde::Serialize;
+
+/// A latency histogram in nanoseconds, 1 ns to 100 s at 3 significant digits.
+/// Memory is allocated once in [`Latency::new`]; [`Latency::record`] never allocates.
+#[derive(Debug, Clone)]
+pub struct Latency {
+    hist: Histogram<u64>,
+    /// Values beyond the range, clamped to its top.
+    clamped: u64,
+}
+
+/// Percentiles of one histogram, in nanoseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct LatencySummary {
+    /// Median.
+    pub p50_ns: u64,
+    /// 99th percentile.
+    pub p99_ns: u64,
+    /// 99.9th percentile.
+    pub p999_ns: u64,
+    /// Largest value.
+    pub max_ns: u64,
+    /// Number of values.
+    pub count: u64,
+}
+
+const HIGHEST_NS: u64 = 100_000_000_000;
+
+impl Default for Latency {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Latency {
+    /// An empty histogram.
+    #[must_use]
+    pub fn new() -> Self {
+        Self {
+            hist: Histogram::new_with_bounds(1, HIGHEST_NS, 3).expect("static bounds are valid"),
+            clamped: 0,
+        }
+    }
+
+    /// Records one value (ns); values of 0 count as 1 ns, values beyond 100 s as 100 s.
+    pub fn record(&mut self, ns: u64) {
+        let v = ns.clamp(1, HIGHEST_NS);
+        if v != ns && ns > HIGHEST_NS {
+            self.clamped += 1;
+        }
+        // In range by construction: cannot fail, never resizes.
+        let _ = self.hist.record(v);
+    }
+
+    /// Adds every value of `other`.
+    pub fn merge(&mut self, other: &Self) {
+        let _ = self.hist.add(&other.hist);
+        self.clamped += other.clamped;
+    }
+
+    /// Number of values recorded.
+    #[must_use]
+    pub fn count(&self) -> u64 {
+        self.hist.len()
+    }
+
+    /// p50, p99, p99.9, max and count.
+    #[must_use]
+    pub fn summary(&self) -> LatencySummary {
+        if self.hist.is_empty() {
+            return LatencySummary::default();
+        }
+        LatencySummary {
+            p50_ns: self.hist.value_at_quantile(0.5),
+            p99_ns: self.hist.value_at_quantile(0.99),
+            p999_ns: self.hist.value_at_quantile(0.999),
+            max_ns: self.hist.max(),
+            count: self.hist.len(),
+        }
+    }
+}

@@ -1,0 +1,12 @@
+//! What every process of the cell shares at run time: the monotonic clock and
+//! absolute-deadline sleeps that pace a periodic loop, the real-time requests
+//! (CPU affinity, SCHED_FIFO, mlockall) with what the OS actually granted, and
+//! allocation-free latency histograms.
+
+mod clock;
+mod latency;
+mod rt;
+
+pub use clock::{monotonic_ns, sleep_until_ns};
+pub use latency::{Latency, LatencySummary};
+pub use rt::{Granted, RtRequest};

@@ -1,0 +1,103 @@
+use nix::sched::{CpuSet, sched_setaffinity};
+use nix::sys::mman::{MlockAllFlags, mlockall};
+use nix::unistd::Pid;
+use serde::Serialize;
+
+/// What a process asks of the OS for real-time operation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RtRequest {
+    /// Pin to this CPU.
+    pub cpu: Option<usize>,
+    /// SCHED_FIFO at this priority (1–99).
+    pub fifo_priority: Option<i32>,
+    /// Lock all current and future memory (no page faults in the cycle).
+    pub mlockall: bool,
+}
+
+/// What the OS granted, per request: `None` = not asked, `Some(Ok)` = granted,
+/// `Some(Err(reason))` = refused. Recorded in `latency.json`.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Default)]
+pub struct Granted {
+    /// CPU affinity.
+    pub affinity: Option<Result<usize, String>>,
+    /// SCHED_FIFO priority.
+    pub sched_fifo: Option<Result<i32, String>>,
+    /// mlockall.
+    pub mlockall: Option<Result<(), String>>,
+}
+
+impl Granted {
+    /// One line for the terminal: what was asked and what was granted.
+    #[must_use]
+    pub fn describe(&self) -> String {
+        let part = |name: &str, r: &Option<Result<String, String>>| match r {
+            None => format!("{name}: not requested"),
+            Some(Ok(v)) => format!("{name}: granted ({v})"),
+            Some(Err(e)) => format!("{name}: REFUSED ({e})"),
+        };
+        [
+            part(
+                "affinity",
+                &self.affinity.clone().map(|r| r.map(|c| format!("cpu {c}"))),
+            ),
+            part(
+                "SCHED_FIFO",
+                &self
+                    .sched_fifo
+                    .clone()
+                    .map(|r| r.map(|p| format!("priority {p}"))),
+            ),
+            part(
+                "mlockall",
+                &self
+                    .mlockall
+                    .clone()
+                    .map(|r| r.map(|()| "locked".to_string())),
+            ),
+        ]
+        .join(", ")
+    }
+}
+
+impl RtRequest {
+    /// Applies the request to the calling process. Never fails: whatever is refused
+    /// is reported in [`Granted`], and the process runs on without it.
+    #[must_use]
+    pub fn apply(&self) -> Granted {
+        let mut g = Granted::default();
+        if let Some(cpu) = self.cpu {
+            let mut set = CpuSet::new();
+            g.affinity = Some(
+                set.set(cpu)
+                    .and_then(|()| sched_setaffinity(Pid::from_raw(0), &set))
+                    .map(|()| cpu)
+                    .map_err(|e| e.desc().to_string()),
+            );
+        }
+        if self.mlockall {
+            g.mlockall = Some(
+                mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE)
+                    .map_err(|e| e.desc().to_string()),
+            );
+        }
+        if let Some(prio) = self.fifo_priority {
+            g.sched_fifo = Some(set_fifo(prio).map(|()| prio));
+        }
+        g
+    }
+}
+
+#[allow(unsafe_code)]
+fn set_fifo(priority: i32) -> Result<(), String> {
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: `param` is a valid sched_param for the call's duration; pid 0 is the
+    // calling thread's process.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error().to_string())
+    }
+}
