@@ -2,6 +2,8 @@
 //! around the library crates.
 
 mod gains;
+mod roles;
+mod run;
 mod sim;
 
 use std::path::PathBuf;
@@ -26,6 +28,17 @@ enum Command {
     /// Check the convergence conditions (10), (12)-(15) of the paper's theorem for
     /// the configured model-based ILC gains.
     Gains(gains::GainsArgs),
+    /// Run the cell as separate processes (logger, plant, trajectory, controller)
+    /// over iceoryx2, under this supervisor.
+    Run(run::RunArgs),
+    /// The plant process: the cell's clock and the (simulated) robot.
+    Plant(roles::PlantArgs),
+    /// The controller process.
+    Controller(roles::ControllerArgs),
+    /// The trajectory process.
+    Trajectory(roles::RoleArgs),
+    /// The logger process.
+    Logger(roles::LoggerArgs),
 }
 
 /// How a subcommand failed, and so the exit code.
@@ -54,6 +67,11 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Sim(args) => sim::run(&args),
         Command::Gains(args) => gains::run(&args),
+        Command::Run(args) => run::run(&args),
+        Command::Plant(args) => roles::plant(&args),
+        Command::Controller(args) => roles::controller(&args),
+        Command::Trajectory(args) => roles::trajectory(&args),
+        Command::Logger(args) => roles::logger(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

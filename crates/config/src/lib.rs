@@ -18,4 +18,7 @@
 mod raw;
 mod scenario;
 
-pub use scenario::{ConfigError, ControllerGains, ControllerSpec, MAX_ITERATIONS, Scenario};
+pub use scenario::{
+    ConfigError, ControllerGains, ControllerSpec, MAX_ITERATIONS, ProcessSpec, Scenario,
+    TimingSpec, WaitStrategy,
+};

@@ -43,6 +43,7 @@ pub(crate) struct Robot {
     pub platform_mass_kg: f64,
     pub actuator_inertia_kgm2: f64,
     pub torque_limit_nm: f64,
+    pub command_limit_nm: f64,
 }
 
 impl Default for Robot {
@@ -58,6 +59,7 @@ impl Default for Robot {
             platform_mass_kg: p.masses.platform,
             actuator_inertia_kgm2: p.masses.actuator_inertia,
             torque_limit_nm: deltacell_sim::PlantConfig::default().torque_limit,
+            command_limit_nm: deltacell_sim::PlantConfig::default().command_limit,
         }
     }
 }
@@ -208,10 +210,91 @@ impl Default for Output {
     }
 }
 
+/// How a waiting role waits for its next sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub(crate) enum WaitKind {
+    Spin,
+    Event,
+    SpinThenEvent,
+}
+
+/// `[process.<role>]`
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub(crate) struct Process {
+    pub command: Option<Vec<String>>,
+    pub cpu: Option<i64>,
+    pub priority: Option<i64>,
+    pub mlockall: bool,
+    pub wait: WaitKind,
+    pub spin_budget_us: f64,
+}
+
+impl Default for Process {
+    fn default() -> Self {
+        Self {
+            command: None,
+            cpu: None,
+            priority: None,
+            mlockall: false,
+            wait: WaitKind::Event,
+            spin_budget_us: 0.0,
+        }
+    }
+}
+
+/// `[process]`
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub(crate) struct Processes {
+    pub plant: Process,
+    pub controller: Process,
+    pub trajectory: Process,
+    pub logger: Process,
+}
+
+/// `[timing]`
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub(crate) struct Timing {
+    pub mode: ModeKind,
+    pub command_deadline_us: f64,
+    pub hold_cycles: u32,
+    pub heartbeat_ms: f64,
+    pub heartbeat_timeout_ms: f64,
+    pub ready_timeout_s: f64,
+    pub logger_buffer: usize,
+}
+
+impl Default for Timing {
+    fn default() -> Self {
+        Self {
+            mode: ModeKind::Lockstep,
+            command_deadline_us: 500.0,
+            hold_cycles: 3,
+            heartbeat_ms: 10.0,
+            heartbeat_timeout_ms: 50.0,
+            ready_timeout_s: 10.0,
+            logger_buffer: 16384,
+        }
+    }
+}
+
+/// `[timing] mode`
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub(crate) enum ModeKind {
+    Lockstep,
+    Realtime,
+}
+
 /// The whole file.
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub(crate) struct File {
+    pub process: Processes,
+    pub timing: Timing,
     pub cell: Cell,
     pub robot: Robot,
     pub model_error: ModelError,

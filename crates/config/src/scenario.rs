@@ -59,6 +59,55 @@ impl ControllerSpec {
     }
 }
 
+/// How a role waits for the samples it needs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WaitStrategy {
+    /// Busy-poll: lowest latency, burns its CPU.
+    Spin,
+    /// Sleep on an iceoryx2 event until notified.
+    Event,
+    /// Busy-poll for `budget_ns`, then sleep on the event.
+    SpinThenEvent {
+        /// Spin budget (ns).
+        budget_ns: u64,
+    },
+}
+
+/// `[process.<role>]`: how to start a role and what it asks of the OS.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ProcessSpec {
+    /// The command line instead of `deltacell <role>` (the supervisor appends
+    /// `--config <file> --cell <name>`); e.g. a hardware bridge for the plant.
+    pub command: Option<Vec<String>>,
+    /// CPU to pin to.
+    pub cpu: Option<usize>,
+    /// SCHED_FIFO priority (1–99).
+    pub priority: Option<i32>,
+    /// Lock memory.
+    pub mlockall: bool,
+    /// How it waits for its inputs.
+    pub wait: WaitStrategy,
+}
+
+/// `[timing]`: pacing, deadlines, liveness.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimingSpec {
+    /// Default mode of `deltacell run`: true for realtime.
+    pub realtime: bool,
+    /// Realtime: how long after its wake-up the plant waits for the command (ns).
+    pub command_deadline_ns: u64,
+    /// Realtime: consecutive misses tolerated (last command held) before safe stop.
+    pub hold_cycles: u32,
+    /// Every role publishes its status this often (ns).
+    pub heartbeat_ns: u64,
+    /// A role silent for this long is declared hung (ns).
+    pub heartbeat_timeout_ns: u64,
+    /// How long the supervisor waits for every role to be ready (ns).
+    pub ready_timeout_ns: u64,
+    /// Samples each subscriber of a cycle topic can hold (the logger's slack).
+    pub logger_buffer: usize,
+}
+
 /// A validated scenario: everything a run of the cell needs, already checked.
 #[derive(Debug, Clone)]
 pub struct Scenario {
@@ -88,6 +137,10 @@ pub struct Scenario {
     pub theorem: TheoremConstants,
     /// Iterations whose samples go to `trace.csv` (the last is always added).
     pub trace_iterations: Vec<u32>,
+    /// `[process.plant]`, `[process.controller]`, `[process.trajectory]`, `[process.logger]`.
+    pub processes: [ProcessSpec; 4],
+    /// `[timing]`.
+    pub timing: TimingSpec,
 }
 
 /// Range checks that name the key.
@@ -311,6 +364,14 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
         ));
     }
     let torque_limit = c.positive("robot.torque_limit_nm", r.torque_limit_nm, 1e6, "N·m")?;
+    let command_limit = c.range(
+        "robot.command_limit_nm",
+        r.command_limit_nm,
+        torque_limit,
+        false,
+        1e9,
+        "N·m, at least robot.torque_limit_nm",
+    )?;
     let model_error = c.range(
         "model_error.fraction",
         f.model_error.fraction,
@@ -439,7 +500,88 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
         }
     }
 
+    let processes = [
+        ("plant", &f.process.plant),
+        ("controller", &f.process.controller),
+        ("trajectory", &f.process.trajectory),
+        ("logger", &f.process.logger),
+    ]
+    .map(|(role, p)| process(&c, role, p));
+    let [plant_p, controller_p, trajectory_p, logger_p] = processes;
+    let processes = [plant_p?, controller_p?, trajectory_p?, logger_p?];
+    let t = &f.timing;
+    let us = |key: &str, v: f64, lo: f64, hi: f64| -> Result<u64, ConfigError> {
+        Ok((c.range(key, v, lo, false, hi, "µs")? * 1e3) as u64)
+    };
+    let period_us = period * 1e6;
+    let timing = TimingSpec {
+        realtime: t.mode == raw::ModeKind::Realtime,
+        command_deadline_ns: us(
+            "timing.command_deadline_us",
+            t.command_deadline_us,
+            1.0,
+            period_us,
+        )?,
+        hold_cycles: t.hold_cycles,
+        heartbeat_ns: us("timing.heartbeat_ms", t.heartbeat_ms * 1e3, 1e3, 1e6).map_err(|_| {
+            c.fail(
+                "timing.heartbeat_ms",
+                format!(
+                    "{}: expected a finite number 1 ≤ value ≤ 1000 (ms)",
+                    t.heartbeat_ms
+                ),
+            )
+        })?,
+        heartbeat_timeout_ns: us(
+            "timing.heartbeat_timeout_ms",
+            t.heartbeat_timeout_ms * 1e3,
+            2e3,
+            6e7,
+        )
+        .map_err(|_| {
+            c.fail(
+                "timing.heartbeat_timeout_ms",
+                format!(
+                    "{}: expected a finite number 2 ≤ value ≤ 60000 (ms)",
+                    t.heartbeat_timeout_ms
+                ),
+            )
+        })?,
+        ready_timeout_ns: us("timing.ready_timeout_s", t.ready_timeout_s * 1e6, 1e5, 6e8).map_err(
+            |_| {
+                c.fail(
+                    "timing.ready_timeout_s",
+                    format!(
+                        "{}: expected a finite number 0.1 ≤ value ≤ 600 (s)",
+                        t.ready_timeout_s
+                    ),
+                )
+            },
+        )?,
+        logger_buffer: t.logger_buffer,
+    };
+    if timing.heartbeat_timeout_ns < 2 * timing.heartbeat_ns {
+        return Err(c.fail(
+            "timing.heartbeat_timeout_ms",
+            format!(
+                "{} ms: expected at least twice timing.heartbeat_ms = {} ms",
+                t.heartbeat_timeout_ms, t.heartbeat_ms
+            ),
+        ));
+    }
+    if !(16..=1 << 20).contains(&t.logger_buffer) {
+        return Err(c.fail(
+            "timing.logger_buffer",
+            format!(
+                "{}: expected an integer 16 ≤ value ≤ 1048576 (samples)",
+                t.logger_buffer
+            ),
+        ));
+    }
+
     Ok(Scenario {
+        processes,
+        timing,
         file: path.to_path_buf(),
         name,
         period,
@@ -451,6 +593,7 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
             period,
             substeps: f.cell.substeps,
             torque_limit,
+            command_limit,
             disturbance,
             payload,
             seed: f.cell.seed,
@@ -460,6 +603,68 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
         controllers,
         theorem,
         trace_iterations: f.output.trace_iterations,
+    })
+}
+
+fn process(c: &Check<'_>, role: &str, p: &raw::Process) -> Result<ProcessSpec, ConfigError> {
+    let key = |k: &str| format!("process.{role}.{k}");
+    if let Some(cmd) = &p.command
+        && (cmd.is_empty() || cmd[0].is_empty())
+    {
+        return Err(c.fail(
+            &key("command"),
+            "empty: expected [\"program\", \"arg\", ...]".into(),
+        ));
+    }
+    let cpu = match p.cpu {
+        None => None,
+        Some(v) if (0..1024).contains(&v) => Some(v as usize),
+        Some(v) => {
+            return Err(c.fail(
+                &key("cpu"),
+                format!("{v}: expected a CPU number 0 ≤ value < 1024"),
+            ));
+        }
+    };
+    let priority = match p.priority {
+        None => None,
+        Some(v) if (1..=99).contains(&v) => Some(v as i32),
+        Some(v) => {
+            return Err(c.fail(
+                &key("priority"),
+                format!("{v}: expected a SCHED_FIFO priority 1 ≤ value ≤ 99"),
+            ));
+        }
+    };
+    let budget = c.range(
+        &key("spin_budget_us"),
+        p.spin_budget_us,
+        0.0,
+        false,
+        1e6,
+        "µs",
+    )?;
+    let wait = match p.wait {
+        raw::WaitKind::Spin => WaitStrategy::Spin,
+        raw::WaitKind::Event => WaitStrategy::Event,
+        raw::WaitKind::SpinThenEvent => {
+            if budget <= 0.0 {
+                return Err(c.fail(
+                    &key("spin_budget_us"),
+                    "expected a budget > 0 µs with wait = \"spin_then_event\"".into(),
+                ));
+            }
+            WaitStrategy::SpinThenEvent {
+                budget_ns: (budget * 1e3) as u64,
+            }
+        }
+    };
+    Ok(ProcessSpec {
+        command: p.command.clone(),
+        cpu,
+        priority,
+        mlockall: p.mlockall,
+        wait,
     })
 }
 

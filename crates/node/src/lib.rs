@@ -4,9 +4,15 @@
 //! allocation-free latency histograms.
 
 mod clock;
+pub mod context;
+pub mod controller_role;
 mod latency;
+pub mod logger_role;
+pub mod plant_role;
 mod rt;
+pub mod trajectory_role;
 
 pub use clock::{monotonic_ns, sleep_until_ns};
 pub use latency::{Latency, LatencySummary};
 pub use rt::{Granted, RtRequest};
+pub mod supervisor;

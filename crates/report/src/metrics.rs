@@ -1,9 +1,9 @@
 use deltacell_model::{Delta, KinematicsError};
 use nalgebra::Vector3;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// A value per Cartesian axis.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Axes {
     /// Along x.
     pub x: f64,
@@ -24,7 +24,7 @@ impl From<Vector3<f64>> for Axes {
 }
 
 /// Tracking and effort of one iteration.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct IterationMetrics {
     /// Iteration (1-based).
     pub k: u32,

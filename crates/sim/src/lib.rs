@@ -11,4 +11,7 @@ mod experiment;
 mod plant;
 
 pub use experiment::{Event, RunError, RunErrorKind, run_iterations};
-pub use plant::{Applied, Disturbance, PayloadStep, Plant, PlantConfig, PlantError, PlantState};
+pub use plant::{
+    Applied, Disturbance, IdealPlant, PayloadStep, Plant, PlantConfig, PlantError, PlantModel,
+    PlantState, check_command,
+};

@@ -36,6 +36,9 @@ pub struct PlantConfig {
     pub substeps: u32,
     /// Per-joint torque limit (N·m); larger commands are clipped and counted.
     pub torque_limit: f64,
+    /// Per-joint command limit (N·m): a command beyond it is a fault, refused before
+    /// anything moves (a controller gone wrong, not a saturating actuator).
+    pub command_limit: f64,
     /// External disturbance.
     pub disturbance: Disturbance,
     /// Payload schedule; overlapping entries add up.
@@ -52,6 +55,7 @@ impl Default for PlantConfig {
             period: 1e-3,
             substeps: 10,
             torque_limit: 50.0,
+            command_limit: 500.0,
             disturbance: Disturbance {
                 amplitude: 0.2,
                 frequency: 1.0,
@@ -95,6 +99,14 @@ pub enum PlantError {
     /// The command holds a NaN or an infinity: refused, nothing integrated.
     #[error("non-finite torque command {0:?}")]
     NonFiniteCommand([f64; 3]),
+    /// The command exceeds the command limit: refused, nothing integrated.
+    #[error("torque command {command:?} beyond the command limit of {limit} N·m")]
+    CommandOutOfLimit {
+        /// The command.
+        command: [f64; 3],
+        /// The limit.
+        limit: f64,
+    },
     /// The robot left its workspace or reached a singularity during integration.
     #[error("robot left the workspace: {0}")]
     Kinematics(#[from] KinematicsError),
@@ -197,9 +209,7 @@ impl Plant {
     /// # Errors
     /// [`PlantError`]; the state is left at the last good sample.
     pub fn step(&mut self, command: &Vector3<f64>) -> Result<Applied, PlantError> {
-        if !command.iter().all(|v| v.is_finite()) {
-            return Err(PlantError::NonFiniteCommand((*command).into()));
-        }
+        check_command(command, self.config.command_limit)?;
         let limit = self.config.torque_limit;
         let torque = command.map(|v| v.clamp(-limit, limit));
         let limited = torque != *command;
@@ -231,6 +241,109 @@ impl Plant {
         self.state.i += 1;
         self.state.t = self.state.i as f64 * self.config.period;
         Ok(Applied { torque, limited })
+    }
+}
+
+/// Refuses a non-finite command or one beyond `limit`: the plant contract.
+///
+/// # Errors
+/// [`PlantError::NonFiniteCommand`] or [`PlantError::CommandOutOfLimit`].
+pub fn check_command(command: &Vector3<f64>, limit: f64) -> Result<(), PlantError> {
+    if !command.iter().all(|v| v.is_finite()) {
+        return Err(PlantError::NonFiniteCommand((*command).into()));
+    }
+    if command.iter().any(|v| v.abs() > limit) {
+        return Err(PlantError::CommandOutOfLimit {
+            command: (*command).into(),
+            limit,
+        });
+    }
+    Ok(())
+}
+
+/// What the cell needs of a plant, simulated or ideal: the per-cycle contract.
+pub trait PlantModel {
+    /// Starts iteration `k` at (q0, q̇0).
+    fn begin_iteration(&mut self, k: u32, q0: Vector3<f64>, qd0: Vector3<f64>);
+    /// The state at the current sample.
+    fn state(&self) -> &PlantState;
+    /// Applies a command over one period.
+    ///
+    /// # Errors
+    /// [`PlantError`]: refused command or a robot out of its workspace.
+    fn step(&mut self, command: &Vector3<f64>) -> Result<Applied, PlantError>;
+}
+
+impl PlantModel for Plant {
+    fn begin_iteration(&mut self, k: u32, q0: Vector3<f64>, qd0: Vector3<f64>) {
+        Plant::begin_iteration(self, k, q0, qd0);
+    }
+    fn state(&self) -> &PlantState {
+        Plant::state(self)
+    }
+    fn step(&mut self, command: &Vector3<f64>) -> Result<Applied, PlantError> {
+        Plant::step(self, command)
+    }
+}
+
+/// A robot that tracks its reference perfectly whatever it is told: the state of
+/// sample i is the reference of sample i. It checks and clips commands like the
+/// simulated plant. A stand-in that proves the cell runs with another plant.
+#[derive(Debug, Clone)]
+pub struct IdealPlant {
+    references: Vec<(Vector3<f64>, Vector3<f64>)>,
+    period: f64,
+    torque_limit: f64,
+    command_limit: f64,
+    state: PlantState,
+}
+
+impl IdealPlant {
+    /// Follows `references` (q_d, q̇_d per sample) at `period`, with `config`'s limits.
+    #[must_use]
+    pub fn new(references: Vec<(Vector3<f64>, Vector3<f64>)>, config: &PlantConfig) -> Self {
+        Self {
+            references,
+            period: config.period,
+            torque_limit: config.torque_limit,
+            command_limit: config.command_limit,
+            state: PlantState {
+                k: 0,
+                i: 0,
+                t: 0.0,
+                q: Vector3::zeros(),
+                qd: Vector3::zeros(),
+            },
+        }
+    }
+
+    fn settle(&mut self) {
+        let last = self.references.len().saturating_sub(1);
+        let (q, qd) = self.references[self.state.i.min(last)];
+        self.state.q = q;
+        self.state.qd = qd;
+        self.state.t = self.state.i as f64 * self.period;
+    }
+}
+
+impl PlantModel for IdealPlant {
+    fn begin_iteration(&mut self, k: u32, _q0: Vector3<f64>, _qd0: Vector3<f64>) {
+        self.state.k = k;
+        self.state.i = 0;
+        self.settle();
+    }
+    fn state(&self) -> &PlantState {
+        &self.state
+    }
+    fn step(&mut self, command: &Vector3<f64>) -> Result<Applied, PlantError> {
+        check_command(command, self.command_limit)?;
+        let torque = command.map(|v| v.clamp(-self.torque_limit, self.torque_limit));
+        self.state.i += 1;
+        self.settle();
+        Ok(Applied {
+            torque,
+            limited: torque != *command,
+        })
     }
 }
 

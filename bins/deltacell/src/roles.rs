@@ -1,0 +1,121 @@
+//! `deltacell plant|controller|trajectory|logger`: one process role each, a thin
+//! shell around `deltacell_node`.
+
+use std::path::PathBuf;
+
+use clap::{Args, ValueEnum};
+use deltacell_config::Scenario;
+use deltacell_msgs::Role;
+use deltacell_node::context::RoleContext;
+use deltacell_node::controller_role::Fault;
+use deltacell_node::plant_role::Flavour;
+
+use crate::{Failure, default_out_dir};
+
+/// Flags every role takes.
+#[derive(Debug, Args)]
+pub(crate) struct RoleArgs {
+    /// Scenario file (TOML): every process of a cell reads the same one.
+    #[arg(long)]
+    config: PathBuf,
+    /// Cell name [default: `[cell] name` of the config].
+    #[arg(long)]
+    cell: Option<String>,
+}
+
+/// Flags of `deltacell plant`.
+#[derive(Debug, Args)]
+pub(crate) struct PlantArgs {
+    #[command(flatten)]
+    role: RoleArgs,
+    /// Which robot: the simulated Delta, or an ideal robot that tracks its reference
+    /// exactly (a stand-in that proves the cell runs with another plant).
+    #[arg(long, value_enum, default_value_t = PlantFlavour::Sim)]
+    flavour: PlantFlavour,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub(crate) enum PlantFlavour {
+    Sim,
+    Ideal,
+}
+
+/// Flags of `deltacell controller`.
+#[derive(Debug, Args)]
+pub(crate) struct ControllerArgs {
+    #[command(flatten)]
+    role: RoleArgs,
+    /// Fault injection for tests of the plant contract: `nan@CYCLE` or `overlimit@CYCLE`.
+    #[arg(long, value_parser = parse_fault)]
+    inject: Option<FaultArg>,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct FaultArg(Fault);
+
+fn parse_fault(s: &str) -> Result<FaultArg, String> {
+    let (kind, cycle) = s
+        .split_once('@')
+        .ok_or("expected nan@CYCLE or overlimit@CYCLE")?;
+    let cycle: u64 = cycle.parse().map_err(|e| format!("cycle: {e}"))?;
+    match kind {
+        "nan" => Ok(FaultArg(Fault::NanAt(cycle))),
+        "overlimit" => Ok(FaultArg(Fault::OverLimitAt(cycle))),
+        _ => Err("expected nan@CYCLE or overlimit@CYCLE".into()),
+    }
+}
+
+/// Flags of `deltacell logger`.
+#[derive(Debug, Args)]
+pub(crate) struct LoggerArgs {
+    #[command(flatten)]
+    role: RoleArgs,
+    /// Output folder [default: runs/<cell name>/].
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+fn context(args: &RoleArgs, role: Role) -> Result<RoleContext, Failure> {
+    let mut scenario = Scenario::load(&args.config)?;
+    if let Some(c) = &args.cell {
+        scenario.name.clone_from(c);
+    }
+    RoleContext::new(scenario, role)
+        .map_err(|e| Failure::Run(anyhow::anyhow!("{}: {e}", role.name())))
+}
+
+fn finish(role: Role, r: Result<(), deltacell_node::context::RoleError>) -> Result<(), Failure> {
+    r.map_err(|e| Failure::Run(anyhow::anyhow!("{}: {e}", role.name())))
+}
+
+pub(crate) fn plant(a: &PlantArgs) -> Result<(), Failure> {
+    let ctx = context(&a.role, Role::Plant)?;
+    let flavour = match a.flavour {
+        PlantFlavour::Sim => Flavour::Sim,
+        PlantFlavour::Ideal => Flavour::Ideal,
+    };
+    finish(Role::Plant, deltacell_node::plant_role::run(ctx, flavour))
+}
+
+pub(crate) fn controller(a: &ControllerArgs) -> Result<(), Failure> {
+    let ctx = context(&a.role, Role::Controller)?;
+    let fault = a.inject.map_or(Fault::None, |f| f.0);
+    finish(
+        Role::Controller,
+        deltacell_node::controller_role::run(ctx, fault),
+    )
+}
+
+pub(crate) fn trajectory(a: &RoleArgs) -> Result<(), Failure> {
+    let ctx = context(a, Role::Trajectory)?;
+    finish(Role::Trajectory, deltacell_node::trajectory_role::run(ctx))
+}
+
+pub(crate) fn logger(a: &LoggerArgs) -> Result<(), Failure> {
+    let ctx = context(&a.role, Role::Logger)?;
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| default_out_dir(&ctx.scenario.name));
+    finish(Role::Logger, deltacell_node::logger_role::run(ctx, out))
+}

@@ -1,0 +1,194 @@
+//! `deltacell run`: the cell as separate processes under the supervisor.
+
+use std::path::PathBuf;
+
+use clap::{Args, ValueEnum};
+use deltacell_config::Scenario;
+use deltacell_msgs::Mode;
+use deltacell_node::supervisor::{Ended, Plan, supervise};
+use deltacell_report::{ControllerResult, iteration_table, side_by_side};
+
+use crate::sim::{apply_overrides, select};
+use crate::{Failure, default_out_dir, print_out};
+
+/// Flags of `deltacell run`.
+#[derive(Debug, Args)]
+pub(crate) struct RunArgs {
+    /// Scenario file (TOML), e.g. configs/case1.toml.
+    config: PathBuf,
+    /// Output folder [default: runs/<cell name>/].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// lockstep: deterministic, bit-identical to `sim`; realtime: the plant paces
+    /// cycles on absolute deadlines [default: `[timing] mode`, lockstep].
+    #[arg(long, value_enum)]
+    mode: Option<ModeArg>,
+    /// Run only this controller (its `name`), or `all`.
+    #[arg(long, default_value = "all")]
+    controller: String,
+    /// Override `[cell] iterations`.
+    #[arg(long)]
+    iterations: Option<u32>,
+    /// Use roles already started by hand (`deltacell plant --config ...` etc.)
+    /// instead of starting them.
+    #[arg(long)]
+    attach: bool,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub(crate) enum ModeArg {
+    Lockstep,
+    Realtime,
+}
+
+pub(crate) fn run(args: &RunArgs) -> Result<(), Failure> {
+    let mut scenario = Scenario::load(&args.config)?;
+    apply_overrides(&mut scenario, args.iterations, None)?;
+    let indices: Vec<u32> = select(&scenario, &args.controller)?
+        .iter()
+        .map(|s| {
+            scenario
+                .controllers
+                .iter()
+                .position(|c| c.name == s.name)
+                .unwrap_or(0) as u32
+        })
+        .collect();
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| default_out_dir(&scenario.name));
+    let mode = match args.mode {
+        Some(ModeArg::Realtime) => Mode::Realtime,
+        Some(ModeArg::Lockstep) => Mode::Lockstep,
+        None if scenario.timing.realtime => Mode::Realtime,
+        None => Mode::Lockstep,
+    };
+    let exe = std::env::current_exe()
+        .map_err(|e| Failure::Run(anyhow::anyhow!("cannot find own executable: {e}")))?;
+    let plan = Plan {
+        config: args.config.clone(),
+        out: out.clone(),
+        mode,
+        controllers: indices,
+        iterations: scenario.iterations,
+        attach: args.attach,
+        exe,
+    };
+    let started = std::time::Instant::now();
+    let ended = supervise(&scenario, &plan, &mut |line| eprintln!("deltacell: {line}"))
+        .map_err(|e| Failure::Run(anyhow::anyhow!("{e}")))?;
+    let elapsed = started.elapsed();
+
+    let summary = std::fs::read_to_string(out.join("summary.json")).ok();
+    let latency = std::fs::read_to_string(out.join("latency.json")).ok();
+    let mut text = String::new();
+    let mut lost = 0u64;
+    if let Some(s) = summary
+        .as_deref()
+        .and_then(|s| serde_json::from_str::<serde_json::Value>(s).ok())
+    {
+        let results = results_of(&s);
+        for r in &results {
+            text.push_str(&iteration_table(r, &[1, 10, 30, 50]));
+            text.push('\n');
+        }
+        text.push_str(&side_by_side(&results));
+    }
+    if let Some(l) = latency
+        .as_deref()
+        .and_then(|s| serde_json::from_str::<serde_json::Value>(s).ok())
+    {
+        text.push_str(&latency_text(&l));
+        lost = l["runs"]
+            .as_array()
+            .map(|runs| {
+                runs.iter()
+                    .map(|r| {
+                        let s = &r["samples_lost"];
+                        ["state", "setpoint", "command", "applied"]
+                            .iter()
+                            .map(|k| s[k].as_u64().unwrap_or(0))
+                            .sum::<u64>()
+                    })
+                    .sum()
+            })
+            .unwrap_or(0);
+    }
+    text.push_str(&format!(
+        "\n{} mode, {:.2} s; wrote {}/{{summary.json, iterations.csv, trace.csv, latency.json}}\n",
+        match mode {
+            Mode::Lockstep => "lockstep",
+            Mode::Realtime => "realtime",
+        },
+        elapsed.as_secs_f64(),
+        out.display()
+    ));
+    print_out(&text);
+    match ended {
+        Ended::Completed if lost == 0 => Ok(()),
+        Ended::Completed => Err(Failure::Run(anyhow::anyhow!(
+            "{lost} samples lost (see latency.json)"
+        ))),
+        Ended::Interrupted(why) => {
+            eprintln!("deltacell: {why}: stopped in order, files hold the completed iterations");
+            Ok(())
+        }
+        Ended::Fault(why) => Err(Failure::Run(anyhow::anyhow!(
+            "{why}; the others were brought to safe stop"
+        ))),
+    }
+}
+
+/// The summary's controllers back as results, for the tables.
+fn results_of(s: &serde_json::Value) -> Vec<ControllerResult> {
+    s["controllers"]
+        .as_array()
+        .map(|cs| {
+            cs.iter()
+                .filter_map(|c| {
+                    Some(ControllerResult {
+                        name: c["name"].as_str()?.to_string(),
+                        kind: c["kind"].as_str()?.to_string(),
+                        iterations: serde_json::from_value(c["iterations"].clone()).ok()?,
+                        failure: c["failure"].as_str().map(str::to_string),
+                        trace: Vec::new(),
+                    })
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn latency_text(l: &serde_json::Value) -> String {
+    let mut s = String::from("\ntiming (µs: p50 / p99 / p99.9 / max, count)\n");
+    let us = |v: &serde_json::Value| {
+        if v.is_null() {
+            return "-".to_string();
+        }
+        let f = |k: &str| v[k].as_f64().unwrap_or(0.0) / 1e3;
+        format!(
+            "{:.1} / {:.1} / {:.1} / {:.1}, {}",
+            f("p50_ns"),
+            f("p99_ns"),
+            f("p999_ns"),
+            f("max_ns"),
+            v["count"]
+        )
+    };
+    for r in l["runs"].as_array().into_iter().flatten() {
+        s.push_str(&format!(
+            "{:<10} round trip {}\n{:<10} compute    {}\n{:<10} jitter     {}\n{:<10} deadline misses {}, lost {}\n",
+            r["controller"].as_str().unwrap_or("?"),
+            us(&r["round_trip"]),
+            "",
+            us(&r["controller_compute"]),
+            "",
+            us(&r["period_jitter"]),
+            "",
+            r["deadline_misses"],
+            r["samples_lost"]
+        ));
+    }
+    s
+}

@@ -1,0 +1,17 @@
+//! The wire of the cell: fixed-size `#[repr(C)]` samples sent zero-copy over
+//! iceoryx2, the service names (which carry the cell name), the iceoryx2 prefix of a
+//! cell, and the QoS of every service, defined once here so that every process, and
+//! any replacement plant, opens them identically.
+//!
+//! Every sample carries a [`Stamp`]: its cycle number, iteration, sample index and a
+//! CLOCK_MONOTONIC timestamp, so a receiver can detect a lost, late or repeated
+//! sample and measure latency.
+
+mod names;
+mod samples;
+
+pub use names::{Cell, Qos, Topic};
+pub use samples::{
+    Applied, Command, Control, ControlKind, DETAIL_LEN, Mode, PlantState, Role, RoleState,
+    Setpoint, Stamp, Status,
+};

@@ -1,0 +1,318 @@
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Where and when a sample belongs: cycle n of a run, iteration k, sample i, and
+/// the CLOCK_MONOTONIC time (ns) at which its sender published it.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+pub struct Stamp {
+    /// Cycle number within the run, from 0: n = (k − 1)·N + i.
+    pub cycle: u64,
+    /// Iteration k, from 1.
+    pub iteration: u32,
+    /// Sample index i within the iteration, from 0.
+    pub sample: u32,
+    /// CLOCK_MONOTONIC at publication (ns).
+    pub time_ns: u64,
+    /// Which controller run of the session (0-based; one run per controller).
+    pub run: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+}
+
+/// The plant's measurement at the start of cycle n (`plant/state`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+pub struct PlantState {
+    /// Cycle, iteration, sample, time.
+    pub stamp: Stamp,
+    /// Time into the iteration (s).
+    pub t: f64,
+    /// Joint angles (rad).
+    pub q: [f64; 3],
+    /// Joint velocities (rad/s).
+    pub qd: [f64; 3],
+    /// Realtime mode: wake-up time minus the cycle's deadline (ns); 0 in lockstep.
+    pub wake_late_ns: i64,
+}
+
+/// The reference for cycle n (`trajectory/setpoint`), published one cycle ahead.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+pub struct Setpoint {
+    /// Cycle, iteration, sample, time.
+    pub stamp: Stamp,
+    /// Time into the iteration (s).
+    pub t: f64,
+    /// q_d (rad).
+    pub q: [f64; 3],
+    /// q̇_d (rad/s).
+    pub qd: [f64; 3],
+    /// q̈_d (rad/s²).
+    pub qdd: [f64; 3],
+    /// x_d, platform position (m).
+    pub x: [f64; 3],
+}
+
+/// The torque command for cycle n (`controller/command`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+pub struct Command {
+    /// The cycle it answers, and the controller's publication time.
+    pub stamp: Stamp,
+    /// Joint torques (N·m).
+    pub tau: [f64; 3],
+    /// Time the control law took (ns).
+    pub compute_ns: u64,
+}
+
+/// What the plant did with cycle n (`plant/applied`): the torque held over the
+/// period, and the cycle's timing.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+pub struct Applied {
+    /// The cycle, and the time the command was received.
+    pub stamp: Stamp,
+    /// Torque applied (after clipping at the torque limit), N·m.
+    pub tau: [f64; 3],
+    /// 1 if the command was clipped.
+    pub limited: u32,
+    /// 1 if the command missed its deadline (realtime): the last one was held.
+    pub deadline_missed: u32,
+    /// State published → command received (ns).
+    pub round_trip_ns: u64,
+}
+
+/// The processes of a cell.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+pub enum Role {
+    /// The robot, simulated or a hardware bridge.
+    #[default]
+    Plant,
+    /// The control law.
+    Controller,
+    /// The reference generator.
+    Trajectory,
+    /// The recorder of every sample.
+    Logger,
+}
+
+impl Role {
+    /// Every role, in start order.
+    pub const ALL: [Role; 4] = [
+        Role::Logger,
+        Role::Plant,
+        Role::Trajectory,
+        Role::Controller,
+    ];
+
+    /// The role's subcommand name.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Plant => "plant",
+            Self::Controller => "controller",
+            Self::Trajectory => "trajectory",
+            Self::Logger => "logger",
+        }
+    }
+}
+
+/// How a run paces its cycles.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+pub enum Mode {
+    /// Nobody sleeps on a clock: the plant waits for each command. Deterministic.
+    #[default]
+    Lockstep,
+    /// The plant wakes on absolute deadlines and waits for a command until a
+    /// deadline inside the period.
+    Realtime,
+}
+
+/// What the supervisor asks of every role (`supervisor/control`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+pub enum ControlKind {
+    /// Nothing (placeholder).
+    #[default]
+    None,
+    /// Start run `run` of controller `controller` for `iterations` iterations.
+    Start,
+    /// Orderly stop: finish nothing more, keep what is complete.
+    Stop,
+    /// Fault elsewhere: zero torque, brakes, keep what is complete.
+    SafeStop,
+    /// Exit the process.
+    Shutdown,
+}
+
+/// A supervisor request.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+pub struct Control {
+    /// Increases with every request.
+    pub seq: u64,
+    /// What to do.
+    pub kind: ControlKind,
+    /// The run this concerns.
+    pub run: u32,
+    /// Index of the controller in the config.
+    pub controller: u32,
+    /// Iterations of the run.
+    pub iterations: u32,
+    /// How the run paces its cycles.
+    pub mode: Mode,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Why (for `Stop` and `SafeStop`), UTF-8, zero-padded.
+    pub detail: [u8; DETAIL_LEN],
+}
+
+impl Default for Control {
+    fn default() -> Self {
+        Self {
+            seq: 0,
+            kind: ControlKind::None,
+            run: 0,
+            controller: 0,
+            iterations: 0,
+            mode: Mode::Lockstep,
+            reserved: 0,
+            detail: [0; DETAIL_LEN],
+        }
+    }
+}
+
+impl Control {
+    /// Sets `detail` from text, truncated at a character boundary.
+    pub fn set_detail(&mut self, text: &str) {
+        set_text(&mut self.detail, text);
+    }
+
+    /// `detail` as text.
+    #[must_use]
+    pub fn detail(&self) -> String {
+        get_text(&self.detail)
+    }
+}
+
+fn set_text(buf: &mut [u8; DETAIL_LEN], text: &str) {
+    *buf = [0; DETAIL_LEN];
+    let mut end = text.len().min(DETAIL_LEN);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    buf[..end].copy_from_slice(&text.as_bytes()[..end]);
+}
+
+fn get_text(buf: &[u8; DETAIL_LEN]) -> String {
+    let end = buf.iter().position(|b| *b == 0).unwrap_or(DETAIL_LEN);
+    String::from_utf8_lossy(&buf[..end]).into_owned()
+}
+
+/// Where a role is in its life.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+pub enum RoleState {
+    /// Opening its ports.
+    #[default]
+    Starting,
+    /// Every port connected, waiting for a run.
+    Ready,
+    /// In a run.
+    Running,
+    /// The run completed (the logger: every sample of it recorded and written).
+    Finished,
+    /// Stopped by a fault (its own or one it was told of): zero torque, brakes.
+    SafeStop,
+    /// Exiting.
+    Stopped,
+}
+
+/// Length of [`Status::detail`].
+pub const DETAIL_LEN: usize = 160;
+
+/// A role's heartbeat and report (`status`), published every heartbeat period.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+pub struct Status {
+    /// Who.
+    pub role: Role,
+    /// Its process id.
+    pub pid: u32,
+    /// Increases with every status.
+    pub seq: u64,
+    /// CLOCK_MONOTONIC at publication (ns).
+    pub time_ns: u64,
+    /// Where it is.
+    pub state: RoleState,
+    /// The run it is in (or last was).
+    pub run: u32,
+    /// Last cycle it handled in that run (the logger: last cycle recorded + 1).
+    pub cycle: u64,
+    /// Logger: samples lost so far in this session, by sequence number.
+    pub lost: u64,
+    /// Plant: deadline misses in this run.
+    pub deadline_misses: u64,
+    /// Logger: last completed iteration and its RMSE x, z (mm), for progress.
+    pub last_iteration: u32,
+    /// CPU it is pinned to, −1 not requested, −2 refused.
+    pub granted_cpu: i32,
+    /// SCHED_FIFO priority granted, −1 not requested, −2 refused.
+    pub granted_fifo: i32,
+    /// mlockall: −1 not requested, 0 refused, 1 granted.
+    pub granted_mlock: i32,
+    /// RMSE x of `last_iteration` (mm).
+    pub last_rmse_x_mm: f64,
+    /// RMSE z of `last_iteration` (mm).
+    pub last_rmse_z_mm: f64,
+    /// Why it stopped, UTF-8, zero-padded.
+    pub detail: [u8; DETAIL_LEN],
+}
+
+impl Default for Status {
+    fn default() -> Self {
+        Self {
+            role: Role::Plant,
+            pid: 0,
+            seq: 0,
+            time_ns: 0,
+            state: RoleState::Starting,
+            run: 0,
+            cycle: 0,
+            lost: 0,
+            deadline_misses: 0,
+            last_iteration: 0,
+            granted_cpu: -1,
+            granted_fifo: -1,
+            granted_mlock: -1,
+            last_rmse_x_mm: 0.0,
+            last_rmse_z_mm: 0.0,
+            detail: [0; DETAIL_LEN],
+        }
+    }
+}
+
+impl Status {
+    /// Sets `detail` from text, truncated at a character boundary.
+    pub fn set_detail(&mut self, text: &str) {
+        self.detail = [0; DETAIL_LEN];
+        let mut end = text.len().min(DETAIL_LEN);
+        while !text.is_char_boundary(end) {
+            end -= 1;
+        }
+        self.detail[..end].copy_from_slice(&text.as_bytes()[..end]);
+    }
+
+    /// `detail` as text.
+    #[must_use]
+    pub fn detail(&self) -> String {
+        let end = self
+            .detail
+            .iter()
+            .position(|b| *b == 0)
+            .unwrap_or(DETAIL_LEN);
+        String::from_utf8_lossy(&self.detail[..end]).into_owned()
+    }
+}

@@ -1,0 +1,271 @@
+//! What every role process has: its node, the status it heartbeats, the control it
+//! obeys, the wake-up event it sleeps on, its signal flags and its RT grant.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use deltacell_config::{Scenario, WaitStrategy};
+use deltacell_msgs::{Cell, Control, ControlKind, Role, RoleState, Status, Topic};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+
+use crate::{Granted, RtRequest, monotonic_ns};
+
+/// Errors of a role's setup or run, as text for its status and the supervisor.
+pub type RoleError = Box<dyn std::error::Error + Send + Sync>;
+
+/// The node, control, status and wake-up of one role.
+pub struct RoleContext {
+    /// The validated scenario (every role reads the same file).
+    pub scenario: Scenario,
+    /// The cell's wire.
+    pub cell: Cell,
+    /// Who this is.
+    pub role: Role,
+    /// How this role waits.
+    pub wait: WaitStrategy,
+    /// The iceoryx2 node.
+    pub node: Node<ipc::Service>,
+    status_pub: Publisher<ipc::Service, Status, ()>,
+    control_sub: Subscriber<ipc::Service, Control, ()>,
+    listener: Listener<ipc::Service>,
+    /// The status this role reports; fields are updated by the role.
+    pub status: Status,
+    last_heartbeat_ns: u64,
+    last_control_seq: u64,
+    terminate: Arc<AtomicBool>,
+    /// What the OS granted of the role's RT request.
+    pub granted: Granted,
+}
+
+impl RoleContext {
+    /// Opens the role's node and shared ports, applies its `[process.<role>]` RT
+    /// request and installs SIGINT/SIGTERM flags (an orderly stop).
+    ///
+    /// # Errors
+    /// iceoryx2 errors opening the node or services.
+    pub fn new(scenario: Scenario, role: Role) -> Result<Self, RoleError> {
+        let spec = &scenario.processes[role_index(role)];
+        let granted = RtRequest {
+            cpu: spec.cpu,
+            fifo_priority: spec.priority,
+            mlockall: spec.mlockall,
+        }
+        .apply();
+        let wait = spec.wait;
+        let cell = Cell::new(&scenario.name, scenario.timing.logger_buffer);
+        let node = cell.node(&format!("deltacell-{}", role.name()))?;
+        let status_pub = cell
+            .open::<Status>(&node, Topic::Status)?
+            .publisher_builder()
+            .create()?;
+        let control_sub = cell
+            .open::<Control>(&node, Topic::Control)?
+            .subscriber_builder()
+            .create()?;
+        let listener = cell.open_wake(&node, role)?.listener_builder().create()?;
+        let terminate = Arc::new(AtomicBool::new(false));
+        for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+            signal_hook::flag::register(sig, Arc::clone(&terminate))?;
+        }
+        let mut status = Status {
+            role,
+            pid: std::process::id(),
+            ..Status::default()
+        };
+        status.granted_cpu = code(&granted.affinity, |c| *c as i32);
+        status.granted_fifo = code(&granted.sched_fifo, |p| *p);
+        status.granted_mlock = match &granted.mlockall {
+            None => -1,
+            Some(Ok(())) => 1,
+            Some(Err(_)) => 0,
+        };
+        Ok(Self {
+            scenario,
+            cell,
+            role,
+            wait,
+            node,
+            status_pub,
+            control_sub,
+            listener,
+            status,
+            last_heartbeat_ns: 0,
+            last_control_seq: 0,
+            terminate,
+            granted,
+        })
+    }
+
+    /// A notifier of `role`'s wake-up event, or `None` if that role spins (and so
+    /// needs no notification).
+    ///
+    /// # Errors
+    /// iceoryx2 errors.
+    pub fn waker(&self, role: Role) -> Result<Option<Notifier<ipc::Service>>, RoleError> {
+        if self.scenario.processes[role_index(role)].wait == WaitStrategy::Spin {
+            return Ok(None);
+        }
+        Ok(Some(
+            self.cell
+                .open_wake(&self.node, role)?
+                .notifier_builder()
+                .create()?,
+        ))
+    }
+
+    /// True once SIGINT or SIGTERM arrived.
+    #[must_use]
+    pub fn terminated(&self) -> bool {
+        self.terminate.load(Ordering::Relaxed)
+    }
+
+    /// Sets the state and publishes a status now.
+    pub fn report(&mut self, state: RoleState) {
+        self.status.state = state;
+        self.publish_status(monotonic_ns());
+    }
+
+    /// Publishes the status if a heartbeat period has passed. Cheap: one clock read.
+    pub fn heartbeat(&mut self) {
+        let now = monotonic_ns();
+        if now.saturating_sub(self.last_heartbeat_ns) >= self.scenario.timing.heartbeat_ns {
+            self.publish_status(now);
+        }
+    }
+
+    fn publish_status(&mut self, now: u64) {
+        self.status.seq += 1;
+        self.status.time_ns = now;
+        self.last_heartbeat_ns = now;
+        // A full status buffer drops the oldest heartbeat: nothing to do about it here.
+        let _ = self.status_pub.send_copy(self.status);
+    }
+
+    /// The newest control request not seen before, if any.
+    ///
+    /// # Errors
+    /// iceoryx2 receive errors.
+    pub fn poll_control(&mut self) -> Result<Option<Control>, RoleError> {
+        let mut newest = None;
+        while let Some(s) = self.control_sub.receive()? {
+            let c = *s.payload();
+            if c.seq > self.last_control_seq {
+                self.last_control_seq = c.seq;
+                newest = Some(c);
+            }
+        }
+        if newest.is_none() && self.terminated() {
+            return Ok(Some(Control {
+                kind: ControlKind::Shutdown,
+                ..Control::default()
+            }));
+        }
+        Ok(newest)
+    }
+
+    /// One wait step of the role's strategy, until at most `until_ns` (and never
+    /// past the next heartbeat). `started_ns` is when the current wait began (for
+    /// the spin budget). Returns at once on a notification.
+    pub fn wait_step(&self, started_ns: u64, until_ns: u64) {
+        let now = monotonic_ns();
+        let spin = match self.wait {
+            WaitStrategy::Spin => true,
+            WaitStrategy::Event => false,
+            WaitStrategy::SpinThenEvent { budget_ns } => now.saturating_sub(started_ns) < budget_ns,
+        };
+        if spin {
+            std::hint::spin_loop();
+            return;
+        }
+        let next_beat = self.last_heartbeat_ns + self.scenario.timing.heartbeat_ns;
+        let until = until_ns.min(next_beat).max(now + 1_000);
+        let _ = self
+            .listener
+            .timed_wait(|_| {}, Duration::from_nanos(until - now));
+    }
+
+    /// Sleeps on the wake-up event for up to `d` (idle: waiting for control).
+    pub fn idle(&self, d: Duration) {
+        let _ = self.listener.timed_wait(|_| {}, d);
+    }
+}
+
+impl RoleContext {
+    /// Heartbeats `Starting` until `connected()` holds (every port has its peers),
+    /// then reports `Ready`.
+    ///
+    /// # Errors
+    /// If the peers do not appear within `[timing] ready_timeout_s`, or on SIGTERM.
+    pub fn wait_connected(&mut self, mut connected: impl FnMut() -> bool) -> Result<(), RoleError> {
+        let start = monotonic_ns();
+        while !connected() {
+            if self.terminated() {
+                return Err("terminated before the cell was connected".into());
+            }
+            if monotonic_ns() - start > self.scenario.timing.ready_timeout_ns {
+                return Err(format!(
+                    "{}: peers not connected within {:.1} s",
+                    self.role.name(),
+                    self.scenario.timing.ready_timeout_ns as f64 * 1e-9
+                )
+                .into());
+            }
+            self.heartbeat();
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        self.report(RoleState::Ready);
+        Ok(())
+    }
+
+    /// The idle loop of a role: heartbeats `state`, and returns the next `Start`
+    /// (or `None` on `Shutdown`/SIGTERM).
+    ///
+    /// # Errors
+    /// iceoryx2 errors.
+    pub fn next_start(&mut self) -> Result<Option<Control>, RoleError> {
+        loop {
+            if let Some(c) = self.poll_control()? {
+                match c.kind {
+                    ControlKind::Start => return Ok(Some(c)),
+                    ControlKind::Shutdown => return Ok(None),
+                    _ => {}
+                }
+            }
+            self.heartbeat();
+            self.idle(Duration::from_nanos(
+                self.scenario.timing.heartbeat_ns.min(5_000_000),
+            ));
+        }
+    }
+}
+
+/// Index of `role` in `Scenario::processes`.
+#[must_use]
+pub fn role_index(role: Role) -> usize {
+    match role {
+        Role::Plant => 0,
+        Role::Controller => 1,
+        Role::Trajectory => 2,
+        Role::Logger => 3,
+    }
+}
+
+fn code<T>(r: &Option<Result<T, String>>, f: impl Fn(&T) -> i32) -> i32 {
+    match r {
+        None => -1,
+        Some(Ok(v)) => f(v),
+        Some(Err(_)) => -2,
+    }
+}
+
+/// Notifies a waker if there is one; a failed notification only costs latency.
+pub fn wake(n: &Option<Notifier<ipc::Service>>) {
+    if let Some(n) = n {
+        let _ = n.notify();
+    }
+}

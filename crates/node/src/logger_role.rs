@@ -1,0 +1,337 @@
+//! `deltacell logger`: records every sample of every topic, proves by cycle number
+//! that none was lost, computes the per-iteration metrics with the same recorder as
+//! `deltacell sim`, and writes the run's files as it goes. It polls (never
+//! notified) and no publisher waits for it: it is off the critical path.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::path::PathBuf;
+use std::time::Duration;
+
+use deltacell_model::Delta;
+use deltacell_msgs::{
+    Applied, Command, ControlKind, Mode, PlantState, Role, RoleState, Setpoint, Status, Topic,
+};
+use deltacell_report::{Recorder, RunHeader, RunWriter, SampleRecord};
+use serde_json::{Value, json};
+
+use crate::Latency;
+use crate::context::{RoleContext, RoleError};
+
+/// Per-topic bookkeeping: the next cycle expected and what was lost.
+#[derive(Debug, Default, Clone, Copy)]
+struct Sequence {
+    next: u64,
+    lost: u64,
+    received: u64,
+}
+
+impl Sequence {
+    fn see(&mut self, cycle: u64) {
+        if cycle > self.next {
+            self.lost += cycle - self.next;
+        }
+        self.next = self.next.max(cycle + 1);
+        self.received += 1;
+    }
+}
+
+/// Timing of one controller run, from what the samples carry.
+#[derive(Debug, Default)]
+struct RunTiming {
+    round_trip: Latency,
+    jitter: Latency,
+    compute: Latency,
+    setpoint_lead: Latency,
+    deadline_misses: u64,
+    early_wakeups: u64,
+}
+
+/// Runs the logger until shutdown, writing into `out`.
+///
+/// # Errors
+/// Setup errors, and I/O errors writing the files.
+pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
+    let cell = ctx.cell.clone();
+    let state_sub = cell
+        .open::<PlantState>(&ctx.node, Topic::State)?
+        .subscriber_builder()
+        .create()?;
+    let setpoint_sub = cell
+        .open::<Setpoint>(&ctx.node, Topic::Setpoint)?
+        .subscriber_builder()
+        .create()?;
+    let command_sub = cell
+        .open::<Command>(&ctx.node, Topic::Command)?
+        .subscriber_builder()
+        .create()?;
+    let applied_sub = cell
+        .open::<Applied>(&ctx.node, Topic::Applied)?
+        .subscriber_builder()
+        .create()?;
+    let status_sub = cell
+        .open::<Status>(&ctx.node, Topic::Status)?
+        .subscriber_builder()
+        .create()?;
+    // Ready as soon as its subscriptions exist: publishers wait for the logger.
+    ctx.wait_connected(|| true)?;
+
+    let scenario = ctx.scenario.clone();
+    let n_samples = scenario.references.len();
+    let cap = scenario.timing.logger_buffer;
+    let mut writer: Option<RunWriter> = None;
+    let mut runs: Vec<Value> = Vec::new();
+    let mut roles: BTreeMap<&'static str, Status> = BTreeMap::new();
+    let mut total_lost = 0u64;
+
+    while let Some(start) = ctx.next_start()? {
+        let run = start.run;
+        let Some(spec) = scenario.controllers.get(start.controller as usize) else {
+            ctx.report(RoleState::SafeStop);
+            continue;
+        };
+        let w = match writer.as_mut() {
+            Some(w) => w,
+            None => writer.insert(RunWriter::create(
+                &out,
+                RunHeader {
+                    mode: match start.mode {
+                        Mode::Lockstep => "lockstep",
+                        Mode::Realtime => "realtime",
+                    }
+                    .into(),
+                    config: scenario.file.display().to_string(),
+                    cell: scenario.name.clone(),
+                    seed: scenario.seed,
+                    period_s: scenario.period,
+                },
+            )?),
+        };
+        w.begin_controller(&spec.name, spec.kind())?;
+        let mut recorder = Recorder::new(
+            Delta::new(scenario.robot),
+            &traced(&scenario.trace_iterations, start.iterations),
+            start.iterations,
+            n_samples,
+        );
+        let total = u64::from(start.iterations) * n_samples as u64;
+        let mut seq = [Sequence::default(); 4];
+        let mut states: VecDeque<PlantState> = VecDeque::with_capacity(cap);
+        let mut setpoints: VecDeque<Setpoint> = VecDeque::with_capacity(cap);
+        let mut applied: VecDeque<Applied> = VecDeque::with_capacity(cap);
+        let mut timing = RunTiming::default();
+        let mut recorded = 0u64;
+        let mut trace_written = 0usize;
+        let mut unjoined = 0u64;
+        let mut failure: Option<String> = None;
+        ctx.status.run = run;
+        ctx.status.cycle = 0;
+        ctx.status.last_iteration = 0;
+        ctx.report(RoleState::Running);
+        let end = 'run: loop {
+            let mut got = 0usize;
+            while let Some(s) = state_sub.receive()? {
+                if s.stamp.run == run {
+                    seq[0].see(s.stamp.cycle);
+                    states.push_back(*s);
+                    got += 1;
+                }
+            }
+            while let Some(s) = setpoint_sub.receive()? {
+                if s.stamp.run == run {
+                    seq[1].see(s.stamp.cycle);
+                    setpoints.push_back(*s);
+                    got += 1;
+                }
+            }
+            while let Some(s) = command_sub.receive()? {
+                if s.stamp.run == run {
+                    seq[2].see(s.stamp.cycle);
+                    timing.compute.record(s.compute_ns);
+                    got += 1;
+                }
+            }
+            while let Some(s) = applied_sub.receive()? {
+                if s.stamp.run == run {
+                    seq[3].see(s.stamp.cycle);
+                    applied.push_back(*s);
+                    got += 1;
+                }
+            }
+            while let Some(s) = status_sub.receive()? {
+                let name = s.role.name();
+                if s.role != Role::Logger {
+                    roles.insert(name, *s);
+                }
+            }
+            // Join state n, setpoint n and applied n on the cycle number.
+            while let (Some(st), Some(sp), Some(ap)) =
+                (states.front(), setpoints.front(), applied.front())
+            {
+                let c = st.stamp.cycle.min(sp.stamp.cycle).min(ap.stamp.cycle);
+                if st.stamp.cycle != c || sp.stamp.cycle != c || ap.stamp.cycle != c {
+                    // A sample of cycle c is missing on some topic: counted as lost there.
+                    unjoined += 1;
+                    if st.stamp.cycle == c {
+                        states.pop_front();
+                    }
+                    if sp.stamp.cycle == c {
+                        setpoints.pop_front();
+                    }
+                    if ap.stamp.cycle == c {
+                        applied.pop_front();
+                    }
+                    continue;
+                }
+                let (st, sp, ap) = (*st, *sp, *ap);
+                states.pop_front();
+                setpoints.pop_front();
+                applied.pop_front();
+                let k = st.stamp.iteration;
+                let i = st.stamp.sample as usize;
+                if let Err(e) = recorder.sample(&SampleRecord {
+                    k,
+                    i,
+                    t: st.t,
+                    q_ref: sp.q.into(),
+                    x_ref: sp.x.into(),
+                    q: st.q.into(),
+                    tau: ap.tau.into(),
+                    limited: ap.limited != 0,
+                }) {
+                    failure = Some(format!(
+                        "cycle {c}: the measured joints cannot be assembled: {e}"
+                    ));
+                    break 'run RoleState::SafeStop;
+                }
+                timing.round_trip.record(ap.round_trip_ns);
+                timing.deadline_misses += u64::from(ap.deadline_missed);
+                if start.mode == Mode::Realtime {
+                    if st.wake_late_ns >= 0 {
+                        timing.jitter.record(st.wake_late_ns as u64);
+                    } else {
+                        timing.early_wakeups += 1;
+                    }
+                }
+                timing
+                    .setpoint_lead
+                    .record(st.stamp.time_ns.saturating_sub(sp.stamp.time_ns));
+                recorded = c + 1;
+                if i + 1 == n_samples
+                    && let Some(m) = recorder.end_iteration(k)
+                {
+                    let rows = &recorder.trace()[trace_written..];
+                    w.iteration(&m, rows)?;
+                    trace_written = recorder.trace().len();
+                    ctx.status.last_iteration = k;
+                    ctx.status.last_rmse_x_mm = m.rmse_mm.x;
+                    ctx.status.last_rmse_z_mm = m.rmse_mm.z;
+                }
+            }
+            ctx.status.cycle = recorded;
+            ctx.status.lost = total_lost + seq.iter().map(|s| s.lost).sum::<u64>();
+            if recorded == total {
+                break 'run RoleState::Finished;
+            }
+            if let Some(c) = ctx.poll_control()? {
+                match c.kind {
+                    ControlKind::Stop | ControlKind::SafeStop | ControlKind::Shutdown => {
+                        let why = c.detail();
+                        failure = Some(if why.is_empty() {
+                            "stopped by the supervisor".into()
+                        } else {
+                            why
+                        });
+                        break 'run if c.kind == ControlKind::Stop {
+                            RoleState::Finished
+                        } else {
+                            RoleState::SafeStop
+                        };
+                    }
+                    _ => {}
+                }
+            }
+            ctx.heartbeat();
+            if got == 0 {
+                std::thread::sleep(Duration::from_micros(500));
+            }
+        };
+        let lost: u64 = seq.iter().map(|s| s.lost).sum();
+        total_lost += lost;
+        ctx.status.lost = total_lost;
+        w.end_controller(failure)?;
+        runs.push(json!({
+            "controller": spec.name,
+            "kind": spec.kind(),
+            "cycles_recorded": recorded,
+            "cycles_expected": total,
+            "round_trip": timing.round_trip.summary(),
+            "period_jitter": if start.mode == Mode::Realtime { json!(timing.jitter.summary()) } else { Value::Null },
+            "early_wakeups": timing.early_wakeups,
+            "controller_compute": timing.compute.summary(),
+            "setpoint_lead": timing.setpoint_lead.summary(),
+            "deadline_misses": timing.deadline_misses,
+            "samples_lost": {
+                "state": seq[0].lost, "setpoint": seq[1].lost, "command": seq[2].lost, "applied": seq[3].lost,
+                "unjoined_cycles": unjoined,
+            },
+        }));
+        write_latency(&out, &scenario.name, start.mode, &runs, &roles)?;
+        ctx.report(end);
+    }
+    if let Some(w) = writer {
+        w.finish()?;
+    }
+    ctx.report(RoleState::Stopped);
+    Ok(())
+}
+
+/// The iterations traced in a run of `iterations`: the configured ones and the last.
+fn traced(configured: &[u32], iterations: u32) -> Vec<u32> {
+    let mut t: Vec<u32> = configured
+        .iter()
+        .copied()
+        .filter(|k| *k <= iterations)
+        .collect();
+    t.push(iterations);
+    t
+}
+
+fn granted(s: &Status) -> Value {
+    let v = |code: i32| match code {
+        -1 => json!("not requested"),
+        -2 => json!("refused"),
+        c => json!(c),
+    };
+    json!({
+        "pid": s.pid,
+        "cpu": v(s.granted_cpu),
+        "sched_fifo": v(s.granted_fifo),
+        "mlockall": match s.granted_mlock { -1 => json!("not requested"), 0 => json!("refused"), _ => json!(true) },
+    })
+}
+
+fn write_latency(
+    out: &std::path::Path,
+    cell: &str,
+    mode: Mode,
+    runs: &[Value],
+    roles: &BTreeMap<&'static str, Status>,
+) -> std::io::Result<()> {
+    let granted: serde_json::Map<String, Value> = roles
+        .iter()
+        .map(|(k, s)| ((*k).to_string(), granted(s)))
+        .collect();
+    let doc = json!({
+        "cell": cell,
+        "mode": match mode { Mode::Lockstep => "lockstep", Mode::Realtime => "realtime" },
+        "units": "ns",
+        "granted": granted,
+        "runs": runs,
+    });
+    let tmp = out.join("latency.json.tmp");
+    std::fs::write(
+        &tmp,
+        serde_json::to_string_pretty(&doc).map_err(std::io::Error::other)?,
+    )?;
+    std::fs::rename(tmp, out.join("latency.json"))
+}

@@ -1,0 +1,481 @@
+//! `deltacell run`: starts the cell's processes, waits until every port is connected
+//! and every role is ready, runs each controller in turn, watches liveness (child
+//! exit, heartbeats, reported faults, SIGINT/SIGTERM), stops everything in order and
+//! leaves no stale iceoryx2 resources behind.
+
+use std::collections::BTreeMap;
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitStatus};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use deltacell_config::Scenario;
+use deltacell_msgs::{Cell, Control, ControlKind, Mode, Role, RoleState, Status, Topic};
+use iceoryx2::node::NodeView;
+use iceoryx2::prelude::*;
+
+use crate::context::{RoleError, role_index};
+use crate::monotonic_ns;
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// The config file, as given (passed on to every role).
+    pub config: PathBuf,
+    /// Output folder (the logger writes there).
+    pub out: PathBuf,
+    /// Lockstep or realtime.
+    pub mode: Mode,
+    /// Indices of the controllers to run, in order.
+    pub controllers: Vec<u32>,
+    /// Iterations per controller.
+    pub iterations: u32,
+    /// Do not start processes: use roles already started by hand.
+    pub attach: bool,
+    /// This executable (`deltacell`), for roles without a configured command.
+    pub exe: PathBuf,
+}
+
+/// How the session ended, if not cleanly.
+#[derive(Debug)]
+pub enum Ended {
+    /// Every run completed.
+    Completed,
+    /// SIGINT/SIGTERM: orderly stop after the completed iterations.
+    Interrupted(String),
+    /// A process died, hung or reported a fault.
+    Fault(String),
+}
+
+struct Proc {
+    role: Role,
+    child: Option<Child>,
+    pid: u32,
+}
+
+/// Publishes a control request: (kind, run, controller, detail).
+type SendControl<'a> = dyn FnMut(ControlKind, u32, u32, &str) -> Result<(), RoleError> + 'a;
+
+/// Drains the status topic into the last status seen per role.
+type PollStatus<'a> = dyn Fn(&mut BTreeMap<&'static str, Seen>) -> Result<(), RoleError> + 'a;
+
+/// Observed state of a role.
+#[derive(Debug, Clone, Copy, Default)]
+struct Seen {
+    status: Option<Status>,
+    at_ns: u64,
+}
+
+/// Runs the session.
+///
+/// # Errors
+/// Setup errors (iceoryx2, spawning, roles not ready in time).
+pub fn supervise(
+    scenario: &Scenario,
+    plan: &Plan,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Ended, RoleError> {
+    let cell = Cell::new(&scenario.name, scenario.timing.logger_buffer);
+    if !plan.attach {
+        let alive = cleanup_dead_nodes(&cell)?;
+        if let Some(pid) = alive.first() {
+            return Err(format!(
+                "cell {:?} is already running (a node of process {pid} is alive); stop it or give this config another [cell] name",
+                scenario.name
+            )
+            .into());
+        }
+    }
+    let node = cell.node("deltacell-supervisor")?;
+    let control_pub = cell
+        .open::<Control>(&node, Topic::Control)?
+        .publisher_builder()
+        .create()?;
+    let status_sub = cell
+        .open::<Status>(&node, Topic::Status)?
+        .subscriber_builder()
+        .create()?;
+    let wakers = Role::ALL
+        .iter()
+        .map(|r| Ok((*r, cell.open_wake(&node, *r)?.notifier_builder().create()?)))
+        .collect::<Result<Vec<_>, RoleError>>()?;
+    let interrupted = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, Arc::clone(&interrupted))?;
+    }
+
+    let mut procs: Vec<Proc> = Vec::new();
+    if !plan.attach {
+        for role in Role::ALL {
+            let p = spawn(scenario, plan, role).inspect_err(|_| kill_all(&mut procs))?;
+            progress(&format!("started {} (pid {})", role.name(), p.pid));
+            procs.push(p);
+        }
+    }
+    let mut seen: BTreeMap<&'static str, Seen> = BTreeMap::new();
+    let mut seq = 0u64;
+    let mut send =
+        |kind: ControlKind, run: u32, controller: u32, detail: &str| -> Result<(), RoleError> {
+            seq += 1;
+            let mut c = Control {
+                seq,
+                kind,
+                run,
+                controller,
+                iterations: plan.iterations,
+                mode: plan.mode,
+                ..Control::default()
+            };
+            c.set_detail(detail);
+            control_pub.send_copy(c)?;
+            for (_, w) in &wakers {
+                let _ = w.notify();
+            }
+            Ok(())
+        };
+
+    let timing = scenario.timing;
+    let poll = |seen: &mut BTreeMap<&'static str, Seen>| -> Result<(), RoleError> {
+        while let Some(s) = status_sub.receive()? {
+            seen.insert(
+                s.role.name(),
+                Seen {
+                    status: Some(*s),
+                    at_ns: monotonic_ns(),
+                },
+            );
+        }
+        Ok(())
+    };
+
+    // Every role connected and ready.
+    let t0 = monotonic_ns();
+    loop {
+        poll(&mut seen)?;
+        if let Some(fault) = exited(&mut procs) {
+            shutdown(&mut procs, &mut send, &cell);
+            return Ok(Ended::Fault(fault));
+        }
+        let ready = Role::ALL.iter().all(|r| {
+            seen.get(r.name())
+                .and_then(|s| s.status)
+                .is_some_and(|s| s.state == RoleState::Ready)
+        });
+        if ready {
+            break;
+        }
+        if interrupted.load(Ordering::Relaxed) {
+            shutdown(&mut procs, &mut send, &cell);
+            return Ok(Ended::Interrupted(
+                "interrupted before the cell was ready".into(),
+            ));
+        }
+        if monotonic_ns() - t0 > timing.ready_timeout_ns {
+            let missing: Vec<&str> = Role::ALL
+                .iter()
+                .filter(|r| {
+                    seen.get(r.name())
+                        .and_then(|s| s.status)
+                        .is_none_or(|s| s.state != RoleState::Ready)
+                })
+                .map(|r| r.name())
+                .collect();
+            shutdown(&mut procs, &mut send, &cell);
+            return Err(format!(
+                "timeout: {} did not report ready within {:.1} s",
+                missing.join(", "),
+                timing.ready_timeout_ns as f64 * 1e-9
+            )
+            .into());
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    for r in Role::ALL {
+        if let Some(s) = seen.get(r.name()).and_then(|s| s.status) {
+            progress(&format!("{} ready: {}", r.name(), describe_grant(&s)));
+        }
+    }
+
+    for (run, controller) in plan.controllers.iter().enumerate() {
+        let run = run as u32;
+        let name = &scenario.controllers[*controller as usize].name;
+        send(ControlKind::Start, run, *controller, "")?;
+        let started = monotonic_ns();
+        let mut last_iteration = 0;
+        loop {
+            poll(&mut seen)?;
+            let now = monotonic_ns();
+            // A dead child.
+            if let Some(fault) = exited(&mut procs) {
+                return Ok(fault_stop(
+                    &mut procs, &mut send, &mut seen, &poll, &cell, run, fault,
+                ));
+            }
+            // A hung role: silent for longer than the heartbeat timeout.
+            for r in Role::ALL {
+                let s = seen.get(r.name()).copied().unwrap_or_default();
+                if now.saturating_sub(s.at_ns.max(started)) > timing.heartbeat_timeout_ns {
+                    let pid = s.status.map_or(0, |s| s.pid);
+                    let fault = format!(
+                        "{} (pid {pid}) hung: no heartbeat for {} ms",
+                        r.name(),
+                        (now - s.at_ns.max(started)) / 1_000_000
+                    );
+                    return Ok(fault_stop(
+                        &mut procs, &mut send, &mut seen, &poll, &cell, run, fault,
+                    ));
+                }
+            }
+            // A role reporting a fault.
+            if let Some(s) = Role::ALL
+                .iter()
+                .filter_map(|r| seen.get(r.name()).and_then(|s| s.status))
+                .find(|s| s.run == run && s.state == RoleState::SafeStop)
+            {
+                let fault = format!(
+                    "{} (pid {}) safe stop: {}",
+                    s.role.name(),
+                    s.pid,
+                    s.detail()
+                );
+                return Ok(fault_stop(
+                    &mut procs, &mut send, &mut seen, &poll, &cell, run, fault,
+                ));
+            }
+            let logger = seen.get("logger").and_then(|s| s.status);
+            if let Some(l) = logger
+                && l.run == run
+            {
+                if l.last_iteration != last_iteration {
+                    last_iteration = l.last_iteration;
+                    let misses = seen
+                        .get("plant")
+                        .and_then(|s| s.status)
+                        .map_or(0, |s| s.deadline_misses);
+                    progress(&format!(
+                        "{name}: iteration {}/{}, RMSE x {:.3} mm, z {:.3} mm, deadline misses {misses}",
+                        l.last_iteration, plan.iterations, l.last_rmse_x_mm, l.last_rmse_z_mm
+                    ));
+                }
+                if l.state == RoleState::Finished {
+                    break;
+                }
+            }
+            if interrupted.load(Ordering::Relaxed) {
+                send(
+                    ControlKind::Stop,
+                    run,
+                    *controller,
+                    "interrupted (SIGINT/SIGTERM)",
+                )?;
+                wait_logger(&mut seen, &poll, run, Duration::from_secs(3));
+                shutdown(&mut procs, &mut send, &cell);
+                return Ok(Ended::Interrupted(format!("interrupted during {name}")));
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+    shutdown(&mut procs, &mut send, &cell);
+    Ok(Ended::Completed)
+}
+
+/// Safe stop after a fault: tell the survivors, let the logger flush, stop all.
+fn fault_stop(
+    procs: &mut [Proc],
+    send: &mut SendControl<'_>,
+    seen: &mut BTreeMap<&'static str, Seen>,
+    poll: &PollStatus<'_>,
+    cell: &Cell,
+    run: u32,
+    fault: String,
+) -> Ended {
+    let _ = send(ControlKind::SafeStop, run, 0, &fault);
+    wait_logger(seen, poll, run, Duration::from_secs(2));
+    shutdown(procs, send, cell);
+    Ended::Fault(fault)
+}
+
+/// Waits until the logger has closed run `run` (or `limit` passed).
+fn wait_logger(
+    seen: &mut BTreeMap<&'static str, Seen>,
+    poll: &PollStatus<'_>,
+    run: u32,
+    limit: Duration,
+) {
+    let end = monotonic_ns() + limit.as_nanos() as u64;
+    while monotonic_ns() < end {
+        let _ = poll(seen);
+        if seen.get("logger").and_then(|s| s.status).is_some_and(|s| {
+            s.run == run
+                && matches!(
+                    s.state,
+                    RoleState::Finished | RoleState::SafeStop | RoleState::Stopped
+                )
+        }) {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// Shutdown to every role, a grace period, then SIGKILL; reap; remove what dead
+/// nodes left.
+fn shutdown(procs: &mut [Proc], send: &mut SendControl<'_>, cell: &Cell) {
+    let _ = send(ControlKind::Shutdown, 0, 0, "");
+    let end = monotonic_ns() + 3_000_000_000;
+    while monotonic_ns() < end
+        && procs.iter_mut().any(|p| {
+            p.child
+                .as_mut()
+                .is_some_and(|c| matches!(c.try_wait(), Ok(None)))
+        })
+    {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    kill_all(procs);
+    let _ = cleanup_dead_nodes(cell);
+}
+
+fn kill_all(procs: &mut [Proc]) {
+    for p in procs.iter_mut() {
+        if let Some(c) = p.child.as_mut() {
+            if matches!(c.try_wait(), Ok(None)) {
+                let _ = c.kill();
+            }
+            let _ = c.wait();
+        }
+    }
+}
+
+/// The first child that exited, described.
+fn exited(procs: &mut [Proc]) -> Option<String> {
+    for p in procs.iter_mut() {
+        if let Some(c) = p.child.as_mut()
+            && let Ok(Some(status)) = c.try_wait()
+        {
+            let what = describe_exit(status);
+            let text = format!("{} (pid {}) {what}", p.role.name(), p.pid);
+            // Reaped: do not report it twice.
+            p.child = None;
+            return Some(text);
+        }
+    }
+    None
+}
+
+fn describe_exit(status: ExitStatus) -> String {
+    match (status.code(), status.signal()) {
+        (_, Some(sig)) => format!("was killed by signal {sig} ({})", signal_name(sig)),
+        (Some(code), _) => format!("exited with status {code}"),
+        _ => "ended".into(),
+    }
+}
+
+fn signal_name(sig: i32) -> &'static str {
+    match sig {
+        libc::SIGKILL => "SIGKILL",
+        libc::SIGTERM => "SIGTERM",
+        libc::SIGINT => "SIGINT",
+        libc::SIGSEGV => "SIGSEGV",
+        libc::SIGABRT => "SIGABRT",
+        libc::SIGBUS => "SIGBUS",
+        _ => "signal",
+    }
+}
+
+fn describe_grant(s: &Status) -> String {
+    let cpu = match s.granted_cpu {
+        -1 => "any cpu".to_string(),
+        -2 => "affinity REFUSED".to_string(),
+        c => format!("cpu {c}"),
+    };
+    let fifo = match s.granted_fifo {
+        -1 => "SCHED_OTHER".to_string(),
+        -2 => "SCHED_FIFO REFUSED".to_string(),
+        p => format!("SCHED_FIFO {p}"),
+    };
+    let mlock = match s.granted_mlock {
+        -1 => "no mlockall",
+        0 => "mlockall REFUSED",
+        _ => "mlockall",
+    };
+    format!("pid {}, {cpu}, {fifo}, {mlock}", s.pid)
+}
+
+/// Starts `role`: the configured command or `deltacell <role>`, with
+/// `--config <file>` appended (and `--out <dir>` for the logger), in its own
+/// process group (a terminal's Ctrl-C goes to the supervisor only) and with
+/// SIGTERM as its parent-death signal (no orphan keeps the robot moving).
+fn spawn(scenario: &Scenario, plan: &Plan, role: Role) -> Result<Proc, RoleError> {
+    let spec = &scenario.processes[role_index(role)];
+    let mut cmd = match &spec.command {
+        Some(c) => {
+            let mut cmd = Command::new(&c[0]);
+            cmd.args(&c[1..]);
+            cmd
+        }
+        None => {
+            let mut cmd = Command::new(&plan.exe);
+            cmd.arg(role.name());
+            cmd
+        }
+    };
+    cmd.arg("--config").arg(&plan.config);
+    if role == Role::Logger {
+        cmd.arg("--out").arg(&plan.out);
+    }
+    #[allow(unsafe_code)]
+    // SAFETY: only async-signal-safe calls (setpgid, prctl, getppid) between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::setpgid(0, 0);
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            // The supervisor may have died between fork and prctl.
+            if libc::getppid() == 1 {
+                return Err(std::io::Error::other("supervisor gone"));
+            }
+            Ok(())
+        });
+    }
+    let child = cmd.spawn().map_err(|e| {
+        format!(
+            "cannot start {} ({:?}): {e}",
+            role.name(),
+            cmd.get_program()
+        )
+    })?;
+    Ok(Proc {
+        role,
+        pid: child.id(),
+        child: Some(child),
+    })
+}
+
+/// Removes the resources of dead nodes of this cell; returns the pids of live ones.
+///
+/// # Errors
+/// iceoryx2's node listing error.
+pub fn cleanup_dead_nodes(cell: &Cell) -> Result<Vec<u32>, RoleError> {
+    let mut alive = Vec::new();
+    Node::<ipc::Service>::list(cell.config(), |state| {
+        match state {
+            NodeState::Alive(v) => {
+                alive.push(
+                    v.details()
+                        .as_ref()
+                        .map_or(0, |d| d.process_id().value() as u32),
+                );
+            }
+            NodeState::Dead(v) => {
+                let _ = v.try_remove_stale_resources();
+            }
+            _ => {}
+        }
+        CallbackProgression::Continue
+    })?;
+    Ok(alive)
+}
