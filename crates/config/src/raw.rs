@@ -265,6 +265,7 @@ pub(crate) struct Timing {
     pub heartbeat_timeout_ms: f64,
     pub ready_timeout_s: f64,
     pub logger_buffer: usize,
+    pub setpoint_lead: u32,
 }
 
 impl Default for Timing {
@@ -277,6 +278,7 @@ impl Default for Timing {
             heartbeat_timeout_ms: 50.0,
             ready_timeout_s: 10.0,
             logger_buffer: 16384,
+            setpoint_lead: 1,
         }
     }
 }

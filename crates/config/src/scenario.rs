@@ -106,6 +106,9 @@ pub struct TimingSpec {
     pub ready_timeout_ns: u64,
     /// Samples each subscriber of a cycle topic can hold (the logger's slack).
     pub logger_buffer: usize,
+    /// How many cycles ahead the trajectory publishes setpoints (1: Setpoint n+1 on
+    /// State n).
+    pub setpoint_lead: u32,
 }
 
 /// A validated scenario: everything a run of the cell needs, already checked.
@@ -559,7 +562,17 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
             },
         )?,
         logger_buffer: t.logger_buffer,
+        setpoint_lead: t.setpoint_lead,
     };
+    if !(1..=32).contains(&t.setpoint_lead) {
+        return Err(c.fail(
+            "timing.setpoint_lead",
+            format!(
+                "{}: expected an integer 1 ≤ value ≤ 32 (cycles)",
+                t.setpoint_lead
+            ),
+        ));
+    }
     if timing.heartbeat_timeout_ns < 2 * timing.heartbeat_ns {
         return Err(c.fail(
             "timing.heartbeat_timeout_ms",

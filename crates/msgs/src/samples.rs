@@ -7,12 +7,15 @@ use iceoryx2::prelude::ZeroCopySend;
 pub struct Stamp {
     /// Cycle number within the run, from 0: n = (k − 1)·N + i.
     pub cycle: u64,
+    /// Publication sequence number on this topic within the run, from 0: a gap is
+    /// a lost sample (a cycle the sender skipped is not a gap).
+    pub seq: u64,
+    /// CLOCK_MONOTONIC at publication (ns).
+    pub time_ns: u64,
     /// Iteration k, from 1.
     pub iteration: u32,
     /// Sample index i within the iteration, from 0.
     pub sample: u32,
-    /// CLOCK_MONOTONIC at publication (ns).
-    pub time_ns: u64,
     /// Which controller run of the session (0-based; one run per controller).
     pub run: u32,
     /// Reserved, zero.

@@ -62,6 +62,7 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
         let mut iteration = 0u32;
         let total = u64::from(start.iterations) * ctx.scenario.references.len() as u64;
         let mut pending: Option<PlantState> = None;
+        let mut sent = 0u64;
         let mut next = 0u64;
         let mut waited_from = monotonic_ns();
         let end = 'run: loop {
@@ -119,12 +120,14 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
                     command_pub.send_copy(Command {
                         stamp: Stamp {
                             time_ns: monotonic_ns(),
+                            seq: sent,
                             ..st.stamp
                         },
                         tau: tau.into(),
                         compute_ns: compute,
                     })?;
                     wake(&wake_plant);
+                    sent += 1;
                     ctx.status.cycle = st.stamp.cycle;
                     next = st.stamp.cycle + 1;
                     waited_from = monotonic_ns();

@@ -17,7 +17,7 @@ use serde_json::{Value, json};
 use crate::Latency;
 use crate::context::{RoleContext, RoleError};
 
-/// Per-topic bookkeeping: the next cycle expected and what was lost.
+/// Per-topic bookkeeping: the next sequence number expected and what was lost.
 #[derive(Debug, Default, Clone, Copy)]
 struct Sequence {
     next: u64,
@@ -26,11 +26,11 @@ struct Sequence {
 }
 
 impl Sequence {
-    fn see(&mut self, cycle: u64) {
-        if cycle > self.next {
-            self.lost += cycle - self.next;
+    fn see(&mut self, seq: u64) {
+        if seq > self.next {
+            self.lost += seq - self.next;
         }
-        self.next = self.next.max(cycle + 1);
+        self.next = self.next.max(seq + 1);
         self.received += 1;
     }
 }
@@ -131,28 +131,28 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
             let mut got = 0usize;
             while let Some(s) = state_sub.receive()? {
                 if s.stamp.run == run {
-                    seq[0].see(s.stamp.cycle);
+                    seq[0].see(s.stamp.seq);
                     states.push_back(*s);
                     got += 1;
                 }
             }
             while let Some(s) = setpoint_sub.receive()? {
                 if s.stamp.run == run {
-                    seq[1].see(s.stamp.cycle);
+                    seq[1].see(s.stamp.seq);
                     setpoints.push_back(*s);
                     got += 1;
                 }
             }
             while let Some(s) = command_sub.receive()? {
                 if s.stamp.run == run {
-                    seq[2].see(s.stamp.cycle);
+                    seq[2].see(s.stamp.seq);
                     timing.compute.record(s.compute_ns);
                     got += 1;
                 }
             }
             while let Some(s) = applied_sub.receive()? {
                 if s.stamp.run == run {
-                    seq[3].see(s.stamp.cycle);
+                    seq[3].see(s.stamp.seq);
                     applied.push_back(*s);
                     got += 1;
                 }

@@ -112,9 +112,10 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                     let s = *model.state();
                     let stamp = Stamp {
                         cycle: n,
+                        seq: n,
+                        time_ns: monotonic_ns(),
                         iteration: k,
                         sample: i as u32,
-                        time_ns: monotonic_ns(),
                         run,
                         reserved: 0,
                     };

@@ -1,5 +1,6 @@
 //! `deltacell trajectory`: publishes `Setpoint 0` when a run starts and
-//! `Setpoint n+1` when it sees `PlantState n`: one cycle ahead of the controller.
+//! `Setpoint n+1` when it sees `PlantState n`: one cycle ahead of the controller
+//! (`[timing] setpoint_lead` = L: setpoints 0…L−1 at the start, n+L on state n).
 
 use deltacell_msgs::{ControlKind, PlantState, Role, RoleState, Setpoint, Stamp, Topic};
 
@@ -31,14 +32,17 @@ pub fn run(mut ctx: RoleContext) -> Result<(), RoleError> {
         let total = u64::from(start.iterations) * n_samples;
         ctx.status.run = run;
         ctx.report(RoleState::Running);
-        let publish = |n: u64| -> Result<(), RoleError> {
+        let mut seq = 0u64;
+        let mut publish = |n: u64| -> Result<(), RoleError> {
             let r = &refs.as_slice()[(n % n_samples) as usize];
+            seq += 1;
             setpoint_pub.send_copy(Setpoint {
                 stamp: Stamp {
                     cycle: n,
+                    seq: seq - 1,
+                    time_ns: monotonic_ns(),
                     iteration: (n / n_samples) as u32 + 1,
                     sample: (n % n_samples) as u32,
-                    time_ns: monotonic_ns(),
                     run,
                     reserved: 0,
                 },
@@ -50,18 +54,22 @@ pub fn run(mut ctx: RoleContext) -> Result<(), RoleError> {
             })?;
             Ok(())
         };
-        publish(0)?;
+        let lead = u64::from(ctx.scenario.timing.setpoint_lead).min(total);
+        for n in 0..lead {
+            publish(n)?;
+        }
         wake(&wake_controller);
-        let mut next = 1u64;
+        let mut next = lead;
         let mut waited_from = monotonic_ns();
         let end = 'run: loop {
             while let Some(s) = state_sub.receive()? {
                 let st = s.payload();
-                if st.stamp.run == run && st.stamp.cycle + 1 >= next && st.stamp.cycle + 1 < total {
-                    publish(st.stamp.cycle + 1)?;
+                let ahead = st.stamp.cycle + lead;
+                if st.stamp.run == run && ahead >= next && ahead < total {
+                    publish(ahead)?;
                     wake(&wake_controller);
-                    next = st.stamp.cycle + 2;
-                    ctx.status.cycle = st.stamp.cycle + 1;
+                    next = ahead + 1;
+                    ctx.status.cycle = ahead;
                     waited_from = monotonic_ns();
                 }
             }

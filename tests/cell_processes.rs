@@ -1,0 +1,726 @@
+//! The cell as separate processes, end to end: `deltacell run` against `deltacell
+//! sim` bit for bit, realtime timing reports, and every fault on purpose (kill -9 of
+//! each role, a hung role, the supervisor killed, SIGINT, a NaN or over-limit
+//! command, two cells at once, another plant, roles started by hand).
+//!
+//! Each test runs its own cell (own name, so own iceoryx2 prefix `dc_<name>_`) and
+//! generous heartbeat timeouts, so tests can run in parallel on a loaded machine.
+
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use common::{config, exe, run, stderr, summary};
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+
+/// Case 1 as cell `name`, with the tables of `extra` (TOML) merged over it;
+/// returns the file. Liveness timeouts are generous for a loaded CI machine unless
+/// `extra` sets its own.
+fn cell_config(dir: &Path, name: &str, extra: &str) -> PathBuf {
+    let base = std::fs::read_to_string(config("case1.toml")).unwrap();
+    let mut doc: toml::Table = base.parse().unwrap();
+    let mut over: toml::Table =
+        format!("[cell]\nname = \"{name}\"\n[timing]\nheartbeat_timeout_ms = 2000.0\n")
+            .parse()
+            .unwrap();
+    merge(&mut over, extra.parse::<toml::Table>().unwrap());
+    merge(&mut doc, over);
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, toml::to_string(&doc).unwrap()).unwrap();
+    path
+}
+
+fn merge(into: &mut toml::Table, from: toml::Table) {
+    for (k, v) in from {
+        match (into.get_mut(&k), v) {
+            (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge(a, b),
+            (_, v) => {
+                into.insert(k, v);
+            }
+        }
+    }
+}
+
+/// A unique cell name per test and process.
+fn unique(tag: &str) -> String {
+    format!("t{}_{tag}", std::process::id())
+}
+
+/// A running supervisor whose stderr lines are collected as they come.
+struct Supervisor {
+    child: Child,
+    lines: Arc<Mutex<Vec<String>>>,
+}
+
+impl Supervisor {
+    fn start(dir: &Path, args: &[&str]) -> Self {
+        let mut child = Command::new(exe())
+            .args(args)
+            .current_dir(dir)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let lines = Arc::new(Mutex::new(Vec::new()));
+        let sink = Arc::clone(&lines);
+        let err = child.stderr.take().unwrap();
+        std::thread::spawn(move || {
+            for line in BufReader::new(err).lines().map_while(Result::ok) {
+                sink.lock().unwrap().push(line);
+            }
+        });
+        Self { child, lines }
+    }
+
+    fn text(&self) -> String {
+        self.lines.lock().unwrap().join("\n")
+    }
+
+    /// The pid the supervisor reported for `role`.
+    fn pid_of(&mut self, role: &str) -> u32 {
+        let needle = format!("started {role} (pid ");
+        self.wait_for(|t| t.contains(&needle));
+        let text = self.text();
+        let at = text.find(&needle).unwrap() + needle.len();
+        text[at..].split(')').next().unwrap().parse().unwrap()
+    }
+
+    fn pids(&mut self) -> Vec<u32> {
+        ["logger", "plant", "trajectory", "controller"]
+            .iter()
+            .map(|r| self.pid_of(r))
+            .collect()
+    }
+
+    fn wait_for(&mut self, pred: impl Fn(&str) -> bool) {
+        let start = Instant::now();
+        while !pred(&self.text()) {
+            self.still_running();
+            assert!(
+                start.elapsed() < Duration::from_secs(120),
+                "timed out; stderr so far:\n{}",
+                self.text()
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// Panics at once if the supervisor has already exited (instead of waiting out a
+    /// watchdog for something that will not come).
+    fn still_running(&mut self) {
+        if let Some(s) = self.child.try_wait().unwrap() {
+            std::thread::sleep(Duration::from_millis(50));
+            panic!("supervisor exited early ({s}); stderr:\n{}", self.text());
+        }
+    }
+
+    /// Waits for exit (with a watchdog) and returns the exit code.
+    fn wait(&mut self) -> Option<i32> {
+        let start = Instant::now();
+        loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                // Let the reader thread drain the pipe.
+                std::thread::sleep(Duration::from_millis(50));
+                return s.code();
+            }
+            if start.elapsed() > Duration::from_secs(180) {
+                let _ = self.child.kill();
+                panic!("supervisor did not exit; stderr:\n{}", self.text());
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}
+
+/// True while `pid` is a live (not zombie) process.
+fn alive(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Err(_) => false,
+        Ok(stat) => {
+            let state = stat
+                .rsplit(')')
+                .next()
+                .unwrap_or("")
+                .split_whitespace()
+                .next()
+                .unwrap_or("");
+            state != "Z" && state != "X"
+        }
+    }
+}
+
+fn assert_all_gone(pids: &[u32]) {
+    let start = Instant::now();
+    while pids.iter().any(|p| alive(*p)) {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "survivors: {:?}",
+            pids.iter().filter(|p| alive(**p)).collect::<Vec<_>>()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Waits until the logger has written at least one iteration to `out`.
+fn wait_first_iteration(out: &Path, sup: &mut Supervisor) {
+    let start = Instant::now();
+    loop {
+        sup.still_running();
+        if let Ok(text) = std::fs::read_to_string(out.join("summary.json"))
+            && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
+            && v["controllers"][0]["iterations"]
+                .as_array()
+                .is_some_and(|a| !a.is_empty())
+        {
+            return;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "no iteration written; stderr:\n{}",
+            sup.text()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+fn iterations_done(out: &Path) -> usize {
+    summary(out)["controllers"][0]["iterations"]
+        .as_array()
+        .unwrap()
+        .len()
+}
+
+#[test]
+fn lockstep_run_is_bit_identical_to_sim() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = cell_config(dir.path(), &unique("bits"), "");
+    let c = cfg.to_str().unwrap();
+    let (ro, so) = (dir.path().join("run"), dir.path().join("sim"));
+    let r = run(
+        dir.path(),
+        &["run", c, "--iterations", "3", "--out", ro.to_str().unwrap()],
+    );
+    assert!(r.status.success(), "{}", stderr(&r));
+    let s = run(
+        dir.path(),
+        &["sim", c, "--iterations", "3", "--out", so.to_str().unwrap()],
+    );
+    assert!(s.status.success(), "{}", stderr(&s));
+    for f in ["trace.csv", "iterations.csv"] {
+        assert!(
+            std::fs::read(ro.join(f)).unwrap() == std::fs::read(so.join(f)).unwrap(),
+            "{f} differs"
+        );
+    }
+    let (mut a, b) = (summary(&ro), summary(&so));
+    assert_eq!(a["mode"], "lockstep");
+    a["mode"] = "sim".into();
+    assert_eq!(a, b);
+    // latency.json: every cycle timed, nothing lost.
+    let l: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(ro.join("latency.json")).unwrap()).unwrap();
+    let runs = l["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 3);
+    for r in runs {
+        assert_eq!(r["cycles_recorded"], 3 * 800);
+        for key in ["round_trip", "controller_compute", "setpoint_lead"] {
+            assert_eq!(r[key]["count"], 3 * 800, "{key}");
+            let p = |k: &str| r[key][k].as_u64().unwrap();
+            assert!(
+                p("p50_ns") <= p("p99_ns")
+                    && p("p99_ns") <= p("p999_ns")
+                    && p("p999_ns") <= p("max_ns")
+            );
+        }
+        assert!(r["period_jitter"].is_null(), "no clock in lockstep");
+        for topic in ["state", "setpoint", "command", "applied", "unjoined_cycles"] {
+            assert_eq!(r["samples_lost"][topic], 0, "{topic}");
+        }
+    }
+    for role in ["plant", "controller", "trajectory"] {
+        assert!(l["granted"][role]["pid"].as_u64().is_some(), "{role}");
+    }
+}
+
+#[test]
+fn realtime_run_measures_period_jitter_and_records_what_was_granted() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = cell_config(
+        dir.path(),
+        &unique("rt"),
+        "[timing]\nheartbeat_timeout_ms = 2000.0\nhold_cycles = 1000000\ncommand_deadline_us = 900.0\n\
+         [process.plant]\npriority = 80\nmlockall = true\n",
+    );
+    let out = dir.path().join("out");
+    let r = run(
+        dir.path(),
+        &[
+            "run",
+            cfg.to_str().unwrap(),
+            "--mode",
+            "realtime",
+            "--controller",
+            "mbilc",
+            "--iterations",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(r.status.success(), "{}", stderr(&r));
+    assert!(stderr(&r).contains("plant ready: pid"), "{}", stderr(&r));
+    let l: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("latency.json")).unwrap()).unwrap();
+    assert_eq!(l["mode"], "realtime");
+    let run0 = &l["runs"][0];
+    let jitter = &run0["period_jitter"];
+    let early = run0["early_wakeups"].as_u64().unwrap();
+    assert_eq!(jitter["count"].as_u64().unwrap() + early, 800);
+    assert!(run0["deadline_misses"].as_u64().is_some());
+    // Whatever the OS said is recorded: a priority, or "refused".
+    let fifo = &l["granted"]["plant"]["sched_fifo"];
+    assert!(fifo == 80 || fifo == "refused", "{fifo}");
+    assert_eq!(summary(&out)["mode"], "realtime");
+    assert_eq!(iterations_done(&out), 1);
+}
+
+fn kill_role_mid_run(role: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let name = unique(&format!("kill_{role}"));
+    let cfg = cell_config(dir.path(), &name, "");
+    let out = dir.path().join("out");
+    let mut sup = Supervisor::start(
+        dir.path(),
+        &[
+            "run",
+            cfg.to_str().unwrap(),
+            "--controller",
+            "mbilc",
+            "--iterations",
+            "60",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    let pids = sup.pids();
+    let victim = sup.pid_of(role);
+    wait_first_iteration(&out, &mut sup);
+    kill(Pid::from_raw(victim as i32), Signal::SIGKILL).unwrap();
+    assert_eq!(sup.wait(), Some(1), "{}", sup.text());
+    let text = sup.text();
+    assert!(
+        text.contains(&format!(
+            "{role} (pid {victim}) was killed by signal 9 (SIGKILL)"
+        )),
+        "{text}"
+    );
+    assert_all_gone(&pids);
+    // Everything up to the fault is on disk.
+    let done = iterations_done(&out);
+    assert!((1..60).contains(&done), "{done} iterations");
+    let csv = std::fs::read_to_string(out.join("iterations.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + done);
+    if role != "logger" {
+        assert!(
+            summary(&out)["controllers"][0]["failure"]
+                .as_str()
+                .unwrap()
+                .contains(role)
+        );
+    }
+    // The same cell starts cleanly again.
+    let again = run(
+        dir.path(),
+        &[
+            "run",
+            cfg.to_str().unwrap(),
+            "--controller",
+            "pid",
+            "--iterations",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(
+        again.status.success(),
+        "rerun after killing {role}: {}",
+        stderr(&again)
+    );
+}
+
+#[test]
+fn killing_the_plant_mid_run_stops_the_cell_and_names_it() {
+    kill_role_mid_run("plant");
+}
+
+#[test]
+fn killing_the_controller_mid_run_stops_the_cell_and_names_it() {
+    kill_role_mid_run("controller");
+}
+
+#[test]
+fn killing_the_trajectory_mid_run_stops_the_cell_and_names_it() {
+    kill_role_mid_run("trajectory");
+}
+
+#[test]
+fn killing_the_logger_mid_run_stops_the_cell_and_names_it() {
+    kill_role_mid_run("logger");
+}
+
+#[test]
+fn a_hung_role_is_detected_by_its_missing_heartbeat() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = cell_config(
+        dir.path(),
+        &unique("hang"),
+        "[timing]\nheartbeat_timeout_ms = 80.0\n",
+    );
+    let out = dir.path().join("out");
+    let mut sup = Supervisor::start(
+        dir.path(),
+        &[
+            "run",
+            cfg.to_str().unwrap(),
+            "--controller",
+            "mbilc",
+            "--iterations",
+            "60",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    let pids = sup.pids();
+    let victim = sup.pid_of("controller");
+    wait_first_iteration(&out, &mut sup);
+    kill(Pid::from_raw(victim as i32), Signal::SIGSTOP).unwrap();
+    assert_eq!(sup.wait(), Some(1), "{}", sup.text());
+    assert!(
+        sup.text()
+            .contains(&format!("controller (pid {victim}) hung: no heartbeat")),
+        "{}",
+        sup.text()
+    );
+    assert_all_gone(&pids);
+    assert!(iterations_done(&out) >= 1);
+}
+
+#[test]
+fn killing_the_supervisor_stops_every_role() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = cell_config(dir.path(), &unique("orphans"), "");
+    let out = dir.path().join("out");
+    let mut sup = Supervisor::start(
+        dir.path(),
+        &[
+            "run",
+            cfg.to_str().unwrap(),
+            "--controller",
+            "mbilc",
+            "--iterations",
+            "60",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    let pids = sup.pids();
+    wait_first_iteration(&out, &mut sup);
+    sup.child.kill().unwrap();
+    let _ = sup.wait();
+    assert_all_gone(&pids);
+    // And the cell can run again.
+    let again = run(
+        dir.path(),
+        &[
+            "run",
+            cfg.to_str().unwrap(),
+            "--controller",
+            "pid",
+            "--iterations",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(again.status.success(), "{}", stderr(&again));
+}
+
+#[test]
+fn sigint_stops_in_order_and_keeps_the_completed_iterations() {
+    for signal in [Signal::SIGINT, Signal::SIGTERM] {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = cell_config(dir.path(), &unique(&format!("int{}", signal as i32)), "");
+        let out = dir.path().join("out");
+        let mut sup = Supervisor::start(
+            dir.path(),
+            &[
+                "run",
+                cfg.to_str().unwrap(),
+                "--controller",
+                "mbilc",
+                "--iterations",
+                "60",
+                "--out",
+                out.to_str().unwrap(),
+            ],
+        );
+        let pids = sup.pids();
+        wait_first_iteration(&out, &mut sup);
+        kill(Pid::from_raw(sup.child.id() as i32), signal).unwrap();
+        assert_eq!(sup.wait(), Some(0), "{signal}: {}", sup.text());
+        assert!(sup.text().contains("interrupted"), "{}", sup.text());
+        assert_all_gone(&pids);
+        let done = iterations_done(&out);
+        assert!((1..60).contains(&done));
+        // The files agree with each other: one CSV row per completed iteration.
+        let csv = std::fs::read_to_string(out.join("iterations.csv")).unwrap();
+        assert_eq!(csv.lines().count(), 1 + done);
+    }
+}
+
+#[test]
+fn a_nan_or_over_limit_command_is_refused_by_the_plant_with_a_safe_stop() {
+    for (fault, needle) in [
+        ("nan@1000", "non-finite torque command"),
+        ("overlimit@1000", "beyond the command limit"),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let extra = format!(
+            "\n[process.controller]\ncommand = [\"{}\", \"controller\", \"--inject\", \"{fault}\"]\n",
+            exe().display()
+        );
+        let cfg = cell_config(dir.path(), &unique(&fault.replace('@', "_")), &extra);
+        let out = dir.path().join("out");
+        let r = run(
+            dir.path(),
+            &[
+                "run",
+                cfg.to_str().unwrap(),
+                "--controller",
+                "mbilc",
+                "--iterations",
+                "3",
+                "--out",
+                out.to_str().unwrap(),
+            ],
+        );
+        assert_eq!(r.status.code(), Some(1), "{}", stderr(&r));
+        let err = stderr(&r);
+        assert!(
+            err.contains("plant (pid")
+                && err.contains("safe stop at cycle 1000")
+                && err.contains(needle),
+            "{err}"
+        );
+        // Cycle 1000 is in iteration 2: iteration 1 is complete, nothing after it.
+        assert_eq!(iterations_done(&out), 1);
+        let rows = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+        assert!(
+            rows.lines()
+                .skip(1)
+                .all(|l| l.split(',').nth(1) == Some("1"))
+        );
+    }
+}
+
+#[test]
+fn two_cells_at_once_do_not_see_each_other() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = cell_config(dir.path(), &unique("cell_a"), "");
+    let b = cell_config(dir.path(), &unique("cell_b"), "[cell]\nseed = 2\n");
+    let outs = [dir.path().join("ra"), dir.path().join("rb")];
+    let mut sups: Vec<Supervisor> = [&a, &b]
+        .iter()
+        .zip(&outs)
+        .map(|(cfg, out)| {
+            Supervisor::start(
+                dir.path(),
+                &[
+                    "run",
+                    cfg.to_str().unwrap(),
+                    "--iterations",
+                    "3",
+                    "--out",
+                    out.to_str().unwrap(),
+                ],
+            )
+        })
+        .collect();
+    for s in &mut sups {
+        assert_eq!(s.wait(), Some(0), "{}", s.text());
+    }
+    for (cfg, out) in [(&a, &outs[0]), (&b, &outs[1])] {
+        let so = dir.path().join(format!(
+            "sim_{}",
+            out.file_name().unwrap().to_str().unwrap()
+        ));
+        let s = run(
+            dir.path(),
+            &[
+                "sim",
+                cfg.to_str().unwrap(),
+                "--iterations",
+                "3",
+                "--out",
+                so.to_str().unwrap(),
+            ],
+        );
+        assert!(s.status.success());
+        assert!(
+            std::fs::read(out.join("trace.csv")).unwrap()
+                == std::fs::read(so.join("trace.csv")).unwrap(),
+            "{}",
+            out.display()
+        );
+    }
+    assert!(
+        std::fs::read(outs[0].join("trace.csv")).unwrap()
+            != std::fs::read(outs[1].join("trace.csv")).unwrap()
+    );
+}
+
+#[test]
+fn the_supervisor_runs_another_plant_from_the_config_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let extra = format!(
+        "\n[process.plant]\ncommand = [\"{}\", \"plant\", \"--flavour\", \"ideal\"]\n",
+        exe().display()
+    );
+    let cfg = cell_config(dir.path(), &unique("swap"), &extra);
+    let out = dir.path().join("out");
+    let r = run(
+        dir.path(),
+        &[
+            "run",
+            cfg.to_str().unwrap(),
+            "--iterations",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(r.status.success(), "{}", stderr(&r));
+    // The ideal plant tracks exactly: errors are rounding, where the simulated robot
+    // is off by millimetres.
+    let s = summary(&out);
+    for c in s["controllers"].as_array().unwrap() {
+        for it in c["iterations"].as_array().unwrap() {
+            for axis in ["x", "y", "z"] {
+                assert!(
+                    it["rmse_mm"][axis].as_f64().unwrap() < 1e-9,
+                    "{}: {it}",
+                    c["name"]
+                );
+            }
+        }
+    }
+    // Every traced sample: the measured joints are exactly the reference.
+    let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+    let rows: Vec<&str> = trace.lines().skip(1).collect();
+    assert_eq!(rows.len(), 3 * 2 * 800);
+    for r in rows {
+        let f: Vec<&str> = r.split(',').collect();
+        assert_eq!(f[4..7], f[7..10], "{r}");
+    }
+}
+
+#[test]
+fn roles_started_by_hand_find_each_other() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = cell_config(dir.path(), &unique("hand"), "");
+    let c = cfg.to_str().unwrap();
+    let out = dir.path().join("out");
+    let mut roles: Vec<Child> = ["logger", "plant", "trajectory", "controller"]
+        .iter()
+        .map(|role| {
+            let mut cmd = Command::new(exe());
+            cmd.args([role, "--config", c])
+                .current_dir(dir.path())
+                .stdout(Stdio::null())
+                .stderr(Stdio::null());
+            if *role == "logger" {
+                cmd.args(["--out", out.to_str().unwrap()]);
+            }
+            cmd.spawn().unwrap()
+        })
+        .collect();
+    let r = run(
+        dir.path(),
+        &[
+            "run",
+            c,
+            "--attach",
+            "--controller",
+            "mbilc",
+            "--iterations",
+            "2",
+        ],
+    );
+    assert!(r.status.success(), "{}", stderr(&r));
+    // They exit when the supervisor shuts the cell down.
+    let start = Instant::now();
+    for role in &mut roles {
+        loop {
+            if let Some(status) = role.try_wait().unwrap() {
+                assert!(status.success());
+                break;
+            }
+            if start.elapsed() > Duration::from_secs(30) {
+                let _ = role.kill();
+                panic!("a role started by hand did not exit");
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+    let so = dir.path().join("sim");
+    assert!(
+        run(
+            dir.path(),
+            &[
+                "sim",
+                c,
+                "--controller",
+                "mbilc",
+                "--iterations",
+                "2",
+                "--out",
+                so.to_str().unwrap()
+            ]
+        )
+        .status
+        .success()
+    );
+    assert!(
+        std::fs::read(out.join("trace.csv")).unwrap()
+            == std::fs::read(so.join("trace.csv")).unwrap()
+    );
+}
+
+#[test]
+fn a_bad_config_starts_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = cell_config(
+        dir.path(),
+        &unique("bad"),
+        "\n[process.plant]\npriority = 150\n",
+    );
+    let out = dir.path().join("out");
+    let r = run(
+        dir.path(),
+        &["run", cfg.to_str().unwrap(), "--out", out.to_str().unwrap()],
+    );
+    assert_eq!(r.status.code(), Some(2), "{}", stderr(&r));
+    assert!(
+        stderr(&r).contains("process.plant.priority"),
+        "{}",
+        stderr(&r)
+    );
+    assert!(!stderr(&r).contains("started"));
+    assert!(!out.exists());
+}
