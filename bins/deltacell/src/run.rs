@@ -5,8 +5,9 @@ use std::path::PathBuf;
 use clap::{Args, ValueEnum};
 use deltacell_config::Scenario;
 use deltacell_msgs::Mode;
-use deltacell_node::supervisor::{Ended, Plan, supervise};
+use deltacell_node::supervisor::{Ended, Plan, Progress, supervise};
 use deltacell_report::{ControllerResult, iteration_table, side_by_side};
+use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::sim::{apply_overrides, select};
 use crate::{Failure, default_out_dir, print_out};
@@ -76,8 +77,33 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), Failure> {
         exe,
     };
     let started = std::time::Instant::now();
-    let ended = supervise(&scenario, &plan, &mut |line| eprintln!("deltacell: {line}"))
+    // Per-iteration progress on a terminal only; notes (starts, readiness) always.
+    let bar = ProgressBar::new(u64::from(scenario.iterations));
+    bar.set_style(
+        ProgressStyle::with_template("{prefix:>8} [{bar:30}] {pos}/{len} {msg}")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    let mut report = |p: Progress| match p {
+        Progress::Note(line) => bar.suspend(|| eprintln!("deltacell: {line}")),
+        Progress::Iteration {
+            controller,
+            k,
+            rmse_x_mm,
+            rmse_z_mm,
+            deadline_misses,
+            ..
+        } => {
+            bar.set_prefix(controller);
+            bar.set_position(u64::from(k));
+            bar.set_message(format!(
+                "RMSE x {rmse_x_mm:.3} mm, z {rmse_z_mm:.3} mm, deadline misses {deadline_misses}"
+            ));
+        }
+    };
+    let ended = supervise(&scenario, &plan, &mut report)
         .map_err(|e| Failure::Run(anyhow::anyhow!("{e}")))?;
+    bar.finish_and_clear();
     let elapsed = started.elapsed();
 
     let summary = std::fs::read_to_string(out.join("summary.json")).ok();

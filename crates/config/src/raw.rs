@@ -275,7 +275,7 @@ impl Default for Timing {
             command_deadline_us: 500.0,
             hold_cycles: 3,
             heartbeat_ms: 10.0,
-            heartbeat_timeout_ms: 50.0,
+            heartbeat_timeout_ms: 80.0,
             ready_timeout_s: 10.0,
             logger_buffer: 16384,
             setpoint_lead: 1,

@@ -270,6 +270,7 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
             "controller_compute": timing.compute.summary(),
             "setpoint_lead": timing.setpoint_lead.summary(),
             "deadline_misses": timing.deadline_misses,
+            "safe_stop": end == RoleState::SafeStop,
             "samples_lost": {
                 "state": seq[0].lost, "setpoint": seq[1].lost, "command": seq[2].lost, "applied": seq[3].lost,
                 "unjoined_cycles": unjoined,
@@ -321,8 +322,10 @@ fn write_latency(
         .iter()
         .map(|(k, s)| ((*k).to_string(), granted(s)))
         .collect();
+    let safe_stops = runs.iter().filter(|r| r["safe_stop"] == true).count();
     let doc = json!({
         "cell": cell,
+        "safe_stops": safe_stops,
         "mode": match mode { Mode::Lockstep => "lockstep", Mode::Realtime => "realtime" },
         "units": "ns",
         "granted": granted,

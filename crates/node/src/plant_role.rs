@@ -79,7 +79,8 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
         // Drop commands of an earlier run.
         while command_sub.receive()?.is_some() {}
         let first = refs.as_slice()[0];
-        let t0 = monotonic_ns() + 5_000_000;
+        // The first deadline 50 ms out: every role has seen Start and settled.
+        let t0 = monotonic_ns() + 50_000_000;
         let mut n: u64 = 0;
         let mut held = Vector3::zeros();
         let mut misses_in_row = 0u32;

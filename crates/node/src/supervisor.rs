@@ -38,6 +38,28 @@ pub struct Plan {
     pub exe: PathBuf,
 }
 
+/// What the supervisor reports while it runs.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Progress {
+    /// A process started, became ready, or the like: worth a line in any log.
+    Note(String),
+    /// The logger completed an iteration.
+    Iteration {
+        /// The controller's name.
+        controller: String,
+        /// Iteration just completed.
+        k: u32,
+        /// Iterations of the run.
+        of: u32,
+        /// Its RMSE x (mm).
+        rmse_x_mm: f64,
+        /// Its RMSE z (mm).
+        rmse_z_mm: f64,
+        /// Deadline misses so far in the run.
+        deadline_misses: u64,
+    },
+}
+
 /// How the session ended, if not cleanly.
 #[derive(Debug)]
 pub enum Ended {
@@ -75,7 +97,7 @@ struct Seen {
 pub fn supervise(
     scenario: &Scenario,
     plan: &Plan,
-    progress: &mut dyn FnMut(&str),
+    progress: &mut dyn FnMut(Progress),
 ) -> Result<Ended, RoleError> {
     let cell = Cell::new(&scenario.name, scenario.timing.logger_buffer);
     if !plan.attach {
@@ -110,7 +132,11 @@ pub fn supervise(
     if !plan.attach {
         for role in Role::ALL {
             let p = spawn(scenario, plan, role).inspect_err(|_| kill_all(&mut procs))?;
-            progress(&format!("started {} (pid {})", role.name(), p.pid));
+            progress(Progress::Note(format!(
+                "started {} (pid {})",
+                role.name(),
+                p.pid
+            )));
             procs.push(p);
         }
     }
@@ -194,7 +220,11 @@ pub fn supervise(
     }
     for r in Role::ALL {
         if let Some(s) = seen.get(r.name()).and_then(|s| s.status) {
-            progress(&format!("{} ready: {}", r.name(), describe_grant(&s)));
+            progress(Progress::Note(format!(
+                "{} ready: {}",
+                r.name(),
+                describe_grant(&s)
+            )));
         }
     }
 
@@ -254,10 +284,14 @@ pub fn supervise(
                         .get("plant")
                         .and_then(|s| s.status)
                         .map_or(0, |s| s.deadline_misses);
-                    progress(&format!(
-                        "{name}: iteration {}/{}, RMSE x {:.3} mm, z {:.3} mm, deadline misses {misses}",
-                        l.last_iteration, plan.iterations, l.last_rmse_x_mm, l.last_rmse_z_mm
-                    ));
+                    progress(Progress::Iteration {
+                        controller: name.clone(),
+                        k: l.last_iteration,
+                        of: plan.iterations,
+                        rmse_x_mm: l.last_rmse_x_mm,
+                        rmse_z_mm: l.last_rmse_z_mm,
+                        deadline_misses: misses,
+                    });
                 }
                 if l.state == RoleState::Finished {
                     break;
