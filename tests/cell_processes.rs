@@ -1,199 +1,23 @@
 //! The cell as separate processes, end to end: `deltacell run` against `deltacell
 //! sim` bit for bit, realtime timing reports, and every fault on purpose (kill -9 of
 //! each role, a hung role, the supervisor killed, SIGINT, a NaN or over-limit
-//! command, two cells at once, another plant, roles started by hand).
+//! command, two cells at once, another plant, roles started by hand). The plant
+//! contract itself is checked for every plant in `plant_conformance.rs`.
 //!
 //! Each test runs its own cell (own name, so own iceoryx2 prefix `dc_<name>_`) and
 //! generous heartbeat timeouts, so tests can run in parallel on a loaded machine.
 
 mod common;
 
-use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use common::{config, exe, run, stderr, summary};
+use common::cell::{
+    Supervisor, assert_all_gone, cell_config, iterations_done, unique, wait_first_iteration,
+};
+use common::{exe, run, stderr, summary};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
-
-/// Case 1 as cell `name`, with the tables of `extra` (TOML) merged over it;
-/// returns the file. Liveness timeouts are generous for a loaded CI machine unless
-/// `extra` sets its own.
-fn cell_config(dir: &Path, name: &str, extra: &str) -> PathBuf {
-    let base = std::fs::read_to_string(config("case1.toml")).unwrap();
-    let mut doc: toml::Table = base.parse().unwrap();
-    let mut over: toml::Table =
-        format!("[cell]\nname = \"{name}\"\n[timing]\nheartbeat_timeout_ms = 2000.0\n")
-            .parse()
-            .unwrap();
-    merge(&mut over, extra.parse::<toml::Table>().unwrap());
-    merge(&mut doc, over);
-    let path = dir.join(format!("{name}.toml"));
-    std::fs::write(&path, toml::to_string(&doc).unwrap()).unwrap();
-    path
-}
-
-fn merge(into: &mut toml::Table, from: toml::Table) {
-    for (k, v) in from {
-        match (into.get_mut(&k), v) {
-            (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge(a, b),
-            (_, v) => {
-                into.insert(k, v);
-            }
-        }
-    }
-}
-
-/// A unique cell name per test and process.
-fn unique(tag: &str) -> String {
-    format!("t{}_{tag}", std::process::id())
-}
-
-/// A running supervisor whose stderr lines are collected as they come.
-struct Supervisor {
-    child: Child,
-    lines: Arc<Mutex<Vec<String>>>,
-}
-
-impl Supervisor {
-    fn start(dir: &Path, args: &[&str]) -> Self {
-        let mut child = Command::new(exe())
-            .args(args)
-            .current_dir(dir)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let lines = Arc::new(Mutex::new(Vec::new()));
-        let sink = Arc::clone(&lines);
-        let err = child.stderr.take().unwrap();
-        std::thread::spawn(move || {
-            for line in BufReader::new(err).lines().map_while(Result::ok) {
-                sink.lock().unwrap().push(line);
-            }
-        });
-        Self { child, lines }
-    }
-
-    fn text(&self) -> String {
-        self.lines.lock().unwrap().join("\n")
-    }
-
-    /// The pid the supervisor reported for `role`.
-    fn pid_of(&mut self, role: &str) -> u32 {
-        let needle = format!("started {role} (pid ");
-        self.wait_for(|t| t.contains(&needle));
-        let text = self.text();
-        let at = text.find(&needle).unwrap() + needle.len();
-        text[at..].split(')').next().unwrap().parse().unwrap()
-    }
-
-    fn pids(&mut self) -> Vec<u32> {
-        ["logger", "plant", "trajectory", "controller"]
-            .iter()
-            .map(|r| self.pid_of(r))
-            .collect()
-    }
-
-    fn wait_for(&mut self, pred: impl Fn(&str) -> bool) {
-        let start = Instant::now();
-        while !pred(&self.text()) {
-            self.still_running();
-            assert!(
-                start.elapsed() < Duration::from_secs(120),
-                "timed out; stderr so far:\n{}",
-                self.text()
-            );
-            std::thread::sleep(Duration::from_millis(5));
-        }
-    }
-
-    /// Panics at once if the supervisor has already exited (instead of waiting out a
-    /// watchdog for something that will not come).
-    fn still_running(&mut self) {
-        if let Some(s) = self.child.try_wait().unwrap() {
-            std::thread::sleep(Duration::from_millis(50));
-            panic!("supervisor exited early ({s}); stderr:\n{}", self.text());
-        }
-    }
-
-    /// Waits for exit (with a watchdog) and returns the exit code.
-    fn wait(&mut self) -> Option<i32> {
-        let start = Instant::now();
-        loop {
-            if let Some(s) = self.child.try_wait().unwrap() {
-                // Let the reader thread drain the pipe.
-                std::thread::sleep(Duration::from_millis(50));
-                return s.code();
-            }
-            if start.elapsed() > Duration::from_secs(180) {
-                let _ = self.child.kill();
-                panic!("supervisor did not exit; stderr:\n{}", self.text());
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-    }
-}
-
-/// True while `pid` is a live (not zombie) process.
-fn alive(pid: u32) -> bool {
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Err(_) => false,
-        Ok(stat) => {
-            let state = stat
-                .rsplit(')')
-                .next()
-                .unwrap_or("")
-                .split_whitespace()
-                .next()
-                .unwrap_or("");
-            state != "Z" && state != "X"
-        }
-    }
-}
-
-fn assert_all_gone(pids: &[u32]) {
-    let start = Instant::now();
-    while pids.iter().any(|p| alive(*p)) {
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "survivors: {:?}",
-            pids.iter().filter(|p| alive(**p)).collect::<Vec<_>>()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-/// Waits until the logger has written at least one iteration to `out`.
-fn wait_first_iteration(out: &Path, sup: &mut Supervisor) {
-    let start = Instant::now();
-    loop {
-        sup.still_running();
-        if let Ok(text) = std::fs::read_to_string(out.join("summary.json"))
-            && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
-            && v["controllers"][0]["iterations"]
-                .as_array()
-                .is_some_and(|a| !a.is_empty())
-        {
-            return;
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(120),
-            "no iteration written; stderr:\n{}",
-            sup.text()
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
-}
-
-fn iterations_done(out: &Path) -> usize {
-    summary(out)["controllers"][0]["iterations"]
-        .as_array()
-        .unwrap()
-        .len()
-}
 
 #[test]
 fn lockstep_run_is_bit_identical_to_sim() {
@@ -481,51 +305,6 @@ fn sigint_stops_in_order_and_keeps_the_completed_iterations() {
         // The files agree with each other: one CSV row per completed iteration.
         let csv = std::fs::read_to_string(out.join("iterations.csv")).unwrap();
         assert_eq!(csv.lines().count(), 1 + done);
-    }
-}
-
-#[test]
-fn a_nan_or_over_limit_command_is_refused_by_the_plant_with_a_safe_stop() {
-    for (fault, needle) in [
-        ("nan@1000", "non-finite torque command"),
-        ("overlimit@1000", "beyond the command limit"),
-    ] {
-        let dir = tempfile::tempdir().unwrap();
-        let extra = format!(
-            "\n[process.controller]\ncommand = [\"{}\", \"controller\", \"--inject\", \"{fault}\"]\n",
-            exe().display()
-        );
-        let cfg = cell_config(dir.path(), &unique(&fault.replace('@', "_")), &extra);
-        let out = dir.path().join("out");
-        let r = run(
-            dir.path(),
-            &[
-                "run",
-                cfg.to_str().unwrap(),
-                "--controller",
-                "mbilc",
-                "--iterations",
-                "3",
-                "--out",
-                out.to_str().unwrap(),
-            ],
-        );
-        assert_eq!(r.status.code(), Some(1), "{}", stderr(&r));
-        let err = stderr(&r);
-        assert!(
-            err.contains("plant (pid")
-                && err.contains("safe stop at cycle 1000")
-                && err.contains(needle),
-            "{err}"
-        );
-        // Cycle 1000 is in iteration 2: iteration 1 is complete, nothing after it.
-        assert_eq!(iterations_done(&out), 1);
-        let rows = std::fs::read_to_string(out.join("trace.csv")).unwrap();
-        assert!(
-            rows.lines()
-                .skip(1)
-                .all(|l| l.split(',').nth(1) == Some("1"))
-        );
     }
 }
 

@@ -1,0 +1,187 @@
+//! Running whole cells in tests: a config per test (own cell name, so own iceoryx2
+//! prefix), a supervisor whose stderr is read as it comes, process checks.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use super::{config, exe, summary};
+
+/// Case 1 as cell `name`, with the tables of `extra` (TOML) merged over it;
+/// returns the file. Liveness timeouts are generous for a loaded CI machine unless
+/// `extra` sets its own.
+pub fn cell_config(dir: &Path, name: &str, extra: &str) -> PathBuf {
+    let base = std::fs::read_to_string(config("case1.toml")).unwrap();
+    let mut doc: toml::Table = base.parse().unwrap();
+    let mut over: toml::Table =
+        format!("[cell]\nname = \"{name}\"\n[timing]\nheartbeat_timeout_ms = 2000.0\n")
+            .parse()
+            .unwrap();
+    merge(&mut over, extra.parse::<toml::Table>().unwrap());
+    merge(&mut doc, over);
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, toml::to_string(&doc).unwrap()).unwrap();
+    path
+}
+
+pub fn merge(into: &mut toml::Table, from: toml::Table) {
+    for (k, v) in from {
+        match (into.get_mut(&k), v) {
+            (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge(a, b),
+            (_, v) => {
+                into.insert(k, v);
+            }
+        }
+    }
+}
+
+/// A unique cell name per test and process.
+pub fn unique(tag: &str) -> String {
+    format!("t{}_{tag}", std::process::id())
+}
+
+/// A running supervisor whose stderr lines are collected as they come.
+pub struct Supervisor {
+    pub child: Child,
+    lines: Arc<Mutex<Vec<String>>>,
+}
+
+impl Supervisor {
+    pub fn start(dir: &Path, args: &[&str]) -> Self {
+        let mut child = Command::new(exe())
+            .args(args)
+            .current_dir(dir)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let lines = Arc::new(Mutex::new(Vec::new()));
+        let sink = Arc::clone(&lines);
+        let err = child.stderr.take().unwrap();
+        std::thread::spawn(move || {
+            for line in BufReader::new(err).lines().map_while(Result::ok) {
+                sink.lock().unwrap().push(line);
+            }
+        });
+        Self { child, lines }
+    }
+
+    pub fn text(&self) -> String {
+        self.lines.lock().unwrap().join("\n")
+    }
+
+    /// The pid the supervisor reported for `role`.
+    pub fn pid_of(&mut self, role: &str) -> u32 {
+        let needle = format!("started {role} (pid ");
+        self.wait_for(|t| t.contains(&needle));
+        let text = self.text();
+        let at = text.find(&needle).unwrap() + needle.len();
+        text[at..].split(')').next().unwrap().parse().unwrap()
+    }
+
+    pub fn pids(&mut self) -> Vec<u32> {
+        ["logger", "plant", "trajectory", "controller"]
+            .iter()
+            .map(|r| self.pid_of(r))
+            .collect()
+    }
+
+    pub fn wait_for(&mut self, pred: impl Fn(&str) -> bool) {
+        let start = Instant::now();
+        while !pred(&self.text()) {
+            self.still_running();
+            assert!(
+                start.elapsed() < Duration::from_secs(120),
+                "timed out; stderr so far:\n{}",
+                self.text()
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// Panics at once if the supervisor has already exited (instead of waiting out a
+    /// watchdog for something that will not come).
+    pub fn still_running(&mut self) {
+        if let Some(s) = self.child.try_wait().unwrap() {
+            std::thread::sleep(Duration::from_millis(50));
+            panic!("supervisor exited early ({s}); stderr:\n{}", self.text());
+        }
+    }
+
+    /// Waits for exit (with a watchdog) and returns the exit code.
+    pub fn wait(&mut self) -> Option<i32> {
+        let start = Instant::now();
+        loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                // Let the reader thread drain the pipe.
+                std::thread::sleep(Duration::from_millis(50));
+                return s.code();
+            }
+            if start.elapsed() > Duration::from_secs(180) {
+                let _ = self.child.kill();
+                panic!("supervisor did not exit; stderr:\n{}", self.text());
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}
+
+/// True while `pid` is a live (not zombie) process.
+pub fn alive(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Err(_) => false,
+        Ok(stat) => {
+            let state = stat
+                .rsplit(')')
+                .next()
+                .unwrap_or("")
+                .split_whitespace()
+                .next()
+                .unwrap_or("");
+            state != "Z" && state != "X"
+        }
+    }
+}
+
+pub fn assert_all_gone(pids: &[u32]) {
+    let start = Instant::now();
+    while pids.iter().any(|p| alive(*p)) {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "survivors: {:?}",
+            pids.iter().filter(|p| alive(**p)).collect::<Vec<_>>()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Waits until the logger has written at least one iteration to `out`.
+pub fn wait_first_iteration(out: &Path, sup: &mut Supervisor) {
+    let start = Instant::now();
+    loop {
+        sup.still_running();
+        if let Ok(text) = std::fs::read_to_string(out.join("summary.json"))
+            && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
+            && v["controllers"][0]["iterations"]
+                .as_array()
+                .is_some_and(|a| !a.is_empty())
+        {
+            return;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "no iteration written; stderr:\n{}",
+            sup.text()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+pub fn iterations_done(out: &Path) -> usize {
+    summary(out)["controllers"][0]["iterations"]
+        .as_array()
+        .unwrap()
+        .len()
+}
