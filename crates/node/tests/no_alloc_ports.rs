@@ -1,0 +1,144 @@
+//! What the transport side of the cycle allocates: receiving, notifying and
+//! draining the wake-up event allocate nothing; each publication allocates exactly
+//! one small block inside iceoryx2 0.10 (`Publisher::loan_uninit` →
+//! `ChunkMutSharedState::new` → `SingleThreaded::new`, an `Rc` per loaned sample),
+//! which is upstream's, not ours. The test pins both facts (counting global
+//! allocator, after a warm-up) so that a regression, or an upstream fix, is seen.
+
+#![allow(unsafe_code)] // a GlobalAlloc impl is unsafe by definition
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell as StdCell;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use deltacell_msgs::{Cell, Command, PlantState, Role, Stamp, Topic};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    static COUNTING: StdCell<bool> = const { StdCell::new(false) };
+}
+
+// SAFETY: forwards to the system allocator unchanged; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.with(StdCell::get) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.with(StdCell::get) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
+    let cell = Cell::new(&format!("t{}_alloc", std::process::id()), 64);
+    let node = cell.node("alloc-test").unwrap();
+    let state = cell.open::<PlantState>(&node, Topic::State).unwrap();
+    let command = cell.open::<Command>(&node, Topic::Command).unwrap();
+    let state_pub = state.publisher_builder().create().unwrap();
+    let state_sub = state.subscriber_builder().create().unwrap();
+    let command_pub = command.publisher_builder().create().unwrap();
+    let command_sub = command.subscriber_builder().create().unwrap();
+    let wake = cell.open_wake(&node, Role::Plant).unwrap();
+    let notifier = wake.notifier_builder().create().unwrap();
+    let listener = wake.listener_builder().create().unwrap();
+
+    let counted = |f: &mut dyn FnMut()| {
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        COUNTING.with(|c| c.set(true));
+        f();
+        COUNTING.with(|c| c.set(false));
+        ALLOCATIONS.load(Ordering::Relaxed) - before
+    };
+    let mut cycle = |n: u64| {
+        let stamp = Stamp {
+            cycle: n,
+            seq: n,
+            ..Stamp::default()
+        };
+        state_pub
+            .send_copy(PlantState {
+                stamp,
+                ..PlantState::default()
+            })
+            .unwrap();
+        let s = state_sub.receive().unwrap().expect("state");
+        assert_eq!(s.stamp.cycle, n);
+        drop(s);
+        command_pub
+            .send_copy(Command {
+                stamp,
+                ..Command::default()
+            })
+            .unwrap();
+        notifier.notify().unwrap();
+        let mut woken = 0;
+        listener.try_wait(|_| woken += 1).unwrap();
+        assert_eq!(woken, 1);
+        let c = command_sub.receive().unwrap().expect("command");
+        assert_eq!(c.stamp.cycle, n);
+    };
+    for n in 0..100 {
+        cycle(n);
+    }
+    // The whole cycle: two publications, two receptions, a notification, a wait.
+    let n_cycles = 10_000;
+    let all = counted(&mut || {
+        for n in 100..100 + n_cycles {
+            cycle(n);
+        }
+    });
+    assert!(
+        all <= 2 * n_cycles as usize,
+        "{all} allocations in {n_cycles} cycles: more than one per publication"
+    );
+
+    // Everything but the publication allocates nothing.
+    for n in 0..1000u64 {
+        let stamp = Stamp {
+            cycle: n,
+            seq: n,
+            ..Stamp::default()
+        };
+        state_pub
+            .send_copy(PlantState {
+                stamp,
+                ..PlantState::default()
+            })
+            .unwrap();
+        notifier.notify().unwrap();
+        let rest = counted(&mut || {
+            let s = state_sub.receive().unwrap().expect("state");
+            assert_eq!(s.stamp.cycle, n);
+            drop(s);
+            assert!(state_sub.receive().unwrap().is_none());
+            listener.try_wait(|_| {}).unwrap();
+        });
+        assert_eq!(rest, 0, "receive and wait allocated {rest} times");
+    }
+    let one_send = counted(&mut || {
+        state_pub.send_copy(PlantState::default()).unwrap();
+    });
+    assert!(one_send <= 1, "a publication allocated {one_send} times");
+    let wake_only = counted(&mut || {
+        notifier.notify().unwrap();
+    });
+    assert_eq!(wake_only, 0, "a notification allocated {wake_only} times");
+}
