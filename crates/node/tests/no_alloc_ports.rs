@@ -67,7 +67,7 @@ fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
         COUNTING.with(|c| c.set(false));
         ALLOCATIONS.load(Ordering::Relaxed) - before
     };
-    let mut cycle = |n: u64| {
+    let cycle = |n: u64| {
         let stamp = Stamp {
             cycle: n,
             seq: n,
