@@ -13,7 +13,8 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::cell::{
-    Supervisor, assert_all_gone, cell_config, iterations_done, unique, wait_first_iteration,
+    Supervisor, assert_all_gone, assert_cell_runs_again, cell_config, iterations_done,
+    start_long_run, unique, wait_first_iteration,
 };
 use common::{exe, run, stderr, summary};
 use nix::sys::signal::{Signal, kill};
@@ -117,20 +118,7 @@ fn kill_role_mid_run(role: &str) {
     let dir = tempfile::tempdir().unwrap();
     let name = unique(&format!("kill_{role}"));
     let cfg = cell_config(dir.path(), &name, "");
-    let out = dir.path().join("out");
-    let mut sup = Supervisor::start(
-        dir.path(),
-        &[
-            "run",
-            cfg.to_str().unwrap(),
-            "--controller",
-            "mbilc",
-            "--iterations",
-            "60",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    let (mut sup, out) = start_long_run(dir.path(), &cfg);
     let pids = sup.pids();
     let victim = sup.pid_of(role);
     wait_first_iteration(&out, &mut sup);
@@ -158,24 +146,7 @@ fn kill_role_mid_run(role: &str) {
         );
     }
     // The same cell starts cleanly again.
-    let again = run(
-        dir.path(),
-        &[
-            "run",
-            cfg.to_str().unwrap(),
-            "--controller",
-            "pid",
-            "--iterations",
-            "1",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
-    assert!(
-        again.status.success(),
-        "rerun after killing {role}: {}",
-        stderr(&again)
-    );
+    assert_cell_runs_again(dir.path(), &cfg);
 }
 
 #[test]
@@ -206,20 +177,7 @@ fn a_hung_role_is_detected_by_its_missing_heartbeat() {
         &unique("hang"),
         "[timing]\nheartbeat_timeout_ms = 80.0\n",
     );
-    let out = dir.path().join("out");
-    let mut sup = Supervisor::start(
-        dir.path(),
-        &[
-            "run",
-            cfg.to_str().unwrap(),
-            "--controller",
-            "mbilc",
-            "--iterations",
-            "60",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    let (mut sup, out) = start_long_run(dir.path(), &cfg);
     let pids = sup.pids();
     let victim = sup.pid_of("controller");
     wait_first_iteration(&out, &mut sup);
@@ -239,40 +197,14 @@ fn a_hung_role_is_detected_by_its_missing_heartbeat() {
 fn killing_the_supervisor_stops_every_role() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = cell_config(dir.path(), &unique("orphans"), "");
-    let out = dir.path().join("out");
-    let mut sup = Supervisor::start(
-        dir.path(),
-        &[
-            "run",
-            cfg.to_str().unwrap(),
-            "--controller",
-            "mbilc",
-            "--iterations",
-            "60",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    let (mut sup, out) = start_long_run(dir.path(), &cfg);
     let pids = sup.pids();
     wait_first_iteration(&out, &mut sup);
     sup.child.kill().unwrap();
     let _ = sup.wait();
     assert_all_gone(&pids);
     // And the cell can run again.
-    let again = run(
-        dir.path(),
-        &[
-            "run",
-            cfg.to_str().unwrap(),
-            "--controller",
-            "pid",
-            "--iterations",
-            "1",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
-    assert!(again.status.success(), "{}", stderr(&again));
+    assert_cell_runs_again(dir.path(), &cfg);
 }
 
 #[test]
@@ -280,20 +212,7 @@ fn sigint_stops_in_order_and_keeps_the_completed_iterations() {
     for signal in [Signal::SIGINT, Signal::SIGTERM] {
         let dir = tempfile::tempdir().unwrap();
         let cfg = cell_config(dir.path(), &unique(&format!("int{}", signal as i32)), "");
-        let out = dir.path().join("out");
-        let mut sup = Supervisor::start(
-            dir.path(),
-            &[
-                "run",
-                cfg.to_str().unwrap(),
-                "--controller",
-                "mbilc",
-                "--iterations",
-                "60",
-                "--out",
-                out.to_str().unwrap(),
-            ],
-        );
+        let (mut sup, out) = start_long_run(dir.path(), &cfg);
         let pids = sup.pids();
         wait_first_iteration(&out, &mut sup);
         kill(Pid::from_raw(sup.child.id() as i32), signal).unwrap();

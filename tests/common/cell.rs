@@ -185,3 +185,47 @@ pub fn iterations_done(out: &Path) -> usize {
         .unwrap()
         .len()
 }
+
+/// Starts `deltacell run <cfg> --controller mbilc --iterations 60 --out <dir>/out`
+/// (long enough to be interrupted) and returns it with its output folder.
+pub fn start_long_run(dir: &Path, cfg: &Path) -> (Supervisor, PathBuf) {
+    let out = dir.join("out");
+    let sup = Supervisor::start(
+        dir,
+        &[
+            "run",
+            cfg.to_str().unwrap(),
+            "--controller",
+            "mbilc",
+            "--iterations",
+            "60",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    (sup, out)
+}
+
+/// Runs one short iteration of the PID on the same cell: it must start cleanly
+/// after whatever happened before.
+pub fn assert_cell_runs_again(dir: &Path, cfg: &Path) {
+    let out = dir.join("again");
+    let again = super::run(
+        dir,
+        &[
+            "run",
+            cfg.to_str().unwrap(),
+            "--controller",
+            "pid",
+            "--iterations",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(
+        again.status.success(),
+        "the cell did not run again: {}",
+        super::stderr(&again)
+    );
+}

@@ -106,6 +106,9 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), Failure> {
     bar.finish_and_clear();
     let elapsed = started.elapsed();
 
+    if let Ended::Fault(why) = &ended {
+        note_failure(&out, why);
+    }
     let summary = std::fs::read_to_string(out.join("summary.json")).ok();
     let latency = std::fs::read_to_string(out.join("latency.json")).ok();
     let mut text = String::new();
@@ -163,6 +166,32 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), Failure> {
         Ended::Fault(why) => Err(Failure::Run(anyhow::anyhow!(
             "{why}; the others were brought to safe stop"
         ))),
+    }
+}
+
+/// Makes sure `summary.json` says why the run stopped, even when the fault took the
+/// logger (which would have written it) down: the last controller without a
+/// `failure` gets the supervisor's account.
+fn note_failure(out: &std::path::Path, why: &str) {
+    let path = out.join("summary.json");
+    let Some(mut s) = std::fs::read_to_string(&path)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    else {
+        return;
+    };
+    let Some(last) = s["controllers"].as_array_mut().and_then(|c| c.last_mut()) else {
+        return;
+    };
+    if last.get("failure").is_some_and(|f| !f.is_null()) {
+        return;
+    }
+    last["failure"] = why.into();
+    if let Ok(text) = serde_json::to_string_pretty(&s) {
+        let tmp = path.with_extension("tmp");
+        if std::fs::write(&tmp, text).is_ok() {
+            let _ = std::fs::rename(tmp, &path);
+        }
     }
 }
 

@@ -256,12 +256,19 @@ impl Scenario {
     /// The iterations traced in this run: the configured ones that run, and the last.
     #[must_use]
     pub fn traced_iterations(&self) -> Vec<u32> {
+        self.traced_for(self.iterations)
+    }
+
+    /// The iterations traced in a run of `iterations`: the configured ones that
+    /// run, and the last.
+    #[must_use]
+    pub fn traced_for(&self, iterations: u32) -> Vec<u32> {
         let mut t: Vec<u32> = self
             .trace_iterations
             .iter()
             .copied()
-            .filter(|k| *k <= self.iterations)
-            .chain(std::iter::once(self.iterations))
+            .filter(|k| *k <= iterations)
+            .chain(std::iter::once(iterations))
             .collect();
         t.sort_unstable();
         t.dedup();

@@ -109,7 +109,7 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
         w.begin_controller(&spec.name, spec.kind())?;
         let mut recorder = Recorder::new(
             Delta::new(scenario.robot),
-            &traced(&scenario.trace_iterations, start.iterations),
+            &scenario.traced_for(start.iterations),
             start.iterations,
             n_samples,
         );
@@ -284,17 +284,6 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
     }
     ctx.report(RoleState::Stopped);
     Ok(())
-}
-
-/// The iterations traced in a run of `iterations`: the configured ones and the last.
-fn traced(configured: &[u32], iterations: u32) -> Vec<u32> {
-    let mut t: Vec<u32> = configured
-        .iter()
-        .copied()
-        .filter(|k| *k <= iterations)
-        .collect();
-    t.push(iterations);
-    t
 }
 
 fn granted(s: &Status) -> Value {
