@@ -1,6 +1,7 @@
 //! `deltacell`: the cell controller's one binary. Each subcommand is a thin shell
 //! around the library crates.
 
+mod bench;
 mod gains;
 mod roles;
 mod run;
@@ -39,6 +40,12 @@ enum Command {
     Trajectory(roles::RoleArgs),
     /// The logger process.
     Logger(roles::LoggerArgs),
+    /// Latency benchmark: the cell's cycle against raw iceoryx2, Unix sockets and
+    /// the timer floor, per wait strategy, placement and load.
+    Bench(bench::BenchArgs),
+    /// A helper process of the benchmark (started by `deltacell bench`).
+    #[command(hide = true)]
+    BenchPeer(bench::PeerCliArgs),
 }
 
 /// How a subcommand failed, and so the exit code.
@@ -72,6 +79,8 @@ fn main() -> ExitCode {
         Command::Controller(args) => roles::controller(&args),
         Command::Trajectory(args) => roles::trajectory(&args),
         Command::Logger(args) => roles::logger(&args),
+        Command::Bench(args) => bench::run(&args),
+        Command::BenchPeer(args) => bench::peer(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

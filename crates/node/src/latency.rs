@@ -1,5 +1,5 @@
 use hdrhistogram::Histogram;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// A latency histogram in nanoseconds, 1 ns to 100 s at 3 significant digits.
 /// Memory is allocated once in [`Latency::new`]; [`Latency::record`] never allocates.
@@ -11,7 +11,7 @@ pub struct Latency {
 }
 
 /// Percentiles of one histogram, in nanoseconds.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct LatencySummary {
     /// Median.
     pub p50_ns: u64,
