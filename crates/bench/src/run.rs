@@ -421,9 +421,10 @@ fn socket_ping(
 /// physics (RK4 at 0.1 ms) sampled at 4 ms, so that a case is whole iterations.
 const LOCKSTEP_SAMPLES: u64 = 200;
 
-/// A scenario file for a benchmark cell: the base config with its `[process]` and
-/// `[timing]` tables replaced by `extra`, named `name`; `coarse` samples the path at
-/// 4 ms (40 substeps: the same 0.1 ms integration) for lockstep cases.
+/// A scenario file for a benchmark cell named `name`: the base config with its
+/// `[timing]` replaced by `extra`'s; `coarse` (lockstep cases) also drops its
+/// `[process]` tables for `extra`'s and samples the path at 4 ms (40 substeps: the
+/// same 0.1 ms integration); otherwise `extra`'s role settings merge over the config's.
 fn cell_config(
     o: &BenchOptions,
     name: &str,
@@ -431,8 +432,12 @@ fn cell_config(
     coarse: bool,
 ) -> Result<PathBuf, Box<dyn std::error::Error + Send + Sync>> {
     let mut doc: toml::Table = std::fs::read_to_string(&o.config)?.parse()?;
-    doc.remove("process");
     doc.remove("timing");
+    // Lockstep cases set their own placement; realtime rows keep the config's.
+    let mut processes = match doc.remove("process") {
+        Some(toml::Value::Table(t)) if !coarse => t,
+        _ => toml::Table::new(),
+    };
     let table = |doc: &mut toml::Table, key: &str| -> Result<toml::Table, String> {
         match doc.remove(key) {
             None => Ok(toml::Table::new()),
@@ -448,7 +453,24 @@ fn cell_config(
     }
     doc.insert("cell".into(), cell.into());
     for (k, v) in extra.parse::<toml::Table>()? {
-        doc.insert(k, v);
+        if let (true, toml::Value::Table(roles)) = (k == "process", &v) {
+            // Merge role by role over the config's own.
+            for (role, settings) in roles {
+                let entry = processes
+                    .entry(role.clone())
+                    .or_insert_with(|| toml::Table::new().into());
+                if let (Some(into), toml::Value::Table(from)) = (entry.as_table_mut(), settings) {
+                    for (key, value) in from {
+                        into.insert(key.clone(), value.clone());
+                    }
+                }
+            }
+        } else {
+            doc.insert(k, v);
+        }
+    }
+    if !processes.is_empty() {
+        doc.insert("process".into(), processes.into());
     }
     let path = o.scratch.join(format!("{name}.toml"));
     std::fs::write(&path, toml::to_string(&doc)?)?;
@@ -528,7 +550,10 @@ fn cell_row(
 }
 
 fn cell_realtime_row(o: &BenchOptions, name: &str, fifo: bool, sched: &str, cycles: u64) -> Row {
-    let mut row = Row::new("cell realtime jitter", "defaults", "plant cpu 1", sched);
+    let mut row = Row::new("cell realtime jitter", "config's", "config's", sched);
+    // The config's own placement and waits; SCHED_FIFO and mlockall on top for the
+    // plant and the controller when asked; liveness lenient (a VM stall is not the
+    // subject here).
     let prio = |p: u32| {
         if fifo {
             format!("priority = {p}\nmlockall = true\n")
@@ -538,8 +563,7 @@ fn cell_realtime_row(o: &BenchOptions, name: &str, fifo: bool, sched: &str, cycl
     };
     let extra = format!(
         "[timing]\nheartbeat_timeout_ms = 5000.0\nsetpoint_lead = 16\nhold_cycles = 1000000\n\
-         [process.plant]\ncpu = 1\nwait = \"spin_then_event\"\nspin_budget_us = 100.0\n{}\
-         [process.controller]\ncpu = 0\nwait = \"spin_then_event\"\nspin_budget_us = 100.0\n{}",
+         [process.plant]\n{}[process.controller]\n{}",
         prio(80),
         prio(79)
     );

@@ -128,7 +128,6 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                         wake_late_ns: late,
                     })?;
                     wake(&wake_controller);
-                    wake(&wake_trajectory);
 
                     // Wait for Command n.
                     let waited_from = monotonic_ns();
@@ -160,6 +159,8 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                         ctx.wait_step(waited_from, cmd_deadline);
                     };
                     let received = monotonic_ns();
+                    // The trajectory runs ahead: its wake-up stays off the round trip.
+                    wake(&wake_trajectory);
                     let missed = command.is_none();
                     let tau = match command {
                         Some(t) => {
