@@ -530,23 +530,28 @@ fn cell_row(
     let result = cell_config(o, name, &extra, true)
         .and_then(|cfg| run_cell(o, &cfg, Mode::Lockstep, (n / LOCKSTEP_SAMPLES) as u32));
     match result {
-        Ok(l) => {
-            let r = &l["runs"][0];
-            match summary_of(&r["round_trip"]) {
-                Ok(s) => row.set(&s),
-                Err(e) => row.error = Some(e),
-            }
-            row.compute_p99_ns = r["controller_compute"]["p99_ns"].as_u64();
-            row.lost = Some(
-                ["state", "setpoint", "command", "applied"]
-                    .iter()
-                    .map(|k| r["samples_lost"][k].as_u64().unwrap_or(0))
-                    .sum(),
-            );
-        }
+        Ok(l) => fill_from_run(&mut row, &l, "round_trip"),
         Err(e) => row.error = Some(e.to_string()),
     }
     row
+}
+
+/// A row from the first run of a cell's `latency.json`: the histogram `key`, the
+/// controller's compute p99, deadline misses and samples lost.
+fn fill_from_run(row: &mut Row, latency: &serde_json::Value, key: &str) {
+    let r = &latency["runs"][0];
+    match summary_of(&r[key]) {
+        Ok(s) => row.set(&s),
+        Err(e) => row.error = Some(e),
+    }
+    row.compute_p99_ns = r["controller_compute"]["p99_ns"].as_u64();
+    row.deadline_misses = r["deadline_misses"].as_u64().filter(|m| *m > 0);
+    row.lost = Some(
+        ["state", "setpoint", "command", "applied"]
+            .iter()
+            .map(|k| r["samples_lost"][k].as_u64().unwrap_or(0))
+            .sum(),
+    );
 }
 
 fn cell_realtime_row(o: &BenchOptions, name: &str, fifo: bool, sched: &str, cycles: u64) -> Row {
@@ -583,19 +588,8 @@ fn cell_realtime_row(o: &BenchOptions, name: &str, fifo: bool, sched: &str, cycl
     });
     match result {
         Ok(l) => {
-            let r = &l["runs"][0];
-            match summary_of(&r["period_jitter"]) {
-                Ok(s) => row.set(&s),
-                Err(e) => row.error = Some(e),
-            }
-            row.compute_p99_ns = r["controller_compute"]["p99_ns"].as_u64();
-            row.deadline_misses = r["deadline_misses"].as_u64();
-            row.lost = Some(
-                ["state", "setpoint", "command", "applied"]
-                    .iter()
-                    .map(|k| r["samples_lost"][k].as_u64().unwrap_or(0))
-                    .sum(),
-            );
+            fill_from_run(&mut row, &l, "period_jitter");
+            row.deadline_misses = l["runs"][0]["deadline_misses"].as_u64();
             row.granted = Some(l["granted"]["plant"].to_string());
         }
         Err(e) => row.error = Some(e.to_string()),
