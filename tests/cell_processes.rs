@@ -31,6 +31,14 @@ fn lockstep_run_is_bit_identical_to_sim() {
         &["run", c, "--iterations", "3", "--out", ro.to_str().unwrap()],
     );
     assert!(r.status.success(), "{}", stderr(&r));
+    // Nothing of the cell is left in shared memory.
+    let prefix = deltacell_msgs::Cell::prefix_of(cfg.file_stem().unwrap().to_str().unwrap());
+    let left: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+        .filter(|n| n.starts_with(&prefix))
+        .collect();
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
     let s = run(
         dir.path(),
         &["sim", c, "--iterations", "3", "--out", so.to_str().unwrap()],
@@ -376,6 +384,15 @@ fn roles_started_by_hand_find_each_other() {
             std::thread::sleep(Duration::from_millis(10));
         }
     }
+    // The supervisor finished before the hand-started roles: their cell's last
+    // iceoryx2 file goes now that every node is gone.
+    let name = cfg.file_stem().unwrap().to_str().unwrap().to_string();
+    assert_eq!(
+        deltacell_msgs::Cell::new(&name, 16)
+            .remove_leftovers()
+            .unwrap(),
+        1
+    );
     let so = dir.path().join("sim");
     assert!(
         run(

@@ -378,6 +378,10 @@ fn iox_ping(
         hist.record(monotonic_ns() - t0);
     }
     let _ = child.wait();
+    drop((
+        publisher, sub, notifier, listener, ping, pong, ping_ev, pong_ev, node,
+    ));
+    let _ = cell.remove_leftovers();
     Ok(hist.summary())
 }
 

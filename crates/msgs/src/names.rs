@@ -124,6 +124,35 @@ impl Cell {
             .create::<ipc::Service>()?)
     }
 
+    /// Removes what iceoryx2 leaves of this cell after every node is gone: one
+    /// `<prefix>…global_mgmt` segment in `/dev/shm` per prefix. Does nothing while
+    /// any node of the cell, alive or dead, is listed (deleting shared memory under a
+    /// live service corrupts it). Returns the number of files removed.
+    ///
+    /// # Errors
+    /// iceoryx2's node listing error, or an I/O error reading `/dev/shm`.
+    pub fn remove_leftovers(&self) -> Result<usize, Box<dyn std::error::Error + Send + Sync>> {
+        let mut nodes = 0usize;
+        Node::<ipc::Service>::list(&self.config, |_| {
+            nodes += 1;
+            CallbackProgression::Continue
+        })?;
+        if nodes > 0 {
+            return Ok(0);
+        }
+        let prefix = Self::prefix_of(&self.name);
+        let mut removed = 0;
+        for entry in std::fs::read_dir("/dev/shm")? {
+            let name = entry?.file_name();
+            let name = name.to_string_lossy();
+            if name.starts_with(&prefix) && name.ends_with(".global_mgmt") {
+                std::fs::remove_file(std::path::Path::new("/dev/shm").join(name.as_ref()))?;
+                removed += 1;
+            }
+        }
+        Ok(removed)
+    }
+
     /// QoS of every service, in one place: (max publishers, max subscribers, buffer,
     /// safe overflow). Cycle topics overflow safely (dropping the oldest, which the
     /// logger detects by cycle number) so that no reader can ever block the cycle.

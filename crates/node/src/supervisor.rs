@@ -99,6 +99,17 @@ pub fn supervise(
     plan: &Plan,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<Ended, RoleError> {
+    let ended = session(scenario, plan, progress);
+    // Every node of the cell is gone now, ours included: leave nothing behind.
+    let _ = Cell::new(&scenario.name, scenario.timing.logger_buffer).remove_leftovers();
+    ended
+}
+
+fn session(
+    scenario: &Scenario,
+    plan: &Plan,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<Ended, RoleError> {
     let cell = Cell::new(&scenario.name, scenario.timing.logger_buffer);
     if !plan.attach {
         let alive = cleanup_dead_nodes(&cell)?;

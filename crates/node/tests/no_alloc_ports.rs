@@ -141,4 +141,18 @@ fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
         notifier.notify().unwrap();
     });
     assert_eq!(wake_only, 0, "a notification allocated {wake_only} times");
+
+    drop((
+        state_pub,
+        state_sub,
+        command_pub,
+        command_sub,
+        notifier,
+        listener,
+        wake,
+        state,
+        command,
+        node,
+    ));
+    cell.remove_leftovers().unwrap();
 }
