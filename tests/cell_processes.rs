@@ -20,6 +20,16 @@ use common::{exe, run, stderr, summary};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
+/// Files of cell `name`'s iceoryx2 prefix in /dev/shm.
+fn shm_files_of(name: &str) -> Vec<String> {
+    let prefix = deltacell_msgs::Cell::prefix_of(name);
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+        .filter(|n| n.starts_with(&prefix))
+        .collect()
+}
+
 #[test]
 fn lockstep_run_is_bit_identical_to_sim() {
     let dir = tempfile::tempdir().unwrap();
@@ -32,12 +42,7 @@ fn lockstep_run_is_bit_identical_to_sim() {
     );
     assert!(r.status.success(), "{}", stderr(&r));
     // Nothing of the cell is left in shared memory.
-    let prefix = deltacell_msgs::Cell::prefix_of(cfg.file_stem().unwrap().to_str().unwrap());
-    let left: Vec<String> = std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
-        .filter(|n| n.starts_with(&prefix))
-        .collect();
+    let left = shm_files_of(cfg.file_stem().unwrap().to_str().unwrap());
     assert!(left.is_empty(), "left in /dev/shm: {left:?}");
     let s = run(
         dir.path(),
@@ -384,15 +389,13 @@ fn roles_started_by_hand_find_each_other() {
             std::thread::sleep(Duration::from_millis(10));
         }
     }
-    // The supervisor finished before the hand-started roles: their cell's last
-    // iceoryx2 file goes now that every node is gone.
+    // Whoever went last (the supervisor or a hand-started role), once every node is
+    // gone the cell's last iceoryx2 file can go, and then nothing of it remains.
     let name = cfg.file_stem().unwrap().to_str().unwrap().to_string();
-    assert_eq!(
-        deltacell_msgs::Cell::new(&name, 16)
-            .remove_leftovers()
-            .unwrap(),
-        1
-    );
+    deltacell_msgs::Cell::new(&name, 16)
+        .remove_leftovers()
+        .unwrap();
+    assert!(shm_files_of(&name).is_empty(), "{:?}", shm_files_of(&name));
     let so = dir.path().join("sim");
     assert!(
         run(
