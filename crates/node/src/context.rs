@@ -244,6 +244,55 @@ impl RoleContext {
     }
 }
 
+/// What the supervisor (or a signal) asks of a role in the middle of a run.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Interrupt {
+    /// Orderly stop: keep what is complete.
+    Stop(String),
+    /// A fault elsewhere: zero torque, brakes, keep what is complete.
+    SafeStop(String),
+    /// Exit the process.
+    Shutdown,
+}
+
+impl Interrupt {
+    /// The state a run interrupted this way ends in.
+    #[must_use]
+    pub fn end_state(&self) -> RoleState {
+        match self {
+            Self::Stop(_) => RoleState::Finished,
+            Self::SafeStop(_) => RoleState::SafeStop,
+            Self::Shutdown => RoleState::Stopped,
+        }
+    }
+
+    /// Why, as the supervisor said it (or a default).
+    #[must_use]
+    pub fn reason(&self) -> String {
+        match self {
+            Self::Stop(w) | Self::SafeStop(w) if !w.is_empty() => w.clone(),
+            Self::SafeStop(_) => "safe stop requested by the supervisor".into(),
+            _ => "stopped by the supervisor".into(),
+        }
+    }
+}
+
+impl RoleContext {
+    /// During a run: a stop, safe stop or shutdown request not seen before, if any
+    /// (a repeated `Start` is not one).
+    ///
+    /// # Errors
+    /// iceoryx2 receive errors.
+    pub fn interruption(&mut self) -> Result<Option<Interrupt>, RoleError> {
+        Ok(self.poll_control()?.and_then(|c| match c.kind {
+            ControlKind::Stop => Some(Interrupt::Stop(c.detail())),
+            ControlKind::SafeStop => Some(Interrupt::SafeStop(c.detail())),
+            ControlKind::Shutdown => Some(Interrupt::Shutdown),
+            ControlKind::Start | ControlKind::None => None,
+        }))
+    }
+}
+
 /// Index of `role` in `Scenario::processes`.
 #[must_use]
 pub fn role_index(role: Role) -> usize {

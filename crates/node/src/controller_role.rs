@@ -3,13 +3,13 @@
 //! `Command n`.
 
 use deltacell_control::{Controller, JointState};
-use deltacell_msgs::{Command, ControlKind, PlantState, Role, RoleState, Setpoint, Stamp, Topic};
+use deltacell_msgs::{Command, PlantState, Role, RoleState, Setpoint, Stamp, Topic};
 use deltacell_trajectory::Reference;
 use nalgebra::Vector3;
 
 use iceoryx2::prelude::PortFactory as _;
 
-use crate::context::{RoleContext, RoleError, wake};
+use crate::context::{Interrupt, RoleContext, RoleError, wake};
 use crate::monotonic_ns;
 
 /// A fault to inject on purpose (tests of the plant contract).
@@ -137,13 +137,11 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
                     continue;
                 }
             }
-            if let Some(c) = ctx.poll_control()? {
-                match c.kind {
-                    ControlKind::Shutdown => return shutdown(ctx),
-                    ControlKind::Stop => break 'run RoleState::Finished,
-                    ControlKind::SafeStop => break 'run RoleState::SafeStop,
-                    _ => {}
+            if let Some(i) = ctx.interruption()? {
+                if i == Interrupt::Shutdown {
+                    return shutdown(ctx);
                 }
+                break 'run i.end_state();
             }
             ctx.heartbeat();
             ctx.wait_step(waited_from, u64::MAX);

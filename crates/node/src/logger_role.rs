@@ -9,13 +9,13 @@ use std::time::Duration;
 
 use deltacell_model::Delta;
 use deltacell_msgs::{
-    Applied, Command, ControlKind, Mode, PlantState, Role, RoleState, Setpoint, Status, Topic,
+    Applied, Command, Mode, PlantState, Role, RoleState, Setpoint, Status, Topic,
 };
 use deltacell_report::{Recorder, RunHeader, RunWriter, SampleRecord};
 use serde_json::{Value, json};
 
 use crate::Latency;
-use crate::context::{RoleContext, RoleError};
+use crate::context::{Interrupt, RoleContext, RoleError};
 
 /// Per-topic bookkeeping: the next sequence number expected and what was lost.
 #[derive(Debug, Default, Clone, Copy)]
@@ -232,23 +232,13 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
             if recorded == total {
                 break 'run RoleState::Finished;
             }
-            if let Some(c) = ctx.poll_control()? {
-                match c.kind {
-                    ControlKind::Stop | ControlKind::SafeStop | ControlKind::Shutdown => {
-                        let why = c.detail();
-                        failure = Some(if why.is_empty() {
-                            "stopped by the supervisor".into()
-                        } else {
-                            why
-                        });
-                        break 'run if c.kind == ControlKind::Stop {
-                            RoleState::Finished
-                        } else {
-                            RoleState::SafeStop
-                        };
-                    }
-                    _ => {}
-                }
+            if let Some(interrupt) = ctx.interruption()? {
+                failure = Some(interrupt.reason());
+                break 'run if matches!(interrupt, Interrupt::Stop(_)) {
+                    RoleState::Finished
+                } else {
+                    RoleState::SafeStop
+                };
             }
             ctx.heartbeat();
             if got == 0 {

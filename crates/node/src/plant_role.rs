@@ -3,15 +3,14 @@
 //! command deadline inside the period), applies it over the period.
 
 use deltacell_msgs::{
-    Applied, Command, ControlKind, Mode, PlantState, Role, RoleState, Setpoint, Stamp, Status,
-    Topic,
+    Applied, Command, Mode, PlantState, Role, RoleState, Setpoint, Stamp, Status, Topic,
 };
 use deltacell_sim::{IdealPlant, Plant, PlantError, PlantModel};
 use nalgebra::Vector3;
 
 use iceoryx2::prelude::PortFactory as _;
 
-use crate::context::{RoleContext, RoleError, wake};
+use crate::context::{Interrupt, RoleContext, RoleError, wake};
 use crate::{monotonic_ns, sleep_until_ns};
 
 /// Which robot the plant process drives.
@@ -98,8 +97,8 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                                 }
                             }
                             ctx.heartbeat();
-                            if let Some(c) = ctx.poll_control()? {
-                                break 'run control_outcome(c.kind);
+                            if let Some(i) = ctx.interruption()? {
+                                break 'run outcome_of(i);
                             }
                             std::thread::sleep(std::time::Duration::from_micros(200));
                         }
@@ -150,10 +149,8 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                         if now >= cmd_deadline {
                             break None;
                         }
-                        if let Some(c) = ctx.poll_control()?
-                            && c.kind != ControlKind::Start
-                        {
-                            break 'run control_outcome(c.kind);
+                        if let Some(i) = ctx.interruption()? {
+                            break 'run outcome_of(i);
                         }
                         ctx.heartbeat();
                         ctx.wait_step(waited_from, cmd_deadline);
@@ -216,11 +213,11 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
     Ok(())
 }
 
-fn control_outcome(kind: ControlKind) -> Outcome {
-    match kind {
-        ControlKind::SafeStop => Outcome::SafeStop("safe stop requested by the supervisor".into()),
-        ControlKind::Shutdown => Outcome::Shutdown,
-        _ => Outcome::Stopped,
+fn outcome_of(i: Interrupt) -> Outcome {
+    match i {
+        Interrupt::SafeStop(_) => Outcome::SafeStop("safe stop requested by the supervisor".into()),
+        Interrupt::Shutdown => Outcome::Shutdown,
+        Interrupt::Stop(_) => Outcome::Stopped,
     }
 }
 

@@ -2,11 +2,11 @@
 //! `Setpoint n+1` when it sees `PlantState n`: one cycle ahead of the controller
 //! (`[timing] setpoint_lead` = L: setpoints 0…L−1 at the start, n+L on state n).
 
-use deltacell_msgs::{ControlKind, PlantState, Role, RoleState, Setpoint, Stamp, Topic};
+use deltacell_msgs::{PlantState, Role, RoleState, Setpoint, Stamp, Topic};
 
 use iceoryx2::prelude::PortFactory as _;
 
-use crate::context::{RoleContext, RoleError, wake};
+use crate::context::{Interrupt, RoleContext, RoleError, wake};
 use crate::monotonic_ns;
 
 /// Runs the trajectory role until shutdown.
@@ -76,16 +76,12 @@ pub fn run(mut ctx: RoleContext) -> Result<(), RoleError> {
             if next >= total {
                 break 'run RoleState::Finished;
             }
-            if let Some(c) = ctx.poll_control()? {
-                match c.kind {
-                    ControlKind::Shutdown => {
-                        ctx.report(RoleState::Stopped);
-                        return Ok(());
-                    }
-                    ControlKind::Stop => break 'run RoleState::Finished,
-                    ControlKind::SafeStop => break 'run RoleState::SafeStop,
-                    _ => {}
+            if let Some(i) = ctx.interruption()? {
+                if i == Interrupt::Shutdown {
+                    ctx.report(RoleState::Stopped);
+                    return Ok(());
                 }
+                break 'run i.end_state();
             }
             ctx.heartbeat();
             ctx.wait_step(waited_from, u64::MAX);
