@@ -49,6 +49,22 @@ impl LearningMemory {
         self.current_len = 0;
     }
 
+    /// Sample `i` of this iteration was not measured: its slot keeps the last
+    /// measured iteration's values (read by the next iteration as if they were this
+    /// one's), and it counts as reached.
+    pub(crate) fn skip(&mut self, i: usize) {
+        if i < self.slots.len() {
+            self.current_len = self.current_len.max(i + 1);
+        }
+    }
+
+    /// Reads slot `i` so that the next [`LearningMemory::learn`] finds it in cache.
+    pub(crate) fn warm(&self, i: usize) {
+        if let Some(s) = self.slots.get(i) {
+            std::hint::black_box(*s);
+        }
+    }
+
     /// Arimoto's PD-type update at sample `i`:
     /// u_{k+1}(i) = u_k(i) + Λq̃_k(i) + Γq̃̇_k(i) + extra(sample i of iteration k),
     /// with u_1 = 0 where the previous iteration did not reach `i`. Stores this

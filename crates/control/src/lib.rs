@@ -77,6 +77,21 @@ pub trait Controller {
         state: &JointState,
         reference: &Reference,
     ) -> Result<Vector3<f64>, ControlError>;
+
+    /// Sample `i` of the current iteration was not measured: the plant skipped it
+    /// (an overrun) and held the last command. Learning controllers learn only from
+    /// measured samples: the slot keeps what the last iteration that measured it
+    /// stored, so the next iteration learns from that one. Others ignore it.
+    /// Never allocates.
+    fn skip(&mut self, i: usize) {
+        let _ = i;
+    }
+
+    /// Touches the memory that [`Controller::step`] will read at sample `i`, so the
+    /// cycle finds it in cache (called while waiting for the state). Never allocates.
+    fn warm(&self, i: usize) {
+        let _ = i;
+    }
 }
 
 /// Any of the three controllers, dispatched without a heap allocation.
@@ -109,6 +124,22 @@ impl Controller for AnyController {
             Self::MbIlc(c) => c.step(i, state, reference),
             Self::Pid(c) => c.step(i, state, reference),
             Self::PdIlc(c) => c.step(i, state, reference),
+        }
+    }
+
+    fn skip(&mut self, i: usize) {
+        match self {
+            Self::MbIlc(c) => c.skip(i),
+            Self::Pid(c) => c.skip(i),
+            Self::PdIlc(c) => c.skip(i),
+        }
+    }
+
+    fn warm(&self, i: usize) {
+        match self {
+            Self::MbIlc(c) => c.warm(i),
+            Self::Pid(c) => c.warm(i),
+            Self::PdIlc(c) => c.warm(i),
         }
     }
 }

@@ -54,6 +54,14 @@ impl Controller for PdIlc {
         self.memory.begin_iteration();
     }
 
+    fn skip(&mut self, i: usize) {
+        self.memory.skip(i);
+    }
+
+    fn warm(&self, i: usize) {
+        self.memory.warm(i);
+    }
+
     fn step(
         &mut self,
         i: usize,
