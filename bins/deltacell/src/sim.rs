@@ -113,6 +113,7 @@ fn run_controller(
                     q: state.q,
                     tau: applied.torque,
                     limited: applied.limited,
+                    skipped: false,
                 })?,
                 Event::IterationEnd { k } => {
                     if let Some(m) = recorder.end_iteration(k) {
@@ -185,6 +186,7 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
         cell: scenario.name.clone(),
         seed: scenario.seed,
         period_s: scenario.period,
+        metrics_over: deltacell_report::METRICS_OVER.to_string(),
         controllers: results,
     };
     write_run(&out, &summary).with_context(|| format!("writing results to {}", out.display()))?;

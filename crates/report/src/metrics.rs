@@ -40,6 +40,15 @@ pub struct IterationMetrics {
     pub torque_max_nm: f64,
     /// Samples at which the plant clipped the command at its torque limit.
     pub torque_limit_hits: u32,
+    /// Samples the metrics were computed over: every sample of the iteration,
+    /// skipped ones included (the robot was there; the plant integrated the
+    /// period with the held command).
+    #[serde(default)]
+    pub samples: u32,
+    /// Of those, samples the plant skipped (realtime overruns): the controller did
+    /// not measure them and its learning kept the previous iteration's term.
+    #[serde(default)]
+    pub skipped_samples: u32,
 }
 
 /// One sample of the cell as a receiver sees it.
@@ -61,6 +70,9 @@ pub struct SampleRecord {
     pub tau: Vector3<f64>,
     /// Whether the plant clipped that torque.
     pub limited: bool,
+    /// Whether the plant skipped this cycle (an overrun: the held command applied,
+    /// the controller did not see the sample).
+    pub skipped: bool,
 }
 
 /// One row of `trace.csv`: a sample of a traced iteration, with the actual platform
@@ -83,6 +95,7 @@ struct Sums {
     sq_tau: Vector3<f64>,
     max_tau: f64,
     limit_hits: u32,
+    skipped: u32,
 }
 
 /// Accumulates metrics and traces of one controller's run, sample by sample.
@@ -137,6 +150,7 @@ impl Recorder {
         m.sq_tau += s.tau.component_mul(&s.tau);
         m.max_tau = m.max_tau.max(s.tau.abs().max());
         m.limit_hits += u32::from(s.limited);
+        m.skipped += u32::from(s.skipped);
         if self.traced.binary_search(&s.k).is_ok() {
             self.trace.push(TraceRow { sample: *s, x });
         }
@@ -159,6 +173,8 @@ impl Recorder {
             torque_rms_nm: rms(m.sq_tau).into(),
             torque_max_nm: m.max_tau,
             torque_limit_hits: m.limit_hits,
+            samples: m.n,
+            skipped_samples: m.skipped,
         };
         self.iterations.push(out);
         Some(out)

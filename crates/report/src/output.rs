@@ -37,17 +37,22 @@ pub struct Summary {
     pub seed: u64,
     /// Control period (s).
     pub period_s: f64,
+    /// Over which samples the per-iteration metrics are computed.
+    pub metrics_over: String,
     /// Results per controller, in config order.
     pub controllers: Vec<ControllerResult>,
 }
 
+/// What [`Summary::metrics_over`] says.
+pub const METRICS_OVER: &str = "every sample of each iteration (`samples`), skipped ones included: the plant integrated a skipped period with the held command, so the robot's position there is known; `skipped_samples` says how many the controller did not measure";
+
 /// Header of `trace.csv`.
 const TRACE_HEADER: &str =
-    "controller,k,i,t_s,qd_1,qd_2,qd_3,q_1,q_2,q_3,tau_1,tau_2,tau_3,xd,yd,zd,x,y,z";
+    "controller,k,i,t_s,qd_1,qd_2,qd_3,q_1,q_2,q_3,tau_1,tau_2,tau_3,xd,yd,zd,x,y,z,skipped";
 
 /// Header of `iterations.csv`.
 const ITERATIONS_HEADER: &str = "controller,kind,k,rmse_x_mm,rmse_y_mm,rmse_z_mm,maxae_x_mm,maxae_y_mm,maxae_z_mm,\
-rmse_q1_rad,rmse_q2_rad,rmse_q3_rad,torque_rms_1_nm,torque_rms_2_nm,torque_rms_3_nm,torque_max_nm,torque_limit_hits";
+rmse_q1_rad,rmse_q2_rad,rmse_q3_rad,torque_rms_1_nm,torque_rms_2_nm,torque_rms_3_nm,torque_max_nm,torque_limit_hits,samples,skipped";
 
 /// Writes `summary.json`, `iterations.csv` and `trace.csv` into `dir` (created if
 /// needed) from a complete summary, through the same [`RunWriter`] a logger uses
@@ -132,6 +137,7 @@ impl RunWriter {
                 cell: header.cell,
                 seed: header.seed,
                 period_s: header.period_s,
+                metrics_over: METRICS_OVER.to_string(),
                 controllers: Vec::new(),
             },
             line: String::with_capacity(512),
@@ -225,7 +231,7 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
 fn iterations_row(s: &mut String, name: &str, kind: &str, m: &IterationMetrics) {
     let _ = writeln!(
         s,
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         name,
         kind,
         m.k,
@@ -242,7 +248,9 @@ fn iterations_row(s: &mut String, name: &str, kind: &str, m: &IterationMetrics) 
         m.torque_rms_nm[1],
         m.torque_rms_nm[2],
         m.torque_max_nm,
-        m.torque_limit_hits
+        m.torque_limit_hits,
+        m.samples,
+        m.skipped_samples
     );
 }
 
@@ -254,5 +262,5 @@ fn trace_row(s: &mut String, name: &str, r: &TraceRow) {
     for v in [&p.q_ref, &p.q, &p.tau, &p.x_ref, &r.x] {
         let _ = write!(s, ",{},{},{}", v.x, v.y, v.z);
     }
-    s.push('\n');
+    let _ = writeln!(s, ",{}", u8::from(p.skipped));
 }

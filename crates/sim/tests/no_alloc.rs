@@ -111,6 +111,7 @@ fn controller_and_plant_steps_allocate_nothing() {
                             q: s.q,
                             tau: applied.torque,
                             limited: applied.limited,
+                            skipped: false,
                         })
                         .unwrap();
                     steps += 1;
