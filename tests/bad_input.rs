@@ -121,6 +121,42 @@ fn out_of_range_values_are_refused() {
             "kind = \"pi\"",
             "controller[1].kind",
         ),
+        (
+            "spin_margin",
+            "spin_margin_us = 100.0",
+            "spin_margin_us = 1000.0",
+            "timing.spin_margin_us",
+        ),
+        (
+            "command_deadline",
+            "command_deadline_us = 500.0",
+            "command_deadline_us = 1500.0",
+            "timing.command_deadline_us",
+        ),
+        (
+            "watchdog",
+            "watchdog_ms = 100.0",
+            "watchdog_ms = 0.5",
+            "timing.watchdog_ms",
+        ),
+        (
+            "on_overrun",
+            "on_overrun = \"skip\"",
+            "on_overrun = \"pause\"",
+            "timing.on_overrun",
+        ),
+        (
+            "overrun_limit",
+            "overrun_limit_ms = 10.0",
+            "overrun_limit_ms = -1.0",
+            "timing.overrun_limit_ms",
+        ),
+        (
+            "time_triggered_trajectory",
+            "wait = \"event\"                 # off the critical path: runs setpoint_lead cycles ahead",
+            "wait = \"time_triggered\"",
+            "process.trajectory.wait",
+        ),
     ] {
         let f = broken(d.path(), name, |s| {
             assert!(s.contains(from), "{from}");

@@ -91,8 +91,7 @@ fn realtime_run_measures_period_jitter_and_records_what_was_granted() {
     let cfg = cell_config(
         dir.path(),
         &unique("rt"),
-        "[timing]\nheartbeat_timeout_ms = 2000.0\nhold_cycles = 1000000\ncommand_deadline_us = 900.0\n\
-         [process.plant]\npriority = 80\nmlockall = true\n",
+        "[process.plant]\npriority = 80\nmlockall = true\n",
     );
     let out = dir.path().join("out");
     let r = run(
@@ -118,8 +117,14 @@ fn realtime_run_measures_period_jitter_and_records_what_was_granted() {
     let run0 = &l["runs"][0];
     let jitter = &run0["period_jitter"];
     let early = run0["early_wakeups"].as_u64().unwrap();
-    assert_eq!(jitter["count"].as_u64().unwrap() + early, 800);
-    assert!(run0["deadline_misses"].as_u64().is_some());
+    // One value per wake-up: every live cycle's, and one per overrun.
+    let skipped = run0["skipped_cycles"].as_u64().unwrap();
+    let overruns = run0["overruns"].as_u64().unwrap();
+    assert_eq!(
+        jitter["count"].as_u64().unwrap() + early,
+        800 - skipped + overruns
+    );
+    assert!(run0["command_misses"].as_u64().is_some());
     // Whatever the OS said is recorded: a priority, or "refused".
     let fifo = &l["granted"]["plant"]["sched_fifo"];
     assert!(fifo == 80 || fifo == "refused", "{fifo}");

@@ -191,10 +191,7 @@ fn every_plant_stops_by_itself_when_commands_stop_coming() {
             "{label}: {text}"
         );
         if label != "external" {
-            assert!(
-                text.contains("consecutive deadline misses"),
-                "{label}: {text}"
-            );
+            assert!(text.contains("command misses in a row"), "{label}: {text}");
         }
         let _ = kill(Pid::from_raw(controller as i32), Signal::SIGKILL);
     }

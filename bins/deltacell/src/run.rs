@@ -91,13 +91,15 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), Failure> {
             k,
             rmse_x_mm,
             rmse_z_mm,
-            deadline_misses,
+            command_misses,
+            overruns,
+            skipped_cycles,
             ..
         } => {
             bar.set_prefix(controller);
             bar.set_position(u64::from(k));
             bar.set_message(format!(
-                "RMSE x {rmse_x_mm:.3} mm, z {rmse_z_mm:.3} mm, deadline misses {deadline_misses}"
+                "RMSE x {rmse_x_mm:.3} mm, z {rmse_z_mm:.3} mm, overruns {overruns} ({skipped_cycles} cycles skipped), command misses {command_misses}"
             ));
         }
     };
@@ -233,7 +235,7 @@ fn latency_text(l: &serde_json::Value) -> String {
     };
     for r in l["runs"].as_array().into_iter().flatten() {
         s.push_str(&format!(
-            "{:<10} round trip {}\n{:<10} compute    {}\n{:<10} jitter     {}\n{:<10} deadline misses {}, lost {}\n",
+            "{:<10} round trip {}\n{:<10} compute    {}\n{:<10} jitter     {}\n{:<10} overruns {} ({} cycles skipped, longest {}), command misses {}, lost {}\n",
             r["controller"].as_str().unwrap_or("?"),
             us(&r["round_trip"]),
             "",
@@ -241,7 +243,12 @@ fn latency_text(l: &serde_json::Value) -> String {
             "",
             us(&r["period_jitter"]),
             "",
-            r["deadline_misses"],
+            r["overruns"],
+            r["skipped_cycles"],
+            r["overrun_length"]["max_ns"]
+                .as_f64()
+                .map_or("-".to_string(), |v| format!("{:.1} ms", v / 1e6)),
+            r["command_misses"],
             r["samples_lost"]
         ));
     }

@@ -217,6 +217,7 @@ pub(crate) enum WaitKind {
     Spin,
     Event,
     SpinThenEvent,
+    TimeTriggered,
 }
 
 /// `[process.<role>]`
@@ -259,26 +260,42 @@ pub(crate) struct Processes {
 #[serde(deny_unknown_fields, default)]
 pub(crate) struct Timing {
     pub mode: ModeKind,
-    pub command_deadline_us: f64,
+    pub command_deadline_us: Option<f64>,
     pub hold_cycles: u32,
     pub heartbeat_ms: f64,
     pub heartbeat_timeout_ms: f64,
     pub ready_timeout_s: f64,
     pub logger_buffer: usize,
     pub setpoint_lead: u32,
+    pub spin_margin_us: Option<f64>,
+    pub watchdog_ms: f64,
+    pub on_overrun: OverrunKind,
+    pub overrun_limit_ms: f64,
+}
+
+/// `[timing] on_overrun`
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub(crate) enum OverrunKind {
+    Skip,
+    SafeStop,
 }
 
 impl Default for Timing {
     fn default() -> Self {
         Self {
             mode: ModeKind::Lockstep,
-            command_deadline_us: 500.0,
+            command_deadline_us: None,
             hold_cycles: 3,
             heartbeat_ms: 10.0,
             heartbeat_timeout_ms: 80.0,
             ready_timeout_s: 10.0,
             logger_buffer: 16384,
             setpoint_lead: 1,
+            spin_margin_us: None,
+            watchdog_ms: 100.0,
+            on_overrun: OverrunKind::Skip,
+            overrun_limit_ms: 10.0,
         }
     }
 }

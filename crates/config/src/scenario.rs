@@ -12,6 +12,9 @@ use thiserror::Error;
 
 use crate::raw::{self, Diag, Kind, RobustKind};
 
+/// Most cycles the trajectory may publish ahead (`[timing] setpoint_lead`).
+pub const MAX_SETPOINT_LEAD: u32 = 1000;
+
 /// Most iterations a run may ask for (memory for metrics is reserved up front).
 pub const MAX_ITERATIONS: u32 = 100_000;
 
@@ -71,6 +74,26 @@ pub enum WaitStrategy {
         /// Spin budget (ns).
         budget_ns: u64,
     },
+    /// Realtime: sleep to `[timing] spin_margin_us` before the sample is due on the
+    /// schedule t0 + n·h, then busy-poll for it; nobody notifies, so no event
+    /// wake-up sits on the cycle. Lockstep (no schedule): spin for the margin, then
+    /// sleep on the event.
+    TimeTriggered,
+}
+
+/// `[timing] on_overrun`: what the plant does when it wakes after a cycle's slot has
+/// passed (the machine stalled).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OverrunPolicy {
+    /// Integrate the covered periods with the held command, count and mark the
+    /// skipped cycles, realign to the next period boundary, go on.
+    Skip,
+    /// A strict cell: safe stop at an overrun longer than `limit_ns` (shorter ones
+    /// are skipped).
+    SafeStop {
+        /// `[timing] overrun_limit_ms` (ns).
+        limit_ns: u64,
+    },
 }
 
 /// `[process.<role>]`: how to start a role and what it asks of the OS.
@@ -94,10 +117,20 @@ pub struct ProcessSpec {
 pub struct TimingSpec {
     /// Default mode of `deltacell run`: true for realtime.
     pub realtime: bool,
-    /// Realtime: how long after its wake-up the plant waits for the command (ns).
+    /// Realtime: how long after publishing `PlantState n` the plant waits for
+    /// `Command n` (ns); later is a command miss.
     pub command_deadline_ns: u64,
-    /// Realtime: consecutive misses tolerated (last command held) before safe stop.
+    /// Realtime: consecutive command misses tolerated (last command held) before
+    /// safe stop.
     pub hold_cycles: u32,
+    /// Realtime, `wait = "time_triggered"`: how long before a sample is due its
+    /// receiver stops sleeping and starts polling (ns).
+    pub spin_margin_ns: u64,
+    /// Realtime: no fresh command applied for this long of on-schedule time → safe
+    /// stop, as a servo drive's watchdog (ns).
+    pub watchdog_ns: u64,
+    /// Realtime: what an overrun does.
+    pub on_overrun: OverrunPolicy,
     /// Every role publishes its status this often (ns).
     pub heartbeat_ns: u64,
     /// A role silent for this long is declared hung (ns).
@@ -524,15 +557,56 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
         Ok((c.range(key, v, lo, false, hi, "µs")? * 1e3) as u64)
     };
     let period_us = period * 1e6;
+    let below_period = |key: &str, v: f64| -> Result<u64, ConfigError> {
+        if v.is_finite() && v > 0.0 && v < period_us {
+            Ok((v * 1e3) as u64)
+        } else {
+            Err(c.fail(
+                key,
+                format!(
+                    "{v} µs: expected a finite number 0 < value < the period ({period_us} µs, `cell.period_s`)"
+                ),
+            ))
+        }
+    };
+    let watchdog_ns = c.range("timing.watchdog_ms", t.watchdog_ms, 0.0, true, 6e4, "ms")? * 1e6;
+    if watchdog_ns < period * 1e9 {
+        return Err(c.fail(
+            "timing.watchdog_ms",
+            format!(
+                "{} ms: expected at least one period ({} ms, `cell.period_s`)",
+                t.watchdog_ms,
+                period * 1e3
+            ),
+        ));
+    }
+    let overrun_limit_ns = c.range(
+        "timing.overrun_limit_ms",
+        t.overrun_limit_ms,
+        0.0,
+        true,
+        6e4,
+        "ms",
+    )? * 1e6;
     let timing = TimingSpec {
         realtime: t.mode == raw::ModeKind::Realtime,
-        command_deadline_ns: us(
+        command_deadline_ns: below_period(
             "timing.command_deadline_us",
-            t.command_deadline_us,
-            1.0,
-            period_us,
+            t.command_deadline_us
+                .unwrap_or((period_us / 2.0).min(500.0)),
         )?,
         hold_cycles: t.hold_cycles,
+        spin_margin_ns: below_period(
+            "timing.spin_margin_us",
+            t.spin_margin_us.unwrap_or((period_us / 2.0).min(100.0)),
+        )?,
+        watchdog_ns: watchdog_ns as u64,
+        on_overrun: match t.on_overrun {
+            raw::OverrunKind::Skip => OverrunPolicy::Skip,
+            raw::OverrunKind::SafeStop => OverrunPolicy::SafeStop {
+                limit_ns: overrun_limit_ns as u64,
+            },
+        },
         heartbeat_ns: us("timing.heartbeat_ms", t.heartbeat_ms * 1e3, 1e3, 1e6).map_err(|_| {
             c.fail(
                 "timing.heartbeat_ms",
@@ -571,11 +645,11 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
         logger_buffer: t.logger_buffer,
         setpoint_lead: t.setpoint_lead,
     };
-    if !(1..=32).contains(&t.setpoint_lead) {
+    if !(1..=MAX_SETPOINT_LEAD).contains(&t.setpoint_lead) {
         return Err(c.fail(
             "timing.setpoint_lead",
             format!(
-                "{}: expected an integer 1 ≤ value ≤ 32 (cycles)",
+                "{}: expected an integer 1 ≤ value ≤ {MAX_SETPOINT_LEAD} (cycles)",
                 t.setpoint_lead
             ),
         ));
@@ -667,6 +741,15 @@ fn process(c: &Check<'_>, role: &str, p: &raw::Process) -> Result<ProcessSpec, C
     let wait = match p.wait {
         raw::WaitKind::Spin => WaitStrategy::Spin,
         raw::WaitKind::Event => WaitStrategy::Event,
+        raw::WaitKind::TimeTriggered if matches!(role, "plant" | "controller") => {
+            WaitStrategy::TimeTriggered
+        }
+        raw::WaitKind::TimeTriggered => {
+            return Err(c.fail(
+                &key("wait"),
+                "\"time_triggered\" is for the plant and the controller, whose samples are due on the schedule; expected \"spin\", \"event\" or \"spin_then_event\"".into(),
+            ));
+        }
         raw::WaitKind::SpinThenEvent => {
             if budget <= 0.0 {
                 return Err(c.fail(

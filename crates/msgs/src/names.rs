@@ -1,4 +1,7 @@
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
 
 /// The services of a cell. Names are `deltacell/<cell>/<topic>`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -164,9 +167,11 @@ impl Cell {
                 subscribers: 4,
                 buffer: self.buffer,
             },
+            // Setpoint: controller, logger, the plant (which names a starved
+            // controller's cause), one spare. Command: plant, logger, one spare.
             Topic::Setpoint | Topic::Command => Qos {
                 publishers: 1,
-                subscribers: 3,
+                subscribers: 4,
                 buffer: self.buffer,
             },
             Topic::Applied => Qos {
@@ -200,16 +205,31 @@ impl Cell {
         Box<dyn std::error::Error + Send + Sync>,
     > {
         let q = self.qos(topic);
-        Ok(node
-            .service_builder(&self.service_name(topic)?)
-            .publish_subscribe::<T>()
-            .max_publishers(q.publishers)
-            .max_subscribers(q.subscribers)
-            .max_nodes(12)
-            .subscriber_max_buffer_size(q.buffer)
-            .history_size(0)
-            .enable_safe_overflow(true)
-            .open_or_create()?)
+        let name = self.service_name(topic)?;
+        // Roles start together: a service another process is still creating
+        // answers `HangsInCreation` for a moment; retry for up to a second.
+        let mut tries = 0;
+        loop {
+            let r = node
+                .service_builder(&name)
+                .publish_subscribe::<T>()
+                .max_publishers(q.publishers)
+                .max_subscribers(q.subscribers)
+                .max_nodes(12)
+                .subscriber_max_buffer_size(q.buffer)
+                .history_size(0)
+                .enable_safe_overflow(true)
+                .open_or_create();
+            match r {
+                Err(PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                    PublishSubscribeOpenError::HangsInCreation,
+                )) if tries < CREATION_RETRIES => {
+                    tries += 1;
+                    std::thread::sleep(std::time::Duration::from_millis(10));
+                }
+                r => return Ok(r?),
+            }
+        }
     }
 
     /// Opens (or creates) the wake-up event of `role`.
@@ -244,3 +264,6 @@ pub struct Qos {
     /// Subscriber buffer (samples).
     pub buffer: usize,
 }
+
+/// Retries of a service open that finds it still being created (10 ms apart).
+const CREATION_RETRIES: u32 = 100;

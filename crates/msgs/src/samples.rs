@@ -34,8 +34,16 @@ pub struct PlantState {
     pub q: [f64; 3],
     /// Joint velocities (rad/s).
     pub qd: [f64; 3],
-    /// Realtime mode: wake-up time minus the cycle's deadline (ns); 0 in lockstep.
+    /// Realtime mode: the plant's wake-up before this publication minus this
+    /// cycle's deadline (ns); 0 in lockstep. For a skipped cycle: how far past its
+    /// deadline the plant was when it published it (≥ one period).
     pub wake_late_ns: i64,
+    /// 1 if the plant skipped this cycle: it woke after the cycle's slot had passed
+    /// (the machine stalled), integrated the period with the held command and
+    /// published this state only for the record. No command is expected for it.
+    pub skipped: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
 }
 
 /// The reference for cycle n (`trajectory/setpoint`), published one cycle ahead.
@@ -80,9 +88,13 @@ pub struct Applied {
     /// 1 if the command was clipped.
     pub limited: u32,
     /// 1 if the command missed its deadline (realtime): the last one was held.
-    pub deadline_missed: u32,
-    /// State published → command received (ns).
+    pub command_missed: u32,
+    /// State published → command received (ns); 0 for a missed or skipped cycle.
     pub round_trip_ns: u64,
+    /// 1 if the cycle was skipped (an overrun): the held command was applied.
+    pub skipped: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
 }
 
 /// The processes of a cell.
@@ -156,6 +168,9 @@ pub enum ControlKind {
 pub struct Control {
     /// Increases with every request.
     pub seq: u64,
+    /// `Start`: CLOCK_MONOTONIC (ns) of cycle 0's deadline; cycle n is due at
+    /// t0 + n·h, which every role knows (the time-triggered schedule).
+    pub t0_ns: u64,
     /// What to do.
     pub kind: ControlKind,
     /// The run this concerns.
@@ -176,6 +191,7 @@ impl Default for Control {
     fn default() -> Self {
         Self {
             seq: 0,
+            t0_ns: 0,
             kind: ControlKind::None,
             run: 0,
             controller: 0,
@@ -234,7 +250,7 @@ pub enum RoleState {
 }
 
 /// Length of [`Status::detail`].
-pub const DETAIL_LEN: usize = 160;
+pub const DETAIL_LEN: usize = 384;
 
 /// A role's heartbeat and report (`status`), published every heartbeat period.
 #[repr(C)]
@@ -256,8 +272,14 @@ pub struct Status {
     pub cycle: u64,
     /// Logger: samples lost so far in this session, by sequence number.
     pub lost: u64,
-    /// Plant: deadline misses in this run.
-    pub deadline_misses: u64,
+    /// Plant: command misses in this run (no `Command n` within the deadline).
+    pub command_misses: u64,
+    /// Plant: overruns in this run (woke after a cycle's slot had passed).
+    pub overruns: u64,
+    /// Plant: cycles skipped by those overruns.
+    pub skipped_cycles: u64,
+    /// Timer slack granted (ns), −1 not requested, −2 refused.
+    pub granted_slack_ns: i64,
     /// Logger: last completed iteration and its RMSE x, z (mm), for progress.
     pub last_iteration: u32,
     /// CPU it is pinned to, −1 not requested, −2 refused.
@@ -285,7 +307,10 @@ impl Default for Status {
             run: 0,
             cycle: 0,
             lost: 0,
-            deadline_misses: 0,
+            command_misses: 0,
+            overruns: 0,
+            skipped_cycles: 0,
+            granted_slack_ns: -1,
             last_iteration: 0,
             granted_cpu: -1,
             granted_fifo: -1,

@@ -25,3 +25,19 @@ pub fn sleep_until_ns(deadline_ns: u64) {
         &ts,
     );
 }
+
+/// Busy-polls the clock until `deadline_ns`: exact to the clock read (~25 ns), at
+/// the price of the CPU. Returns at once if the deadline has passed.
+pub fn spin_until_ns(deadline_ns: u64) {
+    while monotonic_ns() < deadline_ns {
+        std::hint::spin_loop();
+    }
+}
+
+/// The time-triggered wake-up: sleeps until `margin_ns` before `deadline_ns`, then
+/// spins to it. The sleep absorbs the timer's lateness (tens of µs on a VM), the
+/// spin makes the wake-up exact whenever the timer was less late than the margin.
+pub fn sleep_then_spin_ns(deadline_ns: u64, margin_ns: u64) {
+    sleep_until_ns(deadline_ns.saturating_sub(margin_ns));
+    spin_until_ns(deadline_ns);
+}

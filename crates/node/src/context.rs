@@ -84,6 +84,11 @@ impl RoleContext {
             Some(Ok(())) => 1,
             Some(Err(_)) => 0,
         };
+        status.granted_slack_ns = match &granted.timer_slack_ns {
+            None => -1,
+            Some(Ok(ns)) => *ns as i64,
+            Some(Err(_)) => -2,
+        };
         Ok(Self {
             scenario,
             cell,
@@ -177,6 +182,11 @@ impl RoleContext {
             WaitStrategy::Spin => true,
             WaitStrategy::Event => false,
             WaitStrategy::SpinThenEvent { budget_ns } => now.saturating_sub(started_ns) < budget_ns,
+            // Outside the realtime schedule (lockstep, idle): spin for the margin,
+            // then sleep on the event.
+            WaitStrategy::TimeTriggered => {
+                now.saturating_sub(started_ns) < self.scenario.timing.spin_margin_ns
+            }
         };
         if spin {
             std::hint::spin_loop();
@@ -184,14 +194,33 @@ impl RoleContext {
         }
         let next_beat = self.last_heartbeat_ns + self.scenario.timing.heartbeat_ns;
         let until = until_ns.min(next_beat).max(now + 1_000);
-        let _ = self
-            .listener
-            .timed_wait(|_| {}, Duration::from_nanos(until - now));
+        self.wait_event(Duration::from_nanos(until - now));
     }
 
     /// Sleeps on the wake-up event for up to `d` (idle: waiting for control).
     pub fn idle(&self, d: Duration) {
-        let _ = self.listener.timed_wait(|_| {}, d);
+        self.wait_event(d);
+    }
+
+    /// Sleeps until the wake-up event fires or `d` has passed, to the timer's
+    /// precision, then consumes the events. Not iceoryx2's `timed_wait`: its
+    /// socket receive timeout counts in jiffies (4 ms at this kernel's HZ = 250),
+    /// so a 500 µs wait for a command that never comes would end milliseconds
+    /// late and make the plant overrun; `ppoll` runs on a high-resolution timer.
+    fn wait_event(&self, d: Duration) {
+        let mut fd = libc::pollfd {
+            // SAFETY (of the read): the descriptor stays owned by the listener,
+            // which outlives this call; it is neither stored nor closed here.
+            fd: unsafe_native_fd(&self.listener),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ts = libc::timespec {
+            tv_sec: d.as_secs() as libc::time_t,
+            tv_nsec: libc::c_long::from(d.subsec_nanos() as i32),
+        };
+        poll_one(&mut fd, &ts);
+        let _ = self.listener.try_wait(|_| {});
     }
 }
 
@@ -316,5 +345,20 @@ fn code<T>(r: &Option<Result<T, String>>, f: impl Fn(&T) -> i32) -> i32 {
 pub fn wake(n: &Option<Notifier<ipc::Service>>) {
     if let Some(n) = n {
         let _ = n.notify();
+    }
+}
+
+#[allow(unsafe_code)]
+fn unsafe_native_fd(listener: &Listener<ipc::Service>) -> i32 {
+    // SAFETY: the value is used for one ppoll while `listener` is alive.
+    unsafe { listener.file_descriptor().native_handle() }
+}
+
+#[allow(unsafe_code)]
+fn poll_one(fd: &mut libc::pollfd, ts: &libc::timespec) {
+    // SAFETY: one valid pollfd, a valid timespec, no signal mask change. EINTR
+    // or a timeout only end the wait early or on time; the caller re-checks.
+    unsafe {
+        libc::ppoll(fd, 1, ts, std::ptr::null());
     }
 }

@@ -2,15 +2,17 @@
 //! `Setpoint n` (a join on the cycle number), runs the control law, publishes
 //! `Command n`.
 
-use deltacell_control::{Controller, JointState};
-use deltacell_msgs::{Command, PlantState, Role, RoleState, Setpoint, Stamp, Topic};
+use deltacell_config::WaitStrategy;
+use deltacell_control::{AnyController, Controller, JointState};
+use deltacell_msgs::{Command, Mode, PlantState, Role, RoleState, Setpoint, Stamp, Topic};
 use deltacell_trajectory::Reference;
 use nalgebra::Vector3;
 
 use iceoryx2::prelude::PortFactory as _;
 
-use crate::context::{Interrupt, RoleContext, RoleError, wake};
-use crate::monotonic_ns;
+use crate::context::{Interrupt, RoleContext, RoleError, role_index, wake};
+use crate::lateness::Schedule;
+use crate::{monotonic_ns, sleep_until_ns};
 
 /// A fault to inject on purpose (tests of the plant contract).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -24,7 +26,7 @@ pub enum Fault {
 }
 
 /// Setpoints held while waiting for their state: the trajectory runs ahead.
-const SETPOINT_SLOTS: usize = 64;
+const SETPOINT_SLOTS: usize = 2 * deltacell_config::MAX_SETPOINT_LEAD as usize;
 
 /// Runs the controller role until shutdown.
 ///
@@ -45,7 +47,10 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
             && setpoint_svc.dynamic_config().number_of_publishers() >= 1
     })?;
 
-    let mut slots = [Setpoint::default(); SETPOINT_SLOTS];
+    let plant_tt =
+        ctx.scenario.processes[role_index(Role::Plant)].wait == WaitStrategy::TimeTriggered;
+    let mut slots = vec![Setpoint::default(); SETPOINT_SLOTS].into_boxed_slice();
+    let mut filled = vec![false; SETPOINT_SLOTS].into_boxed_slice();
     while let Some(start) = ctx.next_start()? {
         let run = start.run;
         let Some(spec) = ctx.scenario.controllers.get(start.controller as usize) else {
@@ -58,13 +63,29 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
         ctx.status.run = run;
         ctx.status.set_detail("");
         ctx.report(RoleState::Running);
-        let mut filled = [false; SETPOINT_SLOTS];
+        filled.fill(false);
         let mut iteration = 0u32;
-        let total = u64::from(start.iterations) * ctx.scenario.references.len() as u64;
+        let n_samples = ctx.scenario.references.len() as u64;
+        let total = u64::from(start.iterations) * n_samples;
+        let realtime = start.mode == Mode::Realtime;
+        // Time-triggered: poll from spin_margin before each state is due; the plant
+        // polls for the command in turn, so nobody notifies anybody.
+        let time_triggered = realtime && ctx.wait == WaitStrategy::TimeTriggered;
+        let notify_plant = !(realtime && plant_tt);
+        let timing = ctx.scenario.timing;
+        let schedule = Schedule {
+            t0_ns: if start.t0_ns > 0 {
+                start.t0_ns
+            } else {
+                monotonic_ns()
+            },
+            h_ns: (ctx.scenario.period * 1e9).round() as u64,
+        };
         let mut pending: Option<PlantState> = None;
         let mut sent = 0u64;
         let mut next = 0u64;
         let mut waited_from = monotonic_ns();
+        let mut warmed = u64::MAX;
         let end = 'run: loop {
             while let Some(s) = setpoint_sub.receive()? {
                 let sp = *s.payload();
@@ -76,8 +97,25 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
             }
             while let Some(s) = state_sub.receive()? {
                 let st = *s.payload();
-                if st.stamp.run == run && st.stamp.cycle >= next {
+                if st.stamp.run != run || st.stamp.cycle < next {
+                    continue;
+                }
+                // A newer state supersedes one not answered: the plant moved on
+                // (a miss), so that sample was not acted on either.
+                if let Some(old) = pending.take() {
+                    skip(&mut controller, &mut iteration, &old);
+                }
+                if st.skipped == 0 {
                     pending = Some(st);
+                } else {
+                    // Skipped by the plant (an overrun): no command is expected,
+                    // and the learning keeps what it had for this sample.
+                    skip(&mut controller, &mut iteration, &st);
+                    next = st.stamp.cycle + 1;
+                    ctx.status.cycle = st.stamp.cycle;
+                    if next == total {
+                        break 'run RoleState::Finished;
+                    }
                 }
             }
             if let Some(st) = pending {
@@ -126,7 +164,9 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
                         tau: tau.into(),
                         compute_ns: compute,
                     })?;
-                    wake(&wake_plant);
+                    if notify_plant {
+                        wake(&wake_plant);
+                    }
                     sent += 1;
                     ctx.status.cycle = st.stamp.cycle;
                     next = st.stamp.cycle + 1;
@@ -144,11 +184,45 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
                 break 'run i.end_state();
             }
             ctx.heartbeat();
-            ctx.wait_step(waited_from, u64::MAX);
+            if !time_triggered {
+                ctx.wait_step(waited_from, u64::MAX);
+                continue;
+            }
+            let due = schedule.due(next);
+            let now = monotonic_ns();
+            if pending.is_none() && now + timing.spin_margin_ns < due {
+                // Asleep until the margin before State `next` is due (in
+                // heartbeat-sized steps), then the law's memory is warmed.
+                let wake_at = (due - timing.spin_margin_ns).min(now + timing.heartbeat_ns);
+                sleep_until_ns(wake_at);
+                if wake_at == due - timing.spin_margin_ns && warmed != next {
+                    controller.warm((next % n_samples) as usize);
+                    warmed = next;
+                }
+            } else if pending.is_none() && now < due + timing.command_deadline_ns {
+                // The spin window: the state is due now.
+                std::hint::spin_loop();
+            } else {
+                // Late (the plant overran) or waiting for a setpoint: poll without
+                // holding the CPU that the trajectory and logger share.
+                std::thread::sleep(LATE_POLL);
+            }
         };
         ctx.report(end);
     }
     shutdown(ctx)
+}
+
+/// How often a time-triggered controller polls outside its spin window.
+const LATE_POLL: std::time::Duration = std::time::Duration::from_micros(20);
+
+/// Sample `st` was not acted on: the controller learns nothing from it.
+fn skip(controller: &mut AnyController, iteration: &mut u32, st: &PlantState) {
+    if st.stamp.iteration != *iteration {
+        *iteration = st.stamp.iteration;
+        controller.begin_iteration(*iteration);
+    }
+    controller.skip(st.stamp.sample as usize);
 }
 
 fn shutdown(mut ctx: RoleContext) -> Result<(), RoleError> {

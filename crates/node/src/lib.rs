@@ -7,12 +7,13 @@ mod clock;
 pub mod context;
 pub mod controller_role;
 mod latency;
+pub mod lateness;
 pub mod logger_role;
 pub mod plant_role;
 mod rt;
 pub mod trajectory_role;
 
-pub use clock::{monotonic_ns, sleep_until_ns};
+pub use clock::{monotonic_ns, sleep_then_spin_ns, sleep_until_ns, spin_until_ns};
 pub use latency::{Latency, LatencySummary};
 pub use rt::{Granted, RtRequest};
 pub mod supervisor;

@@ -42,9 +42,20 @@ struct RunTiming {
     jitter: Latency,
     compute: Latency,
     setpoint_lead: Latency,
-    deadline_misses: u64,
+    overrun_length: Latency,
+    command_misses: u64,
+    overruns: u64,
+    skipped_cycles: u64,
+    /// The first [`MAX_LISTED_OVERRUNS`] overruns: where and how long.
+    overrun_list: Vec<Value>,
+    /// Whether the last recorded state was skipped (a new overrun starts after a
+    /// live one).
+    in_overrun: bool,
     early_wakeups: u64,
 }
+
+/// Overruns listed one by one in `latency.json` (all are counted).
+const MAX_LISTED_OVERRUNS: usize = 1000;
 
 /// Runs the logger until shutdown, writing into `out`.
 ///
@@ -197,21 +208,50 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
                     q: st.q.into(),
                     tau: ap.tau.into(),
                     limited: ap.limited != 0,
+                    skipped: ap.skipped != 0,
                 }) {
                     failure = Some(format!(
                         "cycle {c}: the measured joints cannot be assembled: {e}"
                     ));
                     break 'run RoleState::SafeStop;
                 }
-                timing.round_trip.record(ap.round_trip_ns);
-                timing.deadline_misses += u64::from(ap.deadline_missed);
-                if start.mode == Mode::Realtime {
-                    if st.wake_late_ns >= 0 {
-                        timing.jitter.record(st.wake_late_ns as u64);
-                    } else {
-                        timing.early_wakeups += 1;
+                let live = ap.skipped == 0 && ap.command_missed == 0;
+                if live {
+                    timing.round_trip.record(ap.round_trip_ns);
+                }
+                timing.command_misses += u64::from(ap.command_missed);
+                if st.skipped != 0 {
+                    timing.skipped_cycles += 1;
+                    if let Some(last) = timing.overrun_list.last_mut()
+                        && timing.in_overrun
+                        && timing.overruns as usize <= MAX_LISTED_OVERRUNS
+                    {
+                        last["skipped"] = json!(last["skipped"].as_u64().unwrap_or(0) + 1);
                     }
                 }
+                if start.mode == Mode::Realtime {
+                    // Every wake-up of the plant once: each live cycle's, and the one
+                    // that found an overrun (on the first state it skipped).
+                    let woke = st.skipped == 0 || !timing.in_overrun;
+                    if st.skipped != 0 && !timing.in_overrun {
+                        timing.overruns += 1;
+                        timing.overrun_length.record(st.wake_late_ns.max(0) as u64);
+                        if timing.overrun_list.len() < MAX_LISTED_OVERRUNS {
+                            timing.overrun_list.push(json!({
+                                "cycle": c, "iteration": k, "sample": i,
+                                "late_ns": st.wake_late_ns, "skipped": 1,
+                            }));
+                        }
+                    }
+                    if woke {
+                        if st.wake_late_ns >= 0 {
+                            timing.jitter.record(st.wake_late_ns as u64);
+                        } else {
+                            timing.early_wakeups += 1;
+                        }
+                    }
+                }
+                timing.in_overrun = st.skipped != 0;
                 timing
                     .setpoint_lead
                     .record(st.stamp.time_ns.saturating_sub(sp.stamp.time_ns));
@@ -259,7 +299,11 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
             "early_wakeups": timing.early_wakeups,
             "controller_compute": timing.compute.summary(),
             "setpoint_lead": timing.setpoint_lead.summary(),
-            "deadline_misses": timing.deadline_misses,
+            "command_misses": timing.command_misses,
+            "overruns": timing.overruns,
+            "skipped_cycles": timing.skipped_cycles,
+            "overrun_length": if start.mode == Mode::Realtime { json!(timing.overrun_length.summary()) } else { Value::Null },
+            "overrun_list": timing.overrun_list,
             "safe_stop": end == RoleState::SafeStop,
             "samples_lost": {
                 "state": seq[0].lost, "setpoint": seq[1].lost, "command": seq[2].lost, "applied": seq[3].lost,
@@ -287,6 +331,7 @@ fn granted(s: &Status) -> Value {
         "cpu": v(s.granted_cpu),
         "sched_fifo": v(s.granted_fifo),
         "mlockall": match s.granted_mlock { -1 => json!("not requested"), 0 => json!("refused"), _ => json!(true) },
+        "timer_slack_ns": v(s.granted_slack_ns.clamp(i64::from(i32::MIN), i64::from(i32::MAX)) as i32),
     })
 }
 

@@ -1,6 +1,9 @@
 //! `deltacell plant`: the cell's clock. Publishes the state of cycle n, waits for
-//! the command of cycle n (lockstep: as long as it takes; realtime: until the
-//! command deadline inside the period), applies it over the period.
+//! the command of cycle n (lockstep: as long as it takes; realtime: until
+//! `command_deadline_us` after the state's publication), applies it over the
+//! period. In realtime it keeps the three kinds of lateness apart
+//! ([`crate::lateness`]): a stall of its own is an overrun (cycles skipped, the
+//! run goes on), a late command a miss, a long silence the watchdog.
 
 use deltacell_msgs::{
     Applied, Command, Mode, PlantState, Role, RoleState, Setpoint, Stamp, Status, Topic,
@@ -10,8 +13,11 @@ use nalgebra::Vector3;
 
 use iceoryx2::prelude::PortFactory as _;
 
-use crate::context::{Interrupt, RoleContext, RoleError, wake};
-use crate::{monotonic_ns, sleep_until_ns};
+use deltacell_config::WaitStrategy;
+
+use crate::context::{Interrupt, RoleContext, RoleError, role_index, wake};
+use crate::lateness::{Lateness, LatenessStop, Schedule, Wake};
+use crate::{monotonic_ns, sleep_then_spin_ns, sleep_until_ns};
 
 /// Which robot the plant process drives.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -40,50 +46,85 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
     let command_svc = cell.open::<Command>(&ctx.node, Topic::Command)?;
     let applied_svc = cell.open::<Applied>(&ctx.node, Topic::Applied)?;
     let status_svc = cell.open::<Status>(&ctx.node, Topic::Status)?;
-    // Opened so that the services exist with their QoS whoever starts first.
-    let _setpoint_svc = cell.open::<Setpoint>(&ctx.node, Topic::Setpoint)?;
+    let setpoint_svc = cell.open::<Setpoint>(&ctx.node, Topic::Setpoint)?;
     let state_pub = state_svc.publisher_builder().create()?;
     let applied_pub = applied_svc.publisher_builder().create()?;
     let command_sub = command_svc.subscriber_builder().create()?;
     let status_sub = status_svc.subscriber_builder().create()?;
+    // Watched, never waited for: a miss can then name a starved controller's cause.
+    let setpoint_sub = setpoint_svc.subscriber_builder().create()?;
     let wake_controller = ctx.waker(Role::Controller)?;
     let wake_trajectory = ctx.waker(Role::Trajectory)?;
-    ctx.wait_connected(|| {
-        state_svc.dynamic_config().number_of_subscribers() >= 3
-            && applied_svc.dynamic_config().number_of_subscribers() >= 1
-            && command_svc.dynamic_config().number_of_publishers() >= 1
-    })?;
+    let controller_tt =
+        ctx.scenario.processes[role_index(Role::Controller)].wait == WaitStrategy::TimeTriggered;
+    let plant_tt = ctx.wait == WaitStrategy::TimeTriggered;
 
     let refs = ctx.scenario.references.clone();
     let n_samples = refs.len();
     let h_ns = (ctx.scenario.period * 1e9).round() as u64;
     let timing = ctx.scenario.timing;
     let lag_limit = (ctx.scenario.timing.logger_buffer / 2) as u64;
-
-    while let Some(start) = ctx.next_start()? {
-        let run = start.run;
-        let realtime = start.mode == Mode::Realtime;
-        let mut model: Box<dyn PlantModel> = match flavour {
+    let new_model = |ctx: &RoleContext| -> Box<dyn PlantModel> {
+        match flavour {
             Flavour::Sim => Box::new(Plant::new(ctx.scenario.robot, ctx.scenario.plant.clone())),
             Flavour::Ideal => Box::new(IdealPlant::new(
                 refs.as_slice().iter().map(|r| (r.q, r.qd)).collect(),
                 &ctx.scenario.plant,
             )),
-        };
+        }
+    };
+    // What one period of the model costs on this machine, timed before any cycle.
+    let step_ns = time_step(new_model(&ctx).as_mut(), refs.as_slice()[0].q);
+    ctx.wait_connected(|| {
+        state_svc.dynamic_config().number_of_subscribers() >= 3
+            && applied_svc.dynamic_config().number_of_subscribers() >= 1
+            && command_svc.dynamic_config().number_of_publishers() >= 1
+    })?;
+
+    while let Some(start) = ctx.next_start()? {
+        let run = start.run;
+        let realtime = start.mode == Mode::Realtime;
         ctx.status.run = run;
         ctx.status.cycle = 0;
-        ctx.status.deadline_misses = 0;
+        ctx.status.command_misses = 0;
+        ctx.status.overruns = 0;
+        ctx.status.skipped_cycles = 0;
         ctx.status.set_detail("");
+        // The plant's own work must leave half the period for the wake-up and the
+        // round trip, or it cannot keep the schedule whatever the controller does.
+        if realtime && 2 * step_ns > h_ns {
+            ctx.status.set_detail(&format!(
+                "`cell.period_s` = {} s is too short for `cell.substeps` = {}: one plant step takes {:.1} µs here (p99 of {STEP_PROBES}, timed at start), more than half the {:.0} µs period; lengthen the period or lower the substeps",
+                ctx.scenario.period,
+                ctx.scenario.plant.substeps,
+                step_ns as f64 * 1e-3,
+                h_ns as f64 * 1e-3,
+            ));
+            ctx.report(RoleState::SafeStop);
+            continue;
+        }
+        let mut model = new_model(&ctx);
         ctx.report(RoleState::Running);
-        // Drop commands of an earlier run.
+        // Drop commands and setpoints of an earlier run.
         while command_sub.receive()?.is_some() {}
+        while setpoint_sub.receive()?.is_some() {}
         let first = refs.as_slice()[0];
-        // The first deadline 50 ms out: every role has seen Start and settled.
-        let t0 = monotonic_ns() + 50_000_000;
+        // The supervisor's t0 (every role knows the schedule); 50 ms out otherwise.
+        let t0 = if start.t0_ns > 0 {
+            start.t0_ns
+        } else {
+            monotonic_ns() + 50_000_000
+        };
+        let schedule = Schedule { t0_ns: t0, h_ns };
+        let mut lateness = Lateness::new(&timing, h_ns);
+        // Time-triggered peers poll on the schedule: nobody notifies them.
+        let notify_controller = !(realtime && controller_tt);
+        let spin_for_command = realtime && plant_tt;
         let mut n: u64 = 0;
         let mut held = Vector3::zeros();
-        let mut misses_in_row = 0u32;
         let mut logger_cycle = 0u64;
+        let mut resume = 0u64;
+        let mut last_setpoint: Option<(u64, u64)> = None;
         let outcome = 'run: {
             for k in 1..=start.iterations {
                 model.begin_iteration(k, first.q, first.qd);
@@ -103,10 +144,26 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                             std::thread::sleep(std::time::Duration::from_micros(200));
                         }
                     }
-                    let deadline = t0 + n * h_ns;
+                    let deadline = schedule.due(n);
                     let mut late = 0i64;
-                    if realtime {
-                        sleep_until_ns(deadline);
+                    if realtime && n >= resume {
+                        if plant_tt {
+                            sleep_then_spin_ns(deadline, timing.spin_margin_ns);
+                        } else {
+                            sleep_until_ns(deadline);
+                        }
+                        let now = monotonic_ns();
+                        late = now as i64 - deadline as i64;
+                        match lateness.on_wake(&schedule, n, now) {
+                            Ok(Wake::OnTime) => {}
+                            Ok(Wake::Overrun { resume: r }) => resume = r,
+                            Err(stop) => {
+                                break 'run Outcome::SafeStop(stop_reason(stop, n, k, i, None));
+                            }
+                        }
+                    }
+                    let skipped = realtime && n < resume;
+                    if skipped && late == 0 {
                         late = monotonic_ns() as i64 - deadline as i64;
                     }
                     let s = *model.state();
@@ -125,52 +182,78 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                         q: s.q.into(),
                         qd: s.qd.into(),
                         wake_late_ns: late,
+                        skipped: u32::from(skipped),
+                        reserved: 0,
                     })?;
-                    wake(&wake_controller);
-
-                    // Wait for Command n.
-                    let waited_from = monotonic_ns();
-                    let cmd_deadline = if realtime {
-                        deadline + timing.command_deadline_ns
+                    let command = if skipped {
+                        // The stall covered this period: the robot moved on under the
+                        // held command; the state is published for the record only.
+                        lateness.on_skipped();
+                        None
                     } else {
-                        u64::MAX
-                    };
-                    let command = loop {
-                        let mut got = None;
-                        while let Some(c) = command_sub.receive()? {
-                            if c.stamp.run == run && c.stamp.cycle == n {
-                                got = Some(c.tau);
+                        if notify_controller {
+                            wake(&wake_controller);
+                        }
+                        // Wait for Command n, until the deadline counted from the
+                        // state's publication.
+                        let cmd_deadline = if realtime {
+                            stamp.time_ns + timing.command_deadline_ns
+                        } else {
+                            u64::MAX
+                        };
+                        loop {
+                            let mut got = None;
+                            while let Some(c) = command_sub.receive()? {
+                                if c.stamp.run == run && c.stamp.cycle == n {
+                                    got = Some(c.tau);
+                                }
+                            }
+                            while let Some(sp) = setpoint_sub.receive()? {
+                                if sp.stamp.run == run {
+                                    last_setpoint = Some((sp.stamp.cycle, sp.stamp.time_ns));
+                                }
+                            }
+                            if got.is_some() {
+                                break got;
+                            }
+                            if monotonic_ns() >= cmd_deadline {
+                                // A command published before the deadline is in
+                                // shared memory now: one last look.
+                                break command_sub
+                                    .receive()?
+                                    .filter(|c| c.stamp.run == run && c.stamp.cycle == n)
+                                    .map(|c| c.tau);
+                            }
+                            if let Some(i) = ctx.interruption()? {
+                                break 'run outcome_of(i);
+                            }
+                            ctx.heartbeat();
+                            if spin_for_command {
+                                std::hint::spin_loop();
+                            } else {
+                                ctx.wait_step(stamp.time_ns, cmd_deadline);
                             }
                         }
-                        if got.is_some() {
-                            break got;
-                        }
-                        let now = monotonic_ns();
-                        if now >= cmd_deadline {
-                            break None;
-                        }
-                        if let Some(i) = ctx.interruption()? {
-                            break 'run outcome_of(i);
-                        }
-                        ctx.heartbeat();
-                        ctx.wait_step(waited_from, cmd_deadline);
                     };
                     let received = monotonic_ns();
                     // The trajectory runs ahead: its wake-up stays off the round trip.
                     wake(&wake_trajectory);
-                    let missed = command.is_none();
+                    let missed = !skipped && command.is_none();
                     let tau = match command {
                         Some(t) => {
-                            misses_in_row = 0;
+                            lateness.on_command();
                             Vector3::from(t)
                         }
+                        None if skipped => held,
                         None => {
-                            misses_in_row += 1;
-                            ctx.status.deadline_misses += 1;
-                            if misses_in_row > timing.hold_cycles {
-                                break 'run Outcome::SafeStop(format!(
-                                    "{misses_in_row} consecutive deadline misses at cycle {n} (hold_cycles = {})",
-                                    timing.hold_cycles
+                            if let Err(stop) = lateness.on_miss() {
+                                ctx.status.command_misses = lateness.command_misses;
+                                break 'run Outcome::SafeStop(stop_reason(
+                                    stop,
+                                    n,
+                                    k,
+                                    i,
+                                    Some(starvation(last_setpoint, n, received)),
                                 ));
                             }
                             held
@@ -188,16 +271,27 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                         },
                         tau: applied.torque.into(),
                         limited: u32::from(applied.limited),
-                        deadline_missed: u32::from(missed),
-                        round_trip_ns: received - stamp.time_ns,
+                        command_missed: u32::from(missed),
+                        round_trip_ns: if command.is_some() {
+                            received - stamp.time_ns
+                        } else {
+                            0
+                        },
+                        skipped: u32::from(skipped),
+                        reserved: 0,
                     })?;
                     ctx.status.cycle = n;
+                    ctx.status.command_misses = lateness.command_misses;
+                    ctx.status.overruns = lateness.overruns;
+                    ctx.status.skipped_cycles = lateness.skipped_cycles;
                     ctx.heartbeat();
                     n += 1;
                 }
             }
             Outcome::Finished
         };
+        ctx.status.overruns = lateness.overruns;
+        ctx.status.skipped_cycles = lateness.skipped_cycles;
         match outcome {
             Outcome::Finished => ctx.report(RoleState::Finished),
             Outcome::Stopped => ctx.report(RoleState::Finished),
@@ -211,6 +305,66 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
     }
     ctx.report(RoleState::Stopped);
     Ok(())
+}
+
+/// Steps timed at start to know what one period of the model costs.
+const STEP_PROBES: usize = 400;
+
+/// p99 of one model step (ns), on a throwaway model at the start of the path.
+fn time_step(model: &mut dyn PlantModel, q0: Vector3<f64>) -> u64 {
+    model.begin_iteration(1, q0, Vector3::zeros());
+    let mut t: Vec<u64> = (0..STEP_PROBES)
+        .map(|_| {
+            let a = monotonic_ns();
+            let _ = model.step(&Vector3::zeros());
+            monotonic_ns() - a
+        })
+        .collect();
+    t.sort_unstable();
+    t[STEP_PROBES * 99 / 100]
+}
+
+/// Why a controller missed: it had no setpoint (the trajectory is the cause) or it
+/// had one and still did not answer (the controller is).
+fn starvation(last_setpoint: Option<(u64, u64)>, n: u64, now: u64) -> String {
+    match last_setpoint {
+        Some((c, _)) if c >= n => String::new(),
+        Some((c, at)) => format!(
+            "; controller had no setpoint for cycle {n}: trajectory silent for {} ms (last setpoint: cycle {c})",
+            now.saturating_sub(at) / 1_000_000
+        ),
+        None => {
+            format!("; controller had no setpoint for cycle {n}: trajectory sent none this run")
+        }
+    }
+}
+
+fn stop_reason(stop: LatenessStop, n: u64, k: u32, i: usize, cause: Option<String>) -> String {
+    let at = format!("at cycle {n} (iteration {k}, sample {i})");
+    let cause = cause.unwrap_or_default();
+    let blame = if cause.is_empty() {
+        "controller"
+    } else {
+        "trajectory"
+    };
+    match stop {
+        LatenessStop::Overrun { late_ns, limit_ns } => format!(
+            "overrun {at}: the plant woke {:.1} ms late, beyond `timing.overrun_limit_ms` = {:.1} (on_overrun = \"safe_stop\")",
+            late_ns as f64 * 1e-6,
+            limit_ns as f64 * 1e-6
+        ),
+        LatenessStop::CommandMisses {
+            in_row,
+            hold_cycles,
+        } => format!(
+            "{blame}: {in_row} command misses in a row {at} (hold_cycles = {hold_cycles}){cause}"
+        ),
+        LatenessStop::Watchdog { stale_ns, limit_ns } => format!(
+            "{blame}: watchdog {at}: no fresh command for {:.1} ms of on-schedule time (watchdog_ms = {:.1}){cause}",
+            stale_ns as f64 * 1e-6,
+            limit_ns as f64 * 1e-6
+        ),
+    }
 }
 
 fn outcome_of(i: Interrupt) -> Outcome {

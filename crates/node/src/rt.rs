@@ -24,6 +24,9 @@ pub struct Granted {
     pub sched_fifo: Option<Result<i32, String>>,
     /// mlockall.
     pub mlockall: Option<Result<(), String>>,
+    /// Timer slack (ns): always asked for, 1 ns, so that absolute sleeps are not
+    /// rounded up by the default 50 µs.
+    pub timer_slack_ns: Option<Result<u64, String>>,
 }
 
 impl Granted {
@@ -54,6 +57,13 @@ impl Granted {
                     .clone()
                     .map(|r| r.map(|()| "locked".to_string())),
             ),
+            part(
+                "timer slack",
+                &self
+                    .timer_slack_ns
+                    .clone()
+                    .map(|r| r.map(|ns| format!("{ns} ns"))),
+            ),
         ]
         .join(", ")
     }
@@ -83,7 +93,28 @@ impl RtRequest {
         if let Some(prio) = self.fifo_priority {
             g.sched_fifo = Some(set_fifo(prio).map(|()| prio));
         }
+        g.timer_slack_ns = Some(set_timer_slack(TIMER_SLACK_NS));
         g
+    }
+}
+
+/// The timer slack every role asks for (ns).
+pub const TIMER_SLACK_NS: u64 = 1;
+
+/// Sets the calling thread's timer slack and reads back what the kernel holds.
+#[allow(unsafe_code)]
+fn set_timer_slack(ns: u64) -> Result<u64, String> {
+    // SAFETY: PR_SET_TIMERSLACK / PR_GET_TIMERSLACK take plain integers.
+    let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns as libc::c_ulong, 0, 0, 0) };
+    if rc != 0 {
+        return Err(std::io::Error::last_os_error().to_string());
+    }
+    // SAFETY: as above; the result is the slack in ns.
+    let now = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
+    if now < 0 {
+        Err(std::io::Error::last_os_error().to_string())
+    } else {
+        Ok(now as u64)
     }
 }
 

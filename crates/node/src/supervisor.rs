@@ -19,6 +19,9 @@ use iceoryx2::prelude::*;
 use crate::context::{RoleError, role_index};
 use crate::monotonic_ns;
 
+/// How far after `Start` cycle 0 is due (ns).
+const START_LEAD_NS: u64 = 50_000_000;
+
 /// What to run.
 #[derive(Debug, Clone)]
 pub struct Plan {
@@ -55,8 +58,12 @@ pub enum Progress {
         rmse_x_mm: f64,
         /// Its RMSE z (mm).
         rmse_z_mm: f64,
-        /// Deadline misses so far in the run.
-        deadline_misses: u64,
+        /// Command misses so far in the run (realtime).
+        command_misses: u64,
+        /// Overruns so far in the run (realtime: the plant woke past a slot).
+        overruns: u64,
+        /// Cycles those overruns skipped.
+        skipped_cycles: u64,
     },
 }
 
@@ -158,6 +165,13 @@ fn session(
             seq += 1;
             let mut c = Control {
                 seq,
+                // Cycle 0 is due 50 ms after Start: every role has seen it and
+                // settled; from then on every role knows the schedule t0 + n·h.
+                t0_ns: if kind == ControlKind::Start {
+                    monotonic_ns() + START_LEAD_NS
+                } else {
+                    0
+                },
                 kind,
                 run,
                 controller,
@@ -291,17 +305,16 @@ fn session(
             {
                 if l.last_iteration != last_iteration {
                     last_iteration = l.last_iteration;
-                    let misses = seen
-                        .get("plant")
-                        .and_then(|s| s.status)
-                        .map_or(0, |s| s.deadline_misses);
+                    let plant = seen.get("plant").and_then(|s| s.status).unwrap_or_default();
                     progress(Progress::Iteration {
                         controller: name.clone(),
                         k: l.last_iteration,
                         of: plan.iterations,
                         rmse_x_mm: l.last_rmse_x_mm,
                         rmse_z_mm: l.last_rmse_z_mm,
-                        deadline_misses: misses,
+                        command_misses: plant.command_misses,
+                        overruns: plant.overruns,
+                        skipped_cycles: plant.skipped_cycles,
                     });
                 }
                 if l.state == RoleState::Finished {

@@ -1,0 +1,304 @@
+//! The realtime schedule t0 + n·h and the three kinds of lateness on it, kept
+//! apart so that none is counted twice:
+//!
+//! - an **overrun**: the plant woke after a cycle's slot had passed (the machine
+//!   stalled). The cycles the stall covered are skipped (integrated with the held
+//!   command, published for the record), the schedule realigns to the next period
+//!   boundary; `[timing] on_overrun` decides whether a long one is fatal;
+//! - a **command miss**: `Command n` did not arrive within `command_deadline_us` of
+//!   the publication of `PlantState n` (the controller's fault); `hold_cycles` in a
+//!   row are tolerated with the last command held;
+//! - the **watchdog**: no fresh command applied for `watchdog_ms` of the time the
+//!   plant was on schedule (skipped cycles do not count: they are the overrun's).
+//!
+//! Pure bookkeeping, no clock and no I/O: the plant loop feeds it what it saw.
+
+use deltacell_config::{OverrunPolicy, TimingSpec};
+
+/// Cycle n is due at `t0_ns + n · h_ns` (CLOCK_MONOTONIC).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Schedule {
+    /// Deadline of cycle 0 (ns).
+    pub t0_ns: u64,
+    /// Period (ns).
+    pub h_ns: u64,
+}
+
+impl Schedule {
+    /// The deadline of cycle `n`.
+    #[must_use]
+    pub fn due(&self, n: u64) -> u64 {
+        self.t0_ns + n * self.h_ns
+    }
+
+    /// The first cycle whose deadline lies after `now_ns`: where the schedule
+    /// realigns after an overrun.
+    #[must_use]
+    pub fn next_after(&self, now_ns: u64) -> u64 {
+        if now_ns < self.t0_ns {
+            0
+        } else {
+            (now_ns - self.t0_ns) / self.h_ns + 1
+        }
+    }
+}
+
+/// Why lateness ended a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LatenessStop {
+    /// An overrun longer than the limit with `on_overrun = "safe_stop"`.
+    Overrun {
+        /// How late the plant woke (ns).
+        late_ns: u64,
+        /// `[timing] overrun_limit_ms` (ns).
+        limit_ns: u64,
+    },
+    /// More than `hold_cycles` command misses in a row.
+    CommandMisses {
+        /// Misses in a row.
+        in_row: u32,
+        /// `[timing] hold_cycles`.
+        hold_cycles: u32,
+    },
+    /// No fresh command for the watchdog time of on-schedule time.
+    Watchdog {
+        /// On-schedule time without a fresh command (ns).
+        stale_ns: u64,
+        /// `[timing] watchdog_ms` (ns).
+        limit_ns: u64,
+    },
+}
+
+/// What the plant does after waking for cycle n.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// In the cycle's slot: run it (`late_ns` is the period jitter).
+    OnTime,
+    /// The slot had passed: skip every cycle before `resume`, the first whose
+    /// deadline is still ahead.
+    Overrun {
+        /// First cycle to run again.
+        resume: u64,
+    },
+}
+
+/// Counts of the three kinds of lateness in one run, and the policy that turns them
+/// into a safe stop.
+#[derive(Debug, Clone, Copy)]
+pub struct Lateness {
+    h_ns: u64,
+    hold_cycles: u32,
+    watchdog_ns: u64,
+    policy: OverrunPolicy,
+    misses_in_row: u32,
+    stale_ns: u64,
+    /// Command misses in the run.
+    pub command_misses: u64,
+    /// Overruns in the run (one per stall, however many cycles it covered).
+    pub overruns: u64,
+    /// Cycles skipped by those overruns.
+    pub skipped_cycles: u64,
+    /// The longest overrun (ns late at the wake-up).
+    pub longest_overrun_ns: u64,
+}
+
+impl Lateness {
+    /// Zero counts under the `[timing]` policy, for period `h_ns`.
+    #[must_use]
+    pub fn new(timing: &TimingSpec, h_ns: u64) -> Self {
+        Self {
+            h_ns,
+            hold_cycles: timing.hold_cycles,
+            watchdog_ns: timing.watchdog_ns,
+            policy: timing.on_overrun,
+            misses_in_row: 0,
+            stale_ns: 0,
+            command_misses: 0,
+            overruns: 0,
+            skipped_cycles: 0,
+            longest_overrun_ns: 0,
+        }
+    }
+
+    /// The plant woke `now_ns` for cycle `n` of `schedule`.
+    ///
+    /// # Errors
+    /// [`LatenessStop::Overrun`] if it is an overrun beyond the limit of a strict
+    /// cell.
+    pub fn on_wake(
+        &mut self,
+        schedule: &Schedule,
+        n: u64,
+        now_ns: u64,
+    ) -> Result<Wake, LatenessStop> {
+        let late = now_ns.saturating_sub(schedule.due(n));
+        if late < self.h_ns {
+            return Ok(Wake::OnTime);
+        }
+        self.overruns += 1;
+        self.longest_overrun_ns = self.longest_overrun_ns.max(late);
+        if let OverrunPolicy::SafeStop { limit_ns } = self.policy
+            && late > limit_ns
+        {
+            return Err(LatenessStop::Overrun {
+                late_ns: late,
+                limit_ns,
+            });
+        }
+        Ok(Wake::Overrun {
+            resume: schedule.next_after(now_ns).max(n + 1),
+        })
+    }
+
+    /// A cycle was skipped (the held command applied, no command expected).
+    pub fn on_skipped(&mut self) {
+        self.skipped_cycles += 1;
+    }
+
+    /// A fresh command was applied.
+    pub fn on_command(&mut self) {
+        self.misses_in_row = 0;
+        self.stale_ns = 0;
+    }
+
+    /// No command within the deadline: the last one is held for this period.
+    ///
+    /// # Errors
+    /// [`LatenessStop::CommandMisses`] past `hold_cycles` in a row, or
+    /// [`LatenessStop::Watchdog`] once the held time reaches the watchdog.
+    pub fn on_miss(&mut self) -> Result<(), LatenessStop> {
+        self.command_misses += 1;
+        self.misses_in_row += 1;
+        self.stale_ns += self.h_ns;
+        if self.misses_in_row > self.hold_cycles {
+            return Err(LatenessStop::CommandMisses {
+                in_row: self.misses_in_row,
+                hold_cycles: self.hold_cycles,
+            });
+        }
+        if self.stale_ns >= self.watchdog_ns {
+            return Err(LatenessStop::Watchdog {
+                stale_ns: self.stale_ns,
+                limit_ns: self.watchdog_ns,
+            });
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const H: u64 = 1_000_000;
+
+    fn timing(hold: u32, watchdog_ms: u64, policy: OverrunPolicy) -> TimingSpec {
+        TimingSpec {
+            realtime: true,
+            command_deadline_ns: 500_000,
+            hold_cycles: hold,
+            spin_margin_ns: 100_000,
+            watchdog_ns: watchdog_ms * 1_000_000,
+            on_overrun: policy,
+            heartbeat_ns: 10_000_000,
+            heartbeat_timeout_ns: 80_000_000,
+            ready_timeout_ns: 10_000_000_000,
+            logger_buffer: 16384,
+            setpoint_lead: 16,
+        }
+    }
+
+    const S: Schedule = Schedule {
+        t0_ns: 1_000_000_000,
+        h_ns: H,
+    };
+
+    #[test]
+    fn a_wake_within_the_period_is_on_time_and_counts_nothing() {
+        let mut l = Lateness::new(&timing(3, 100, OverrunPolicy::Skip), H);
+        assert_eq!(l.on_wake(&S, 5, S.due(5) + H - 1), Ok(Wake::OnTime));
+        assert_eq!((l.overruns, l.skipped_cycles, l.command_misses), (0, 0, 0));
+    }
+
+    #[test]
+    fn a_stall_skips_to_the_next_period_boundary() {
+        let mut l = Lateness::new(&timing(3, 100, OverrunPolicy::Skip), H);
+        // 30.5 periods late for cycle 10: cycles 10..=40 are gone, 41 is ahead.
+        let w = l.on_wake(&S, 10, S.due(10) + 30 * H + H / 2);
+        assert_eq!(w, Ok(Wake::Overrun { resume: 41 }));
+        // Exactly one period late: the cycle's slot has passed, the next is due now.
+        assert_eq!(l.on_wake(&S, 3, S.due(4)), Ok(Wake::Overrun { resume: 5 }));
+        assert_eq!(l.overruns, 2);
+        assert_eq!(l.longest_overrun_ns, 30 * H + H / 2);
+    }
+
+    #[test]
+    fn a_strict_cell_stops_only_past_its_overrun_limit() {
+        let policy = OverrunPolicy::SafeStop { limit_ns: 10 * H };
+        let mut l = Lateness::new(&timing(3, 100, policy), H);
+        assert!(matches!(
+            l.on_wake(&S, 0, S.due(0) + 5 * H),
+            Ok(Wake::Overrun { .. })
+        ));
+        assert_eq!(
+            l.on_wake(&S, 100, S.due(100) + 11 * H),
+            Err(LatenessStop::Overrun {
+                late_ns: 11 * H,
+                limit_ns: 10 * H
+            })
+        );
+    }
+
+    #[test]
+    fn misses_past_hold_cycles_stop_and_a_fresh_command_resets_them() {
+        let mut l = Lateness::new(&timing(3, 100, OverrunPolicy::Skip), H);
+        for _ in 0..3 {
+            assert_eq!(l.on_miss(), Ok(()));
+        }
+        l.on_command();
+        for _ in 0..3 {
+            assert_eq!(l.on_miss(), Ok(()));
+        }
+        assert_eq!(
+            l.on_miss(),
+            Err(LatenessStop::CommandMisses {
+                in_row: 4,
+                hold_cycles: 3
+            })
+        );
+        assert_eq!(l.command_misses, 7);
+    }
+
+    #[test]
+    fn skipped_cycles_are_neither_misses_nor_watchdog_time() {
+        let mut l = Lateness::new(&timing(3, 5, OverrunPolicy::Skip), H);
+        for _ in 0..3 {
+            assert_eq!(l.on_miss(), Ok(()));
+        }
+        for _ in 0..1000 {
+            l.on_skipped();
+        }
+        assert_eq!(l.skipped_cycles, 1000);
+        assert_eq!(l.command_misses, 3);
+        // The fourth miss in a row (skipped cycles between do not reset it).
+        assert!(matches!(
+            l.on_miss(),
+            Err(LatenessStop::CommandMisses { .. })
+        ));
+    }
+
+    #[test]
+    fn the_watchdog_trips_when_hold_cycles_would_tolerate_more() {
+        let mut l = Lateness::new(&timing(1000, 20, OverrunPolicy::Skip), H);
+        for _ in 0..19 {
+            assert_eq!(l.on_miss(), Ok(()));
+        }
+        assert_eq!(
+            l.on_miss(),
+            Err(LatenessStop::Watchdog {
+                stale_ns: 20 * H,
+                limit_ns: 20 * H
+            })
+        );
+    }
+}

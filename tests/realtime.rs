@@ -1,0 +1,329 @@
+//! Realtime that holds: the three kinds of lateness, each provoked on purpose
+//! (SIGSTOP/SIGCONT of a role while the cell runs at 1 kHz), counted apart in
+//! `latency.json`, the policy obeyed, skipped cycles marked in the files, nothing
+//! lost. The realtime runs of this file take turns (a lock), so that they do not
+//! load each other's cores; each lasts a few seconds.
+
+mod common;
+
+use std::path::Path;
+use std::sync::Mutex;
+use std::time::Duration;
+
+use common::cell::{Supervisor, cell_config, unique, wait_first_iteration};
+use common::{run, stderr, summary};
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+
+static REALTIME: Mutex<()> = Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    REALTIME
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// Starts a realtime run of the model-based ILC for `iterations` iterations.
+fn start(dir: &Path, cfg: &Path, iterations: u32) -> (Supervisor, std::path::PathBuf) {
+    let out = dir.join("out");
+    let sup = Supervisor::start(
+        dir,
+        &[
+            "run",
+            cfg.to_str().unwrap(),
+            "--mode",
+            "realtime",
+            "--controller",
+            "mbilc",
+            "--iterations",
+            &iterations.to_string(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    (sup, out)
+}
+
+/// Stops `pid` for `ms` milliseconds, then lets it go on.
+fn pause(pid: u32, ms: u64) {
+    let pid = Pid::from_raw(pid as i32);
+    kill(pid, Signal::SIGSTOP).unwrap();
+    std::thread::sleep(Duration::from_millis(ms));
+    kill(pid, Signal::SIGCONT).unwrap();
+}
+
+fn latency(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("latency.json")).unwrap()).unwrap()
+}
+
+/// The `skipped` column of `trace.csv`, per (iteration, sample).
+fn trace_skipped(out: &Path) -> Vec<(u32, u32, bool)> {
+    let text = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    let (k, i, s) = (col("k"), col("i"), col("skipped"));
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[k].parse().unwrap(), f[i].parse().unwrap(), f[s] == "1")
+        })
+        .collect()
+}
+
+fn assert_nothing_lost(run0: &serde_json::Value) {
+    for topic in ["state", "setpoint", "command", "applied", "unjoined_cycles"] {
+        assert_eq!(run0["samples_lost"][topic], 0, "{topic}: {run0}");
+    }
+}
+
+#[test]
+fn a_stalled_plant_is_an_overrun_counted_and_marked_and_the_run_goes_on() {
+    let _turn = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = cell_config(dir.path(), &unique("rt_overrun"), "");
+    let (mut sup, out) = start(dir.path(), &cfg, 3);
+    let plant = sup.pid_of("plant");
+    wait_first_iteration(&out, &mut sup);
+    pause(plant, 30);
+    assert_eq!(sup.wait(), Some(0), "{}", sup.text());
+
+    let l = latency(&out);
+    let run0 = &l["runs"][0];
+    let overruns = run0["overruns"].as_u64().unwrap();
+    let skipped = run0["skipped_cycles"].as_u64().unwrap();
+    assert!(overruns >= 1, "{run0}");
+    // Stopped for 30 ms at 1 kHz: at least 29 slots passed while it slept.
+    assert!(skipped >= 29, "{run0}");
+    // The stall is not the controller's: at most the one cycle it was waiting in.
+    assert!(run0["command_misses"].as_u64().unwrap() <= 1, "{run0}");
+    assert_eq!(run0["cycles_recorded"], run0["cycles_expected"], "{run0}");
+    assert_nothing_lost(run0);
+    // Every wake-up of the plant has one jitter value: each live cycle's and each
+    // overrun's.
+    let jitter = run0["period_jitter"]["count"].as_u64().unwrap();
+    let early = run0["early_wakeups"].as_u64().unwrap();
+    assert_eq!(jitter + early, 3 * 800 - skipped + overruns, "{run0}");
+    let listed = run0["overrun_list"].as_array().unwrap();
+    assert_eq!(listed.len() as u64, overruns);
+    assert_eq!(
+        listed
+            .iter()
+            .map(|o| o["skipped"].as_u64().unwrap())
+            .sum::<u64>(),
+        skipped
+    );
+    assert!(
+        listed
+            .iter()
+            .any(|o| o["late_ns"].as_i64().unwrap() >= 29_000_000),
+        "{listed:?}"
+    );
+
+    // The files mark them: per iteration in the summary, per sample in the trace.
+    let s = summary(&out);
+    assert!(s["metrics_over"].as_str().unwrap().contains("skipped"));
+    let its = s["controllers"][0]["iterations"].as_array().unwrap();
+    assert_eq!(its.len(), 3);
+    let per_iteration: Vec<u64> = its
+        .iter()
+        .map(|m| m["skipped_samples"].as_u64().unwrap())
+        .collect();
+    assert_eq!(per_iteration.iter().sum::<u64>(), skipped);
+    assert!(its.iter().all(|m| m["samples"] == 800));
+    let trace = trace_skipped(&out);
+    for (n, m) in its.iter().enumerate() {
+        let k = n as u32 + 1;
+        let rows: Vec<_> = trace.iter().filter(|r| r.0 == k).collect();
+        if !rows.is_empty() {
+            assert_eq!(rows.len(), 800);
+            assert_eq!(
+                rows.iter().filter(|r| r.2).count() as u64,
+                m["skipped_samples"].as_u64().unwrap(),
+                "iteration {k}"
+            );
+        }
+    }
+    let csv = std::fs::read_to_string(out.join("iterations.csv")).unwrap();
+    assert!(csv.lines().next().unwrap().ends_with(",samples,skipped"));
+}
+
+#[test]
+fn a_stalled_controller_is_a_command_miss_and_the_safe_stop_names_it() {
+    let _turn = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = cell_config(dir.path(), &unique("rt_miss"), "");
+    let (mut sup, out) = start(dir.path(), &cfg, 30);
+    let controller = sup.pid_of("controller");
+    wait_first_iteration(&out, &mut sup);
+    pause(controller, 30);
+    assert_eq!(sup.wait(), Some(1), "{}", sup.text());
+    let text = sup.text();
+    assert!(
+        text.contains("plant (pid") && text.contains("controller: 4 command misses in a row"),
+        "{text}"
+    );
+    assert!(!text.contains("no setpoint"), "{text}");
+    let run0 = &latency(&out)["runs"][0];
+    // The fourth is the safe stop itself: its cycle is not published.
+    assert!(run0["command_misses"].as_u64().unwrap() >= 3, "{run0}");
+    assert_eq!(run0["safe_stop"], true);
+    assert_nothing_lost(run0);
+}
+
+#[test]
+fn a_stalled_trajectory_starves_the_controller_and_the_safe_stop_names_it() {
+    let _turn = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = cell_config(dir.path(), &unique("rt_starve"), "");
+    let (mut sup, out) = start(dir.path(), &cfg, 30);
+    let trajectory = sup.pid_of("trajectory");
+    wait_first_iteration(&out, &mut sup);
+    // The controller holds 100 setpoints (100 ms): stopped for 250 ms, the
+    // trajectory runs dry.
+    pause(trajectory, 250);
+    assert_eq!(sup.wait(), Some(1), "{}", sup.text());
+    let text = sup.text();
+    assert!(
+        text.contains("trajectory: 4 command misses in a row")
+            && text.contains("controller had no setpoint for cycle")
+            && text.contains("trajectory silent for"),
+        "{text}"
+    );
+}
+
+#[test]
+fn the_watchdog_stops_a_cell_that_hold_cycles_alone_would_keep_running() {
+    let _turn = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = cell_config(
+        dir.path(),
+        &unique("rt_watchdog"),
+        "[timing]\nhold_cycles = 1000000\nwatchdog_ms = 20.0\n",
+    );
+    let (mut sup, out) = start(dir.path(), &cfg, 30);
+    let controller = sup.pid_of("controller");
+    wait_first_iteration(&out, &mut sup);
+    pause(controller, 100);
+    assert_eq!(sup.wait(), Some(1), "{}", sup.text());
+    let text = sup.text();
+    assert!(
+        text.contains("controller: watchdog at cycle")
+            && text.contains("no fresh command for 20.0 ms"),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_strict_cell_safe_stops_at_an_overrun_beyond_its_limit() {
+    let _turn = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = cell_config(
+        dir.path(),
+        &unique("rt_strict"),
+        "[timing]\non_overrun = \"safe_stop\"\noverrun_limit_ms = 25.0\n",
+    );
+    let (mut sup, out) = start(dir.path(), &cfg, 30);
+    let plant = sup.pid_of("plant");
+    wait_first_iteration(&out, &mut sup);
+    pause(plant, 60);
+    assert_eq!(sup.wait(), Some(1), "{}", sup.text());
+    let text = sup.text();
+    assert!(
+        text.contains("plant (pid")
+            && text.contains("overrun at cycle")
+            && text.contains("`timing.overrun_limit_ms` = 25.0"),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_time_triggered_cell_runs_and_reports_its_timer_slack_and_grants() {
+    let _turn = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = cell_config(
+        dir.path(),
+        &unique("rt_tt"),
+        "[process.plant]\ncpu = 1\npriority = 80\nwait = \"time_triggered\"\n\
+         [process.controller]\ncpu = 0\npriority = 79\nwait = \"time_triggered\"\n",
+    );
+    let (mut sup, out) = start(dir.path(), &cfg, 2);
+    assert_eq!(sup.wait(), Some(0), "{}", sup.text());
+    let l = latency(&out);
+    let run0 = &l["runs"][0];
+    assert_nothing_lost(run0);
+    assert_eq!(run0["cycles_recorded"], 1600);
+    let skipped = run0["skipped_cycles"].as_u64().unwrap();
+    let misses = run0["command_misses"].as_u64().unwrap();
+    assert_eq!(
+        run0["round_trip"]["count"].as_u64().unwrap(),
+        1600 - skipped - misses,
+        "{run0}"
+    );
+    // The controller answers every live state, some of them too late (a miss).
+    let computed = run0["controller_compute"]["count"].as_u64().unwrap();
+    assert!(
+        (1600 - skipped - misses..=1600 - skipped).contains(&computed),
+        "{run0}"
+    );
+    // 1 ns asked of every role; the kernel gives SCHED_FIFO tasks none at all.
+    for role in ["plant", "controller", "trajectory", "logger"] {
+        let slack = l["granted"][role]["timer_slack_ns"].as_i64();
+        assert!(matches!(slack, Some(0 | 1)), "{role}: {l}");
+    }
+    assert_eq!(l["granted"]["trajectory"]["timer_slack_ns"], 1, "{l}");
+    let fifo = &l["granted"]["controller"]["sched_fifo"];
+    assert!(fifo == 79 || fifo == "refused", "{fifo}");
+    // Lockstep with the same config stays exact: time-triggered roles outside the
+    // schedule spin, then sleep on their event.
+    let lockstep = run(
+        dir.path(),
+        &[
+            "run",
+            cfg.to_str().unwrap(),
+            "--controller",
+            "pid",
+            "--iterations",
+            "2",
+            "--out",
+            dir.path().join("lockstep").to_str().unwrap(),
+        ],
+    );
+    assert!(lockstep.status.success(), "{}", stderr(&lockstep));
+}
+
+#[test]
+fn a_period_too_short_for_the_substeps_is_refused_before_any_cycle() {
+    let _turn = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = cell_config(
+        dir.path(),
+        &unique("rt_short"),
+        "[cell]\nperiod_s = 0.00001\nsubsteps = 50\n\
+         [timing]\ncommand_deadline_us = 5.0\nspin_margin_us = 5.0\n",
+    );
+    let (mut sup, out) = start(dir.path(), &cfg, 1);
+    assert_eq!(sup.wait(), Some(1), "{}", sup.text());
+    let text = sup.text();
+    assert!(
+        text.contains("`cell.period_s` = 0.00001 s is too short for `cell.substeps` = 50"),
+        "{text}"
+    );
+    // Nothing ran: no iteration on record (the logger may not have begun the run).
+    if out.join("latency.json").exists() {
+        let run0 = &latency(&out)["runs"][0];
+        assert!(
+            matches!(run0["cycles_recorded"].as_u64(), None | Some(0)),
+            "{run0}"
+        );
+    }
+    if out.join("summary.json").exists() {
+        let s = summary(&out);
+        assert!(
+            s["controllers"][0]["iterations"]
+                .as_array()
+                .is_none_or(Vec::is_empty),
+            "{s}"
+        );
+    }
+}
