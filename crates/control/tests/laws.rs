@@ -205,3 +205,62 @@ fn gain_check_detects_a_broken_structure_and_a_small_mu() {
         4.0 * paper.big_a * paper.big_b - paper.big_c.powi(2)
     );
 }
+
+/// A sample the plant skipped in iteration 2 leaves its learning slot as
+/// iteration 1 left it: iteration 3 learns at that sample exactly as iteration 2
+/// would have, for both learning laws; other samples learn on.
+#[test]
+fn a_skipped_sample_keeps_the_last_measured_iterations_learning() {
+    let nominal = Delta::new(DeltaParams::default().scaled(0.9));
+    let r = reference(&nominal);
+    let (s1, s2, s3) = (
+        state(&r, 0.01, 0.2),
+        state(&r, 0.004, -0.01),
+        state(&r, -0.002, 0.05),
+    );
+    let laws: [(&str, Box<dyn Fn() -> Box<dyn Controller>>); 2] = [
+        (
+            "mbilc",
+            Box::new(move || {
+                Box::new(MbIlc::new(
+                    MbIlcGains {
+                        mu: 0.7,
+                        ..MbIlcGains::paper()
+                    },
+                    nominal,
+                    4,
+                ))
+            }),
+        ),
+        (
+            "pdilc",
+            Box::new(|| Box::new(PdIlc::new(PdIlcGains::paper(), 4))),
+        ),
+    ];
+    for (name, make) in laws {
+        // Skipped in iteration 2, measured in iteration 3.
+        let mut skipping = make();
+        skipping.begin_iteration(1);
+        skipping.step(1, &s1, &r).unwrap();
+        skipping.begin_iteration(2);
+        skipping.warm(1);
+        skipping.skip(1);
+        skipping.begin_iteration(3);
+        let after_skip = skipping.step(1, &s3, &r).unwrap();
+        // Measured in iteration 1, then the same state in iteration 2.
+        let mut plain = make();
+        plain.begin_iteration(1);
+        plain.step(1, &s1, &r).unwrap();
+        plain.begin_iteration(2);
+        let second = plain.step(1, &s3, &r).unwrap();
+        assert_eq!(after_skip, second, "{name}");
+        // Had iteration 2 measured s2 there, iteration 3 would differ.
+        let mut measured = make();
+        measured.begin_iteration(1);
+        measured.step(1, &s1, &r).unwrap();
+        measured.begin_iteration(2);
+        measured.step(1, &s2, &r).unwrap();
+        measured.begin_iteration(3);
+        assert_ne!(measured.step(1, &s3, &r).unwrap(), after_skip, "{name}");
+    }
+}

@@ -156,3 +156,45 @@ fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
     ));
     cell.remove_leftovers().unwrap();
 }
+
+#[test]
+fn the_lateness_bookkeeping_and_the_time_triggered_wait_allocate_nothing() {
+    use deltacell_node::lateness::{Lateness, Schedule, Wake};
+    let scenario = deltacell_config::Scenario::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/case1.toml"),
+    )
+    .unwrap();
+    let h = 1_000_000;
+    let schedule = Schedule {
+        t0_ns: deltacell_node::monotonic_ns(),
+        h_ns: h,
+    };
+    let mut lateness = Lateness::new(&scenario.timing, h);
+    let counted = |f: &mut dyn FnMut() -> u64| {
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        COUNTING.with(|c| c.set(true));
+        let r = f();
+        COUNTING.with(|c| c.set(false));
+        (r, ALLOCATIONS.load(Ordering::Relaxed) - before)
+    };
+    let (resumed, allocations) = counted(&mut || {
+        let mut resumed = 0;
+        for n in 0..2_000u64 {
+            match lateness.on_wake(&schedule, n, schedule.due(n) + (n % 5) * h / 2) {
+                Ok(Wake::OnTime) if n % 3 == 0 => {
+                    let _ = lateness.on_miss();
+                }
+                Ok(Wake::OnTime) => lateness.on_command(),
+                Ok(Wake::Overrun { resume }) => {
+                    lateness.on_skipped();
+                    resumed += resume - n;
+                }
+                Err(_) => {}
+            }
+        }
+        deltacell_node::sleep_then_spin_ns(deltacell_node::monotonic_ns() + 200_000, 100_000);
+        resumed
+    });
+    assert!(resumed > 0 && lateness.command_misses > 0);
+    assert_eq!(allocations, 0);
+}

@@ -1,5 +1,6 @@
 //! The per-cycle path allocates nothing: a counting global allocator around the
-//! controller step, the plant step and the recorder, after one warm-up iteration.
+//! controller step (and its skip and warm), the plant step and the recorder, after
+//! one warm-up iteration.
 
 #![allow(unsafe_code)] // a GlobalAlloc impl is unsafe by definition
 
@@ -95,11 +96,22 @@ fn controller_and_plant_steps_allocate_nothing() {
             controller.begin_iteration(k);
             let (steps, allocations) = counted(|| {
                 let mut steps = 0;
+                let mut held = nalgebra::Vector3::zeros();
                 for (i, r) in table.as_slice().iter().enumerate() {
                     let s = *plant.state();
-                    let tau = controller
-                        .step(i, &JointState { q: s.q, qd: s.qd }, r)
-                        .unwrap();
+                    // Iteration 2 has overruns: every 7th sample skipped, the last
+                    // command held, the learning slot kept.
+                    let skipped = k == 2 && i % 7 == 3;
+                    controller.warm(i);
+                    let tau = if skipped {
+                        controller.skip(i);
+                        held
+                    } else {
+                        controller
+                            .step(i, &JointState { q: s.q, qd: s.qd }, r)
+                            .unwrap()
+                    };
+                    held = tau;
                     let applied = plant.step(&tau).unwrap();
                     recorder
                         .sample(&deltacell_report::SampleRecord {
@@ -111,7 +123,7 @@ fn controller_and_plant_steps_allocate_nothing() {
                             q: s.q,
                             tau: applied.torque,
                             limited: applied.limited,
-                            skipped: false,
+                            skipped,
                         })
                         .unwrap();
                     steps += 1;
