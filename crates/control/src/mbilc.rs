@@ -72,6 +72,8 @@ pub struct MbIlc {
     gains: MbIlcGains,
     nominal: Delta,
     memory: LearningMemory,
+    /// The joints of the last step: where [`Controller::warm`] evaluates M_n.
+    last_q: Vector3<f64>,
 }
 
 impl MbIlc {
@@ -82,6 +84,7 @@ impl MbIlc {
             gains,
             nominal,
             memory: LearningMemory::new(capacity),
+            last_q: Vector3::zeros(),
         }
     }
 
@@ -108,6 +111,11 @@ impl Controller for MbIlc {
 
     fn warm(&self, i: usize) {
         self.memory.warm(i);
+        // The nominal model's code and data, at the last measured joints: the
+        // cycle's M_n(q) then runs from cache.
+        if let Ok(pose) = self.nominal.pose(&self.last_q) {
+            std::hint::black_box(self.nominal.mass_matrix(&pose));
+        }
     }
 
     fn step(
@@ -125,6 +133,7 @@ impl Controller for MbIlc {
             .learn(i, &g.lambda, &g.gamma, e, ed, z, |prev| {
                 (z - prev.z).map(|x| g.robust.apply(x)) * g.mu
             })?;
+        self.last_q = state.q;
         let pose = self.nominal.pose(&state.q)?;
         let mass = self.nominal.mass_matrix(&pose);
         Ok(mass * (g.kp.component_mul(&e) + g.kd.component_mul(&ed) + u))

@@ -13,5 +13,5 @@ mod samples;
 pub use names::{Cell, Qos, Topic};
 pub use samples::{
     Applied, Command, Control, ControlKind, DETAIL_LEN, Mode, PlantState, Role, RoleState,
-    Setpoint, Stamp, Status,
+    SKIPPED_FIRST, SKIPPED_MORE, Setpoint, Stamp, Status,
 };

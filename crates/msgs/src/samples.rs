@@ -38,13 +38,20 @@ pub struct PlantState {
     /// cycle's deadline (ns); 0 in lockstep. For a skipped cycle: how far past its
     /// deadline the plant was when it published it (≥ one period).
     pub wake_late_ns: i64,
-    /// 1 if the plant skipped this cycle: it woke after the cycle's slot had passed
-    /// (the machine stalled), integrated the period with the held command and
-    /// published this state only for the record. No command is expected for it.
+    /// 0 for a cycle run on schedule. Otherwise the plant skipped it: it woke after
+    /// the cycle's slot had passed (the machine stalled), integrated the period with
+    /// the held command and published this state only for the record; no command
+    /// is expected for it. [`SKIPPED_FIRST`] marks the first cycle of an overrun
+    /// (the wake-up that found it), [`SKIPPED_MORE`] the others it covered.
     pub skipped: u32,
     /// Reserved, zero.
     pub reserved: u32,
 }
+
+/// [`PlantState::skipped`] of the first cycle an overrun skipped.
+pub const SKIPPED_FIRST: u32 = 1;
+/// [`PlantState::skipped`] of the further cycles the same overrun covered.
+pub const SKIPPED_MORE: u32 = 2;
 
 /// The reference for cycle n (`trajectory/setpoint`), published one cycle ahead.
 #[repr(C)]

@@ -194,20 +194,30 @@ impl RoleContext {
         }
         let next_beat = self.last_heartbeat_ns + self.scenario.timing.heartbeat_ns;
         let until = until_ns.min(next_beat).max(now + 1_000);
-        self.wait_event(Duration::from_nanos(until - now));
+        let d = Duration::from_nanos(until - now);
+        if until_ns == u64::MAX {
+            // Waiting for data only (the heartbeat bounds it): iceoryx2's own wait,
+            // which wakes the fastest (measured: README).
+            let _ = self.listener.timed_wait(|_| {}, d);
+        } else {
+            self.wait_event_precisely(d);
+        }
     }
 
     /// Sleeps on the wake-up event for up to `d` (idle: waiting for control).
     pub fn idle(&self, d: Duration) {
-        self.wait_event(d);
+        let _ = self.listener.timed_wait(|_| {}, d);
     }
 
     /// Sleeps until the wake-up event fires or `d` has passed, to the timer's
-    /// precision, then consumes the events. Not iceoryx2's `timed_wait`: its
-    /// socket receive timeout counts in jiffies (4 ms at this kernel's HZ = 250),
-    /// so a 500 µs wait for a command that never comes would end milliseconds
-    /// late and make the plant overrun; `ppoll` runs on a high-resolution timer.
-    fn wait_event(&self, d: Duration) {
+    /// precision, then consumes the events: for a wait with a deadline (the
+    /// plant's wait for a command in realtime). Not iceoryx2's `timed_wait`, whose
+    /// socket receive timeout counts in jiffies (4 ms at this kernel's HZ = 250):
+    /// a 500 µs wait for a command that never comes would end milliseconds late
+    /// and make the plant overrun. `ppoll` runs on a high-resolution timer; its
+    /// wake-up on data costs ~15 µs more here, so it is used only where the
+    /// deadline matters.
+    fn wait_event_precisely(&self, d: Duration) {
         let mut fd = libc::pollfd {
             // SAFETY (of the read): the descriptor stays owned by the listener,
             // which outlives this call; it is neither stored nor closed here.

@@ -12,6 +12,7 @@ use iceoryx2::prelude::PortFactory as _;
 
 use crate::context::{Interrupt, RoleContext, RoleError, role_index, wake};
 use crate::lateness::Schedule;
+use crate::plant_role::SPIN_CHECKS;
 use crate::{monotonic_ns, sleep_until_ns};
 
 /// A fault to inject on purpose (tests of the plant contract).
@@ -70,15 +71,12 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
         let realtime = start.mode == Mode::Realtime;
         // Time-triggered: poll from spin_margin before each state is due; the plant
         // polls for the command in turn, so nobody notifies anybody.
-        let time_triggered = realtime && ctx.wait == WaitStrategy::TimeTriggered;
+        // (Without a t0 in Start, from another sender, it waits on events.)
+        let time_triggered = realtime && ctx.wait == WaitStrategy::TimeTriggered && start.t0_ns > 0;
         let notify_plant = !(realtime && plant_tt);
         let timing = ctx.scenario.timing;
         let schedule = Schedule {
-            t0_ns: if start.t0_ns > 0 {
-                start.t0_ns
-            } else {
-                monotonic_ns()
-            },
+            t0_ns: start.t0_ns,
             h_ns: (ctx.scenario.period * 1e9).round() as u64,
         };
         let mut pending: Option<PlantState> = None;
@@ -86,6 +84,7 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
         let mut next = 0u64;
         let mut waited_from = monotonic_ns();
         let mut warmed = u64::MAX;
+        let mut polls = 0u32;
         let end = 'run: loop {
             while let Some(s) = setpoint_sub.receive()? {
                 let sp = *s.payload();
@@ -177,19 +176,28 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
                     continue;
                 }
             }
-            if let Some(i) = ctx.interruption()? {
-                if i == Interrupt::Shutdown {
-                    return shutdown(ctx);
+            let due = schedule.due(next);
+            let now = monotonic_ns();
+            let spinning = time_triggered
+                && pending.is_none()
+                && now + timing.spin_margin_ns >= due
+                && now + timing.spin_margin_ns < due + schedule.h_ns;
+            // In the spin window the control topic is looked at every
+            // SPIN_CHECKS polls, so that the state poll stays tight.
+            polls = polls.wrapping_add(1);
+            if !spinning || polls % SPIN_CHECKS == 0 {
+                if let Some(i) = ctx.interruption()? {
+                    if i == Interrupt::Shutdown {
+                        return shutdown(ctx);
+                    }
+                    break 'run i.end_state();
                 }
-                break 'run i.end_state();
+                ctx.heartbeat();
             }
-            ctx.heartbeat();
             if !time_triggered {
                 ctx.wait_step(waited_from, u64::MAX);
                 continue;
             }
-            let due = schedule.due(next);
-            let now = monotonic_ns();
             if pending.is_none() && now + timing.spin_margin_ns < due {
                 // Asleep until the margin before State `next` is due (in
                 // heartbeat-sized steps), then the law's memory is warmed.
@@ -199,12 +207,14 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
                     controller.warm((next % n_samples) as usize);
                     warmed = next;
                 }
-            } else if pending.is_none() && now < due + timing.command_deadline_ns {
-                // The spin window: the state is due now.
+            } else if spinning {
+                // The spin window: the state is due now, or late (the plant woke
+                // late but within its slot) until the next one's margin begins.
                 std::hint::spin_loop();
             } else {
-                // Late (the plant overran) or waiting for a setpoint: poll without
-                // holding the CPU that the trajectory and logger share.
+                // The plant overran (its skipped states will come), or the state
+                // is here and its setpoint is not: poll without holding the CPU
+                // that the trajectory and logger share.
                 std::thread::sleep(LATE_POLL);
             }
         };

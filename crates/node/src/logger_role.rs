@@ -9,7 +9,8 @@ use std::time::Duration;
 
 use deltacell_model::Delta;
 use deltacell_msgs::{
-    Applied, Command, Mode, PlantState, Role, RoleState, Setpoint, Status, Topic,
+    Applied, Command, Mode, PlantState, Role, RoleState, SKIPPED_FIRST, SKIPPED_MORE, Setpoint,
+    Status, Topic,
 };
 use deltacell_report::{Recorder, RunHeader, RunWriter, SampleRecord};
 use serde_json::{Value, json};
@@ -44,17 +45,20 @@ struct RunTiming {
     setpoint_lead: Latency,
     overrun_length: Latency,
     command_misses: u64,
+    miss_run: u64,
+    longest_miss_run: u64,
+    /// The first [`MAX_LISTED_OVERRUNS`] command misses: where, and how late the
+    /// plant's wake-up before that state was.
+    miss_list: Vec<Value>,
     overruns: u64,
     skipped_cycles: u64,
     /// The first [`MAX_LISTED_OVERRUNS`] overruns: where and how long.
     overrun_list: Vec<Value>,
-    /// Whether the last recorded state was skipped (a new overrun starts after a
-    /// live one).
-    in_overrun: bool,
     early_wakeups: u64,
 }
 
-/// Overruns listed one by one in `latency.json` (all are counted).
+/// Overruns (and command misses) listed one by one in `latency.json` (all are
+/// counted).
 const MAX_LISTED_OVERRUNS: usize = 1000;
 
 /// Runs the logger until shutdown, writing into `out`.
@@ -220,20 +224,31 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
                     timing.round_trip.record(ap.round_trip_ns);
                 }
                 timing.command_misses += u64::from(ap.command_missed);
-                if st.skipped != 0 {
-                    timing.skipped_cycles += 1;
-                    if let Some(last) = timing.overrun_list.last_mut()
-                        && timing.in_overrun
-                        && timing.overruns as usize <= MAX_LISTED_OVERRUNS
-                    {
-                        last["skipped"] = json!(last["skipped"].as_u64().unwrap_or(0) + 1);
+                // Misses in a row, as the plant counts them against hold_cycles
+                // (a skipped cycle neither adds nor resets).
+                if ap.command_missed != 0 {
+                    if timing.miss_list.len() < MAX_LISTED_OVERRUNS {
+                        timing.miss_list.push(json!({
+                            "cycle": c, "iteration": k, "sample": i,
+                            "state_late_ns": st.wake_late_ns,
+                        }));
                     }
+                    timing.miss_run += 1;
+                    timing.longest_miss_run = timing.longest_miss_run.max(timing.miss_run);
+                } else if ap.skipped == 0 {
+                    timing.miss_run = 0;
                 }
+                if st.skipped == SKIPPED_MORE
+                    && let Some(last) = timing.overrun_list.last_mut()
+                    && timing.overruns as usize <= MAX_LISTED_OVERRUNS
+                {
+                    last["skipped"] = json!(last["skipped"].as_u64().unwrap_or(0) + 1);
+                }
+                timing.skipped_cycles += u64::from(st.skipped != 0);
                 if start.mode == Mode::Realtime {
                     // Every wake-up of the plant once: each live cycle's, and the one
                     // that found an overrun (on the first state it skipped).
-                    let woke = st.skipped == 0 || !timing.in_overrun;
-                    if st.skipped != 0 && !timing.in_overrun {
+                    if st.skipped == SKIPPED_FIRST {
                         timing.overruns += 1;
                         timing.overrun_length.record(st.wake_late_ns.max(0) as u64);
                         if timing.overrun_list.len() < MAX_LISTED_OVERRUNS {
@@ -243,7 +258,7 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
                             }));
                         }
                     }
-                    if woke {
+                    if st.skipped != SKIPPED_MORE {
                         if st.wake_late_ns >= 0 {
                             timing.jitter.record(st.wake_late_ns as u64);
                         } else {
@@ -251,7 +266,6 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
                         }
                     }
                 }
-                timing.in_overrun = st.skipped != 0;
                 timing
                     .setpoint_lead
                     .record(st.stamp.time_ns.saturating_sub(sp.stamp.time_ns));
@@ -300,6 +314,8 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
             "controller_compute": timing.compute.summary(),
             "setpoint_lead": timing.setpoint_lead.summary(),
             "command_misses": timing.command_misses,
+            "longest_miss_run": timing.longest_miss_run,
+            "miss_list": timing.miss_list,
             "overruns": timing.overruns,
             "skipped_cycles": timing.skipped_cycles,
             "overrun_length": if start.mode == Mode::Realtime { json!(timing.overrun_length.summary()) } else { Value::Null },

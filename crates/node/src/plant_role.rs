@@ -6,7 +6,8 @@
 //! run goes on), a late command a miss, a long silence the watchdog.
 
 use deltacell_msgs::{
-    Applied, Command, Mode, PlantState, Role, RoleState, Setpoint, Stamp, Status, Topic,
+    Applied, Command, Mode, PlantState, Role, RoleState, SKIPPED_FIRST, SKIPPED_MORE, Setpoint,
+    Stamp, Status, Topic,
 };
 use deltacell_sim::{IdealPlant, Plant, PlantError, PlantModel};
 use nalgebra::Vector3;
@@ -146,6 +147,7 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                     }
                     let deadline = schedule.due(n);
                     let mut late = 0i64;
+                    let mut overrun_here = false;
                     if realtime && n >= resume {
                         if plant_tt {
                             sleep_then_spin_ns(deadline, timing.spin_margin_ns);
@@ -156,7 +158,10 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                         late = now as i64 - deadline as i64;
                         match lateness.on_wake(&schedule, n, now) {
                             Ok(Wake::OnTime) => {}
-                            Ok(Wake::Overrun { resume: r }) => resume = r,
+                            Ok(Wake::Overrun { resume: r }) => {
+                                resume = r;
+                                overrun_here = true;
+                            }
                             Err(stop) => {
                                 break 'run Outcome::SafeStop(stop_reason(stop, n, k, i, None));
                             }
@@ -182,7 +187,11 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                         q: s.q.into(),
                         qd: s.qd.into(),
                         wake_late_ns: late,
-                        skipped: u32::from(skipped),
+                        skipped: match (skipped, overrun_here) {
+                            (false, _) => 0,
+                            (true, true) => SKIPPED_FIRST,
+                            (true, false) => SKIPPED_MORE,
+                        },
                         reserved: 0,
                     })?;
                     let command = if skipped {
@@ -201,16 +210,12 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                         } else {
                             u64::MAX
                         };
+                        let mut polls = 0u32;
                         loop {
                             let mut got = None;
                             while let Some(c) = command_sub.receive()? {
                                 if c.stamp.run == run && c.stamp.cycle == n {
                                     got = Some(c.tau);
-                                }
-                            }
-                            while let Some(sp) = setpoint_sub.receive()? {
-                                if sp.stamp.run == run {
-                                    last_setpoint = Some((sp.stamp.cycle, sp.stamp.time_ns));
                                 }
                             }
                             if got.is_some() {
@@ -224,10 +229,15 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                                     .filter(|c| c.stamp.run == run && c.stamp.cycle == n)
                                     .map(|c| c.tau);
                             }
-                            if let Some(i) = ctx.interruption()? {
-                                break 'run outcome_of(i);
+                            // Spinning, the control topic is looked at every
+                            // SPIN_CHECKS polls: the command poll stays tight.
+                            polls = polls.wrapping_add(1);
+                            if !spin_for_command || polls % SPIN_CHECKS == 0 {
+                                if let Some(i) = ctx.interruption()? {
+                                    break 'run outcome_of(i);
+                                }
+                                ctx.heartbeat();
                             }
-                            ctx.heartbeat();
                             if spin_for_command {
                                 std::hint::spin_loop();
                             } else {
@@ -236,6 +246,13 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                         }
                     };
                     let received = monotonic_ns();
+                    // Off the round trip: which setpoints exist (a miss names a
+                    // starved controller's cause).
+                    while let Some(sp) = setpoint_sub.receive()? {
+                        if sp.stamp.run == run {
+                            last_setpoint = Some((sp.stamp.cycle, sp.stamp.time_ns));
+                        }
+                    }
                     // The trajectory runs ahead: its wake-up stays off the round trip.
                     wake(&wake_trajectory);
                     let missed = !skipped && command.is_none();
@@ -306,6 +323,10 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
     ctx.report(RoleState::Stopped);
     Ok(())
 }
+
+/// While spinning for a command, control requests and heartbeats are handled
+/// every this many polls (a few µs), not on every poll.
+pub(crate) const SPIN_CHECKS: u32 = 64;
 
 /// Steps timed at start to know what one period of the model costs.
 const STEP_PROBES: usize = 400;
