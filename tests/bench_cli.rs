@@ -1,5 +1,7 @@
 //! `deltacell bench --quick` with a tiny round-trip count: the report's structure,
-//! not its numbers (those are for the README, measured on a quiet machine).
+//! not its numbers (those are for the README, measured on a quiet machine): every
+//! row with ordered percentiles, the realtime cell's counts consistent with each
+//! other, what the OS granted, and every goal measured.
 
 mod common;
 
@@ -49,13 +51,7 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
                         .unwrap_or_else(|| panic!("no row {transport}/{wait}/{placement}/{load}"));
                     assert!(r["error"].is_null(), "{r}");
                     assert_eq!(r["count"], 200, "{r}");
-                    let p = |k: &str| r[k].as_u64().unwrap();
-                    assert!(
-                        p("p50_ns") <= p("p99_ns")
-                            && p("p99_ns") <= p("p999_ns")
-                            && p("p999_ns") <= p("max_ns"),
-                        "{r}"
-                    );
+                    assert_ordered(r, r);
                     if transport != "iceoryx2" {
                         assert!(r["ratio_p99_vs_iceoryx2"].as_f64().unwrap() > 0.0, "{r}");
                     }
@@ -67,53 +63,190 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
             }
         }
     }
-    for sched in ["SCHED_OTHER", "SCHED_FIFO 80"] {
-        for transport in ["timer floor", "cell realtime jitter"] {
-            let r = rows
-                .iter()
-                .find(|r| r["transport"] == transport && r["load"] == sched)
-                .unwrap();
-            assert!(r["error"].is_null(), "{r}");
-            assert!(r["count"].as_u64().unwrap() > 0, "{r}");
+    // The timer floor: plain absolute sleeps with and without SCHED_FIFO, and the
+    // time-triggered plant's sleep-then-spin at 1 and 10 kHz with its margin.
+    for (wait, sched, hz, margin) in [
+        ("clock_nanosleep", "SCHED_OTHER", 1000, None),
+        ("clock_nanosleep", "SCHED_FIFO 80", 1000, None),
+        ("sleep_then_spin", "SCHED_FIFO 80", 1000, Some(100_000)),
+        ("sleep_then_spin", "SCHED_FIFO 80", 10_000, Some(60_000)),
+    ] {
+        let r = rows
+            .iter()
+            .find(|r| {
+                r["transport"] == "timer floor"
+                    && r["wait"] == wait
+                    && r["load"] == sched
+                    && r["rate_hz"] == hz
+            })
+            .unwrap_or_else(|| panic!("no timer floor row {wait}/{sched}/{hz} Hz"));
+        assert!(r["error"].is_null(), "{r}");
+        assert_eq!(r["spin_margin_ns"].as_u64(), margin, "{r}");
+        assert!(r["count"].as_u64().unwrap() > 0, "{r}");
+        assert_ordered(r, r);
+        assert!(r["overruns"].as_u64().is_some(), "{r}");
+        let granted: serde_json::Value =
+            serde_json::from_str(r["granted"].as_str().expect("granted is recorded")).unwrap();
+        assert!(
+            granted["timer_slack_ns"]["Ok"].is_u64(),
+            "timer slack is asked for: {r}"
+        );
+        if sched != "SCHED_OTHER" && !granted["sched_fifo"]["Ok"].is_u64() {
             assert!(
-                r["granted"].as_str().is_some(),
-                "what the OS granted is recorded: {r}"
+                r["note"].as_str().unwrap().contains("SCHED_FIFO refused"),
+                "{r}"
             );
         }
     }
-    let goals: Vec<&str> = v["goals"]
+    // The realtime cell per rate and wait strategy: one 0.8 s iteration each.
+    let realtime: Vec<&serde_json::Value> = rows
+        .iter()
+        .filter(|r| r["transport"] == "cell realtime")
+        .collect();
+    assert_eq!(realtime.len(), 7, "{realtime:?}");
+    for (hz, wait, sched, placement) in [
+        (1000u32, "event", "SCHED_OTHER", "plant+controller cpu 1"),
+        (1000, "event", "SCHED_FIFO 80/79", "plant+controller cpu 1"),
+        (
+            1000,
+            "spin_then_event",
+            "SCHED_FIFO 80/79",
+            "plant cpu 1, controller cpu 0",
+        ),
+        (
+            1000,
+            "time_triggered",
+            "SCHED_FIFO 80/79",
+            "plant cpu 1, controller cpu 0",
+        ),
+        (
+            10_000,
+            "event",
+            "SCHED_FIFO 80/79",
+            "plant+controller cpu 1",
+        ),
+        (
+            10_000,
+            "spin_then_event",
+            "SCHED_FIFO 80/79",
+            "plant cpu 1, controller cpu 0",
+        ),
+        (
+            10_000,
+            "time_triggered",
+            "SCHED_FIFO 80/79",
+            "plant cpu 1, controller cpu 0",
+        ),
+    ] {
+        let r = *realtime
+            .iter()
+            .find(|r| r["rate_hz"] == hz && r["wait"] == wait && r["load"] == sched)
+            .unwrap_or_else(|| panic!("no realtime row {hz} Hz/{wait}/{sched}"));
+        assert!(r["error"].is_null(), "{r}");
+        assert_eq!(r["placement"], placement, "{r}");
+        // The period jitter (the row's own columns), round trip and compute.
+        assert_ordered(r, r);
+        assert_ordered(&r["round_trip"], r);
+        assert_ordered(&r["controller_compute"], r);
+        for k in ["count", "round_trip", "controller_compute"] {
+            let count = if k == "count" { &r[k] } else { &r[k]["count"] };
+            assert!(count.as_u64().unwrap() > 0, "{k}: {r}");
+        }
+        assert_eq!(
+            r["compute_p99_ns"], r["controller_compute"]["p99_ns"],
+            "{r}"
+        );
+        let cycles = u64::from(hz / 1000) * 800;
+        assert_eq!(r["cycles_expected"], cycles, "{r}");
+        assert_eq!(r["cycles_recorded"], cycles, "{r}");
+        let n = |k: &str| r[k].as_u64().unwrap_or_else(|| panic!("{k}: {r}"));
+        let (skipped, misses) = (n("skipped_cycles"), n("command_misses"));
+        assert!(n("overruns") <= skipped, "every overrun skips a cycle: {r}");
+        let share = r["on_time_share"].as_f64().unwrap();
+        let expected = (cycles - skipped - misses) as f64 / cycles as f64;
+        assert!(
+            (share - expected).abs() < 1e-9,
+            "{share} vs {expected}: {r}"
+        );
+        assert_eq!(r["lost"], 0, "{r}");
+        let granted: serde_json::Value =
+            serde_json::from_str(r["granted"].as_str().unwrap()).unwrap();
+        for (role, prio) in [("plant", 80), ("controller", 79)] {
+            let fifo = &granted[role]["sched_fifo"];
+            if sched == "SCHED_OTHER" {
+                assert_eq!(*fifo, "not requested", "{r}");
+            } else if fifo.is_u64() {
+                assert_eq!(*fifo, prio, "{r}");
+            } else {
+                // Refused (not root): the run goes on and the row says so.
+                assert!(r["note"].as_str().unwrap().contains("SCHED_FIFO"), "{r}");
+            }
+        }
+    }
+    let goals: Vec<(&str, &serde_json::Value)> = v["goals"]
         .as_array()
         .unwrap()
         .iter()
-        .map(|g| g["goal"].as_str().unwrap())
+        .map(|g| (g["goal"].as_str().unwrap(), g))
         .collect();
-    assert_eq!(
-        goals
-            .iter()
-            .filter(|g| g.starts_with("cell cycle p99"))
-            .count(),
-        12,
-        "{goals:?}"
-    );
-    assert_eq!(
-        goals
-            .iter()
-            .filter(|g| g.starts_with("realtime period jitter"))
-            .count(),
-        2
-    );
-    assert!(
-        goals
-            .iter()
-            .any(|g| g.starts_with("controller compute time"))
-    );
-    assert!(goals.iter().any(|g| g.starts_with("zero samples lost")));
+    let count = |prefix: &str| goals.iter().filter(|(g, _)| g.starts_with(prefix)).count();
+    assert_eq!(count("cell cycle p99"), 12, "{goals:?}");
+    assert_eq!(count("1 kHz realtime period jitter p99"), 4, "{goals:?}");
+    for (prefix, n) in [
+        (
+            "1 kHz realtime period jitter p99 ≤ 1.2 × sleep-then-spin timer floor p99 (time_triggered",
+            1,
+        ),
+        (
+            "1 kHz realtime period jitter p50 ≤ 2 µs (time_triggered)",
+            1,
+        ),
+        ("realtime round trip p99 ≤ 10 µs (time_triggered", 2),
+        (
+            "realtime round trip p99 ≤ 1.25 × raw iceoryx2 busy-poll one-per-core p99 (time_triggered",
+            2,
+        ),
+        ("realtime controller compute p99 ≤ 2 µs (time_triggered", 2),
+        (
+            "10 kHz realtime: ≥ 99 % of cycles on time (time_triggered)",
+            1,
+        ),
+        ("controller compute time p99 ≤ 2 µs (worst run)", 1),
+        ("zero samples lost", 1),
+    ] {
+        assert_eq!(count(prefix), n, "{prefix}: {goals:?}");
+    }
+    for (goal, g) in &goals {
+        assert!(g["met"].is_boolean(), "{goal}: {g}");
+        // Every row is there, so every goal was measured.
+        assert!(
+            !g["measured"].as_str().unwrap().starts_with("not measured"),
+            "{goal}: {g}"
+        );
+    }
     let table = std::fs::read_to_string(&md).unwrap();
     assert!(
         table.contains("| transport | wait | placement | load | p50 µs |"),
         "{table}"
     );
+    assert!(
+        table.contains("| rate | wait | placement | scheduling | jitter p50 |"),
+        "{table}"
+    );
+    assert!(table.contains("| 10 kHz | time_triggered |"), "{table}");
     assert!(table.contains("| goal | measured | met |"));
+}
+
+/// p50 ≤ p99 ≤ p99.9 ≤ max in the summary `s` (of row `r`).
+fn assert_ordered(s: &serde_json::Value, r: &serde_json::Value) {
+    let p = |k: &str| {
+        s[k].as_u64()
+            .unwrap_or_else(|| panic!("no {k} in {s} (row {r})"))
+    };
+    assert!(
+        p("p50_ns") <= p("p99_ns") && p("p99_ns") <= p("p999_ns") && p("p999_ns") <= p("max_ns"),
+        "{s} (row {r})"
+    );
 }
 
 #[test]

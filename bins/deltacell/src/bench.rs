@@ -11,8 +11,9 @@ use crate::{Failure, print_out};
 /// Flags of `deltacell bench`.
 #[derive(Debug, Args)]
 pub(crate) struct BenchArgs {
-    /// The short plan: 400 round trips per case, done within a minute (the full plan:
-    /// 6000, within 10 minutes).
+    /// The short plan: 400 round trips per case, 2 s timer probes and 1.6 s realtime
+    /// runs, done within a minute (the full plan: 6000, 20 s and 16 s, within 10
+    /// minutes).
     #[arg(long)]
     quick: bool,
     /// Also write the report as JSON to this file.
@@ -22,10 +23,13 @@ pub(crate) struct BenchArgs {
     #[arg(long)]
     markdown: Option<PathBuf>,
     /// Round trips per case, rounded up to whole 200-sample cell iterations
-    /// [default: 400 with --quick, else 6000]; also the timer samples when given.
+    /// [default: 400 with --quick, else 6000]; when given, also the length of the
+    /// timer probes and realtime runs in ms (at least 800).
     #[arg(long)]
     round_trips: Option<u64>,
-    /// The scenario whose cell is measured.
+    /// The scenario whose cell is measured; the realtime rows use the shipped
+    /// `case1-realtime.toml` and `case1-10khz.toml` next to it (built-in equivalents
+    /// if absent) and its placement for the `event` rows.
     #[arg(long, default_value = "configs/case1.toml")]
     config: PathBuf,
 }
@@ -52,6 +56,12 @@ pub(crate) struct PeerCliArgs {
     fifo: Option<i32>,
     #[arg(long, default_value_t = 0)]
     count: u64,
+    /// Timer probe: period (ns).
+    #[arg(long, default_value_t = 1_000_000)]
+    period_ns: u64,
+    /// Timer probe: sleep to this long before each deadline, then spin (ns).
+    #[arg(long)]
+    margin_ns: Option<u64>,
 }
 
 pub(crate) fn run(a: &BenchArgs) -> Result<(), Failure> {
@@ -108,6 +118,8 @@ pub(crate) fn peer(a: &PeerCliArgs) -> Result<(), Failure> {
         cpu: a.cpu,
         fifo: a.fifo,
         count: a.count,
+        period_ns: a.period_ns,
+        margin_ns: a.margin_ns,
     })
     .map_err(|e| Failure::Run(anyhow::anyhow!("bench-peer: {e}")))
 }

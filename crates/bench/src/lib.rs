@@ -7,11 +7,21 @@
 //!   running), from the plant's round-trip histogram;
 //! - a Unix-domain-socket ping-pong between two processes;
 //! - the timer floor: wake-up latency of a 1 kHz loop on absolute deadlines, with and
-//!   without SCHED_FIFO (and `cyclictest`'s when it is installed), beside the cell's
-//!   realtime period jitter under the same scheduling;
+//!   without SCHED_FIFO (and `cyclictest`'s when it is installed), and of the
+//!   time-triggered plant's own wake-up (sleep to a margin before the deadline, then
+//!   spin: `deltacell_node::sleep_then_spin_ns`) at 1 and 10 kHz under SCHED_FIFO 80;
+//! - the realtime cell at 1 and 10 kHz (the shipped `case1-realtime.toml` and
+//!   `case1-10khz.toml` next to the scenario) per wait strategy: `event` with plant
+//!   and controller sharing the scenario's core, `spin_then_event` and
+//!   `time_triggered` with the realtime placement, under SCHED_FIFO 80/79 + mlockall
+//!   (and once under SCHED_OTHER), each with its period jitter, round trip,
+//!   controller compute, overruns, skipped cycles, command misses and the share of
+//!   cycles on time;
 //!
-//! for each wait strategy (spin, event, spin-then-event) and placement (both on one
-//! core, one per core), idle and with a CPU load on the other core.
+//! The ping-pongs and the lockstep cell run for each wait strategy (spin, event,
+//! spin-then-event) and placement (both on one core, one per core), idle and with a
+//! CPU load on the other core. The goals are checked against the rows of the same
+//! run.
 
 mod peer;
 mod report;

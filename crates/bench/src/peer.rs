@@ -6,7 +6,7 @@ use std::os::unix::net::UnixStream;
 use std::time::Duration;
 
 use deltacell_msgs::{Cell, PlantState};
-use deltacell_node::{Latency, RtRequest, monotonic_ns, sleep_until_ns};
+use deltacell_node::{Latency, RtRequest, monotonic_ns, sleep_then_spin_ns, sleep_until_ns};
 use iceoryx2::prelude::*;
 
 use crate::run::{Wait, wait_until};
@@ -20,7 +20,9 @@ pub enum PeerKind {
     Socket,
     /// Burn a CPU until killed.
     Burn,
-    /// Measure the 1 kHz timer floor and print its summary as JSON.
+    /// Measure the timer floor of a periodic loop on absolute deadlines (plain
+    /// `clock_nanosleep`, or sleep-then-spin with a margin) and print its summary as
+    /// JSON.
     Timer,
 }
 
@@ -39,6 +41,12 @@ pub struct PeerArgs {
     pub fifo: Option<i32>,
     /// Round trips (or timer samples).
     pub count: u64,
+    /// Timer probe: the period (ns).
+    pub period_ns: u64,
+    /// Timer probe: sleep to this long before each deadline, then spin to it
+    /// ([`sleep_then_spin_ns`], the time-triggered plant's wake-up); `None`: sleep to
+    /// the deadline itself.
+    pub margin_ns: Option<u64>,
 }
 
 /// Payload of every ping-pong: the cell's own state sample.
@@ -60,15 +68,10 @@ pub fn run_peer(a: &PeerArgs) -> Result<(), Box<dyn std::error::Error + Send + S
             std::hint::spin_loop();
         },
         PeerKind::Timer => {
-            let mut hist = Latency::new();
-            let period = 1_000_000u64;
-            let t0 = monotonic_ns() + 10_000_000;
-            for n in 0..a.count {
-                let deadline = t0 + n * period;
-                sleep_until_ns(deadline);
-                hist.record(monotonic_ns().saturating_sub(deadline));
-            }
-            let out = serde_json::json!({ "summary": hist.summary(), "granted": granted });
+            let out = serde_json::json!({
+                "summary": timer_probe(a.count, a.period_ns.max(1), a.margin_ns),
+                "granted": granted,
+            });
             println!("{out}");
             Ok(())
         }
@@ -83,6 +86,42 @@ pub fn run_peer(a: &PeerArgs) -> Result<(), Box<dyn std::error::Error + Send + S
             Ok(())
         }
     }
+}
+
+/// Wake-up lateness of `count` wake-ups of a loop with period `period_ns` on absolute
+/// deadlines, counted as the realtime plant counts its period jitter: the clock read
+/// right after the wake-up minus the deadline, one value per wake-up. A wake-up a
+/// period or more late is an overrun: its lateness is recorded once and the loop
+/// realigns to the next deadline ahead (the deadlines it slept through are skipped,
+/// not recorded as late wake-ups).
+fn timer_probe(count: u64, period_ns: u64, margin_ns: Option<u64>) -> serde_json::Value {
+    let mut hist = Latency::new();
+    let (mut overruns, mut skipped) = (0u64, 0u64);
+    let t0 = monotonic_ns() + 10_000_000;
+    let mut n = 0u64;
+    for _ in 0..count {
+        let deadline = t0 + n * period_ns;
+        match margin_ns {
+            Some(m) => sleep_then_spin_ns(deadline, m),
+            None => sleep_until_ns(deadline),
+        }
+        let now = monotonic_ns();
+        let late = now.saturating_sub(deadline);
+        hist.record(late);
+        n += 1;
+        if late >= period_ns {
+            overruns += 1;
+            let next = (now - t0) / period_ns + 1;
+            skipped += next - n;
+            n = next;
+        }
+    }
+    let s = hist.summary();
+    serde_json::json!({
+        "p50_ns": s.p50_ns, "p99_ns": s.p99_ns, "p999_ns": s.p999_ns,
+        "max_ns": s.max_ns, "count": s.count,
+        "overruns": overruns, "skipped_deadlines": skipped,
+    })
 }
 
 fn iox_pong(a: &PeerArgs) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {

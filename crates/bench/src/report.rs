@@ -8,15 +8,17 @@ use serde::Serialize;
 /// One measured case.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Row {
-    /// `iceoryx2`, `socket`, `cell`, `timer floor`, `cell realtime jitter`, `cyclictest`.
+    /// `iceoryx2`, `socket`, `cell`, `timer floor`, `cell realtime`, `cyclictest`.
     pub transport: String,
-    /// Wait strategy (or how the timer sleeps).
+    /// Wait strategy of the plant and the controller (or how the timer sleeps:
+    /// `clock_nanosleep`, `sleep_then_spin`).
     pub wait: String,
     /// Core placement.
     pub placement: String,
-    /// `idle` or `load on cpu 1` (or the scheduling class, for the timer rows).
+    /// `idle` or `load on cpu 1` (or the scheduling class, for the timer and realtime
+    /// rows: `SCHED_OTHER`, `SCHED_FIFO 80`, `SCHED_FIFO 80/79` for plant/controller).
     pub load: String,
-    /// Median (ns).
+    /// Median (ns). Realtime cell rows: of the period jitter.
     pub p50_ns: Option<u64>,
     /// 99th percentile (ns).
     pub p99_ns: Option<u64>,
@@ -29,12 +31,35 @@ pub struct Row {
     /// p99 over the raw iceoryx2 p99 of the same strategy, placement and load
     /// (`cell` and `socket` rows).
     pub ratio_p99_vs_iceoryx2: Option<f64>,
-    /// Controller compute time p99 (cell rows, ns).
+    /// Controller compute time p99 (cell and realtime cell rows, ns).
     pub compute_p99_ns: Option<u64>,
-    /// Samples lost by the logger (cell rows).
+    /// Samples lost by the logger (cell and realtime cell rows).
     pub lost: Option<u64>,
-    /// Deadline misses (realtime cell rows).
-    pub deadline_misses: Option<u64>,
+    /// Command misses: `Command n` later than `command_deadline_us` after the
+    /// publication of `PlantState n` (realtime cell rows; lockstep cell rows only when
+    /// not zero).
+    pub command_misses: Option<u64>,
+    /// Control rate (timer and realtime cell rows, Hz).
+    pub rate_hz: Option<u32>,
+    /// Sleep-then-spin margin (timer rows of that method, ns).
+    pub spin_margin_ns: Option<u64>,
+    /// Round trip state → command at the plant (realtime cell rows; their p50…count
+    /// columns are the period jitter).
+    pub round_trip: Option<LatencySummary>,
+    /// Controller compute time (realtime cell rows).
+    pub controller_compute: Option<LatencySummary>,
+    /// Overruns: wake-ups a period or more late, one per stall (realtime cell and
+    /// timer rows).
+    pub overruns: Option<u64>,
+    /// Cycles (or, timer rows, deadlines) those overruns skipped.
+    pub skipped_cycles: Option<u64>,
+    /// Cycles the run was to have (realtime cell rows).
+    pub cycles_expected: Option<u64>,
+    /// Cycles the logger recorded (realtime cell rows).
+    pub cycles_recorded: Option<u64>,
+    /// Share of the expected cycles on time: (recorded − skipped − command misses) /
+    /// expected (realtime cell rows).
+    pub on_time_share: Option<f64>,
     /// What the OS granted (timer and realtime rows), as JSON text.
     pub granted: Option<String>,
     /// Why the case has no numbers.
@@ -52,6 +77,20 @@ impl Row {
             load: load.into(),
             ..Self::default()
         }
+    }
+
+    /// The row's case in a few words: transport, rate, wait, placement, load.
+    #[must_use]
+    pub fn describe(&self) -> String {
+        let mut parts = vec![self.transport.clone()];
+        parts.extend(self.rate_hz.map(rate_name));
+        parts.extend(
+            [&self.wait, &self.placement, &self.load]
+                .into_iter()
+                .filter(|p| !p.is_empty())
+                .cloned(),
+        );
+        parts.join(", ")
     }
 
     pub(crate) fn set(&mut self, s: &LatencySummary) {
@@ -105,7 +144,43 @@ pub struct Goal {
     pub met: bool,
 }
 
+/// Transport of the realtime cell rows.
+pub(crate) const REALTIME: &str = "cell realtime";
+
+/// Whether a scheduling label asks for SCHED_FIFO.
+fn is_fifo(load: &str) -> bool {
+    load.starts_with("SCHED_FIFO")
+}
+
+fn us(ns: u64) -> String {
+    format!("{:.1} µs", ns as f64 / 1e3)
+}
+
+/// "1 kHz", "10 kHz".
+pub(crate) fn rate_name(hz: u32) -> String {
+    match (hz / 1000, hz % 1000) {
+        (k, 0) if k > 0 => format!("{k} kHz"),
+        _ => format!("{hz} Hz"),
+    }
+}
+
 impl Goal {
+    /// A goal on `value` (`None`: not measured, so missed, with `why`).
+    fn check(goal: String, value: Option<(String, bool)>, why: impl FnOnce() -> String) -> Self {
+        match value {
+            Some((measured, met)) => Goal {
+                goal,
+                measured,
+                met,
+            },
+            None => Goal {
+                goal,
+                measured: format!("not measured: {}", why()),
+                met: false,
+            },
+        }
+    }
+
     pub(crate) fn evaluate(rows: &[Row]) -> Vec<Goal> {
         let mut goals = Vec::new();
         for r in rows
@@ -122,33 +197,133 @@ impl Goal {
                 met: ratio <= 1.25,
             });
         }
-        for sched in ["SCHED_OTHER", "SCHED_FIFO 80"] {
-            let timer = rows
-                .iter()
-                .find(|r| r.transport == "timer floor" && r.load == sched)
-                .and_then(|r| r.p99_ns);
-            let cell = rows
-                .iter()
-                .find(|r| r.transport == "cell realtime jitter" && r.load == sched)
-                .and_then(|r| r.p99_ns);
-            if let (Some(t), Some(c)) = (timer, cell) {
-                let ratio = c as f64 / t as f64;
-                goals.push(Goal {
-                    goal: format!("realtime period jitter p99 ≤ 1.2 × timer floor p99 ({sched})"),
-                    measured: format!(
-                        "{:.1} µs vs {:.1} µs: {ratio:.2}×",
-                        c as f64 / 1e3,
-                        t as f64 / 1e3
-                    ),
-                    met: ratio <= 1.2,
-                });
-            }
+        let why = |r: Option<&Row>, what: &str| match r {
+            None => format!("no {what} row"),
+            Some(r) => r
+                .error
+                .clone()
+                .unwrap_or_else(|| format!("{what} row has no value")),
+        };
+        let realtime = |hz: u32, wait: &str| {
+            rows.iter().find(|r| {
+                r.transport == REALTIME
+                    && r.rate_hz == Some(hz)
+                    && r.wait == wait
+                    && is_fifo(&r.load)
+            })
+        };
+        // Every 1 kHz realtime row against the timer floor of the plant's own wake-up
+        // (time-triggered: sleep-then-spin; otherwise a plain absolute sleep) under the
+        // same scheduling, measured in this run.
+        for r in rows
+            .iter()
+            .filter(|r| r.transport == REALTIME && r.rate_hz == Some(1000))
+        {
+            let (method, label) = if r.wait == "time_triggered" {
+                ("sleep_then_spin", "sleep-then-spin")
+            } else {
+                ("clock_nanosleep", "plain-sleep")
+            };
+            let floor = rows.iter().find(|t| {
+                t.transport == "timer floor"
+                    && t.wait == method
+                    && t.rate_hz == Some(1000)
+                    && is_fifo(&t.load) == is_fifo(&r.load)
+            });
+            let value = r.p99_ns.zip(floor.and_then(|f| f.p99_ns)).map(|(c, t)| {
+                let ratio = c as f64 / t.max(1) as f64;
+                (format!("{} vs {}: {ratio:.2}×", us(c), us(t)), ratio <= 1.2)
+            });
+            goals.push(Goal::check(
+                format!(
+                    "1 kHz realtime period jitter p99 ≤ 1.2 × {label} timer floor p99 ({}, {})",
+                    r.wait, r.load
+                ),
+                value,
+                || {
+                    if r.p99_ns.is_none() {
+                        why(Some(r), "realtime")
+                    } else {
+                        why(floor, &format!("{label} timer floor"))
+                    }
+                },
+            ));
         }
-        let compute = rows.iter().filter_map(|r| r.compute_p99_ns).max();
-        if let Some(c) = compute {
+        // The time-triggered cell (the shipped realtime configs).
+        let tt1 = realtime(1000, "time_triggered");
+        goals.push(Goal::check(
+            "1 kHz realtime period jitter p50 ≤ 2 µs (time_triggered)".into(),
+            tt1.and_then(|r| r.p50_ns).map(|p| (us(p), p <= 2_000)),
+            || why(tt1, "1 kHz time_triggered"),
+        ));
+        let busy_poll = rows.iter().find(|r| {
+            r.transport == "iceoryx2"
+                && r.wait == "spin"
+                && r.placement == "one per core"
+                && r.load == "idle"
+        });
+        for hz in [1000, 10_000] {
+            let tt = realtime(hz, "time_triggered");
+            let rate = rate_name(hz);
+            let rt_p99 = tt.and_then(|r| r.round_trip).map(|s| s.p99_ns);
+            goals.push(Goal::check(
+                format!("realtime round trip p99 ≤ 10 µs (time_triggered, {rate})"),
+                rt_p99.map(|p| (us(p), p <= 10_000)),
+                || why(tt, &format!("{rate} time_triggered")),
+            ));
+            goals.push(Goal::check(
+                format!(
+                    "realtime round trip p99 ≤ 1.25 × raw iceoryx2 busy-poll one-per-core p99 (time_triggered, {rate})"
+                ),
+                rt_p99.zip(busy_poll.and_then(|r| r.p99_ns)).map(|(c, b)| {
+                    let ratio = c as f64 / b.max(1) as f64;
+                    (format!("{} vs {}: {ratio:.2}×", us(c), us(b)), ratio <= 1.25)
+                }),
+                || {
+                    if rt_p99.is_none() {
+                        why(tt, &format!("{rate} time_triggered"))
+                    } else {
+                        why(busy_poll, "iceoryx2 spin one-per-core idle")
+                    }
+                },
+            ));
+            goals.push(Goal::check(
+                format!("realtime controller compute p99 ≤ 2 µs (time_triggered, {rate})"),
+                tt.and_then(|r| r.controller_compute).map(|s| {
+                    (
+                        format!("{:.3} µs", s.p99_ns as f64 / 1e3),
+                        s.p99_ns <= 2_000,
+                    )
+                }),
+                || why(tt, &format!("{rate} time_triggered")),
+            ));
+        }
+        let tt10 = realtime(10_000, "time_triggered");
+        goals.push(Goal::check(
+            "10 kHz realtime: ≥ 99 % of cycles on time (time_triggered)".into(),
+            tt10.and_then(|r| {
+                let share = r.on_time_share?;
+                Some((
+                    format!(
+                        "{:.2} % ({} cycles: {} skipped, {} command misses)",
+                        share * 100.0,
+                        r.cycles_expected.unwrap_or(0),
+                        r.skipped_cycles.unwrap_or(0),
+                        r.command_misses.unwrap_or(0)
+                    ),
+                    share >= 0.99,
+                ))
+            }),
+            || why(tt10, "10 kHz time_triggered"),
+        ));
+        let compute = rows
+            .iter()
+            .filter_map(|r| r.compute_p99_ns.map(|c| (c, r)))
+            .max_by_key(|(c, _)| *c);
+        if let Some((c, r)) = compute {
             goals.push(Goal {
                 goal: "controller compute time p99 ≤ 2 µs (worst run)".into(),
-                measured: format!("{:.2} µs", c as f64 / 1e3),
+                measured: format!("{:.3} µs ({})", c as f64 / 1e3, r.describe()),
                 met: c <= 2_000,
             });
         }
@@ -209,7 +384,8 @@ impl Report {
         self.goals = Goal::evaluate(&self.rows);
     }
 
-    /// The report as a markdown table (µs).
+    /// The report as markdown tables (µs): the ping-pong, lockstep cell and timer
+    /// rows; the realtime cell rows; the goals.
     #[must_use]
     pub fn markdown(&self) -> String {
         let mut s = format!(
@@ -219,26 +395,32 @@ impl Report {
         s.push_str("| transport | wait | placement | load | p50 µs | p99 µs | p99.9 µs | max µs | count | p99 / iceoryx2 | note |\n");
         s.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
         let us = |v: Option<u64>| v.map_or("-".to_string(), |v| format!("{:.1}", v as f64 / 1e3));
-        for r in &self.rows {
-            let mut note = r
-                .error
-                .clone()
-                .map(|e| format!("failed: {e}"))
-                .or_else(|| r.note.clone())
-                .unwrap_or_default();
-            if let Some(m) = r.deadline_misses {
-                let _ = write!(note, "deadline misses {m}");
+        for r in self.rows.iter().filter(|r| r.transport != REALTIME) {
+            let mut note = Vec::new();
+            if let Some(hz) = r.rate_hz {
+                note.push(rate_name(hz));
+            }
+            if let Some(m) = r.spin_margin_ns {
+                note.push(format!("margin {:.0} µs", m as f64 / 1e3));
+            }
+            if let Some(o) = r.overruns {
+                note.push(format!(
+                    "overruns {o} ({} deadlines skipped)",
+                    r.skipped_cycles.unwrap_or(0)
+                ));
+            }
+            if let Some(m) = r.command_misses {
+                note.push(format!("command misses {m}"));
             }
             if let Some(c) = r.compute_p99_ns {
-                let _ = write!(
-                    note,
-                    "{}compute p99 {:.2} µs",
-                    if note.is_empty() { "" } else { "; " },
-                    c as f64 / 1e3
-                );
+                note.push(format!("compute p99 {:.2} µs", c as f64 / 1e3));
+            }
+            note.extend(r.note.clone());
+            if let Some(e) = &r.error {
+                note.push(format!("failed: {e}"));
             }
             if let Some(g) = &r.granted {
-                let _ = write!(note, "; granted {g}");
+                note.push(format!("granted {g}"));
             }
             let _ = writeln!(
                 s,
@@ -254,8 +436,59 @@ impl Report {
                 r.count.map_or("-".into(), |c| c.to_string()),
                 r.ratio_p99_vs_iceoryx2
                     .map_or("-".into(), |x| format!("{x:.2}")),
-                note.replace('|', "/")
+                note.join("; ").replace('|', "/")
             );
+        }
+        let realtime: Vec<&Row> = self
+            .rows
+            .iter()
+            .filter(|r| r.transport == REALTIME)
+            .collect();
+        if !realtime.is_empty() {
+            s.push_str("\nRealtime cell (plant's period jitter, round trip state → command at the plant, controller compute; µs):\n\n");
+            s.push_str("| rate | wait | placement | scheduling | jitter p50 | jitter p99 | jitter p99.9 | jitter max | round trip p50 | round trip p99 | round trip p99.9 | round trip max | compute p50 | compute p99 | compute max | overruns | skipped | command misses | cycles | on time | note |\n");
+            s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+            let count = |v: Option<u64>| v.map_or("-".to_string(), |v| v.to_string());
+            for r in realtime {
+                let rt = r.round_trip;
+                let cc = r.controller_compute;
+                let mut note: Vec<String> = r.note.iter().cloned().collect();
+                if let Some(e) = &r.error {
+                    note.push(format!("failed: {e}"));
+                }
+                if let Some(l) = r.lost.filter(|l| *l > 0) {
+                    note.push(format!("{l} samples lost"));
+                }
+                if let Some(g) = &r.granted {
+                    note.push(format!("granted {g}"));
+                }
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                    r.rate_hz.map_or("-".into(), rate_name),
+                    r.wait,
+                    r.placement,
+                    r.load,
+                    us(r.p50_ns),
+                    us(r.p99_ns),
+                    us(r.p999_ns),
+                    us(r.max_ns),
+                    us(rt.map(|x| x.p50_ns)),
+                    us(rt.map(|x| x.p99_ns)),
+                    us(rt.map(|x| x.p999_ns)),
+                    us(rt.map(|x| x.max_ns)),
+                    us(cc.map(|x| x.p50_ns)),
+                    us(cc.map(|x| x.p99_ns)),
+                    us(cc.map(|x| x.max_ns)),
+                    count(r.overruns),
+                    count(r.skipped_cycles),
+                    count(r.command_misses),
+                    count(r.cycles_expected),
+                    r.on_time_share
+                        .map_or("-".into(), |x| format!("{:.2} %", x * 100.0)),
+                    note.join("; ").replace('|', "/")
+                );
+            }
         }
         s.push_str("\n| goal | measured | met |\n|---|---|---|\n");
         for g in &self.goals {
@@ -263,7 +496,7 @@ impl Report {
                 s,
                 "| {} | {} | {} |",
                 g.goal,
-                g.measured,
+                g.measured.replace('|', "/"),
                 if g.met { "yes" } else { "**no**" }
             );
         }

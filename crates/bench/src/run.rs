@@ -15,7 +15,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::peer::{PAYLOAD, SocketWaiter};
-use crate::report::{Machine, Report, Row};
+use crate::report::{Machine, REALTIME, Report, Row, rate_name};
 
 /// How a waiting side waits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -129,10 +129,13 @@ pub fn iox_services(
 /// What to run.
 #[derive(Debug, Clone)]
 pub struct BenchOptions {
-    /// The short plan (within 60 s) instead of the full one (within 10 min).
+    /// The short plan (within 60 s: 2 s timer probes, 1.6 s realtime runs) instead
+    /// of the full one (within 10 min: 20 s probes, 16 s realtime runs).
     pub quick: bool,
     /// Round trips per case, rounded up to whole 200-sample cell iterations
     /// (default: 400 quick, 6000 full; busy-polling on one core costs ~8 ms each).
+    /// When given, the timer probes and realtime runs last that many ms (at least
+    /// 800: one iteration of the path).
     pub round_trips: Option<u64>,
     /// This executable (helpers are `deltacell bench-peer ...`, cells `deltacell <role>`).
     pub exe: PathBuf,
@@ -244,39 +247,30 @@ pub fn run_bench(
             }
         }
     }
-    // The timer floor and the cell's realtime period jitter, under the same scheduling.
+    // The timer floor of a plain absolute sleep, with and without SCHED_FIFO.
+    let probe_ns = timer_samples * 1_000_000;
     for fifo in [false, true] {
-        let sched = if fifo { "SCHED_FIFO 80" } else { "SCHED_OTHER" };
-        progress(&format!("timer floor and realtime cell, {sched}"));
-        let mut args = vec![
-            "timer".to_string(),
-            "--cpu".into(),
-            LOAD_CPU.to_string(),
-            "--count".into(),
-            timer_samples.to_string(),
-        ];
-        if fifo {
-            args.extend(["--fifo".into(), "80".into()]);
-        }
-        let timer = peer(&o.exe, &args)?.wait_with_output()?;
-        let mut row = Row::new("timer floor", "clock_nanosleep", "cpu 1", sched);
-        let parsed = serde_json::from_slice::<serde_json::Value>(&timer.stdout)
-            .map_err(|e| e.to_string())
-            .and_then(|v| Ok((summary_of(&v["summary"])?, v["granted"].to_string())));
-        match parsed {
-            Ok((summary, granted)) => {
-                row.set(&summary);
-                row.granted = Some(granted);
-            }
-            Err(e) => row.error = Some(format!("timer probe: {e}")),
-        }
-        rows.push(row);
-        rows.push(cell_realtime_row(
+        progress(&format!(
+            "timer floor, clock_nanosleep, {}",
+            sched_name(fifo, false)
+        ));
+        rows.push(timer_row(o, fifo, 1_000_000, None, timer_samples));
+    }
+    // The realtime cell per rate and wait strategy, beside the sleep-then-spin floor
+    // with the time-triggered cell's own period and margin.
+    let realtime_ns = match o.round_trips {
+        Some(_) => probe_ns,
+        None if o.quick => 1_600_000_000,
+        None => 16_000_000_000,
+    };
+    for rate in &RATES {
+        rows.extend(realtime_rows(
             o,
-            &format!("{tag}_rt{}", u8::from(fifo)),
-            fifo,
-            sched,
-            timer_samples,
+            &tag,
+            rate,
+            probe_ns,
+            realtime_ns,
+            progress,
         ));
     }
     if let Some(row) = cyclictest(timer_samples) {
@@ -425,69 +419,84 @@ fn socket_ping(
 /// physics (RK4 at 0.1 ms) sampled at 4 ms, so that a case is whole iterations.
 const LOCKSTEP_SAMPLES: u64 = 200;
 
-/// A scenario file for a benchmark cell named `name`: the base config with its
-/// `[timing]` replaced by `extra`'s; `coarse` (lockstep cases) also drops its
-/// `[process]` tables for `extra`'s and samples the path at 4 ms (40 substeps: the
-/// same 0.1 ms integration); otherwise `extra`'s role settings merge over the config's.
+/// How a benchmark cell's config is made from its base file.
+enum Layout {
+    /// Lockstep cases: the path sampled at 4 ms (40 substeps: the same 0.1 ms
+    /// integration), the base's `[timing]` and `[process]` replaced by the overlay's.
+    Lockstep,
+    /// Realtime cases: the base's rate and `[timing]`, its `[process]` tables replaced
+    /// by these; the overlay's keys merge over it all.
+    Realtime(toml::Table),
+}
+
+/// Merges `from` into `into`: tables key by key (recursively), other values replace.
+fn merge(into: &mut toml::Table, from: toml::Table) {
+    for (k, v) in from {
+        match (into.get_mut(&k), v) {
+            (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge(a, b),
+            (_, v) => {
+                into.insert(k, v);
+            }
+        }
+    }
+}
+
+/// The table `key` of `doc` (empty if absent).
+fn table_of(doc: &toml::Table, key: &str, file: &Path) -> Result<toml::Table, String> {
+    match doc.get(key) {
+        None => Ok(toml::Table::new()),
+        Some(toml::Value::Table(t)) => Ok(t.clone()),
+        Some(_) => Err(format!("{}: `{key}` is not a table", file.display())),
+    }
+}
+
+/// A scenario file for a benchmark cell named `name`: `base` laid out as `layout`
+/// says, with `overlay` merged over it.
 fn cell_config(
     o: &BenchOptions,
+    base: &Path,
     name: &str,
-    extra: &str,
-    coarse: bool,
+    layout: Layout,
+    overlay: toml::Table,
 ) -> Result<PathBuf, Box<dyn std::error::Error + Send + Sync>> {
-    let mut doc: toml::Table = std::fs::read_to_string(&o.config)?.parse()?;
-    doc.remove("timing");
-    // Lockstep cases set their own placement; realtime rows keep the config's.
-    let mut processes = match doc.remove("process") {
-        Some(toml::Value::Table(t)) if !coarse => t,
-        _ => toml::Table::new(),
-    };
-    let table = |doc: &mut toml::Table, key: &str| -> Result<toml::Table, String> {
-        match doc.remove(key) {
-            None => Ok(toml::Table::new()),
-            Some(toml::Value::Table(t)) => Ok(t),
-            Some(_) => Err(format!("{}: `{key}` is not a table", o.config.display())),
+    let mut doc: toml::Table = std::fs::read_to_string(base)
+        .map_err(|e| format!("{}: {e}", base.display()))?
+        .parse()?;
+    table_of(&doc, "cell", base)?;
+    match layout {
+        Layout::Lockstep => {
+            doc.remove("timing");
+            doc.remove("process");
+            merge(
+                &mut doc,
+                "[cell]\nperiod_s = 0.004\nsubsteps = 40\n".parse()?,
+            );
         }
-    };
-    let mut cell = table(&mut doc, "cell")?;
+        Layout::Realtime(processes) => {
+            doc.insert("process".into(), processes.into());
+        }
+    }
+    merge(&mut doc, overlay);
+    let mut cell = toml::Table::new();
     cell.insert("name".into(), name.into());
-    if coarse {
-        cell.insert("period_s".into(), 0.004.into());
-        cell.insert("substeps".into(), 40.into());
-    }
-    doc.insert("cell".into(), cell.into());
-    for (k, v) in extra.parse::<toml::Table>()? {
-        if let (true, toml::Value::Table(roles)) = (k == "process", &v) {
-            // Merge role by role over the config's own.
-            for (role, settings) in roles {
-                let entry = processes
-                    .entry(role.clone())
-                    .or_insert_with(|| toml::Table::new().into());
-                if let (Some(into), toml::Value::Table(from)) = (entry.as_table_mut(), settings) {
-                    for (key, value) in from {
-                        into.insert(key.clone(), value.clone());
-                    }
-                }
-            }
-        } else {
-            doc.insert(k, v);
-        }
-    }
-    if !processes.is_empty() {
-        doc.insert("process".into(), processes.into());
-    }
+    merge(
+        &mut doc,
+        [("cell".to_string(), cell.into())].into_iter().collect(),
+    );
     let path = o.scratch.join(format!("{name}.toml"));
     std::fs::write(&path, toml::to_string(&doc)?)?;
     Ok(path)
 }
 
-/// Runs a cell under an in-process supervisor and returns its `latency.json`.
+/// Runs a cell under an in-process supervisor and returns its `latency.json`, with
+/// the fault that ended the session early, if one did (the file then holds what was
+/// measured until then).
 fn run_cell(
     o: &BenchOptions,
     cfg: &Path,
     mode: Mode,
     iterations: u32,
-) -> Result<serde_json::Value, Box<dyn std::error::Error + Send + Sync>> {
+) -> Result<(serde_json::Value, Option<String>), Box<dyn std::error::Error + Send + Sync>> {
     let scenario = Scenario::load(cfg).map_err(|e| e.to_string())?;
     let out = cfg.with_extension("out");
     let mbilc = scenario
@@ -504,13 +513,18 @@ fn run_cell(
         attach: false,
         exe: o.exe.clone(),
     };
-    match supervise(&scenario, &plan, &mut |_p: Progress| {})? {
-        Ended::Completed => {}
-        Ended::Interrupted(w) | Ended::Fault(w) => return Err(w.into()),
+    let fault = match supervise(&scenario, &plan, &mut |_p: Progress| {})? {
+        Ended::Completed => None,
+        Ended::Interrupted(w) | Ended::Fault(w) => Some(w),
+    };
+    let latency = std::fs::read_to_string(out.join("latency.json"))
+        .map_err(|e| e.to_string())
+        .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()));
+    match (latency, fault) {
+        (Ok(l), fault) => Ok((l, fault)),
+        (Err(_), Some(fault)) => Err(fault.into()),
+        (Err(e), None) => Err(format!("latency.json: {e}").into()),
     }
-    Ok(serde_json::from_str(&std::fs::read_to_string(
-        out.join("latency.json"),
-    )?)?)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -531,25 +545,35 @@ fn cell_row(
         wait.toml()
     );
     unpin();
-    let result = cell_config(o, name, &extra, true)
+    let result = extra
+        .parse::<toml::Table>()
+        .map_err(Into::into)
+        .and_then(|extra| cell_config(o, &o.config, name, Layout::Lockstep, extra))
         .and_then(|cfg| run_cell(o, &cfg, Mode::Lockstep, (n / LOCKSTEP_SAMPLES) as u32));
     match result {
-        Ok(l) => fill_from_run(&mut row, &l, "round_trip"),
+        Ok((l, fault)) => {
+            fill_from_run(&mut row, &l, "round_trip");
+            row.command_misses = row.command_misses.filter(|m| *m > 0);
+            if fault.is_some() {
+                row.error = fault;
+            }
+        }
         Err(e) => row.error = Some(e.to_string()),
     }
     row
 }
 
 /// A row from the first run of a cell's `latency.json`: the histogram `key`, the
-/// controller's compute p99, deadline misses and samples lost.
+/// controller's compute p99, command misses and samples lost.
 fn fill_from_run(row: &mut Row, latency: &serde_json::Value, key: &str) {
     let r = &latency["runs"][0];
     match summary_of(&r[key]) {
-        Ok(s) => row.set(&s),
+        Ok(s) if s.count > 0 => row.set(&s),
+        Ok(_) => row.error = Some(format!("no `{key}` values recorded")),
         Err(e) => row.error = Some(e),
     }
     row.compute_p99_ns = r["controller_compute"]["p99_ns"].as_u64();
-    row.deadline_misses = r["deadline_misses"].as_u64().filter(|m| *m > 0);
+    row.command_misses = r["command_misses"].as_u64();
     row.lost = Some(
         ["state", "setpoint", "command", "applied"]
             .iter()
@@ -558,47 +582,421 @@ fn fill_from_run(row: &mut Row, latency: &serde_json::Value, key: &str) {
     );
 }
 
-fn cell_realtime_row(o: &BenchOptions, name: &str, fifo: bool, sched: &str, cycles: u64) -> Row {
-    let mut row = Row::new("cell realtime jitter", "config's", "config's", sched);
-    // The config's own placement and waits; SCHED_FIFO and mlockall on top for the
-    // plant and the controller when asked; liveness lenient (a VM stall is not the
-    // subject here).
-    let prio = |p: u32| {
-        if fifo {
-            format!("priority = {p}\nmlockall = true\n")
-        } else {
-            String::new()
+/// A control rate of the realtime rows and the shipped config that runs the cell at
+/// it.
+struct Rate {
+    hz: u32,
+    /// The shipped realtime config of this rate, looked for next to `--config`.
+    file: &'static str,
+    /// What it sets, for when it is not there (the same values as shipped).
+    fallback: &'static str,
+}
+
+/// The time-triggered placement both shipped realtime configs use.
+const REALTIME_PROCESSES: &str = "[process.plant]\ncpu = 1\npriority = 80\nmlockall = true\nwait = \"time_triggered\"\n\
+     [process.controller]\ncpu = 0\npriority = 79\nmlockall = true\nwait = \"time_triggered\"\n\
+     [process.trajectory]\ncpu = 0\nwait = \"event\"\n[process.logger]\ncpu = 0\nwait = \"event\"\n";
+
+const RATES: [Rate; 2] = [
+    Rate {
+        hz: 1000,
+        file: "case1-realtime.toml",
+        fallback: "[cell]\nperiod_s = 0.001\nsubsteps = 10\n[timing]\ncommand_deadline_us = 500.0\nspin_margin_us = 100.0\nsetpoint_lead = 16\n",
+    },
+    Rate {
+        hz: 10_000,
+        file: "case1-10khz.toml",
+        fallback: "[cell]\nperiod_s = 0.0001\nsubsteps = 1\n[timing]\ncommand_deadline_us = 50.0\nspin_margin_us = 60.0\nsetpoint_lead = 32\n",
+    },
+];
+
+/// How the plant and the controller wait in a realtime row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum RtWait {
+    Event,
+    SpinThenEvent,
+    TimeTriggered,
+}
+
+impl RtWait {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Event => "event",
+            Self::SpinThenEvent => "spin_then_event",
+            Self::TimeTriggered => "time_triggered",
         }
-    };
-    let extra = format!(
-        "[timing]\nheartbeat_timeout_ms = 5000.0\nsetpoint_lead = 16\nhold_cycles = 1000000\n\
-         [process.plant]\n{}[process.controller]\n{}",
-        prio(80),
-        prio(79)
-    );
-    unpin();
-    // The configured period (1 ms): 800 samples per iteration.
-    let result = cell_config(o, name, &extra, false).and_then(|cfg| {
-        let per_iteration = Scenario::load(&cfg)
+    }
+
+    fn toml(self) -> String {
+        match self {
+            Self::Event => Wait::Event.toml(),
+            Self::SpinThenEvent => Wait::SpinThenEvent(SPIN_BUDGET_NS).toml(),
+            Self::TimeTriggered => "wait = \"time_triggered\"\n".into(),
+        }
+    }
+}
+
+/// Where the plant and the controller run in a realtime row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Placement {
+    /// `--config`'s own `[process]` tables (configs/case1.toml: plant and controller
+    /// share cpu 1, trajectory and logger on cpu 0).
+    Config,
+    /// The rate's shipped realtime config's (plant alone on cpu 1, controller on cpu
+    /// 0 with trajectory and logger).
+    Realtime,
+}
+
+/// The realtime rows of each rate: wait, placement, SCHED_FIFO 80/79 + mlockall on
+/// plant and controller. Event waits share a core (a cross-core wake-up costs ~80
+/// µs here); busy-polling ones get a core each.
+const REALTIME_CASES: [(u32, RtWait, Placement, bool); 7] = [
+    (1000, RtWait::Event, Placement::Config, false),
+    (1000, RtWait::Event, Placement::Config, true),
+    (1000, RtWait::SpinThenEvent, Placement::Realtime, true),
+    (1000, RtWait::TimeTriggered, Placement::Realtime, true),
+    (10_000, RtWait::Event, Placement::Config, true),
+    (10_000, RtWait::SpinThenEvent, Placement::Realtime, true),
+    (10_000, RtWait::TimeTriggered, Placement::Realtime, true),
+];
+
+/// The scheduling label of a row.
+fn sched_name(fifo: bool, pair: bool) -> &'static str {
+    match (fifo, pair) {
+        (false, _) => "SCHED_OTHER",
+        (true, false) => "SCHED_FIFO 80",
+        (true, true) => "SCHED_FIFO 80/79",
+    }
+}
+
+/// Where a rate's cell configs come from: the base file (the shipped config of the
+/// rate, or `--config` with the built-in `overlay`), its realtime `[process]` tables,
+/// and a word on which.
+struct RateSource {
+    base: PathBuf,
+    overlay: toml::Table,
+    realtime_processes: toml::Table,
+    from: String,
+}
+
+fn rate_source(o: &BenchOptions, rate: &Rate) -> Result<RateSource, String> {
+    let shipped = o
+        .config
+        .parent()
+        .unwrap_or_else(|| Path::new("."))
+        .join(rate.file);
+    if shipped.is_file() {
+        let doc: toml::Table = std::fs::read_to_string(&shipped)
             .map_err(|e| e.to_string())?
-            .references
-            .len() as u64;
-        run_cell(
-            o,
-            &cfg,
-            Mode::Realtime,
-            cycles.div_ceil(per_iteration) as u32,
-        )
-    });
-    match result {
-        Ok(l) => {
-            fill_from_run(&mut row, &l, "period_jitter");
-            row.deadline_misses = l["runs"][0]["deadline_misses"].as_u64();
-            row.granted = Some(l["granted"]["plant"].to_string());
+            .parse()
+            .map_err(|e| format!("{}: {e}", shipped.display()))?;
+        return Ok(RateSource {
+            realtime_processes: table_of(&doc, "process", &shipped)?,
+            base: shipped,
+            overlay: toml::Table::new(),
+            from: rate.file.to_string(),
+        });
+    }
+    let processes: toml::Table = REALTIME_PROCESSES.parse().map_err(|e| format!("{e}"))?;
+    Ok(RateSource {
+        base: o.config.clone(),
+        overlay: rate.fallback.parse().map_err(|e| format!("{e}"))?,
+        realtime_processes: table_of(&processes, "process", Path::new("built-in"))?,
+        from: format!(
+            "built-in {} values (no {} next to {})",
+            rate_name(rate.hz),
+            rate.file,
+            o.config.display()
+        ),
+    })
+}
+
+/// "plant+controller cpu 1" or "plant cpu 1, controller cpu 0" from `[process]`.
+fn placement_label(processes: &toml::Table) -> String {
+    let cpu = |role: &str| {
+        processes
+            .get(role)
+            .and_then(|t| t.get("cpu"))
+            .and_then(toml::Value::as_integer)
+            .map_or("any cpu".to_string(), |c| format!("cpu {c}"))
+    };
+    let (p, c) = (cpu("plant"), cpu("controller"));
+    if p == c {
+        format!("plant+controller {p}")
+    } else {
+        format!("plant {p}, controller {c}")
+    }
+}
+
+/// The config of one realtime row: the rate's base, the placement, the wait on plant
+/// and controller, SCHED_FIFO 80/79 + mlockall on them when `fifo` (none otherwise);
+/// liveness lenient (a VM stall is counted, not a reason to stop: no hold or watchdog
+/// safe stop, overruns skipped); everything else as the base has it. Returns the file
+/// and the placement's label.
+fn realtime_config(
+    o: &BenchOptions,
+    src: &RateSource,
+    name: &str,
+    (wait, placement, fifo): (RtWait, Placement, bool),
+) -> Result<(PathBuf, String), Box<dyn std::error::Error + Send + Sync>> {
+    let mut processes = match placement {
+        Placement::Config => {
+            let doc: toml::Table = std::fs::read_to_string(&o.config)?.parse()?;
+            table_of(&doc, "process", &o.config)?
         }
-        Err(e) => row.error = Some(e.to_string()),
+        Placement::Realtime => src.realtime_processes.clone(),
+    };
+    for (role, priority) in [("plant", 80), ("controller", 79)] {
+        let t = processes
+            .entry(role)
+            .or_insert_with(|| toml::Table::new().into())
+            .as_table_mut()
+            .ok_or_else(|| format!("`process.{role}` is not a table"))?;
+        for key in ["wait", "spin_budget_us", "priority", "mlockall"] {
+            t.remove(key);
+        }
+        merge(t, wait.toml().parse()?);
+        if fifo {
+            t.insert("priority".into(), priority.into());
+            t.insert("mlockall".into(), true.into());
+        }
+    }
+    let label = placement_label(&processes);
+    let mut overlay = src.overlay.clone();
+    merge(
+        &mut overlay,
+        "[timing]\nheartbeat_timeout_ms = 5000.0\nhold_cycles = 1000000\nwatchdog_ms = 60000.0\non_overrun = \"skip\"\n"
+            .parse()?,
+    );
+    let cfg = cell_config(o, &src.base, name, Layout::Realtime(processes), overlay)?;
+    Ok((cfg, label))
+}
+
+/// A timer-floor row: `samples` wake-ups of period `period_ns` on cpu 1, plain
+/// absolute sleeps or (`margin_ns`) sleep-then-spin, under SCHED_OTHER or
+/// SCHED_FIFO 80 (timer slack 1 ns: every request asks for it).
+fn timer_row(
+    o: &BenchOptions,
+    fifo: bool,
+    period_ns: u64,
+    margin_ns: Option<u64>,
+    samples: u64,
+) -> Row {
+    let sched = sched_name(fifo, false);
+    let wait = if margin_ns.is_some() {
+        "sleep_then_spin"
+    } else {
+        "clock_nanosleep"
+    };
+    let mut row = Row::new("timer floor", wait, &format!("cpu {LOAD_CPU}"), sched);
+    row.rate_hz = Some((1_000_000_000 / period_ns.max(1)) as u32);
+    row.spin_margin_ns = margin_ns;
+    let mut args = vec![
+        "timer".to_string(),
+        "--cpu".into(),
+        LOAD_CPU.to_string(),
+        "--count".into(),
+        samples.to_string(),
+        "--period-ns".into(),
+        period_ns.to_string(),
+    ];
+    if let Some(m) = margin_ns {
+        args.extend(["--margin-ns".into(), m.to_string()]);
+    }
+    if fifo {
+        args.extend(["--fifo".into(), "80".into()]);
+    }
+    let parsed = peer(&o.exe, &args)
+        .and_then(Child::wait_with_output)
+        .map_err(|e| e.to_string())
+        .and_then(|out| {
+            serde_json::from_slice::<serde_json::Value>(&out.stdout).map_err(|e| {
+                format!(
+                    "timer probe ({}): {e}",
+                    String::from_utf8_lossy(&out.stderr).trim()
+                )
+            })
+        })
+        .and_then(|v| Ok((summary_of(&v["summary"])?, v)));
+    match parsed {
+        Ok((summary, v)) => {
+            row.set(&summary);
+            row.overruns = v["summary"]["overruns"].as_u64();
+            row.skipped_cycles = v["summary"]["skipped_deadlines"].as_u64();
+            let g = &v["granted"];
+            let mut notes = Vec::new();
+            if fifo && g["sched_fifo"].get("Ok").is_none() {
+                notes.push(format!(
+                    "SCHED_FIFO refused ({}): ran under SCHED_OTHER",
+                    g["sched_fifo"]["Err"].as_str().unwrap_or("?")
+                ));
+            }
+            if fifo && g["mlockall"].get("Ok").is_none() {
+                notes.push(format!(
+                    "mlockall refused ({})",
+                    g["mlockall"]["Err"].as_str().unwrap_or("?")
+                ));
+            }
+            row.note = (!notes.is_empty()).then(|| notes.join("; "));
+            row.granted = Some(g.to_string());
+        }
+        Err(e) => row.error = Some(e),
     }
     row
+}
+
+/// The realtime rows of `rate`: the sleep-then-spin timer floor (the time-triggered
+/// cell's period and margin), then the cell once per case of [`REALTIME_CASES`]
+/// for about `realtime_ns` each.
+fn realtime_rows(
+    o: &BenchOptions,
+    tag: &str,
+    rate: &Rate,
+    probe_ns: u64,
+    realtime_ns: u64,
+    progress: &mut dyn FnMut(&str),
+) -> Vec<Row> {
+    let rname = rate_name(rate.hz);
+    let cases: Vec<_> = REALTIME_CASES
+        .iter()
+        .filter(|c| c.0 == rate.hz)
+        .map(|&(_, w, p, f)| (w, p, f))
+        .collect();
+    let src = rate_source(o, rate);
+    // Every case's config up front: the time-triggered one sets the probe's period
+    // and margin.
+    let configs: Vec<_> = cases
+        .iter()
+        .map(|&case| {
+            let name = format!("{tag}_rt{}_{}_{}", rate.hz, case.0.name(), u8::from(case.2));
+            match &src {
+                Ok(src) => realtime_config(o, src, &name, case)
+                    .and_then(|(cfg, label)| {
+                        let scenario = Scenario::load(&cfg).map_err(|e| e.to_string())?;
+                        Ok((cfg, label, scenario))
+                    })
+                    .map_err(|e| e.to_string()),
+                Err(e) => Err(e.clone()),
+            }
+        })
+        .collect();
+    let nominal_ns = 1_000_000_000 / u64::from(rate.hz);
+    let (period_ns, margin_ns) = cases
+        .iter()
+        .zip(&configs)
+        .find(|(c, _)| c.0 == RtWait::TimeTriggered)
+        .and_then(|(_, r)| r.as_ref().ok())
+        .map_or((nominal_ns, (nominal_ns / 2).min(100_000)), |(_, _, s)| {
+            ((s.period * 1e9).round() as u64, s.timing.spin_margin_ns)
+        });
+    let mut rows = Vec::new();
+    progress(&format!(
+        "timer floor, sleep-then-spin {} µs, {rname}, SCHED_FIFO 80",
+        margin_ns / 1000
+    ));
+    rows.push(timer_row(
+        o,
+        true,
+        period_ns,
+        Some(margin_ns),
+        probe_ns / period_ns.max(1),
+    ));
+    for ((wait, placement, fifo), config) in cases.into_iter().zip(configs) {
+        let sched = sched_name(fifo, true);
+        progress(&format!("realtime cell, {rname}, {}, {sched}", wait.name()));
+        let mut row = Row::new(REALTIME, wait.name(), "", sched);
+        row.rate_hz = Some(rate.hz);
+        let (cfg, label, scenario) = match config {
+            Ok(c) => c,
+            Err(e) => {
+                row.error = Some(e);
+                rows.push(row);
+                continue;
+            }
+        };
+        row.placement = label;
+        let mut note = vec![match (&src, placement) {
+            (Ok(s), Placement::Config) => {
+                format!(
+                    "cell from {}, placement of {}",
+                    s.from,
+                    file_name(&o.config)
+                )
+            }
+            (Ok(s), Placement::Realtime) => format!("cell from {}", s.from),
+            (Err(_), _) => String::new(),
+        }];
+        let iteration_ns = (scenario.references.len() as f64 * scenario.period * 1e9) as u64;
+        let iterations = realtime_ns.div_ceil(iteration_ns.max(1)).max(1) as u32;
+        unpin();
+        match run_cell(o, &cfg, Mode::Realtime, iterations) {
+            Ok((latency, fault)) => {
+                note.extend(fill_realtime(&mut row, &latency, fifo));
+                if fault.is_some() {
+                    row.error = fault;
+                }
+            }
+            Err(e) => row.error = Some(e.to_string()),
+        }
+        row.note = Some(note.join("; "));
+        rows.push(row);
+    }
+    rows
+}
+
+fn file_name(p: &Path) -> String {
+    p.file_name().map_or_else(
+        || p.display().to_string(),
+        |f| f.to_string_lossy().into_owned(),
+    )
+}
+
+/// A realtime row from the first run of its `latency.json`: period jitter (the
+/// row's p50…count), round trip, controller compute, overruns, skipped cycles,
+/// command misses, the cycles on time, samples lost and what plant and controller
+/// were granted. Returns remarks: SCHED_FIFO or mlockall refused where asked.
+fn fill_realtime(row: &mut Row, latency: &serde_json::Value, fifo: bool) -> Vec<String> {
+    fill_from_run(row, latency, "period_jitter");
+    let r = &latency["runs"][0];
+    row.round_trip = summary_of(&r["round_trip"]).ok().filter(|s| s.count > 0);
+    row.controller_compute = summary_of(&r["controller_compute"])
+        .ok()
+        .filter(|s| s.count > 0);
+    row.overruns = r["overruns"].as_u64();
+    row.skipped_cycles = r["skipped_cycles"].as_u64();
+    row.cycles_expected = r["cycles_expected"].as_u64();
+    row.cycles_recorded = r["cycles_recorded"].as_u64();
+    if let (Some(expected), Some(recorded), Some(skipped), Some(misses)) = (
+        row.cycles_expected,
+        row.cycles_recorded,
+        row.skipped_cycles,
+        row.command_misses,
+    ) && expected > 0
+    {
+        row.on_time_share =
+            Some(recorded.saturating_sub(skipped + misses) as f64 / expected as f64);
+    }
+    let g = &latency["granted"];
+    row.granted =
+        Some(serde_json::json!({ "plant": g["plant"], "controller": g["controller"] }).to_string());
+    let mut notes = Vec::new();
+    if fifo {
+        for role in ["plant", "controller"] {
+            if !g[role]["sched_fifo"].is_u64() {
+                notes.push(format!(
+                    "SCHED_FIFO {} for the {role}: it ran under SCHED_OTHER",
+                    g[role]["sched_fifo"].as_str().unwrap_or("not reported")
+                ));
+            }
+            if g[role]["mlockall"] != true {
+                notes.push(format!(
+                    "mlockall {} for the {role}",
+                    g[role]["mlockall"].as_str().unwrap_or("not reported")
+                ));
+            }
+        }
+    }
+    notes
 }
 
 /// `cyclictest`'s own figures (min/avg/max only), when it is installed.

@@ -95,6 +95,8 @@ pub trait Controller {
 }
 
 /// Any of the three controllers, dispatched without a heap allocation.
+// One lives per controller process: its size does not matter, its indirection would.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum AnyController {
     /// Model-based ILC.

@@ -185,7 +185,7 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
             // In the spin window the control topic is looked at every
             // SPIN_CHECKS polls, so that the state poll stays tight.
             polls = polls.wrapping_add(1);
-            if !spinning || polls % SPIN_CHECKS == 0 {
+            if !spinning || polls.is_multiple_of(SPIN_CHECKS) {
                 if let Some(i) = ctx.interruption()? {
                     if i == Interrupt::Shutdown {
                         return shutdown(ctx);

@@ -232,7 +232,7 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                             // Spinning, the control topic is looked at every
                             // SPIN_CHECKS polls: the command poll stays tight.
                             polls = polls.wrapping_add(1);
-                            if !spin_for_command || polls % SPIN_CHECKS == 0 {
+                            if !spin_for_command || polls.is_multiple_of(SPIN_CHECKS) {
                                 if let Some(i) = ctx.interruption()? {
                                     break 'run outcome_of(i);
                                 }
