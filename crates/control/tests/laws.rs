@@ -206,6 +206,9 @@ fn gain_check_detects_a_broken_structure_and_a_small_mu() {
     );
 }
 
+/// Builds a fresh controller.
+type MakeLaw = dyn Fn() -> Box<dyn Controller>;
+
 /// A sample the plant skipped in iteration 2 leaves its learning slot as
 /// iteration 1 left it: iteration 3 learns at that sample exactly as iteration 2
 /// would have, for both learning laws; other samples learn on.
@@ -218,7 +221,7 @@ fn a_skipped_sample_keeps_the_last_measured_iterations_learning() {
         state(&r, 0.004, -0.01),
         state(&r, -0.002, 0.05),
     );
-    let laws: [(&str, Box<dyn Fn() -> Box<dyn Controller>>); 2] = [
+    let laws: [(&str, Box<MakeLaw>); 2] = [
         (
             "mbilc",
             Box::new(move || {
