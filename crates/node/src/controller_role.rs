@@ -178,10 +178,13 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
             }
             let due = schedule.due(next);
             let now = monotonic_ns();
+            // The spin window: from the margin before the state is due until its
+            // slot ends (a plant that wakes late within its slot is still served
+            // at once; later than that, it overran and skips the cycle).
             let spinning = time_triggered
                 && pending.is_none()
                 && now + timing.spin_margin_ns >= due
-                && now + timing.spin_margin_ns < due + schedule.h_ns;
+                && now < due + schedule.h_ns;
             // In the spin window the control topic is looked at every
             // SPIN_CHECKS polls, so that the state poll stays tight.
             polls = polls.wrapping_add(1);
@@ -208,8 +211,6 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
                     warmed = next;
                 }
             } else if spinning {
-                // The spin window: the state is due now, or late (the plant woke
-                // late but within its slot) until the next one's margin begins.
                 std::hint::spin_loop();
             } else {
                 // The plant overran (its skipped states will come), or the state
