@@ -282,7 +282,7 @@ fn a_time_triggered_cell_runs_and_reports_its_timer_slack_and_grants() {
         "{run0}"
     );
     // 1 ns asked of every role; the kernel gives SCHED_FIFO tasks none at all.
-    for role in ["plant", "controller", "trajectory"] {
+    for role in ["plant", "controller", "trajectory", "logger"] {
         let slack = l["granted"][role]["timer_slack_ns"].as_i64();
         assert!(matches!(slack, Some(0 | 1)), "{role}: {l}");
     }

@@ -76,8 +76,7 @@ pub enum WaitStrategy {
     },
     /// Realtime: sleep to `[timing] spin_margin_us` before the sample is due on the
     /// schedule t0 + n·h, then busy-poll for it; nobody notifies, so no event
-    /// wake-up sits on the cycle. Lockstep (no schedule): spin for the margin, then
-    /// sleep on the event.
+    /// wake-up sits on the cycle. Lockstep (no schedule): sleep on the event.
     TimeTriggered,
 }
 

@@ -182,11 +182,10 @@ impl RoleContext {
             WaitStrategy::Spin => true,
             WaitStrategy::Event => false,
             WaitStrategy::SpinThenEvent { budget_ns } => now.saturating_sub(started_ns) < budget_ns,
-            // Outside the realtime schedule (lockstep, idle): spin for the margin,
-            // then sleep on the event.
-            WaitStrategy::TimeTriggered => {
-                now.saturating_sub(started_ns) < self.scenario.timing.spin_margin_ns
-            }
+            // Outside the realtime schedule (lockstep, idle) there is no time to
+            // trigger on: sleep on the event. (Spinning there would let a
+            // SCHED_FIFO role starve the roles that share its core.)
+            WaitStrategy::TimeTriggered => false,
         };
         if spin {
             std::hint::spin_loop();

@@ -2,9 +2,10 @@
 //! apart so that none is counted twice:
 //!
 //! - an **overrun**: the plant woke after a cycle's slot had passed (the machine
-//!   stalled). The cycles the stall covered are skipped (integrated with the held
-//!   command, published for the record), the schedule realigns to the next period
-//!   boundary; `[timing] on_overrun` decides whether a long one is fatal;
+//!   stalled). The cycles whose slots the stall covered are skipped (integrated
+//!   with the held command, published for the record), the one whose slot holds
+//!   the present runs at once and the schedule goes on; `[timing] on_overrun`
+//!   decides whether a long one is fatal;
 //! - a **command miss**: `Command n` did not arrive within `command_deadline_us` of
 //!   the publication of `PlantState n` (the controller's fault); `hold_cycles` in a
 //!   row are tolerated with the last command held;
@@ -31,15 +32,11 @@ impl Schedule {
         self.t0_ns + n * self.h_ns
     }
 
-    /// The first cycle whose deadline lies after `now_ns`: where the schedule
-    /// realigns after an overrun.
+    /// The cycle whose slot [due, due + h) holds `now_ns`: where the schedule
+    /// realigns after an overrun (every earlier slot has passed).
     #[must_use]
-    pub fn next_after(&self, now_ns: u64) -> u64 {
-        if now_ns < self.t0_ns {
-            0
-        } else {
-            (now_ns - self.t0_ns) / self.h_ns + 1
-        }
+    pub fn slot_of(&self, now_ns: u64) -> u64 {
+        now_ns.saturating_sub(self.t0_ns) / self.h_ns
     }
 }
 
@@ -74,8 +71,8 @@ pub enum LatenessStop {
 pub enum Wake {
     /// In the cycle's slot: run it (`late_ns` is the period jitter).
     OnTime,
-    /// The slot had passed: skip every cycle before `resume`, the first whose
-    /// deadline is still ahead.
+    /// The slot had passed: skip every cycle before `resume`, the one whose slot
+    /// holds the present (it runs at once, late within its slot).
     Overrun {
         /// First cycle to run again.
         resume: u64,
@@ -146,7 +143,7 @@ impl Lateness {
             });
         }
         Ok(Wake::Overrun {
-            resume: schedule.next_after(now_ns).max(n + 1),
+            resume: schedule.slot_of(now_ns).max(n + 1),
         })
     }
 
@@ -221,13 +218,16 @@ mod tests {
     }
 
     #[test]
-    fn a_stall_skips_to_the_next_period_boundary() {
+    fn a_stall_skips_the_slots_that_passed_and_resumes_in_the_present_one() {
         let mut l = Lateness::new(&timing(3, 100, OverrunPolicy::Skip), H);
-        // 30.5 periods late for cycle 10: cycles 10..=40 are gone, 41 is ahead.
+        // 30.5 periods late for cycle 10: the slots of 10..=39 have passed, cycle
+        // 40's holds the present.
         let w = l.on_wake(&S, 10, S.due(10) + 30 * H + H / 2);
-        assert_eq!(w, Ok(Wake::Overrun { resume: 41 }));
-        // Exactly one period late: the cycle's slot has passed, the next is due now.
-        assert_eq!(l.on_wake(&S, 3, S.due(4)), Ok(Wake::Overrun { resume: 5 }));
+        assert_eq!(w, Ok(Wake::Overrun { resume: 40 }));
+        // Exactly one period late: cycle 3's slot has passed, cycle 4 is due now.
+        assert_eq!(l.on_wake(&S, 3, S.due(4)), Ok(Wake::Overrun { resume: 4 }));
+        // And cycle 4, woken at once, is on time (late within its slot).
+        assert_eq!(l.on_wake(&S, 4, S.due(4) + 10), Ok(Wake::OnTime));
         assert_eq!(l.overruns, 2);
         assert_eq!(l.longest_overrun_ns, 30 * H + H / 2);
     }

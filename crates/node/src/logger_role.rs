@@ -326,6 +326,8 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
                 "unjoined_cycles": unjoined,
             },
         }));
+        // The logger's own grant beside the others'.
+        roles.insert(Role::Logger.name(), ctx.status);
         write_latency(&out, &scenario.name, start.mode, &runs, &roles)?;
         ctx.report(end);
     }
