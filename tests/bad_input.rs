@@ -152,6 +152,12 @@ fn out_of_range_values_are_refused() {
             "timing.overrun_limit_ms",
         ),
         (
+            "margin_without_time_trigger",
+            "wait = \"event\"                 # off the critical path: runs setpoint_lead cycles ahead",
+            "wait = \"event\"\nspin_margin_us = 50.0",
+            "process.trajectory.spin_margin_us",
+        ),
+        (
             "time_triggered_trajectory",
             "wait = \"event\"                 # off the critical path: runs setpoint_lead cycles ahead",
             "wait = \"time_triggered\"",

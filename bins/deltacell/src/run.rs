@@ -235,9 +235,12 @@ fn latency_text(l: &serde_json::Value) -> String {
     };
     for r in l["runs"].as_array().into_iter().flatten() {
         s.push_str(&format!(
-            "{:<10} round trip {}\n{:<10} compute    {}\n{:<10} jitter     {}\n{:<10} overruns {} ({} cycles skipped, longest {}), command misses {}, lost {}\n",
+            "{:<10} round trip {}\n{:<10}  of which state → command {}, command → plant {}\n{:<10} compute    {}\n{:<10} jitter     {}\n{:<10} overruns {} ({} cycles skipped, longest {}), command misses {}, lost {}\n",
             r["controller"].as_str().unwrap_or("?"),
             us(&r["round_trip"]),
+            "",
+            us(&r["round_trip_controller_side"]),
+            us(&r["round_trip_plant_side"]),
             "",
             us(&r["controller_compute"]),
             "",

@@ -755,6 +755,10 @@ fn realtime_config(
         for key in ["wait", "spin_budget_us", "priority", "mlockall"] {
             t.remove(key);
         }
+        // A role's own margin belongs to the time-triggered wait only.
+        if !wait.toml().contains("time_triggered") {
+            t.remove("spin_margin_us");
+        }
         merge(t, wait.toml().parse()?);
         if fifo {
             t.insert("priority".into(), priority.into());

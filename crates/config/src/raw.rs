@@ -230,6 +230,7 @@ pub(crate) struct Process {
     pub mlockall: bool,
     pub wait: WaitKind,
     pub spin_budget_us: f64,
+    pub spin_margin_us: Option<f64>,
 }
 
 impl Default for Process {
@@ -241,6 +242,7 @@ impl Default for Process {
             mlockall: false,
             wait: WaitKind::Event,
             spin_budget_us: 0.0,
+            spin_margin_us: None,
         }
     }
 }

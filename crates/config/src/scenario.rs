@@ -109,6 +109,9 @@ pub struct ProcessSpec {
     pub mlockall: bool,
     /// How it waits for its inputs.
     pub wait: WaitStrategy,
+    /// `wait = "time_triggered"`: this role's own margin instead of `[timing]
+    /// spin_margin_us` (ns).
+    pub spin_margin_ns: Option<u64>,
 }
 
 /// `[timing]`: pacing, deadlines, liveness.
@@ -548,7 +551,7 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
         ("trajectory", &f.process.trajectory),
         ("logger", &f.process.logger),
     ]
-    .map(|(role, p)| process(&c, role, p));
+    .map(|(role, p)| process(&c, role, p, period * 1e6));
     let [plant_p, controller_p, trajectory_p, logger_p] = processes;
     let processes = [plant_p?, controller_p?, trajectory_p?, logger_p?];
     let t = &f.timing;
@@ -699,7 +702,12 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
     })
 }
 
-fn process(c: &Check<'_>, role: &str, p: &raw::Process) -> Result<ProcessSpec, ConfigError> {
+fn process(
+    c: &Check<'_>,
+    role: &str,
+    p: &raw::Process,
+    period_us: f64,
+) -> Result<ProcessSpec, ConfigError> {
     let key = |k: &str| format!("process.{role}.{k}");
     if let Some(cmd) = &p.command
         && (cmd.is_empty() || cmd[0].is_empty())
@@ -761,12 +769,31 @@ fn process(c: &Check<'_>, role: &str, p: &raw::Process) -> Result<ProcessSpec, C
             }
         }
     };
+    let spin_margin_ns = match p.spin_margin_us {
+        None => None,
+        Some(_) if wait != WaitStrategy::TimeTriggered => {
+            return Err(c.fail(
+                &key("spin_margin_us"),
+                "only with wait = \"time_triggered\"".into(),
+            ));
+        }
+        Some(v) if v.is_finite() && v > 0.0 && v < period_us => Some((v * 1e3) as u64),
+        Some(v) => {
+            return Err(c.fail(
+                &key("spin_margin_us"),
+                format!(
+                    "{v} µs: expected a finite number 0 < value < the period ({period_us} µs, `cell.period_s`)"
+                ),
+            ));
+        }
+    };
     Ok(ProcessSpec {
         command: p.command.clone(),
         cpu,
         priority,
         mlockall: p.mlockall,
         wait,
+        spin_margin_ns,
     })
 }
 

@@ -102,6 +102,10 @@ pub struct Applied {
     pub skipped: u32,
     /// Reserved, zero.
     pub reserved: u32,
+    /// CLOCK_MONOTONIC at which the controller published the command applied (ns);
+    /// 0 for a missed or skipped cycle. Splits the round trip into the
+    /// controller's side (state → command) and the plant's (command → received).
+    pub command_sent_ns: u64,
 }
 
 /// The processes of a cell.

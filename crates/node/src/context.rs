@@ -123,6 +123,15 @@ impl RoleContext {
         ))
     }
 
+    /// How long before a sample is due this role stops sleeping and polls
+    /// (`wait = "time_triggered"`): its own `spin_margin_us`, else `[timing]`'s.
+    #[must_use]
+    pub fn spin_margin_ns(&self) -> u64 {
+        self.scenario.processes[role_index(self.role)]
+            .spin_margin_ns
+            .unwrap_or(self.scenario.timing.spin_margin_ns)
+    }
+
     /// True once SIGINT or SIGTERM arrived.
     #[must_use]
     pub fn terminated(&self) -> bool {

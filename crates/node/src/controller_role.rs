@@ -75,6 +75,7 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
         let time_triggered = realtime && ctx.wait == WaitStrategy::TimeTriggered && start.t0_ns > 0;
         let notify_plant = !(realtime && plant_tt);
         let timing = ctx.scenario.timing;
+        let margin_ns = ctx.spin_margin_ns();
         let schedule = Schedule {
             t0_ns: start.t0_ns,
             h_ns: (ctx.scenario.period * 1e9).round() as u64,
@@ -183,7 +184,7 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
             // at once; later than that, it overran and skips the cycle).
             let spinning = time_triggered
                 && pending.is_none()
-                && now + timing.spin_margin_ns >= due
+                && now + margin_ns >= due
                 && now < due + schedule.h_ns;
             // In the spin window the control topic is looked at every
             // SPIN_CHECKS polls, so that the state poll stays tight.
@@ -201,12 +202,12 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
                 ctx.wait_step(waited_from, u64::MAX);
                 continue;
             }
-            if pending.is_none() && now + timing.spin_margin_ns < due {
+            if pending.is_none() && now + margin_ns < due {
                 // Asleep until the margin before State `next` is due (in
                 // heartbeat-sized steps), then the law's memory is warmed.
-                let wake_at = (due - timing.spin_margin_ns).min(now + timing.heartbeat_ns);
+                let wake_at = (due - margin_ns).min(now + timing.heartbeat_ns);
                 sleep_until_ns(wake_at);
-                if wake_at == due - timing.spin_margin_ns && warmed != next {
+                if wake_at == due - margin_ns && warmed != next {
                     controller.warm((next % n_samples) as usize);
                     warmed = next;
                 }

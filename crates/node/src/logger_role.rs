@@ -40,6 +40,11 @@ impl Sequence {
 #[derive(Debug, Default)]
 struct RunTiming {
     round_trip: Latency,
+    /// State published → command published (the controller's wake-up, join,
+    /// law and publication).
+    controller_side: Latency,
+    /// Command published → received by the plant (the plant's wait).
+    plant_side: Latency,
     jitter: Latency,
     compute: Latency,
     setpoint_lead: Latency,
@@ -222,6 +227,14 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
                 let live = ap.skipped == 0 && ap.command_missed == 0;
                 if live {
                     timing.round_trip.record(ap.round_trip_ns);
+                    if ap.command_sent_ns > 0 {
+                        timing
+                            .controller_side
+                            .record(ap.command_sent_ns.saturating_sub(st.stamp.time_ns));
+                        timing
+                            .plant_side
+                            .record(ap.stamp.time_ns.saturating_sub(ap.command_sent_ns));
+                    }
                 }
                 timing.command_misses += u64::from(ap.command_missed);
                 // Misses in a row, as the plant counts them against hold_cycles
@@ -309,6 +322,8 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
             "cycles_recorded": recorded,
             "cycles_expected": total,
             "round_trip": timing.round_trip.summary(),
+            "round_trip_controller_side": timing.controller_side.summary(),
+            "round_trip_plant_side": timing.plant_side.summary(),
             "period_jitter": if start.mode == Mode::Realtime { json!(timing.jitter.summary()) } else { Value::Null },
             "early_wakeups": timing.early_wakeups,
             "controller_compute": timing.compute.summary(),

@@ -59,6 +59,7 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
     let controller_tt =
         ctx.scenario.processes[role_index(Role::Controller)].wait == WaitStrategy::TimeTriggered;
     let plant_tt = ctx.wait == WaitStrategy::TimeTriggered;
+    let margin_ns = ctx.spin_margin_ns();
 
     let refs = ctx.scenario.references.clone();
     let n_samples = refs.len();
@@ -150,7 +151,7 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                     let mut overrun_here = false;
                     if realtime && n >= resume {
                         if plant_tt {
-                            sleep_then_spin_ns(deadline, timing.spin_margin_ns);
+                            sleep_then_spin_ns(deadline, margin_ns);
                         } else {
                             sleep_until_ns(deadline);
                         }
@@ -194,6 +195,7 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                         },
                         reserved: 0,
                     })?;
+                    let mut command_sent = 0u64;
                     let command = if skipped {
                         // The stall covered this period: the robot moved on under the
                         // held command; the state is published for the record only.
@@ -216,6 +218,7 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                             while let Some(c) = command_sub.receive()? {
                                 if c.stamp.run == run && c.stamp.cycle == n {
                                     got = Some(c.tau);
+                                    command_sent = c.stamp.time_ns;
                                 }
                             }
                             if got.is_some() {
@@ -227,7 +230,10 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                                 break command_sub
                                     .receive()?
                                     .filter(|c| c.stamp.run == run && c.stamp.cycle == n)
-                                    .map(|c| c.tau);
+                                    .map(|c| {
+                                        command_sent = c.stamp.time_ns;
+                                        c.tau
+                                    });
                             }
                             // Spinning, the control topic is looked at every
                             // SPIN_CHECKS polls: the command poll stays tight.
@@ -296,6 +302,7 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                         },
                         skipped: u32::from(skipped),
                         reserved: 0,
+                        command_sent_ns: if command.is_some() { command_sent } else { 0 },
                     })?;
                     ctx.status.cycle = n;
                     ctx.status.command_misses = lateness.command_misses;
