@@ -52,6 +52,33 @@ fn pause(pid: u32, ms: u64) {
     kill(pid, Signal::SIGCONT).unwrap();
 }
 
+/// What a stalled cell did: its exit code, the supervisor's stderr, its files.
+struct Stalled {
+    code: Option<i32>,
+    text: String,
+    out: std::path::PathBuf,
+    _dir: tempfile::TempDir,
+}
+
+/// Runs `iterations` realtime iterations of cell `tag` (case1 with `extra`
+/// merged), stops `role` for `ms` milliseconds once the first iteration is on
+/// disk, and waits for the end.
+fn stall(tag: &str, extra: &str, iterations: u32, role: &str, ms: u64) -> Stalled {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = cell_config(dir.path(), &unique(tag), extra);
+    let (mut sup, out) = start(dir.path(), &cfg, iterations);
+    let pid = sup.pid_of(role);
+    wait_first_iteration(&out, &mut sup);
+    pause(pid, ms);
+    let code = sup.wait();
+    Stalled {
+        code,
+        text: sup.text(),
+        out,
+        _dir: dir,
+    }
+}
+
 fn latency(out: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("latency.json")).unwrap()).unwrap()
 }
@@ -80,15 +107,11 @@ fn assert_nothing_lost(run0: &serde_json::Value) {
 #[test]
 fn a_stalled_plant_is_an_overrun_counted_and_marked_and_the_run_goes_on() {
     let _turn = one_at_a_time();
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = cell_config(dir.path(), &unique("rt_overrun"), "");
-    let (mut sup, out) = start(dir.path(), &cfg, 3);
-    let plant = sup.pid_of("plant");
-    wait_first_iteration(&out, &mut sup);
-    pause(plant, 30);
-    assert_eq!(sup.wait(), Some(0), "{}", sup.text());
+    let s = stall("rt_overrun", "", 3, "plant", 30);
+    assert_eq!(s.code, Some(0), "{}", s.text);
+    let out = &s.out;
 
-    let l = latency(&out);
+    let l = latency(out);
     let run0 = &l["runs"][0];
     let overruns = run0["overruns"].as_u64().unwrap();
     let skipped = run0["skipped_cycles"].as_u64().unwrap();
@@ -135,9 +158,9 @@ fn a_stalled_plant_is_an_overrun_counted_and_marked_and_the_run_goes_on() {
     );
 
     // The files mark them: per iteration in the summary, per sample in the trace.
-    let s = summary(&out);
-    assert!(s["metrics_over"].as_str().unwrap().contains("skipped"));
-    let its = s["controllers"][0]["iterations"].as_array().unwrap();
+    let sum = summary(out);
+    assert!(sum["metrics_over"].as_str().unwrap().contains("skipped"));
+    let its = sum["controllers"][0]["iterations"].as_array().unwrap();
     assert_eq!(its.len(), 3);
     let per_iteration: Vec<u64> = its
         .iter()
@@ -145,7 +168,7 @@ fn a_stalled_plant_is_an_overrun_counted_and_marked_and_the_run_goes_on() {
         .collect();
     assert_eq!(per_iteration.iter().sum::<u64>(), skipped);
     assert!(its.iter().all(|m| m["samples"] == 800));
-    let trace = trace_skipped(&out);
+    let trace = trace_skipped(out);
     for (n, m) in its.iter().enumerate() {
         let k = n as u32 + 1;
         let rows: Vec<_> = trace.iter().filter(|r| r.0 == k).collect();
@@ -165,20 +188,15 @@ fn a_stalled_plant_is_an_overrun_counted_and_marked_and_the_run_goes_on() {
 #[test]
 fn a_stalled_controller_is_a_command_miss_and_the_safe_stop_names_it() {
     let _turn = one_at_a_time();
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = cell_config(dir.path(), &unique("rt_miss"), "");
-    let (mut sup, out) = start(dir.path(), &cfg, 30);
-    let controller = sup.pid_of("controller");
-    wait_first_iteration(&out, &mut sup);
-    pause(controller, 30);
-    assert_eq!(sup.wait(), Some(1), "{}", sup.text());
-    let text = sup.text();
+    let st = stall("rt_miss", "", 30, "controller", 30);
+    let (code, text, out) = (st.code, &st.text, &st.out);
+    assert_eq!(code, Some(1), "{text}");
     assert!(
         text.contains("plant (pid") && text.contains("controller: 4 command misses in a row"),
         "{text}"
     );
     assert!(!text.contains("no setpoint"), "{text}");
-    let run0 = &latency(&out)["runs"][0];
+    let run0 = &latency(out)["runs"][0];
     // The fourth is the safe stop itself: its cycle is not published.
     assert!(run0["command_misses"].as_u64().unwrap() >= 3, "{run0}");
     assert!(run0["longest_miss_run"].as_u64().unwrap() >= 3, "{run0}");
@@ -189,16 +207,11 @@ fn a_stalled_controller_is_a_command_miss_and_the_safe_stop_names_it() {
 #[test]
 fn a_stalled_trajectory_starves_the_controller_and_the_safe_stop_names_it() {
     let _turn = one_at_a_time();
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = cell_config(dir.path(), &unique("rt_starve"), "");
-    let (mut sup, out) = start(dir.path(), &cfg, 30);
-    let trajectory = sup.pid_of("trajectory");
-    wait_first_iteration(&out, &mut sup);
     // The controller holds 100 setpoints (100 ms): stopped for 250 ms, the
     // trajectory runs dry.
-    pause(trajectory, 250);
-    assert_eq!(sup.wait(), Some(1), "{}", sup.text());
-    let text = sup.text();
+    let st = stall("rt_starve", "", 30, "trajectory", 250);
+    let (code, text) = (st.code, &st.text);
+    assert_eq!(code, Some(1), "{text}");
     assert!(
         text.contains("trajectory: 4 command misses in a row")
             && text.contains("controller had no setpoint for cycle")
@@ -210,18 +223,10 @@ fn a_stalled_trajectory_starves_the_controller_and_the_safe_stop_names_it() {
 #[test]
 fn the_watchdog_stops_a_cell_that_hold_cycles_alone_would_keep_running() {
     let _turn = one_at_a_time();
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = cell_config(
-        dir.path(),
-        &unique("rt_watchdog"),
-        "[timing]\nhold_cycles = 1000000\nwatchdog_ms = 20.0\n",
-    );
-    let (mut sup, out) = start(dir.path(), &cfg, 30);
-    let controller = sup.pid_of("controller");
-    wait_first_iteration(&out, &mut sup);
-    pause(controller, 100);
-    assert_eq!(sup.wait(), Some(1), "{}", sup.text());
-    let text = sup.text();
+    let extra = "[timing]\nhold_cycles = 1000000\nwatchdog_ms = 20.0\n";
+    let st = stall("rt_watchdog", extra, 30, "controller", 100);
+    let (code, text) = (st.code, &st.text);
+    assert_eq!(code, Some(1), "{text}");
     assert!(
         text.contains("controller: watchdog at cycle")
             && text.contains("no fresh command for 20.0 ms"),
@@ -232,22 +237,14 @@ fn the_watchdog_stops_a_cell_that_hold_cycles_alone_would_keep_running() {
 #[test]
 fn a_strict_cell_safe_stops_at_an_overrun_beyond_its_limit() {
     let _turn = one_at_a_time();
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = cell_config(
-        dir.path(),
-        &unique("rt_strict"),
-        "[timing]\non_overrun = \"safe_stop\"\noverrun_limit_ms = 25.0\n",
-    );
-    let (mut sup, out) = start(dir.path(), &cfg, 30);
-    let plant = sup.pid_of("plant");
-    wait_first_iteration(&out, &mut sup);
-    pause(plant, 60);
-    assert_eq!(sup.wait(), Some(1), "{}", sup.text());
-    let text = sup.text();
+    let extra = "[timing]\non_overrun = \"safe_stop\"\noverrun_limit_ms = 150.0\n";
+    let st = stall("rt_strict", extra, 30, "plant", 300);
+    let (code, text) = (st.code, &st.text);
+    assert_eq!(code, Some(1), "{text}");
     assert!(
         text.contains("plant (pid")
             && text.contains("overrun at cycle")
-            && text.contains("`timing.overrun_limit_ms` = 25.0"),
+            && text.contains("`timing.overrun_limit_ms` = 150.0"),
         "{text}"
     );
 }

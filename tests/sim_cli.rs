@@ -83,9 +83,11 @@ fn trace_holds_the_traced_iterations_at_full_precision() {
     let mut lines = trace.lines();
     assert_eq!(
         lines.next().unwrap(),
-        "controller,k,i,t_s,qd_1,qd_2,qd_3,q_1,q_2,q_3,tau_1,tau_2,tau_3,xd,yd,zd,x,y,z"
+        "controller,k,i,t_s,qd_1,qd_2,qd_3,q_1,q_2,q_3,tau_1,tau_2,tau_3,xd,yd,zd,x,y,z,skipped"
     );
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    // `sim` has no clock to overrun: no sample is skipped.
+    assert!(rows.iter().all(|r| r[19] == "0"));
     // Iterations 1 and 10 of the configured list, and the last (12); 800 samples each.
     assert_eq!(rows.len(), 3 * 800);
     let ks: std::collections::BTreeSet<&str> = rows.iter().map(|r| r[1]).collect();
