@@ -10,7 +10,7 @@ use std::path::Path;
 use std::sync::Mutex;
 use std::time::Duration;
 
-use common::cell::{Supervisor, cell_config, unique, wait_first_iteration};
+use common::cell::{Supervisor, cell_config, cell_config_from, unique, wait_first_iteration};
 use common::{run, stderr, summary};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
@@ -253,12 +253,8 @@ fn a_strict_cell_safe_stops_at_an_overrun_beyond_its_limit() {
 fn a_time_triggered_cell_runs_and_reports_its_timer_slack_and_grants() {
     let _turn = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
-    let cfg = cell_config(
-        dir.path(),
-        &unique("rt_tt"),
-        "[process.plant]\ncpu = 1\npriority = 80\nwait = \"time_triggered\"\n\
-         [process.controller]\ncpu = 0\npriority = 79\nwait = \"time_triggered\"\n",
-    );
+    // The shipped realtime config itself (its own mode, placement and limits).
+    let cfg = cell_config_from("case1-realtime.toml", dir.path(), &unique("rt_tt"), "");
     let (mut sup, out) = start(dir.path(), &cfg, 2);
     assert_eq!(sup.wait(), Some(0), "{}", sup.text());
     let l = latency(&out);

@@ -13,7 +13,12 @@ use super::{config, exe, summary};
 /// returns the file. Liveness timeouts are generous for a loaded CI machine unless
 /// `extra` sets its own.
 pub fn cell_config(dir: &Path, name: &str, extra: &str) -> PathBuf {
-    let base = std::fs::read_to_string(config("case1.toml")).unwrap();
+    cell_config_from("case1.toml", dir, name, extra)
+}
+
+/// As [`cell_config`], from another scenario file of `configs/`.
+pub fn cell_config_from(file: &str, dir: &Path, name: &str, extra: &str) -> PathBuf {
+    let base = std::fs::read_to_string(config(file)).unwrap();
     let mut doc: toml::Table = base.parse().unwrap();
     let mut over: toml::Table =
         format!("[cell]\nname = \"{name}\"\n[timing]\nheartbeat_timeout_ms = 2000.0\n")

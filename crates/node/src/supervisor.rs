@@ -459,7 +459,12 @@ fn describe_grant(s: &Status) -> String {
         0 => "mlockall REFUSED",
         _ => "mlockall",
     };
-    format!("pid {}, {cpu}, {fifo}, {mlock}", s.pid)
+    let slack = match s.granted_slack_ns {
+        -1 => "default timer slack".to_string(),
+        -2 => "timer slack REFUSED".to_string(),
+        ns => format!("timer slack {ns} ns"),
+    };
+    format!("pid {}, {cpu}, {fifo}, {mlock}, {slack}", s.pid)
 }
 
 /// Starts `role`: the configured command or `deltacell <role>`, with
