@@ -91,7 +91,11 @@ fn realtime_run_measures_period_jitter_and_records_what_was_granted() {
     let cfg = cell_config(
         dir.path(),
         &unique("rt"),
-        "[process.plant]\npriority = 80\nmlockall = true\n",
+        // The tests of this file run in parallel on the same two cores: lateness
+        // is measured here, not judged (tests/realtime.rs judges it, one run at a
+        // time).
+        "[timing]\nhold_cycles = 1000000\nwatchdog_ms = 60000.0\n\
+         [process.plant]\npriority = 80\nmlockall = true\n",
     );
     let out = dir.path().join("out");
     let r = run(
