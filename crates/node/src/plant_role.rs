@@ -96,7 +96,7 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
         // round trip, or it cannot keep the schedule whatever the controller does.
         if realtime && 2 * step_ns > h_ns {
             ctx.status.set_detail(&format!(
-                "`cell.period_s` = {} s is too short for `cell.substeps` = {}: one plant step takes {:.1} µs here (p99 of {STEP_PROBES}, timed at start), more than half the {:.0} µs period; lengthen the period or lower the substeps",
+                "`cell.period_s` = {} s is too short for `cell.substeps` = {}: one plant step takes {:.1} µs here (median of {STEP_PROBES}, timed at start), more than half the {:.0} µs period; lengthen the period or lower the substeps",
                 ctx.scenario.period,
                 ctx.scenario.plant.substeps,
                 step_ns as f64 * 1e-3,
@@ -338,7 +338,9 @@ pub(crate) const SPIN_CHECKS: u32 = 64;
 /// Steps timed at start to know what one period of the model costs.
 const STEP_PROBES: usize = 400;
 
-/// p99 of one model step (ns), on a throwaway model at the start of the path.
+/// The median of one model step (ns), on a throwaway model at the start of the
+/// path: what a step costs, not what the roles starting beside it cost (a p99 of
+/// the same 400 read 783 µs once in a loaded test run, the median stays ~8 µs).
 fn time_step(model: &mut dyn PlantModel, q0: Vector3<f64>) -> u64 {
     model.begin_iteration(1, q0, Vector3::zeros());
     let mut t: Vec<u64> = (0..STEP_PROBES)
@@ -349,7 +351,7 @@ fn time_step(model: &mut dyn PlantModel, q0: Vector3<f64>) -> u64 {
         })
         .collect();
     t.sort_unstable();
-    t[STEP_PROBES * 99 / 100]
+    t[STEP_PROBES / 2]
 }
 
 /// Why a controller missed: it had no setpoint (the trajectory is the cause) or it
