@@ -10,7 +10,9 @@ use std::path::Path;
 use std::sync::Mutex;
 use std::time::Duration;
 
-use common::cell::{Supervisor, cell_config, cell_config_from, unique, wait_first_iteration};
+use common::cell::{
+    Supervisor, cell_config, cell_config_from, start_run, unique, wait_first_iteration,
+};
 use common::{run, stderr, summary};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
@@ -25,23 +27,7 @@ fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
 
 /// Starts a realtime run of the model-based ILC for `iterations` iterations.
 fn start(dir: &Path, cfg: &Path, iterations: u32) -> (Supervisor, std::path::PathBuf) {
-    let out = dir.join("out");
-    let sup = Supervisor::start(
-        dir,
-        &[
-            "run",
-            cfg.to_str().unwrap(),
-            "--mode",
-            "realtime",
-            "--controller",
-            "mbilc",
-            "--iterations",
-            &iterations.to_string(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
-    (sup, out)
+    start_run(dir, cfg, true, iterations)
 }
 
 /// Stops `pid` for `ms` milliseconds, then lets it go on.

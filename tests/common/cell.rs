@@ -205,24 +205,25 @@ pub fn iterations_done(out: &Path) -> usize {
         .len()
 }
 
-/// Starts `deltacell run <cfg> --controller mbilc --iterations 60 --out <dir>/out`
-/// (long enough to be interrupted) and returns it with its output folder.
-pub fn start_long_run(dir: &Path, cfg: &Path) -> (Supervisor, PathBuf) {
+/// Starts `deltacell run <cfg> [--mode realtime] --controller mbilc --iterations N
+/// --out <dir>/out` and returns it with its output folder.
+pub fn start_run(dir: &Path, cfg: &Path, realtime: bool, iterations: u32) -> (Supervisor, PathBuf) {
     let out = dir.join("out");
-    let sup = Supervisor::start(
-        dir,
-        &[
-            "run",
-            cfg.to_str().unwrap(),
-            "--controller",
-            "mbilc",
-            "--iterations",
-            "60",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    let iterations = iterations.to_string();
+    let mut args = vec![cfg.to_str().unwrap()];
+    if realtime {
+        args.extend(["--mode", "realtime"]);
+    }
+    args.extend(["--controller", "mbilc", "--iterations", &iterations]);
+    args.extend(["--out", out.to_str().unwrap()]);
+    args.insert(0, "run");
+    let sup = Supervisor::start(dir, &args);
     (sup, out)
+}
+
+/// Starts a lockstep run of 60 iterations (long enough to be interrupted).
+pub fn start_long_run(dir: &Path, cfg: &Path) -> (Supervisor, PathBuf) {
+    start_run(dir, cfg, false, 60)
 }
 
 /// Runs one short iteration of the PID on the same cell: it must start cleanly
