@@ -250,6 +250,7 @@ fn latency_text(l: &serde_json::Value) -> String {
             r["skipped_cycles"],
             r["overrun_length"]["max_ns"]
                 .as_f64()
+                .filter(|_| r["overruns"].as_u64().unwrap_or(0) > 0)
                 .map_or("-".to_string(), |v| format!("{:.1} ms", v / 1e6)),
             r["command_misses"],
             r["samples_lost"]
