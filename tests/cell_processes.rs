@@ -85,57 +85,6 @@ fn lockstep_run_is_bit_identical_to_sim() {
     }
 }
 
-#[test]
-fn realtime_run_measures_period_jitter_and_records_what_was_granted() {
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = cell_config(
-        dir.path(),
-        &unique("rt"),
-        // The tests of this file run in parallel on the same two cores: lateness
-        // is measured here, not judged (tests/realtime.rs judges it, one run at a
-        // time).
-        "[timing]\nhold_cycles = 1000000\nwatchdog_ms = 60000.0\n\
-         [process.plant]\npriority = 80\nmlockall = true\n",
-    );
-    let out = dir.path().join("out");
-    let r = run(
-        dir.path(),
-        &[
-            "run",
-            cfg.to_str().unwrap(),
-            "--mode",
-            "realtime",
-            "--controller",
-            "mbilc",
-            "--iterations",
-            "1",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
-    assert!(r.status.success(), "{}", stderr(&r));
-    assert!(stderr(&r).contains("plant ready: pid"), "{}", stderr(&r));
-    let l: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("latency.json")).unwrap()).unwrap();
-    assert_eq!(l["mode"], "realtime");
-    let run0 = &l["runs"][0];
-    let jitter = &run0["period_jitter"];
-    let early = run0["early_wakeups"].as_u64().unwrap();
-    // One value per wake-up: every live cycle's, and one per overrun.
-    let skipped = run0["skipped_cycles"].as_u64().unwrap();
-    let overruns = run0["overruns"].as_u64().unwrap();
-    assert_eq!(
-        jitter["count"].as_u64().unwrap() + early,
-        800 - skipped + overruns
-    );
-    assert!(run0["command_misses"].as_u64().is_some());
-    // Whatever the OS said is recorded: a priority, or "refused".
-    let fifo = &l["granted"]["plant"]["sched_fifo"];
-    assert!(fifo == 80 || fifo == "refused", "{fifo}");
-    assert_eq!(summary(&out)["mode"], "realtime");
-    assert_eq!(iterations_done(&out), 1);
-}
-
 fn kill_role_mid_run(role: &str) {
     let dir = tempfile::tempdir().unwrap();
     let name = unique(&format!("kill_{role}"));

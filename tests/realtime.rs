@@ -11,7 +11,8 @@ use std::sync::Mutex;
 use std::time::Duration;
 
 use common::cell::{
-    Supervisor, cell_config, cell_config_from, start_run, unique, wait_first_iteration,
+    Supervisor, cell_config, iterations_done, shipped_config, start_run, unique,
+    wait_first_iteration,
 };
 use common::{run, stderr, summary};
 use nix::sys::signal::{Signal, kill};
@@ -46,12 +47,22 @@ struct Stalled {
     _dir: tempfile::TempDir,
 }
 
-/// Runs `iterations` realtime iterations of cell `tag` (case1 with `extra`
-/// merged), stops `role` for `ms` milliseconds once the first iteration is on
-/// disk, and waits for the end.
-fn stall(tag: &str, extra: &str, iterations: u32, role: &str, ms: u64) -> Stalled {
+/// Case 1 exactly as shipped (its 80 ms hang timeout included), with `extra`.
+fn shipped(dir: &Path, name: &str, extra: &str) -> std::path::PathBuf {
+    shipped_config("case1.toml", dir, name, extra)
+}
+
+/// Runs `iterations` realtime iterations of cell `tag` (`config` of it with
+/// `extra` merged), stops `role` for `ms` milliseconds once the first iteration is
+/// on disk, and waits for the end.
+fn stall(
+    config: fn(&Path, &str, &str) -> std::path::PathBuf,
+    (tag, extra): (&str, &str),
+    iterations: u32,
+    (role, ms): (&str, u64),
+) -> Stalled {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = cell_config(dir.path(), &unique(tag), extra);
+    let cfg = config(dir.path(), &unique(tag), extra);
     let (mut sup, out) = start(dir.path(), &cfg, iterations);
     let pid = sup.pid_of(role);
     wait_first_iteration(&out, &mut sup);
@@ -93,7 +104,7 @@ fn assert_nothing_lost(run0: &serde_json::Value) {
 #[test]
 fn a_stalled_plant_is_an_overrun_counted_and_marked_and_the_run_goes_on() {
     let _turn = one_at_a_time();
-    let s = stall("rt_overrun", "", 3, "plant", 30);
+    let s = stall(shipped, ("rt_overrun", ""), 3, ("plant", 30));
     assert_eq!(s.code, Some(0), "{}", s.text);
     let out = &s.out;
 
@@ -174,7 +185,7 @@ fn a_stalled_plant_is_an_overrun_counted_and_marked_and_the_run_goes_on() {
 #[test]
 fn a_stalled_controller_is_a_command_miss_and_the_safe_stop_names_it() {
     let _turn = one_at_a_time();
-    let st = stall("rt_miss", "", 30, "controller", 30);
+    let st = stall(shipped, ("rt_miss", ""), 30, ("controller", 30));
     let (code, text, out) = (st.code, &st.text, &st.out);
     assert_eq!(code, Some(1), "{text}");
     assert!(
@@ -194,8 +205,9 @@ fn a_stalled_controller_is_a_command_miss_and_the_safe_stop_names_it() {
 fn a_stalled_trajectory_starves_the_controller_and_the_safe_stop_names_it() {
     let _turn = one_at_a_time();
     // The controller holds 100 setpoints (100 ms): stopped for 250 ms, the
-    // trajectory runs dry.
-    let st = stall("rt_starve", "", 30, "trajectory", 250);
+    // trajectory runs dry. (The shipped 80 ms hang timeout would name it first,
+    // as hung: stretched here so that the starvation itself is seen.)
+    let st = stall(cell_config, ("rt_starve", ""), 30, ("trajectory", 250));
     let (code, text) = (st.code, &st.text);
     assert_eq!(code, Some(1), "{text}");
     assert!(
@@ -210,7 +222,7 @@ fn a_stalled_trajectory_starves_the_controller_and_the_safe_stop_names_it() {
 fn the_watchdog_stops_a_cell_that_hold_cycles_alone_would_keep_running() {
     let _turn = one_at_a_time();
     let extra = "[timing]\nhold_cycles = 1000000\nwatchdog_ms = 20.0\n";
-    let st = stall("rt_watchdog", extra, 30, "controller", 100);
+    let st = stall(cell_config, ("rt_watchdog", extra), 30, ("controller", 100));
     let (code, text) = (st.code, &st.text);
     assert_eq!(code, Some(1), "{text}");
     assert!(
@@ -224,7 +236,7 @@ fn the_watchdog_stops_a_cell_that_hold_cycles_alone_would_keep_running() {
 fn a_strict_cell_safe_stops_at_an_overrun_beyond_its_limit() {
     let _turn = one_at_a_time();
     let extra = "[timing]\non_overrun = \"safe_stop\"\noverrun_limit_ms = 150.0\n";
-    let st = stall("rt_strict", extra, 30, "plant", 300);
+    let st = stall(cell_config, ("rt_strict", extra), 30, ("plant", 300));
     let (code, text) = (st.code, &st.text);
     assert_eq!(code, Some(1), "{text}");
     assert!(
@@ -240,7 +252,7 @@ fn a_time_triggered_cell_runs_and_reports_its_timer_slack_and_grants() {
     let _turn = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     // The shipped realtime config itself (its own mode, placement and limits).
-    let cfg = cell_config_from("case1-realtime.toml", dir.path(), &unique("rt_tt"), "");
+    let cfg = shipped_config("case1-realtime.toml", dir.path(), &unique("rt_tt"), "");
     let (mut sup, out) = start(dir.path(), &cfg, 2);
     assert_eq!(sup.wait(), Some(0), "{}", sup.text());
     let l = latency(&out);
@@ -320,4 +332,36 @@ fn a_period_too_short_for_the_substeps_is_refused_before_any_cycle() {
             "{s}"
         );
     }
+}
+
+#[test]
+fn a_realtime_run_measures_period_jitter_and_records_what_was_granted() {
+    let _turn = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = cell_config(
+        dir.path(),
+        &unique("rt_granted"),
+        "[process.plant]\npriority = 80\nmlockall = true\n",
+    );
+    let (mut sup, out) = start(dir.path(), &cfg, 1);
+    assert_eq!(sup.wait(), Some(0), "{}", sup.text());
+    assert!(sup.text().contains("plant ready: pid"), "{}", sup.text());
+    let l = latency(&out);
+    assert_eq!(l["mode"], "realtime");
+    let run0 = &l["runs"][0];
+    let jitter = &run0["period_jitter"];
+    let early = run0["early_wakeups"].as_u64().unwrap();
+    // One value per wake-up: every live cycle's, and one per overrun.
+    let skipped = run0["skipped_cycles"].as_u64().unwrap();
+    let overruns = run0["overruns"].as_u64().unwrap();
+    assert_eq!(
+        jitter["count"].as_u64().unwrap() + early,
+        800 - skipped + overruns
+    );
+    assert!(run0["command_misses"].as_u64().is_some());
+    // Whatever the OS said is recorded: a priority, or "refused".
+    let fifo = &l["granted"]["plant"]["sched_fifo"];
+    assert!(fifo == 80 || fifo == "refused", "{fifo}");
+    assert_eq!(summary(&out)["mode"], "realtime");
+    assert_eq!(iterations_done(&out), 1);
 }

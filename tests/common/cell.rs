@@ -18,12 +18,17 @@ pub fn cell_config(dir: &Path, name: &str, extra: &str) -> PathBuf {
 
 /// As [`cell_config`], from another scenario file of `configs/`.
 pub fn cell_config_from(file: &str, dir: &Path, name: &str, extra: &str) -> PathBuf {
+    let mut over: toml::Table = "[timing]\nheartbeat_timeout_ms = 2000.0\n".parse().unwrap();
+    merge(&mut over, extra.parse::<toml::Table>().unwrap());
+    shipped_config(file, dir, name, &toml::to_string(&over).unwrap())
+}
+
+/// A scenario file of `configs/` as cell `name`, with `extra` merged and nothing
+/// else changed: the limits a user runs with.
+pub fn shipped_config(file: &str, dir: &Path, name: &str, extra: &str) -> PathBuf {
     let base = std::fs::read_to_string(config(file)).unwrap();
     let mut doc: toml::Table = base.parse().unwrap();
-    let mut over: toml::Table =
-        format!("[cell]\nname = \"{name}\"\n[timing]\nheartbeat_timeout_ms = 2000.0\n")
-            .parse()
-            .unwrap();
+    let mut over: toml::Table = format!("[cell]\nname = \"{name}\"\n").parse().unwrap();
     merge(&mut over, extra.parse::<toml::Table>().unwrap());
     merge(&mut doc, over);
     let path = dir.join(format!("{name}.toml"));

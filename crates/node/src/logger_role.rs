@@ -58,8 +58,19 @@ struct RunTiming {
     overruns: u64,
     skipped_cycles: u64,
     /// The first [`MAX_LISTED_OVERRUNS`] overruns: where and how long.
-    overrun_list: Vec<Value>,
+    overrun_list: Vec<OverrunRecord>,
     early_wakeups: u64,
+}
+
+/// One overrun as `latency.json` lists it.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+struct OverrunRecord {
+    cycle: u64,
+    iteration: u32,
+    sample: usize,
+    late_ns: i64,
+    /// Cycles it skipped.
+    skipped: u64,
 }
 
 /// Overruns (and command misses) listed one by one in `latency.json` (all are
@@ -251,11 +262,12 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
                 } else if ap.skipped == 0 {
                     timing.miss_run = 0;
                 }
+                // The overrun under way is the last listed, unless the list was full.
                 if st.skipped == SKIPPED_MORE
-                    && let Some(last) = timing.overrun_list.last_mut()
                     && timing.overruns as usize <= MAX_LISTED_OVERRUNS
+                    && let Some(last) = timing.overrun_list.last_mut()
                 {
-                    last["skipped"] = json!(last["skipped"].as_u64().unwrap_or(0) + 1);
+                    last.skipped += 1;
                 }
                 timing.skipped_cycles += u64::from(st.skipped != 0);
                 if start.mode == Mode::Realtime {
@@ -265,10 +277,13 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
                         timing.overruns += 1;
                         timing.overrun_length.record(st.wake_late_ns.max(0) as u64);
                         if timing.overrun_list.len() < MAX_LISTED_OVERRUNS {
-                            timing.overrun_list.push(json!({
-                                "cycle": c, "iteration": k, "sample": i,
-                                "late_ns": st.wake_late_ns, "skipped": 1,
-                            }));
+                            timing.overrun_list.push(OverrunRecord {
+                                cycle: c,
+                                iteration: k,
+                                sample: i,
+                                late_ns: st.wake_late_ns,
+                                skipped: 1,
+                            });
                         }
                     }
                     if st.skipped != SKIPPED_MORE {
@@ -354,17 +369,17 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
 }
 
 fn granted(s: &Status) -> Value {
-    let v = |code: i32| match code {
+    let v = |code: i64| match code {
         -1 => json!("not requested"),
         -2 => json!("refused"),
         c => json!(c),
     };
     json!({
         "pid": s.pid,
-        "cpu": v(s.granted_cpu),
-        "sched_fifo": v(s.granted_fifo),
+        "cpu": v(i64::from(s.granted_cpu)),
+        "sched_fifo": v(i64::from(s.granted_fifo)),
         "mlockall": match s.granted_mlock { -1 => json!("not requested"), 0 => json!("refused"), _ => json!(true) },
-        "timer_slack_ns": v(s.granted_slack_ns.clamp(i64::from(i32::MIN), i64::from(i32::MAX)) as i32),
+        "timer_slack_ns": v(s.granted_slack_ns),
     })
 }
 

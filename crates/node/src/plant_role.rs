@@ -88,9 +88,8 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
         let realtime = start.mode == Mode::Realtime;
         ctx.status.run = run;
         ctx.status.cycle = 0;
-        ctx.status.command_misses = 0;
-        ctx.status.overruns = 0;
-        ctx.status.skipped_cycles = 0;
+        let mut lateness = Lateness::new(&timing, h_ns);
+        show(&mut ctx.status, &lateness);
         ctx.status.set_detail("");
         // The plant's own work must leave half the period for the wake-up and the
         // round trip, or it cannot keep the schedule whatever the controller does.
@@ -118,7 +117,6 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
             monotonic_ns() + 50_000_000
         };
         let schedule = Schedule { t0_ns: t0, h_ns };
-        let mut lateness = Lateness::new(&timing, h_ns);
         // Time-triggered peers poll on the schedule: nobody notifies them.
         let notify_controller = !(realtime && controller_tt);
         let spin_for_command = realtime && plant_tt;
@@ -169,7 +167,8 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                         }
                     }
                     let skipped = realtime && n < resume;
-                    if skipped && late == 0 {
+                    if skipped && !overrun_here {
+                        // Covered by an earlier overrun: how far past its deadline.
                         late = monotonic_ns() as i64 - deadline as i64;
                     }
                     let s = *model.state();
@@ -270,7 +269,6 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                         None if skipped => held,
                         None => {
                             if let Err(stop) = lateness.on_miss() {
-                                ctx.status.command_misses = lateness.command_misses;
                                 break 'run Outcome::SafeStop(stop_reason(
                                     stop,
                                     n,
@@ -302,20 +300,17 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                         },
                         skipped: u32::from(skipped),
                         reserved: 0,
-                        command_sent_ns: if command.is_some() { command_sent } else { 0 },
+                        command_sent_ns: command_sent,
                     })?;
                     ctx.status.cycle = n;
-                    ctx.status.command_misses = lateness.command_misses;
-                    ctx.status.overruns = lateness.overruns;
-                    ctx.status.skipped_cycles = lateness.skipped_cycles;
+                    show(&mut ctx.status, &lateness);
                     ctx.heartbeat();
                     n += 1;
                 }
             }
             Outcome::Finished
         };
-        ctx.status.overruns = lateness.overruns;
-        ctx.status.skipped_cycles = lateness.skipped_cycles;
+        show(&mut ctx.status, &lateness);
         match outcome {
             Outcome::Finished => ctx.report(RoleState::Finished),
             Outcome::Stopped => ctx.report(RoleState::Finished),
@@ -329,6 +324,13 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
     }
     ctx.report(RoleState::Stopped);
     Ok(())
+}
+
+/// The run's lateness counts into the status the supervisor shows.
+fn show(status: &mut Status, lateness: &Lateness) {
+    status.command_misses = lateness.command_misses;
+    status.overruns = lateness.overruns;
+    status.skipped_cycles = lateness.skipped_cycles;
 }
 
 /// While spinning for a command, control requests and heartbeats are handled
