@@ -234,3 +234,44 @@ fn bad_flags_are_refused() {
         assert!(!out.exists());
     }
 }
+
+#[test]
+fn bad_auxiliary_processes_are_refused() {
+    let d = tempfile::tempdir().unwrap();
+    for (name, table, key) in [
+        (
+            "aux_empty_command",
+            "[auxiliary.emu]\ncommand = []\n",
+            "`auxiliary.emu.command`",
+        ),
+        (
+            "aux_empty_program",
+            "[auxiliary.emu]\ncommand = [\"\", \"--listen\"]\n",
+            "`auxiliary.emu.command`",
+        ),
+        (
+            "aux_role_name",
+            "[auxiliary.plant]\ncommand = [\"deltacell\", \"plant\"]\n",
+            "`auxiliary.plant`",
+        ),
+        (
+            "aux_bad_name",
+            "[auxiliary.Drive]\ncommand = [\"sleep\", \"10\"]\n",
+            "`auxiliary.Drive`",
+        ),
+        (
+            "aux_bad_name_char",
+            "[auxiliary.\"drive emu\"]\ncommand = [\"sleep\", \"10\"]\n",
+            "`auxiliary.drive emu`",
+        ),
+        (
+            "aux_unknown_key",
+            "[auxiliary.emu]\ncommand = [\"sleep\", \"10\"]\ncwd = \"/tmp\"\n",
+            "auxiliary.emu.cwd",
+        ),
+        ("aux_no_command", "[auxiliary.emu]\n", "auxiliary.emu"),
+    ] {
+        let f = broken(d.path(), name, |s| s + "\n" + table);
+        refused(d.path(), &f, &[], key);
+    }
+}

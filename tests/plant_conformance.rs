@@ -1,10 +1,10 @@
 //! The plant contract, checked for every plant the cell can run with: the simulated
-//! Delta, the ideal stand-in, and any other plant command given in
+//! Delta, the ideal stand-in, the UDP bridge with its drive emulator (`udp_bridge`), and any other plant command given in
 //! `DELTACELL_PLANT_COMMAND` (words separated by spaces; the supervisor appends
 //! `--config <file>`). This is how a hardware bridge proves it fits:
 //!
 //! ```sh
-//! DELTACELL_PLANT_COMMAND="/usr/local/bin/my-delta-bridge --sim" cargo test --test plant_conformance
+//! DELTACELL_PLANT_COMMAND="/usr/local/bin/my-delta-bridge --sim" cargo test --test plant_conformance external -- --ignored
 //! ```
 //!
 //! A plant must: run the cycle with every sample accounted for; refuse a non-finite
@@ -20,44 +20,74 @@ use common::{exe, run, stderr, summary};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
-/// (label, `[process.plant] command` TOML value or none for the default plant).
-fn plants() -> Vec<(String, Option<String>)> {
-    let quoted = |words: &[String]| {
-        format!(
-            "[{}]",
-            words
-                .iter()
-                .map(|w| format!("{w:?}"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        )
-    };
-    let exe = exe().display().to_string();
-    let mut out = vec![
-        ("sim".to_string(), None),
-        (
-            "ideal".to_string(),
-            Some(quoted(&[
-                exe,
-                "plant".into(),
-                "--flavour".into(),
-                "ideal".into(),
-            ])),
-        ),
-    ];
-    if let Ok(cmd) = std::env::var("DELTACELL_PLANT_COMMAND") {
-        let words: Vec<String> = cmd.split_whitespace().map(str::to_string).collect();
-        if !words.is_empty() {
-            out.push(("external".to_string(), Some(quoted(&words))));
-        }
-    }
-    out
+/// One plant under test: its label and the TOML that makes the cell use it.
+struct Plant {
+    label: &'static str,
+    tables: String,
 }
 
-fn plant_table(command: &Option<String>) -> String {
-    command.as_ref().map_or(String::new(), |c| {
-        format!("\n[process.plant]\ncommand = {c}\n")
-    })
+fn quoted(words: &[String]) -> String {
+    format!(
+        "[{}]",
+        words
+            .iter()
+            .map(|w| format!("{w:?}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    )
+}
+
+fn plant_command(words: &[String]) -> String {
+    format!("\n[process.plant]\ncommand = {}\n", quoted(words))
+}
+
+impl Plant {
+    fn sim() -> Self {
+        Self {
+            label: "sim",
+            tables: String::new(),
+        }
+    }
+
+    fn ideal() -> Self {
+        let exe = exe().display().to_string();
+        Self {
+            label: "ideal",
+            tables: plant_command(&[exe, "plant".into(), "--flavour".into(), "ideal".into()]),
+        }
+    }
+
+    /// The reference UDP bridge, with its drive emulator started by the cell (an
+    /// auxiliary process) on a port of its own: the whole contract through a wire.
+    fn udp_bridge() -> Self {
+        let addr = format!("127.0.0.1:{}", common::udp::free_port());
+        let exe = exe().display().to_string();
+        let mut tables = plant_command(&[
+            exe.clone(),
+            "bridge-udp".into(),
+            "--drive".into(),
+            addr.clone(),
+        ]);
+        tables.push_str(&format!(
+            "\n[auxiliary.drive]\ncommand = {}\n",
+            quoted(&[exe, "drive-emulator".into(), "--listen".into(), addr])
+        ));
+        Self {
+            label: "udp_bridge",
+            tables,
+        }
+    }
+
+    fn external() -> Self {
+        let cmd = std::env::var("DELTACELL_PLANT_COMMAND")
+            .expect("set DELTACELL_PLANT_COMMAND to the plant's command line");
+        let words: Vec<String> = cmd.split_whitespace().map(str::to_string).collect();
+        assert!(!words.is_empty(), "DELTACELL_PLANT_COMMAND is empty");
+        Self {
+            label: "external",
+            tables: plant_command(&words),
+        }
+    }
 }
 
 fn run_cell(
@@ -74,14 +104,14 @@ fn run_cell(
     (run(dir, &all), out)
 }
 
-#[test]
-fn every_plant_runs_the_cycle_and_every_sample_is_accounted_for() {
-    for (label, command) in plants() {
+fn runs_the_cycle_and_accounts_for_every_sample(plant: &Plant) {
+    let label = plant.label;
+    {
         let dir = tempfile::tempdir().unwrap();
         let (r, out) = run_cell(
             dir.path(),
             &unique(&format!("ok_{label}")),
-            &plant_table(&command),
+            &plant.tables,
             &["--iterations", "2"],
         );
         assert!(r.status.success(), "{label}: {}", stderr(&r));
@@ -104,12 +134,13 @@ fn every_plant_runs_the_cycle_and_every_sample_is_accounted_for() {
     }
 }
 
-fn refuses(fault: &str, needle: &str) {
-    for (label, command) in plants() {
+fn refuses(plant: &Plant, fault: &str, needle: &str) {
+    let label = plant.label;
+    {
         let dir = tempfile::tempdir().unwrap();
         let extra = format!(
             "{}\n[process.controller]\ncommand = [{:?}, \"controller\", \"--inject\", \"{fault}\"]\n",
-            plant_table(&command),
+            plant.tables,
             exe().display().to_string()
         );
         let name = unique(&format!("{label}_{}", fault.replace('@', "_")));
@@ -143,26 +174,16 @@ fn refuses(fault: &str, needle: &str) {
     }
 }
 
-#[test]
-fn every_plant_refuses_a_non_finite_command() {
-    refuses("nan@1000", "non-finite torque command");
-}
-
-#[test]
-fn every_plant_refuses_a_command_beyond_the_limit() {
-    refuses("overlimit@1000", "beyond the command limit");
-}
-
-#[test]
-fn every_plant_stops_by_itself_when_commands_stop_coming() {
-    for (label, command) in plants() {
+fn stops_by_itself_when_commands_stop_coming(plant: &Plant) {
+    let label = plant.label;
+    {
         let dir = tempfile::tempdir().unwrap();
         // The supervisor would call a silent controller hung only after 5 s: the
         // plant's own deadline (50 misses held, then safe stop; lenient enough for a
         // loaded CI machine) must act first.
         let extra = format!(
             "{}\n[timing]\nheartbeat_timeout_ms = 5000.0\nhold_cycles = 50\ncommand_deadline_us = 900.0\n",
-            plant_table(&command)
+            plant.tables
         );
         let cfg = cell_config(dir.path(), &unique(&format!("silent_{label}")), &extra);
         let out = dir.path().join("out");
@@ -195,4 +216,46 @@ fn every_plant_stops_by_itself_when_commands_stop_coming() {
         }
         let _ = kill(Pid::from_raw(controller as i32), Signal::SIGKILL);
     }
+}
+
+/// The contract, one test per behaviour, for each plant (test names carry the
+/// plant's: `udp_bridge::refuses_a_non_finite_command`).
+macro_rules! conformance {
+    ($($(#[$attr:meta])* $name:ident,)*) => {$(
+        mod $name {
+            use super::*;
+
+            #[test]
+            $(#[$attr])*
+            fn runs_the_cycle_and_accounts_for_every_sample() {
+                super::runs_the_cycle_and_accounts_for_every_sample(&Plant::$name());
+            }
+
+            #[test]
+            $(#[$attr])*
+            fn refuses_a_non_finite_command() {
+                refuses(&Plant::$name(), "nan@1000", "non-finite torque command");
+            }
+
+            #[test]
+            $(#[$attr])*
+            fn refuses_a_command_beyond_the_limit() {
+                refuses(&Plant::$name(), "overlimit@1000", "beyond the command limit");
+            }
+
+            #[test]
+            $(#[$attr])*
+            fn stops_by_itself_when_commands_stop_coming() {
+                super::stops_by_itself_when_commands_stop_coming(&Plant::$name());
+            }
+        }
+    )*};
+}
+
+conformance! {
+    sim,
+    ideal,
+    udp_bridge,
+    #[ignore = "set DELTACELL_PLANT_COMMAND and run with --ignored"]
+    external,
 }

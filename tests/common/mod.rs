@@ -4,6 +4,7 @@
 #![allow(dead_code)]
 
 pub mod cell;
+pub mod udp;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};

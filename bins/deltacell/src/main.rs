@@ -6,6 +6,7 @@ mod gains;
 mod roles;
 mod run;
 mod sim;
+mod udp;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -33,7 +34,13 @@ enum Command {
     /// over iceoryx2, under this supervisor.
     Run(run::RunArgs),
     /// The plant process: the cell's clock and the (simulated) robot.
-    Plant(roles::PlantArgs),
+    Plant(roles::PlantRoleArgs),
+    /// A plant that drives a robot over UDP (the reference hardware bridge): one
+    /// CRC-checked frame each way per cycle to the drive at --drive.
+    BridgeUdp(udp::BridgeArgs),
+    /// The simulated Delta behind a UDP wire, as a drive: answers a bridge's
+    /// frames, with its own watchdog; knows nothing of the cell.
+    DriveEmulator(udp::EmulatorArgs),
     /// The controller process.
     Controller(roles::ControllerArgs),
     /// The trajectory process.
@@ -76,6 +83,8 @@ fn main() -> ExitCode {
         Command::Gains(args) => gains::run(&args),
         Command::Run(args) => run::run(&args),
         Command::Plant(args) => roles::plant(&args),
+        Command::BridgeUdp(args) => udp::bridge(&args),
+        Command::DriveEmulator(args) => udp::emulator(&args),
         Command::Controller(args) => roles::controller(&args),
         Command::Trajectory(args) => roles::trajectory(&args),
         Command::Logger(args) => roles::logger(&args),

@@ -4,11 +4,11 @@
 use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
+use deltacell_bridge::{Device, IdealDevice, ServeError, SimDevice};
 use deltacell_config::Scenario;
 use deltacell_msgs::Role;
 use deltacell_node::context::RoleContext;
 use deltacell_node::controller_role::Fault;
-use deltacell_node::plant_role::Flavour;
 
 use crate::{Failure, default_out_dir};
 
@@ -25,9 +25,9 @@ pub(crate) struct RoleArgs {
 
 /// Flags of `deltacell plant`.
 #[derive(Debug, Args)]
-pub(crate) struct PlantArgs {
+pub(crate) struct PlantRoleArgs {
     #[command(flatten)]
-    role: RoleArgs,
+    plant: deltacell_bridge::PlantArgs,
     /// Which robot: the simulated Delta, or an ideal robot that tracks its reference
     /// exactly (a stand-in that proves the cell runs with another plant).
     #[arg(long, value_enum, default_value_t = PlantFlavour::Sim)]
@@ -88,13 +88,23 @@ fn finish(role: Role, r: Result<(), deltacell_node::context::RoleError>) -> Resu
     r.map_err(|e| Failure::Run(anyhow::anyhow!("{}: {e}", role.name())))
 }
 
-pub(crate) fn plant(a: &PlantArgs) -> Result<(), Failure> {
-    let ctx = context(&a.role, Role::Plant)?;
-    let flavour = match a.flavour {
-        PlantFlavour::Sim => Flavour::Sim,
-        PlantFlavour::Ideal => Flavour::Ideal,
-    };
-    finish(Role::Plant, deltacell_node::plant_role::run(ctx, flavour))
+pub(crate) fn plant(a: &PlantRoleArgs) -> Result<(), Failure> {
+    match a.flavour {
+        PlantFlavour::Sim => serve_plant(&a.plant, |s| Ok(SimDevice::of(s))),
+        PlantFlavour::Ideal => serve_plant(&a.plant, |s| Ok(IdealDevice::of(s))),
+    }
+}
+
+/// A plant process with the device `open` gives: bad input or a device that
+/// cannot be opened exit 2, a failed run 1.
+pub(crate) fn serve_plant<D: Device>(
+    args: &deltacell_bridge::PlantArgs,
+    open: impl FnOnce(&Scenario) -> Result<D, String>,
+) -> Result<(), Failure> {
+    deltacell_bridge::run_plant(args, open).map_err(|e| match e {
+        ServeError::Run(_) => Failure::Run(anyhow::anyhow!("{e}")),
+        ServeError::Config(_) | ServeError::Open(_) => Failure::Input(e.to_string()),
+    })
 }
 
 pub(crate) fn controller(a: &ControllerArgs) -> Result<(), Failure> {

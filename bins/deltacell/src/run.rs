@@ -255,6 +255,21 @@ fn latency_text(l: &serde_json::Value) -> String {
             r["command_misses"],
             r["samples_lost"]
         ));
+        // A plant behind a link (a bridge): the wire's share and its faults.
+        let d = &r["device"];
+        if d["round_trip"]["count"].as_u64().unwrap_or(0) > 0 {
+            s.push_str(&format!(
+                "{:<10} device     {} (torque sent → state back over the link); answers lost {}, CRC failures {}, malformed {}, wrong cycle {}, stale {}, resent {}\n",
+                "",
+                us(&d["round_trip"]),
+                d["answers_lost"],
+                d["crc_failures"],
+                d["malformed"],
+                d["wrong_cycle"],
+                d["stale"],
+                d["retransmits"],
+            ));
+        }
     }
     s
 }

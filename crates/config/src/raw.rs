@@ -1,5 +1,6 @@
 //! The file as written: every section optional, every key with its default.
 
+use std::collections::BTreeMap;
 use std::fmt;
 
 use nalgebra::Vector3;
@@ -257,6 +258,13 @@ pub(crate) struct Processes {
     pub logger: Process,
 }
 
+/// `[auxiliary.<name>]`: a process the cell needs that is not a role.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct Auxiliary {
+    pub command: Vec<String>,
+}
+
 /// `[timing]`
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -315,6 +323,8 @@ pub(crate) enum ModeKind {
 #[serde(deny_unknown_fields, default)]
 pub(crate) struct File {
     pub process: Processes,
+    /// By name (so in name order).
+    pub auxiliary: BTreeMap<String, Auxiliary>,
     pub timing: Timing,
     pub cell: Cell,
     pub robot: Robot,

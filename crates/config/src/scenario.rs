@@ -114,6 +114,19 @@ pub struct ProcessSpec {
     pub spin_margin_ns: Option<u64>,
 }
 
+/// `[auxiliary.<name>]`: a process the cell needs that is not one of its roles (a
+/// drive emulator a bridge plant talks to, say). The supervisor starts it before the
+/// roles with `--config <file>` appended, watches it for exit (it has no heartbeat:
+/// any exit is a fault) and stops it after the roles (SIGTERM, then SIGKILL).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AuxiliarySpec {
+    /// Its name (`[a-z0-9_-]+`, not a role's name): how progress notes and faults
+    /// name it.
+    pub name: String,
+    /// The command line, program first (never empty).
+    pub command: Vec<String>,
+}
+
 /// `[timing]`: pacing, deadlines, liveness.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TimingSpec {
@@ -177,6 +190,8 @@ pub struct Scenario {
     pub trace_iterations: Vec<u32>,
     /// `[process.plant]`, `[process.controller]`, `[process.trajectory]`, `[process.logger]`.
     pub processes: [ProcessSpec; 4],
+    /// `[auxiliary.<name>]`, sorted by name.
+    pub auxiliary: Vec<AuxiliarySpec>,
     /// `[timing]`.
     pub timing: TimingSpec,
 }
@@ -245,6 +260,9 @@ impl Check<'_> {
 
 /// Largest gain accepted (anything larger is a typo, not a tuning).
 const MAX_GAIN: f64 = 1e9;
+
+/// The cell's roles, in the order of [`Scenario::processes`].
+const ROLES: [&str; 4] = ["plant", "controller", "trajectory", "logger"];
 
 impl Scenario {
     /// Reads and validates `path`.
@@ -546,14 +564,19 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
     }
 
     let processes = [
-        ("plant", &f.process.plant),
-        ("controller", &f.process.controller),
-        ("trajectory", &f.process.trajectory),
-        ("logger", &f.process.logger),
+        (ROLES[0], &f.process.plant),
+        (ROLES[1], &f.process.controller),
+        (ROLES[2], &f.process.trajectory),
+        (ROLES[3], &f.process.logger),
     ]
     .map(|(role, p)| process(&c, role, p, period * 1e6));
     let [plant_p, controller_p, trajectory_p, logger_p] = processes;
     let processes = [plant_p?, controller_p?, trajectory_p?, logger_p?];
+    let auxiliary = f
+        .auxiliary
+        .iter()
+        .map(|(name, a)| auxiliary(&c, name, a))
+        .collect::<Result<Vec<_>, _>>()?;
     let t = &f.timing;
     let us = |key: &str, v: f64, lo: f64, hi: f64| -> Result<u64, ConfigError> {
         Ok((c.range(key, v, lo, false, hi, "µs")? * 1e3) as u64)
@@ -677,6 +700,7 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
 
     Ok(Scenario {
         processes,
+        auxiliary,
         timing,
         file: path.to_path_buf(),
         name,
@@ -709,13 +733,8 @@ fn process(
     period_us: f64,
 ) -> Result<ProcessSpec, ConfigError> {
     let key = |k: &str| format!("process.{role}.{k}");
-    if let Some(cmd) = &p.command
-        && (cmd.is_empty() || cmd[0].is_empty())
-    {
-        return Err(c.fail(
-            &key("command"),
-            "empty: expected [\"program\", \"arg\", ...]".into(),
-        ));
+    if let Some(cmd) = &p.command {
+        command(c, &key("command"), cmd)?;
     }
     let cpu = match p.cpu {
         None => None,
@@ -794,6 +813,43 @@ fn process(
         mlockall: p.mlockall,
         wait,
         spin_margin_ns,
+    })
+}
+
+/// A command line (`[process.<role>] command`, `[auxiliary.<name>] command`): a
+/// program, then its arguments.
+fn command(c: &Check<'_>, key: &str, cmd: &[String]) -> Result<(), ConfigError> {
+    if cmd.first().is_none_or(String::is_empty) {
+        return Err(c.fail(key, "empty: expected [\"program\", \"arg\", ...]".into()));
+    }
+    Ok(())
+}
+
+fn auxiliary(c: &Check<'_>, name: &str, a: &raw::Auxiliary) -> Result<AuxiliarySpec, ConfigError> {
+    let key = format!("auxiliary.{name}");
+    if name.is_empty()
+        || !name
+            .chars()
+            .all(|ch| ch.is_ascii_lowercase() || ch.is_ascii_digit() || ch == '-' || ch == '_')
+    {
+        return Err(c.fail(
+            &key,
+            format!("{name:?}: expected a non-empty name of a-z, 0-9, '-', '_'"),
+        ));
+    }
+    if ROLES.contains(&name) {
+        return Err(c.fail(
+            &key,
+            format!(
+                "{name:?} is a role of the cell ({}; its command goes in [process.{name}]): expected another name",
+                ROLES.join(", ")
+            ),
+        ));
+    }
+    command(c, &format!("{key}.command"), &a.command)?;
+    Ok(AuxiliarySpec {
+        name: name.to_string(),
+        command: a.command.clone(),
     })
 }
 

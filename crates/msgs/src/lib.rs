@@ -12,6 +12,6 @@ mod samples;
 
 pub use names::{Cell, Qos, Topic};
 pub use samples::{
-    Applied, Command, Control, ControlKind, DETAIL_LEN, Mode, PlantState, Role, RoleState,
-    SKIPPED_FIRST, SKIPPED_MORE, Setpoint, Stamp, Status,
+    Applied, Command, Control, ControlKind, DETAIL_LEN, LinkEvents, Mode, PlantState, Role,
+    RoleState, SKIPPED_DEVICE, SKIPPED_FIRST, SKIPPED_MORE, Setpoint, Stamp, Status,
 };

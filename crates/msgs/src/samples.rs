@@ -52,6 +52,10 @@ pub struct PlantState {
 pub const SKIPPED_FIRST: u32 = 1;
 /// [`PlantState::skipped`] of the further cycles the same overrun covered.
 pub const SKIPPED_MORE: u32 = 2;
+/// [`PlantState::skipped`] of a cycle whose state the device did not deliver (its
+/// answer to the previous cycle was lost on the link): the values are the last
+/// known ones, the held command is applied, no command is expected.
+pub const SKIPPED_DEVICE: u32 = 3;
 
 /// The reference for cycle n (`trajectory/setpoint`), published one cycle ahead.
 #[repr(C)]
@@ -100,12 +104,37 @@ pub struct Applied {
     pub round_trip_ns: u64,
     /// 1 if the cycle was skipped (an overrun): the held command was applied.
     pub skipped: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// 1 if the device's answer to this cycle did not come in time (a lost frame):
+    /// `tau` is the torque sent, the next cycle's state is unknown.
+    pub device_lost: u32,
     /// CLOCK_MONOTONIC at which the controller published the command applied (ns);
     /// 0 for a missed or skipped cycle. Splits the round trip into the
     /// controller's side (state → command) and the plant's (command → received).
     pub command_sent_ns: u64,
+    /// Torque sent to the device → its answer received (ns), for a device behind a
+    /// link (a bridge); 0 for an in-process device or a lost answer.
+    pub device_round_trip_ns: u64,
+    /// What the device's link saw during this cycle.
+    pub link: LinkEvents,
+}
+
+/// Link events of one cycle of a device behind a wire (all zero for an
+/// in-process device): counted per cycle so that the logger's sums lose none.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+pub struct LinkEvents {
+    /// Frames whose CRC-32 did not match.
+    pub crc_failures: u32,
+    /// Frames of the wrong size, version or kind.
+    pub malformed: u32,
+    /// Valid frames of another cycle than the one awaited (a late answer).
+    pub wrong_cycle: u32,
+    /// Valid frames with a sequence number not newer than the last accepted.
+    pub stale: u32,
+    /// Frames sent again because the answer did not come (lockstep only).
+    pub retransmits: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
 }
 
 /// The processes of a cell.

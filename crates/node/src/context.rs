@@ -15,6 +15,10 @@ use iceoryx2::prelude::*;
 
 use crate::{Granted, RtRequest, monotonic_ns};
 
+/// While spinning for a sample, control requests and heartbeats are handled every
+/// this many polls (a few µs), not on every poll.
+pub const SPIN_CHECKS: u32 = 64;
+
 /// Errors of a role's setup or run, as text for its status and the supervisor.
 pub type RoleError = Box<dyn std::error::Error + Send + Sync>;
 

@@ -10,9 +10,8 @@ use nalgebra::Vector3;
 
 use iceoryx2::prelude::PortFactory as _;
 
-use crate::context::{Interrupt, RoleContext, RoleError, role_index, wake};
+use crate::context::{Interrupt, RoleContext, RoleError, SPIN_CHECKS, role_index, wake};
 use crate::lateness::Schedule;
-use crate::plant_role::SPIN_CHECKS;
 use crate::{monotonic_ns, sleep_until_ns};
 
 /// A fault to inject on purpose (tests of the plant contract).

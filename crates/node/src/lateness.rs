@@ -57,6 +57,13 @@ pub enum LatenessStop {
         /// `[timing] hold_cycles`.
         hold_cycles: u32,
     },
+    /// More than `hold_cycles` answers of the device lost in a row (a bridge's link).
+    DeviceLosses {
+        /// Losses in a row.
+        in_row: u32,
+        /// `[timing] hold_cycles`.
+        hold_cycles: u32,
+    },
     /// No fresh command for the watchdog time of on-schedule time.
     Watchdog {
         /// On-schedule time without a fresh command (ns).
@@ -88,7 +95,10 @@ pub struct Lateness {
     watchdog_ns: u64,
     policy: OverrunPolicy,
     misses_in_row: u32,
+    losses_in_row: u32,
     stale_ns: u64,
+    /// Answers of the device lost in the run (a bridge's link dropped or spoilt them).
+    pub device_losses: u64,
     /// Command misses in the run.
     pub command_misses: u64,
     /// Overruns in the run (one per stall, however many cycles it covered).
@@ -109,7 +119,9 @@ impl Lateness {
             watchdog_ns: timing.watchdog_ns,
             policy: timing.on_overrun,
             misses_in_row: 0,
+            losses_in_row: 0,
             stale_ns: 0,
+            device_losses: 0,
             command_misses: 0,
             overruns: 0,
             skipped_cycles: 0,
@@ -156,6 +168,28 @@ impl Lateness {
     pub fn on_command(&mut self) {
         self.misses_in_row = 0;
         self.stale_ns = 0;
+    }
+
+    /// The device answered this cycle: its next state is known.
+    pub fn on_device_answer(&mut self) {
+        self.losses_in_row = 0;
+    }
+
+    /// The device's answer to this cycle was lost: the next cycle's state is
+    /// unknown, so that cycle holds the command as for a miss.
+    ///
+    /// # Errors
+    /// [`LatenessStop::DeviceLosses`] past `hold_cycles` in a row.
+    pub fn on_device_lost(&mut self) -> Result<(), LatenessStop> {
+        self.device_losses += 1;
+        self.losses_in_row += 1;
+        if self.losses_in_row > self.hold_cycles {
+            return Err(LatenessStop::DeviceLosses {
+                in_row: self.losses_in_row,
+                hold_cycles: self.hold_cycles,
+            });
+        }
+        Ok(())
     }
 
     /// No command within the deadline: the last one is held for this period.
@@ -267,6 +301,26 @@ mod tests {
             })
         );
         assert_eq!(l.command_misses, 7);
+    }
+
+    #[test]
+    fn device_losses_past_hold_cycles_stop_apart_from_command_misses() {
+        let mut l = Lateness::new(&timing(2, 100, OverrunPolicy::Skip), H);
+        assert_eq!(l.on_device_lost(), Ok(()));
+        assert_eq!(l.on_miss(), Ok(()));
+        assert_eq!(l.on_device_lost(), Ok(()));
+        l.on_device_answer();
+        for _ in 0..2 {
+            assert_eq!(l.on_device_lost(), Ok(()));
+        }
+        assert_eq!(
+            l.on_device_lost(),
+            Err(LatenessStop::DeviceLosses {
+                in_row: 3,
+                hold_cycles: 2
+            })
+        );
+        assert_eq!((l.device_losses, l.command_misses), (5, 1));
     }
 
     #[test]

@@ -1,7 +1,8 @@
-//! What every process of the cell shares at run time: the monotonic clock and
-//! absolute-deadline sleeps that pace a periodic loop, the real-time requests
-//! (CPU affinity, SCHED_FIFO, mlockall) with what the OS actually granted, and
-//! allocation-free latency histograms.
+//! The cell's roles (controller, trajectory, logger; the plant's loop is the
+//! `deltacell-bridge` crate), the supervisor, and what every process shares at run
+//! time: the monotonic clock and absolute-deadline sleeps that pace a periodic
+//! loop, the real-time requests (CPU affinity, SCHED_FIFO, mlockall) with what the
+//! OS actually granted, and allocation-free latency histograms.
 
 mod clock;
 pub mod context;
@@ -9,7 +10,6 @@ pub mod controller_role;
 mod latency;
 pub mod lateness;
 pub mod logger_role;
-pub mod plant_role;
 mod rt;
 pub mod trajectory_role;
 

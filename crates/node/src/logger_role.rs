@@ -60,6 +60,12 @@ struct RunTiming {
     /// The first [`MAX_LISTED_OVERRUNS`] overruns: where and how long.
     overrun_list: Vec<OverrunRecord>,
     early_wakeups: u64,
+    /// A bridge's device: torque sent → answer received over its link.
+    device_round_trip: Latency,
+    /// Answers of the device lost (each made the next cycle's state unknown).
+    device_losses: u64,
+    /// The device link's events, summed over the run.
+    link: [u64; 5],
 }
 
 /// One overrun as `latency.json` lists it.
@@ -228,7 +234,9 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
                     q: st.q.into(),
                     tau: ap.tau.into(),
                     limited: ap.limited != 0,
-                    skipped: ap.skipped != 0,
+                    // Not a measurement on schedule: skipped by an overrun, or
+                    // the device's answer was lost (the state is the last known).
+                    skipped: st.skipped != 0,
                 }) {
                     failure = Some(format!(
                         "cycle {c}: the measured joints cannot be assembled: {e}"
@@ -248,6 +256,20 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
                     }
                 }
                 timing.command_misses += u64::from(ap.command_missed);
+                if ap.device_round_trip_ns > 0 {
+                    timing.device_round_trip.record(ap.device_round_trip_ns);
+                }
+                timing.device_losses += u64::from(ap.device_lost);
+                let l = &ap.link;
+                for (sum, v) in timing.link.iter_mut().zip([
+                    l.crc_failures,
+                    l.malformed,
+                    l.wrong_cycle,
+                    l.stale,
+                    l.retransmits,
+                ]) {
+                    *sum += u64::from(v);
+                }
                 // Misses in a row, as the plant counts them against hold_cycles
                 // (a skipped cycle neither adds nor resets).
                 if ap.command_missed != 0 {
@@ -350,6 +372,15 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
             "skipped_cycles": timing.skipped_cycles,
             "overrun_length": if start.mode == Mode::Realtime { json!(timing.overrun_length.summary()) } else { Value::Null },
             "overrun_list": timing.overrun_list,
+            "device": {
+                "round_trip": timing.device_round_trip.summary(),
+                "answers_lost": timing.device_losses,
+                "crc_failures": timing.link[0],
+                "malformed": timing.link[1],
+                "wrong_cycle": timing.link[2],
+                "stale": timing.link[3],
+                "retransmits": timing.link[4],
+            },
             "safe_stop": end == RoleState::SafeStop,
             "samples_lost": {
                 "state": seq[0].lost, "setpoint": seq[1].lost, "command": seq[2].lost, "applied": seq[3].lost,

@@ -2,6 +2,10 @@
 //! and every role is ready, runs each controller in turn, watches liveness (child
 //! exit, heartbeats, reported faults, SIGINT/SIGTERM), stops everything in order and
 //! leaves no stale iceoryx2 resources behind.
+//!
+//! Before the roles it starts the scenario's auxiliary processes (`[auxiliary.<name>]`:
+//! programs the cell needs that are not roles, such as a drive emulator): watched for
+//! exit like a role (an exit is a fault), without heartbeat, stopped after the roles.
 
 use std::collections::BTreeMap;
 use std::os::unix::process::{CommandExt, ExitStatusExt};
@@ -11,10 +15,12 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use deltacell_config::Scenario;
+use deltacell_config::{AuxiliarySpec, Scenario};
 use deltacell_msgs::{Cell, Control, ControlKind, Mode, Role, RoleState, Status, Topic};
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
+use nix::sys::signal::{Signal, killpg};
+use nix::unistd::Pid;
 
 use crate::context::{RoleError, role_index};
 use crate::monotonic_ns;
@@ -78,10 +84,47 @@ pub enum Ended {
     Fault(String),
 }
 
+/// A started process: a role or an auxiliary one.
 struct Proc {
-    role: Role,
+    /// How notes and faults name it: the role's name or the auxiliary's.
+    name: String,
+    /// An auxiliary process: no `Control`, no heartbeat; stopped after the roles.
+    auxiliary: bool,
+    /// None once reaped.
     child: Option<Child>,
     pid: u32,
+}
+
+/// What [`spawn`] starts.
+#[derive(Clone, Copy)]
+enum Launch<'a> {
+    Role(Role),
+    Auxiliary(&'a AuxiliarySpec),
+}
+
+/// The processes the session started. Dropped on any way out of the session, an
+/// early error included: whatever still runs then is killed and reaped, so nothing
+/// outlives `deltacell run`.
+#[derive(Default)]
+struct Procs(Vec<Proc>);
+
+impl std::ops::Deref for Procs {
+    type Target = Vec<Proc>;
+    fn deref(&self) -> &Vec<Proc> {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for Procs {
+    fn deref_mut(&mut self) -> &mut Vec<Proc> {
+        &mut self.0
+    }
+}
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        kill_all(&mut self.0, |_| true);
+    }
 }
 
 /// Publishes a control request: (kind, run, controller, detail).
@@ -146,14 +189,20 @@ fn session(
         signal_hook::flag::register(sig, Arc::clone(&interrupted))?;
     }
 
-    let mut procs: Vec<Proc> = Vec::new();
+    let mut procs = Procs::default();
     if !plan.attach {
-        for role in Role::ALL {
-            let p = spawn(scenario, plan, role).inspect_err(|_| kill_all(&mut procs))?;
+        // The auxiliary processes first: the roles may need them (a bridge plant its
+        // drive). A start that fails kills what was started (`Procs::drop`).
+        let launches = scenario
+            .auxiliary
+            .iter()
+            .map(Launch::Auxiliary)
+            .chain(Role::ALL.into_iter().map(Launch::Role));
+        for what in launches {
+            let p = spawn(scenario, plan, what)?;
             progress(Progress::Note(format!(
                 "started {} (pid {})",
-                role.name(),
-                p.pid
+                p.name, p.pid
             )));
             procs.push(p);
         }
@@ -378,32 +427,57 @@ fn wait_logger(
     }
 }
 
-/// Shutdown to every role, a grace period, then SIGKILL; reap; remove what dead
-/// nodes left.
+/// Shutdown to every role, a grace period, then SIGKILL; reap; then the auxiliary
+/// processes: SIGTERM to each one's process group, a grace period, SIGKILL; reap;
+/// remove what dead nodes left.
 fn shutdown(procs: &mut [Proc], send: &mut SendControl<'_>, cell: &Cell) {
     let _ = send(ControlKind::Shutdown, 0, 0, "");
-    let end = monotonic_ns() + 3_000_000_000;
-    while monotonic_ns() < end
-        && procs.iter_mut().any(|p| {
-            p.child
-                .as_mut()
-                .is_some_and(|c| matches!(c.try_wait(), Ok(None)))
-        })
-    {
-        std::thread::sleep(Duration::from_millis(5));
+    let is_role = |p: &Proc| !p.auxiliary;
+    wait_exit(procs, is_role, Duration::from_secs(3));
+    kill_all(procs, is_role);
+    let is_auxiliary = |p: &Proc| p.auxiliary;
+    for p in procs.iter_mut().filter(|p| is_auxiliary(p)) {
+        if running(p) {
+            // Not reaped yet, so its pid (and group id) is still its own.
+            let _ = killpg(Pid::from_raw(p.pid as i32), Signal::SIGTERM);
+        }
     }
-    kill_all(procs);
+    wait_exit(procs, is_auxiliary, Duration::from_secs(1));
+    kill_all(procs, is_auxiliary);
     let _ = cleanup_dead_nodes(cell);
 }
 
-fn kill_all(procs: &mut [Proc]) {
-    for p in procs.iter_mut() {
+/// True while `p` has not exited (it may have exited unreaped: then false).
+fn running(p: &mut Proc) -> bool {
+    p.child
+        .as_mut()
+        .is_some_and(|c| matches!(c.try_wait(), Ok(None)))
+}
+
+/// Waits until every process of `which` has exited, or `limit` passed.
+fn wait_exit(procs: &mut [Proc], which: impl Fn(&Proc) -> bool, limit: Duration) {
+    let end = monotonic_ns() + limit.as_nanos() as u64;
+    while monotonic_ns() < end && procs.iter_mut().any(|p| which(p) && running(p)) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// SIGKILL to every process of `which` still running (an auxiliary's whole process
+/// group), and reap.
+fn kill_all(procs: &mut [Proc], which: impl Fn(&Proc) -> bool) {
+    for p in procs.iter_mut().filter(|p| which(p)) {
+        let (auxiliary, pid) = (p.auxiliary, p.pid);
         if let Some(c) = p.child.as_mut() {
             if matches!(c.try_wait(), Ok(None)) {
+                if auxiliary {
+                    // As in `shutdown`: the group of a child not yet reaped.
+                    let _ = killpg(Pid::from_raw(pid as i32), Signal::SIGKILL);
+                }
                 let _ = c.kill();
             }
             let _ = c.wait();
         }
+        p.child = None;
     }
 }
 
@@ -414,7 +488,7 @@ fn exited(procs: &mut [Proc]) -> Option<String> {
             && let Ok(Some(status)) = c.try_wait()
         {
             let what = describe_exit(status);
-            let text = format!("{} (pid {}) {what}", p.role.name(), p.pid);
+            let text = format!("{} (pid {}) {what}", p.name, p.pid);
             // Reaped: do not report it twice.
             p.child = None;
             return Some(text);
@@ -467,26 +541,36 @@ fn describe_grant(s: &Status) -> String {
     format!("pid {}, {cpu}, {fifo}, {mlock}, {slack}", s.pid)
 }
 
-/// Starts `role`: the configured command or `deltacell <role>`, with
-/// `--config <file>` appended (and `--out <dir>` for the logger), in its own
-/// process group (a terminal's Ctrl-C goes to the supervisor only) and with
-/// SIGTERM as its parent-death signal (no orphan keeps the robot moving).
-fn spawn(scenario: &Scenario, plan: &Plan, role: Role) -> Result<Proc, RoleError> {
-    let spec = &scenario.processes[role_index(role)];
-    let mut cmd = match &spec.command {
-        Some(c) => {
-            let mut cmd = Command::new(&c[0]);
-            cmd.args(&c[1..]);
-            cmd
-        }
-        None => {
-            let mut cmd = Command::new(&plan.exe);
-            cmd.arg(role.name());
-            cmd
-        }
+/// Starts a role (the configured command or `deltacell <role>`) or an auxiliary
+/// process (its command), with `--config <file>` appended (and `--out <dir>` for
+/// the logger), in its own process group (a terminal's Ctrl-C goes to the
+/// supervisor only) and with SIGTERM as its parent-death signal (no orphan keeps
+/// the robot moving).
+fn spawn(scenario: &Scenario, plan: &Plan, what: Launch<'_>) -> Result<Proc, RoleError> {
+    // A command whose program is `deltacell` runs this executable (configs name
+    // the cell's own subcommands, e.g. `bridge-udp`, without knowing where it is).
+    let command = |c: &[String]| {
+        let mut cmd = if c[0] == "deltacell" {
+            Command::new(&plan.exe)
+        } else {
+            Command::new(&c[0])
+        };
+        cmd.args(&c[1..]);
+        cmd
+    };
+    let (name, mut cmd) = match what {
+        Launch::Auxiliary(a) => (a.name.as_str(), command(&a.command)),
+        Launch::Role(role) => match &scenario.processes[role_index(role)].command {
+            Some(c) => (role.name(), command(c)),
+            None => {
+                let mut cmd = Command::new(&plan.exe);
+                cmd.arg(role.name());
+                (role.name(), cmd)
+            }
+        },
     };
     cmd.arg("--config").arg(&plan.config);
-    if role == Role::Logger {
+    if matches!(what, Launch::Role(Role::Logger)) {
         cmd.arg("--out").arg(&plan.out);
     }
     #[allow(unsafe_code)]
@@ -504,15 +588,12 @@ fn spawn(scenario: &Scenario, plan: &Plan, role: Role) -> Result<Proc, RoleError
             Ok(())
         });
     }
-    let child = cmd.spawn().map_err(|e| {
-        format!(
-            "cannot start {} ({:?}): {e}",
-            role.name(),
-            cmd.get_program()
-        )
-    })?;
+    let child = cmd
+        .spawn()
+        .map_err(|e| format!("cannot start {name} ({:?}): {e}", cmd.get_program()))?;
     Ok(Proc {
-        role,
+        name: name.to_string(),
+        auxiliary: matches!(what, Launch::Auxiliary(_)),
         pid: child.id(),
         child: Some(child),
     })

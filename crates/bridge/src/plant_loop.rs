@@ -1,33 +1,27 @@
-//! `deltacell plant`: the cell's clock. Publishes the state of cycle n, waits for
-//! the command of cycle n (lockstep: as long as it takes; realtime: until
-//! `command_deadline_us` after the state's publication), applies it over the
-//! period. In realtime it keeps the three kinds of lateness apart
-//! ([`crate::lateness`]): a stall of its own is an overrun (cycles skipped, the
-//! run goes on), a late command a miss, a long silence the watchdog.
+//! The plant side of the cell, for any [`Device`]: the cell's clock. Publishes the
+//! state of cycle n, waits for the command of cycle n (lockstep: as long as it
+//! takes; realtime: until `command_deadline_us` after the state's publication),
+//! checks it and hands it to the device for the period. In realtime it keeps the
+//! kinds of lateness apart ([`deltacell_node::lateness`]): a stall of its own is
+//! an overrun (cycles skipped, the run goes on), a late command a miss, a lost
+//! answer of the device a device loss, a long silence the watchdog.
 
 use deltacell_msgs::{
-    Applied, Command, Mode, PlantState, Role, RoleState, SKIPPED_FIRST, SKIPPED_MORE, Setpoint,
-    Stamp, Status, Topic,
+    Applied, Command, LinkEvents, Mode, PlantState, Role, RoleState, SKIPPED_DEVICE, SKIPPED_FIRST,
+    SKIPPED_MORE, Setpoint, Stamp, Status, Topic,
 };
-use deltacell_sim::{IdealPlant, Plant, PlantError, PlantModel};
+use deltacell_sim::check_command;
 use nalgebra::Vector3;
 
 use iceoryx2::prelude::PortFactory as _;
 
 use deltacell_config::WaitStrategy;
 
-use crate::context::{Interrupt, RoleContext, RoleError, role_index, wake};
-use crate::lateness::{Lateness, LatenessStop, Schedule, Wake};
-use crate::{monotonic_ns, sleep_then_spin_ns, sleep_until_ns};
+use deltacell_node::context::{Interrupt, RoleContext, RoleError, SPIN_CHECKS, role_index, wake};
+use deltacell_node::lateness::{Lateness, LatenessStop, Schedule, Wake};
+use deltacell_node::{monotonic_ns, sleep_then_spin_ns, sleep_until_ns};
 
-/// Which robot the plant process drives.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Flavour {
-    /// The simulated Delta (the same object as `deltacell sim`).
-    Sim,
-    /// A robot that tracks its reference exactly ([`IdealPlant`]): a stand-in plant.
-    Ideal,
-}
+use crate::device::{Device, DeviceFault, LinkCounters};
 
 /// Why a run of the plant ended.
 enum Outcome {
@@ -37,11 +31,12 @@ enum Outcome {
     Shutdown,
 }
 
-/// Runs the plant role until shutdown.
+/// Runs the plant role with `device` until shutdown: every run of the session,
+/// each between `device.enable` and `device.disable`.
 ///
 /// # Errors
 /// Setup errors (iceoryx2, peers not connecting).
-pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
+pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleError> {
     let cell = ctx.cell.clone();
     let state_svc = cell.open::<PlantState>(&ctx.node, Topic::State)?;
     let command_svc = cell.open::<Command>(&ctx.node, Topic::Command)?;
@@ -65,18 +60,10 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
     let n_samples = refs.len();
     let h_ns = (ctx.scenario.period * 1e9).round() as u64;
     let timing = ctx.scenario.timing;
+    let command_limit = ctx.scenario.plant.command_limit;
     let lag_limit = (ctx.scenario.timing.logger_buffer / 2) as u64;
-    let new_model = |ctx: &RoleContext| -> Box<dyn PlantModel> {
-        match flavour {
-            Flavour::Sim => Box::new(Plant::new(ctx.scenario.robot, ctx.scenario.plant.clone())),
-            Flavour::Ideal => Box::new(IdealPlant::new(
-                refs.as_slice().iter().map(|r| (r.q, r.qd)).collect(),
-                &ctx.scenario.plant,
-            )),
-        }
-    };
-    // What one period of the model costs on this machine, timed before any cycle.
-    let step_ns = time_step(new_model(&ctx).as_mut(), refs.as_slice()[0].q);
+    // What one period of the device costs on this machine, timed before any cycle.
+    let cost = device.cycle_cost();
     ctx.wait_connected(|| {
         state_svc.dynamic_config().number_of_subscribers() >= 3
             && applied_svc.dynamic_config().number_of_subscribers() >= 1
@@ -91,20 +78,26 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
         let mut lateness = Lateness::new(&timing, h_ns);
         show(&mut ctx.status, &lateness);
         ctx.status.set_detail("");
-        // The plant's own work must leave half the period for the wake-up and the
-        // round trip, or it cannot keep the schedule whatever the controller does.
-        if realtime && 2 * step_ns > h_ns {
+        // The device's own work must leave half the period for the wake-up and
+        // the round trip, or it cannot keep the schedule whatever the controller does.
+        if realtime && 2 * cost.ns > h_ns {
             ctx.status.set_detail(&format!(
-                "`cell.period_s` = {} s is too short for `cell.substeps` = {}: one plant step takes {:.1} µs here (median of {STEP_PROBES}, timed at start), more than half the {:.0} µs period; lengthen the period or lower the substeps",
+                "`cell.period_s` = {} s is too short for this plant: {}, more than half the {:.0} µs period; lengthen the period{}",
                 ctx.scenario.period,
-                ctx.scenario.plant.substeps,
-                step_ns as f64 * 1e-3,
+                cost.what,
                 h_ns as f64 * 1e-3,
+                if cost.what.contains("cell.substeps") { " or lower the substeps" } else { "" },
             ));
             ctx.report(RoleState::SafeStop);
             continue;
         }
-        let mut model = new_model(&ctx);
+        if let Err(e) = device.enable(realtime) {
+            ctx.status
+                .set_detail(&format!("{}: cannot enable: {e}", device.name()));
+            device.disable();
+            ctx.report(RoleState::SafeStop);
+            continue;
+        }
         ctx.report(RoleState::Running);
         // Drop commands and setpoints of an earlier run.
         while command_sub.receive()?.is_some() {}
@@ -125,9 +118,16 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
         let mut logger_cycle = 0u64;
         let mut resume = 0u64;
         let mut last_setpoint: Option<(u64, u64)> = None;
+        let mut link = device.counters();
         let outcome = 'run: {
             for k in 1..=start.iterations {
-                model.begin_iteration(k, first.q, first.qd);
+                let mut joints = match device.begin_iteration(k, &first.q, &first.qd) {
+                    Ok(j) => j,
+                    Err(e) => break 'run Outcome::SafeStop(fault(device, &e, n, k, 0)),
+                };
+                // The device's answer to the previous cycle was lost: this
+                // cycle's state is the last known, its command the held one.
+                let mut unknown = false;
                 for i in 0..n_samples {
                     // Lockstep: never outrun the logger by more than half its buffer.
                     if !realtime {
@@ -162,7 +162,9 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                                 overrun_here = true;
                             }
                             Err(stop) => {
-                                break 'run Outcome::SafeStop(stop_reason(stop, n, k, i, None));
+                                break 'run Outcome::SafeStop(stop_reason(
+                                    stop, device, n, k, i, None,
+                                ));
                             }
                         }
                     }
@@ -171,7 +173,6 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                         // Covered by an earlier overrun: how far past its deadline.
                         late = monotonic_ns() as i64 - deadline as i64;
                     }
-                    let s = *model.state();
                     let stamp = Stamp {
                         cycle: n,
                         seq: n,
@@ -183,22 +184,26 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                     };
                     state_pub.send_copy(PlantState {
                         stamp,
-                        t: s.t,
-                        q: s.q.into(),
-                        qd: s.qd.into(),
+                        t: joints.t,
+                        q: joints.q.into(),
+                        qd: joints.qd.into(),
                         wake_late_ns: late,
-                        skipped: match (skipped, overrun_here) {
-                            (false, _) => 0,
-                            (true, true) => SKIPPED_FIRST,
-                            (true, false) => SKIPPED_MORE,
+                        skipped: match (skipped, overrun_here, unknown) {
+                            (true, true, _) => SKIPPED_FIRST,
+                            (true, false, _) => SKIPPED_MORE,
+                            (false, _, true) => SKIPPED_DEVICE,
+                            (false, _, false) => 0,
                         },
                         reserved: 0,
                     })?;
                     let mut command_sent = 0u64;
-                    let command = if skipped {
-                        // The stall covered this period: the robot moved on under the
-                        // held command; the state is published for the record only.
-                        lateness.on_skipped();
+                    let command = if skipped || unknown {
+                        // The stall covered this period, or the state is unknown:
+                        // the robot moves on under the held command; the state is
+                        // published for the record only.
+                        if skipped {
+                            lateness.on_skipped();
+                        }
                         None
                     } else {
                         if notify_controller {
@@ -260,17 +265,18 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                     }
                     // The trajectory runs ahead: its wake-up stays off the round trip.
                     wake(&wake_trajectory);
-                    let missed = !skipped && command.is_none();
+                    let missed = !skipped && !unknown && command.is_none();
                     let tau = match command {
                         Some(t) => {
                             lateness.on_command();
                             Vector3::from(t)
                         }
-                        None if skipped => held,
+                        None if skipped || unknown => held,
                         None => {
                             if let Err(stop) = lateness.on_miss() {
                                 break 'run Outcome::SafeStop(stop_reason(
                                     stop,
+                                    device,
                                     n,
                                     k,
                                     i,
@@ -280,18 +286,46 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                             held
                         }
                     };
-                    let applied = match model.step(&tau) {
-                        Ok(a) => a,
-                        Err(e) => break 'run Outcome::SafeStop(describe(&e, n, k, i)),
+                    // The contract's own check: no device sees a torque it must refuse.
+                    if let Err(e) = check_command(&tau, command_limit) {
+                        break 'run Outcome::SafeStop(fault(device, &e.into(), n, k, i));
+                    }
+                    // Realtime: the answer must come before the next cycle is due
+                    // (a late cycle of an overrun's burst gets one period).
+                    let answer_by = if realtime {
+                        schedule.due(n + 1).max(received + h_ns) - margin_ns
+                    } else {
+                        u64::MAX
+                    };
+                    let exchange = match device.exchange(n, &tau, answer_by) {
+                        Ok(x) => x,
+                        Err(e) => break 'run Outcome::SafeStop(fault(device, &e, n, k, i)),
                     };
                     held = tau;
+                    unknown = exchange.is_none();
+                    let (applied, limited, device_rt) = match exchange {
+                        Some(x) => {
+                            joints = x.next;
+                            lateness.on_device_answer();
+                            (x.applied, x.limited, x.round_trip_ns)
+                        }
+                        None => {
+                            if let Err(stop) = lateness.on_device_lost() {
+                                break 'run Outcome::SafeStop(stop_reason(
+                                    stop, device, n, k, i, None,
+                                ));
+                            }
+                            (tau, false, 0)
+                        }
+                    };
+                    let now_link = device.counters();
                     applied_pub.send_copy(Applied {
                         stamp: Stamp {
                             time_ns: received,
                             ..stamp
                         },
-                        tau: applied.torque.into(),
-                        limited: u32::from(applied.limited),
+                        tau: applied.into(),
+                        limited: u32::from(limited),
                         command_missed: u32::from(missed),
                         round_trip_ns: if command.is_some() {
                             received - stamp.time_ns
@@ -299,9 +333,12 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
                             0
                         },
                         skipped: u32::from(skipped),
-                        reserved: 0,
+                        device_lost: u32::from(unknown),
                         command_sent_ns: command_sent,
+                        device_round_trip_ns: device_rt,
+                        link: link_events(&link, &now_link),
                     })?;
+                    link = now_link;
                     ctx.status.cycle = n;
                     show(&mut ctx.status, &lateness);
                     ctx.heartbeat();
@@ -310,12 +347,13 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
             }
             Outcome::Finished
         };
+        // Torque off at the end of every run, a fault's included.
+        device.disable();
         show(&mut ctx.status, &lateness);
         match outcome {
             Outcome::Finished => ctx.report(RoleState::Finished),
             Outcome::Stopped => ctx.report(RoleState::Finished),
             Outcome::SafeStop(why) => {
-                // Zero torque and brakes: the simulated robot simply stops integrating.
                 ctx.status.set_detail(&why);
                 ctx.report(RoleState::SafeStop);
             }
@@ -326,34 +364,24 @@ pub fn run(mut ctx: RoleContext, flavour: Flavour) -> Result<(), RoleError> {
     Ok(())
 }
 
+/// What the link saw between two readings of its counters.
+fn link_events(before: &LinkCounters, now: &LinkCounters) -> LinkEvents {
+    let d = |a: u64, b: u64| b.saturating_sub(a).min(u64::from(u32::MAX)) as u32;
+    LinkEvents {
+        crc_failures: d(before.crc_failures, now.crc_failures),
+        malformed: d(before.malformed, now.malformed),
+        wrong_cycle: d(before.wrong_cycle, now.wrong_cycle),
+        stale: d(before.stale, now.stale),
+        retransmits: d(before.retransmits, now.retransmits),
+        reserved: 0,
+    }
+}
+
 /// The run's lateness counts into the status the supervisor shows.
 fn show(status: &mut Status, lateness: &Lateness) {
     status.command_misses = lateness.command_misses;
     status.overruns = lateness.overruns;
     status.skipped_cycles = lateness.skipped_cycles;
-}
-
-/// While spinning for a command, control requests and heartbeats are handled
-/// every this many polls (a few µs), not on every poll.
-pub(crate) const SPIN_CHECKS: u32 = 64;
-
-/// Steps timed at start to know what one period of the model costs.
-const STEP_PROBES: usize = 400;
-
-/// The median of one model step (ns), on a throwaway model at the start of the
-/// path: what a step costs, not what the roles starting beside it cost (a p99 of
-/// the same 400 read 783 µs once in a loaded test run, the median stays ~8 µs).
-fn time_step(model: &mut dyn PlantModel, q0: Vector3<f64>) -> u64 {
-    model.begin_iteration(1, q0, Vector3::zeros());
-    let mut t: Vec<u64> = (0..STEP_PROBES)
-        .map(|_| {
-            let a = monotonic_ns();
-            let _ = model.step(&Vector3::zeros());
-            monotonic_ns() - a
-        })
-        .collect();
-    t.sort_unstable();
-    t[STEP_PROBES / 2]
 }
 
 /// Why a controller missed: it had no setpoint (the trajectory is the cause) or it
@@ -371,7 +399,14 @@ fn starvation(last_setpoint: Option<(u64, u64)>, n: u64, now: u64) -> String {
     }
 }
 
-fn stop_reason(stop: LatenessStop, n: u64, k: u32, i: usize, cause: Option<String>) -> String {
+fn stop_reason(
+    stop: LatenessStop,
+    device: &dyn Device,
+    n: u64,
+    k: u32,
+    i: usize,
+    cause: Option<String>,
+) -> String {
     let at = format!("at cycle {n} (iteration {k}, sample {i})");
     let cause = cause.unwrap_or_default();
     let blame = if cause.is_empty() {
@@ -391,6 +426,13 @@ fn stop_reason(stop: LatenessStop, n: u64, k: u32, i: usize, cause: Option<Strin
         } => format!(
             "{blame}: {in_row} command misses in a row {at} (hold_cycles = {hold_cycles}){cause}"
         ),
+        LatenessStop::DeviceLosses {
+            in_row,
+            hold_cycles,
+        } => format!(
+            "{}: {in_row} answers lost in a row {at} (hold_cycles = {hold_cycles})",
+            device.name()
+        ),
         LatenessStop::Watchdog { stale_ns, limit_ns } => format!(
             "{blame}: watchdog {at}: no fresh command for {:.1} ms of on-schedule time (watchdog_ms = {:.1}){cause}",
             stale_ns as f64 * 1e-6,
@@ -407,6 +449,9 @@ fn outcome_of(i: Interrupt) -> Outcome {
     }
 }
 
-fn describe(e: &PlantError, n: u64, k: u32, i: usize) -> String {
-    format!("safe stop at cycle {n} (iteration {k}, sample {i}): {e}")
+fn fault(device: &dyn Device, e: &DeviceFault, n: u64, k: u32, i: usize) -> String {
+    format!(
+        "safe stop at cycle {n} (iteration {k}, sample {i}): {}: {e}",
+        device.name()
+    )
 }

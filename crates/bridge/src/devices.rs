@@ -1,0 +1,147 @@
+//! The two in-process devices: the simulated Delta and the ideal stand-in.
+
+use deltacell_config::Scenario;
+use deltacell_model::DeltaParams;
+use deltacell_sim::{IdealPlant, Plant, PlantConfig, PlantModel};
+use nalgebra::Vector3;
+
+use crate::device::{CycleCost, Device, DeviceFault, Exchange, Joints};
+use crate::monotonic_ns;
+
+/// Steps timed at open to know what one period of a model costs.
+const STEP_PROBES: usize = 400;
+
+/// An in-process model behind the [`Device`] trait: rebuilt on every `enable` (a
+/// run starts from the model's seed, as `deltacell sim` does).
+pub struct ModelDevice<M: PlantModel> {
+    name: &'static str,
+    build: Box<dyn Fn() -> M>,
+    model: M,
+    substeps: u32,
+}
+
+/// The simulated Delta (the same object as `deltacell sim`).
+pub type SimDevice = ModelDevice<Plant>;
+
+/// A robot that tracks its reference exactly ([`IdealPlant`]): a stand-in plant.
+pub type IdealDevice = ModelDevice<IdealPlant>;
+
+impl SimDevice {
+    /// The actual robot of `robot` under `plant` (model error, disturbance, payload).
+    #[must_use]
+    pub fn sim(robot: DeltaParams, plant: PlantConfig) -> Self {
+        let substeps = plant.substeps;
+        ModelDevice::new("simulated Delta", substeps, move || {
+            Plant::new(robot, plant.clone())
+        })
+    }
+
+    /// The simulated Delta of `scenario`.
+    #[must_use]
+    pub fn of(scenario: &Scenario) -> Self {
+        Self::sim(scenario.robot, scenario.plant.clone())
+    }
+}
+
+impl IdealDevice {
+    /// The ideal robot following `scenario`'s references.
+    #[must_use]
+    pub fn of(scenario: &Scenario) -> Self {
+        let refs: Vec<_> = scenario
+            .references
+            .as_slice()
+            .iter()
+            .map(|r| (r.q, r.qd))
+            .collect();
+        let plant = scenario.plant.clone();
+        ModelDevice::new("ideal robot", plant.substeps, move || {
+            IdealPlant::new(refs.clone(), &plant)
+        })
+    }
+}
+
+impl<M: PlantModel> ModelDevice<M> {
+    fn new(name: &'static str, substeps: u32, build: impl Fn() -> M + 'static) -> Self {
+        let model = build();
+        Self {
+            name,
+            build: Box::new(build),
+            model,
+            substeps,
+        }
+    }
+
+    fn joints(&self) -> Joints {
+        let s = self.model.state();
+        Joints {
+            t: s.t,
+            q: s.q,
+            qd: s.qd,
+        }
+    }
+}
+
+impl<M: PlantModel> Device for ModelDevice<M> {
+    fn name(&self) -> &str {
+        self.name
+    }
+
+    /// The median of one model step on a throwaway model: what a step costs, not
+    /// what the roles starting beside it cost (a p99 of the same 400 read 783 µs
+    /// once in a loaded test run, the median stays ~8 µs).
+    fn cycle_cost(&mut self) -> CycleCost {
+        let mut model = (self.build)();
+        model.begin_iteration(1, self.model.state().q, Vector3::zeros());
+        let mut t: Vec<u64> = (0..STEP_PROBES)
+            .map(|_| {
+                let a = monotonic_ns();
+                let _ = model.step(&Vector3::zeros());
+                monotonic_ns() - a
+            })
+            .collect();
+        t.sort_unstable();
+        let ns = t[STEP_PROBES / 2];
+        CycleCost {
+            ns,
+            what: format!(
+                "one step of the {} with `cell.substeps` = {} takes {:.1} µs here (median of {STEP_PROBES}, timed at start)",
+                self.name,
+                self.substeps,
+                ns as f64 * 1e-3
+            ),
+        }
+    }
+
+    fn enable(&mut self, _realtime: bool) -> Result<(), DeviceFault> {
+        self.model = (self.build)();
+        Ok(())
+    }
+
+    fn begin_iteration(
+        &mut self,
+        k: u32,
+        q0: &Vector3<f64>,
+        qd0: &Vector3<f64>,
+    ) -> Result<Joints, DeviceFault> {
+        self.model.begin_iteration(k, *q0, *qd0);
+        Ok(self.joints())
+    }
+
+    fn exchange(
+        &mut self,
+        _cycle: u64,
+        torque: &Vector3<f64>,
+        _answer_by_ns: u64,
+    ) -> Result<Option<Exchange>, DeviceFault> {
+        let a = self.model.step(torque)?;
+        Ok(Some(Exchange {
+            applied: a.torque,
+            limited: a.limited,
+            next: self.joints(),
+            round_trip_ns: 0,
+        }))
+    }
+
+    /// Zero torque and brakes: a simulated robot simply stops being integrated.
+    fn disable(&mut self) {}
+}

@@ -1,0 +1,83 @@
+//! A plant process's `main` in one call: flags, scenario, device, loop.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use deltacell_config::{ConfigError, Scenario};
+use deltacell_msgs::Role;
+use deltacell_node::context::{RoleContext, RoleError};
+use thiserror::Error;
+
+use crate::device::Device;
+
+/// The flags the supervisor gives every plant: flatten them into a bridge's own
+/// clap arguments (`#[command(flatten)]`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct PlantArgs {
+    /// Scenario file (TOML): every process of a cell reads the same one.
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Cell name [default: `[cell] name` of the config].
+    #[arg(long)]
+    pub cell: Option<String>,
+}
+
+/// Why a plant process ended badly.
+#[derive(Debug, Error)]
+pub enum ServeError {
+    /// The scenario file is unusable: nothing started (exit 2).
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The device could not be opened (unreachable, refused): exit 2.
+    #[error("{0}")]
+    Open(String),
+    /// The cell's wire or the run failed (exit 1).
+    #[error("plant: {0}")]
+    Run(RoleError),
+}
+
+impl ServeError {
+    /// The process exit code: 2 for bad input or an unopenable device, 1 for a
+    /// failed run.
+    #[must_use]
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Self::Config(_) | Self::Open(_) => 2,
+            Self::Run(_) => 1,
+        }
+    }
+}
+
+/// Loads the scenario, opens the device with `open`, joins the cell as its plant
+/// and runs every run of the session until shutdown.
+///
+/// # Errors
+/// [`ServeError`].
+pub fn run_plant<D: Device>(
+    args: &PlantArgs,
+    open: impl FnOnce(&Scenario) -> Result<D, String>,
+) -> Result<(), ServeError> {
+    let mut scenario = Scenario::load(&args.config)?;
+    if let Some(c) = &args.cell {
+        scenario.name.clone_from(c);
+    }
+    let mut device = open(&scenario).map_err(ServeError::Open)?;
+    let ctx = RoleContext::new(scenario, Role::Plant).map_err(ServeError::Run)?;
+    crate::run(ctx, &mut device).map_err(ServeError::Run)
+}
+
+/// [`run_plant`] as a whole `main`: errors are one line on stderr prefixed with
+/// `program`, and the exit code.
+pub fn serve<D: Device>(
+    program: &str,
+    args: &PlantArgs,
+    open: impl FnOnce(&Scenario) -> Result<D, String>,
+) -> ExitCode {
+    match run_plant(args, open) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{program}: error: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
+}
