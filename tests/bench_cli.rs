@@ -98,12 +98,17 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
             );
         }
     }
-    // The realtime cell per rate and wait strategy: one 0.8 s iteration each.
+    // The realtime cell per rate and wait strategy: one 0.8 s iteration each; the
+    // 1 kHz time-triggered one also with the plant behind the UDP bridge, right
+    // after the direct one.
     let realtime: Vec<&serde_json::Value> = rows
         .iter()
         .filter(|r| r["transport"] == "cell realtime")
         .collect();
-    assert_eq!(realtime.len(), 7, "{realtime:?}");
+    assert_eq!(realtime.len(), 8, "{realtime:?}");
+    let udp = "UDP bridge + drive emulator, plant cpu 1, controller cpu 0, drive cpu 1";
+    assert_eq!(realtime[3]["placement"], "plant cpu 1, controller cpu 0");
+    assert_eq!(realtime[4]["placement"], udp, "{}", realtime[4]);
     for (hz, wait, sched, placement) in [
         (1000u32, "event", "SCHED_OTHER", "plant+controller cpu 1"),
         (1000, "event", "SCHED_FIFO 80/79", "plant+controller cpu 1"),
@@ -119,6 +124,7 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
             "SCHED_FIFO 80/79",
             "plant cpu 1, controller cpu 0",
         ),
+        (1000, "time_triggered", "SCHED_FIFO 80/79", udp),
         (
             10_000,
             "event",
@@ -140,10 +146,27 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
     ] {
         let r = *realtime
             .iter()
-            .find(|r| r["rate_hz"] == hz && r["wait"] == wait && r["load"] == sched)
-            .unwrap_or_else(|| panic!("no realtime row {hz} Hz/{wait}/{sched}"));
+            .find(|r| {
+                r["rate_hz"] == hz
+                    && r["wait"] == wait
+                    && r["load"] == sched
+                    && r["placement"] == placement
+            })
+            .unwrap_or_else(|| panic!("no realtime row {hz} Hz/{wait}/{sched}/{placement}"));
         assert!(r["error"].is_null(), "{r}");
-        assert_eq!(r["placement"], placement, "{r}");
+        // The wire's round trip and lost answers: the UDP row's only.
+        if placement == udp {
+            assert_ordered(&r["device_round_trip"], r);
+            assert!(r["device_round_trip"]["count"].as_u64().unwrap() > 0, "{r}");
+            assert!(r["device_answers_lost"].is_u64(), "{r}");
+            assert!(
+                r["note"].as_str().unwrap().contains("case1-udp.toml"),
+                "{r}"
+            );
+        } else {
+            assert!(r["device_round_trip"].is_null(), "{r}");
+            assert!(r["device_answers_lost"].is_null(), "{r}");
+        }
         // The period jitter (the row's own columns), round trip and compute.
         assert_ordered(r, r);
         assert_ordered(&r["round_trip"], r);
@@ -211,6 +234,10 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
             "10 kHz realtime: ≥ 99 % of cycles on time (time_triggered)",
             1,
         ),
+        (
+            "1 kHz realtime round trip p99 through the UDP bridge + drive emulator vs direct",
+            1,
+        ),
         ("controller compute time p99 ≤ 2 µs (worst run)", 1),
         ("zero samples lost", 1),
     ] {
@@ -234,6 +261,11 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
         "{table}"
     );
     assert!(table.contains("| 10 kHz | time_triggered |"), "{table}");
+    assert!(
+        table.contains(&format!("| 1 kHz | time_triggered | {udp} |")),
+        "{table}"
+    );
+    assert!(table.contains("wire p50/p99 "), "{table}");
     assert!(table.contains("| goal | measured | met |"));
 }
 

@@ -16,7 +16,7 @@ use common::cell::{
     Supervisor, assert_all_gone, assert_cell_runs_again, cell_config, iterations_done,
     start_long_run, unique, wait_first_iteration,
 };
-use common::{exe, run, stderr, summary};
+use common::{assert_same_as_sim, exe, latency, run, run_config, stderr, summary};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
@@ -34,34 +34,14 @@ fn shm_files_of(name: &str) -> Vec<String> {
 fn lockstep_run_is_bit_identical_to_sim() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = cell_config(dir.path(), &unique("bits"), "");
-    let c = cfg.to_str().unwrap();
-    let (ro, so) = (dir.path().join("run"), dir.path().join("sim"));
-    let r = run(
-        dir.path(),
-        &["run", c, "--iterations", "3", "--out", ro.to_str().unwrap()],
-    );
+    let (r, ro) = run_config(dir.path(), "run", &cfg, 3, "run");
     assert!(r.status.success(), "{}", stderr(&r));
     // Nothing of the cell is left in shared memory.
     let left = shm_files_of(cfg.file_stem().unwrap().to_str().unwrap());
     assert!(left.is_empty(), "left in /dev/shm: {left:?}");
-    let s = run(
-        dir.path(),
-        &["sim", c, "--iterations", "3", "--out", so.to_str().unwrap()],
-    );
-    assert!(s.status.success(), "{}", stderr(&s));
-    for f in ["trace.csv", "iterations.csv"] {
-        assert!(
-            std::fs::read(ro.join(f)).unwrap() == std::fs::read(so.join(f)).unwrap(),
-            "{f} differs"
-        );
-    }
-    let (mut a, b) = (summary(&ro), summary(&so));
-    assert_eq!(a["mode"], "lockstep");
-    a["mode"] = "sim".into();
-    assert_eq!(a, b);
+    assert_same_as_sim(dir.path(), &cfg, 3, &ro);
     // latency.json: every cycle timed, nothing lost.
-    let l: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(ro.join("latency.json")).unwrap()).unwrap();
+    let l = latency(&ro);
     let runs = l["runs"].as_array().unwrap();
     assert_eq!(runs.len(), 3);
     for r in runs {

@@ -70,7 +70,18 @@ impl Plant {
         ]);
         tables.push_str(&format!(
             "\n[auxiliary.drive]\ncommand = {}\n",
-            quoted(&[exe, "drive-emulator".into(), "--listen".into(), addr])
+            quoted(&[
+                exe,
+                "drive-emulator".into(),
+                "--listen".into(),
+                addr,
+                // As shipped (configs/case1-udp.toml): a SCHED_OTHER drive would
+                // be starved on a loaded machine, and its silence is "drive lost".
+                "--cpu".into(),
+                "1".into(),
+                "--priority".into(),
+                "81".into(),
+            ])
         ));
         Self {
             label: "udp_bridge",
@@ -117,9 +128,7 @@ fn runs_the_cycle_and_accounts_for_every_sample(plant: &Plant) {
         assert!(r.status.success(), "{label}: {}", stderr(&r));
         let s = summary(&out);
         assert_eq!(s["controllers"].as_array().unwrap().len(), 3, "{label}");
-        let l: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("latency.json")).unwrap())
-                .unwrap();
+        let l = common::latency(&out);
         for run in l["runs"].as_array().unwrap() {
             assert_eq!(run["cycles_recorded"], run["cycles_expected"], "{label}");
             assert_eq!(run["cycles_expected"], 2 * 800, "{label}");

@@ -14,7 +14,7 @@ use common::cell::{
     Supervisor, cell_config, iterations_done, shipped_config, start_run, unique,
     wait_first_iteration,
 };
-use common::{run, stderr, summary};
+use common::{latency, run, stderr, summary};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
@@ -74,10 +74,6 @@ fn stall(
         out,
         _dir: dir,
     }
-}
-
-fn latency(out: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(out.join("latency.json")).unwrap()).unwrap()
 }
 
 /// The `skipped` column of `trace.csv`, per (iteration, sample).
@@ -312,7 +308,9 @@ fn a_period_too_short_for_the_substeps_is_refused_before_any_cycle() {
     assert_eq!(sup.wait(), Some(1), "{}", sup.text());
     let text = sup.text();
     assert!(
-        text.contains("`cell.period_s` = 0.00001 s is too short for `cell.substeps` = 50"),
+        text.contains("`cell.period_s` = 0.00001 s is too short for this plant")
+            && text.contains("`cell.substeps` = 50")
+            && text.contains("lower the substeps"),
         "{text}"
     );
     // Nothing ran: no iteration on record (the logger may not have begun the run).

@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use common::cell::{start_run, unique, wait_first_iteration};
 use common::udp::{Emulator, Spoiler, free_port, udp_config};
-use common::{run, run_in, stderr, summary};
+use common::{latency, run, run_config, run_in, stderr};
 use deltacell_udp_drive::frame::status;
 use deltacell_udp_drive::frame::{COMMAND_LEN, CommandFrame, STATE_LEN, StateFrame, control};
 use nix::sys::signal::{Signal, kill};
@@ -25,10 +25,6 @@ fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
     REALTIME
         .lock()
         .unwrap_or_else(std::sync::PoisonError::into_inner)
-}
-
-fn latency(out: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(out.join("latency.json")).unwrap()).unwrap()
 }
 
 /// Sum of a `device` counter over the runs of a latency.json.
@@ -55,46 +51,12 @@ fn emulator_count(text: &str, label: &str) -> u64 {
         .unwrap_or_else(|| panic!("no `{label}` in {line:?}"))
 }
 
-/// `deltacell run` and `deltacell sim` of `cfg`, 3 iterations: the same files.
-fn assert_same_as_sim(dir: &Path, cfg: &Path, ro: &Path) {
-    let so = dir.join("sim");
-    let s = run(
-        dir,
-        &[
-            "sim",
-            cfg.to_str().unwrap(),
-            "--iterations",
-            "3",
-            "--out",
-            so.to_str().unwrap(),
-        ],
-    );
-    assert!(s.status.success(), "{}", stderr(&s));
-    for f in ["trace.csv", "iterations.csv"] {
-        assert!(
-            std::fs::read(ro.join(f)).unwrap() == std::fs::read(so.join(f)).unwrap(),
-            "{f} differs from sim's"
-        );
-    }
-    let (mut a, b) = (summary(ro), summary(&so));
-    a["mode"] = "sim".into();
-    assert_eq!(a, b);
+fn run_lockstep(dir: &Path, cfg: &Path) -> (std::process::Output, std::path::PathBuf) {
+    run_config(dir, "run", cfg, 3, "run")
 }
 
-fn run_lockstep(dir: &Path, cfg: &Path) -> (std::process::Output, std::path::PathBuf) {
-    let ro = dir.join("run");
-    let r = run(
-        dir,
-        &[
-            "run",
-            cfg.to_str().unwrap(),
-            "--iterations",
-            "3",
-            "--out",
-            ro.to_str().unwrap(),
-        ],
-    );
-    (r, ro)
+fn assert_same_as_sim(dir: &Path, cfg: &Path, ro: &Path) {
+    common::assert_same_as_sim(dir, cfg, 3, ro);
 }
 
 #[test]

@@ -72,6 +72,55 @@ pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// Reads a run's `latency.json`.
+pub fn latency(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("latency.json")).expect("latency.json");
+    serde_json::from_str(&text).expect("latency.json is JSON")
+}
+
+/// Runs `deltacell <cmd> <cfg> --iterations N --out <dir>/<out>` and returns its
+/// output and the output folder.
+pub fn run_config(
+    dir: &Path,
+    cmd: &str,
+    cfg: &Path,
+    iterations: u32,
+    out: &str,
+) -> (Output, PathBuf) {
+    let out = dir.join(out);
+    let n = iterations.to_string();
+    let r = run(
+        dir,
+        &[
+            cmd,
+            cfg.to_str().unwrap(),
+            "--iterations",
+            &n,
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    (r, out)
+}
+
+/// `sim` of `cfg` for `iterations` gives what the lockstep run in `ran` wrote:
+/// byte-identical `trace.csv` and `iterations.csv`, the same `summary.json` but
+/// for its mode.
+pub fn assert_same_as_sim(dir: &Path, cfg: &Path, iterations: u32, ran: &Path) {
+    let (s, so) = run_config(dir, "sim", cfg, iterations, "sim");
+    assert!(s.status.success(), "{}", stderr(&s));
+    for f in ["trace.csv", "iterations.csv"] {
+        assert!(
+            std::fs::read(ran.join(f)).unwrap() == std::fs::read(so.join(f)).unwrap(),
+            "{f} differs from sim's"
+        );
+    }
+    let (mut a, b) = (summary(ran), summary(&so));
+    assert_eq!(a["mode"], "lockstep");
+    a["mode"] = "sim".into();
+    assert_eq!(a, b);
+}
+
 /// Reads `summary.json` of a run folder.
 pub fn summary(dir: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json");

@@ -29,7 +29,8 @@ pub(crate) struct BenchArgs {
     round_trips: Option<u64>,
     /// The scenario whose cell is measured; the realtime rows use the shipped
     /// `case1-realtime.toml` and `case1-10khz.toml` next to it (built-in equivalents
-    /// if absent) and its placement for the `event` rows.
+    /// if absent) and its placement for the `event` rows; the row behind the UDP
+    /// bridge uses `case1-udp.toml` next to it (an error in that row if absent).
     #[arg(long, default_value = "configs/case1.toml")]
     config: PathBuf,
 }

@@ -17,6 +17,9 @@
 //!   (and once under SCHED_OTHER), each with its period jitter, round trip,
 //!   controller compute, overruns, skipped cycles, command misses and the share of
 //!   cycles on time;
+//! - beside the 1 kHz time-triggered cell, the same cell with the plant behind a
+//!   wire (the shipped `case1-udp.toml`: the UDP bridge as the plant, the drive
+//!   emulator on a free loopback port), with the wire's round trip and lost answers;
 //!
 //! The ping-pongs and the lockstep cell run for each wait strategy (spin, event,
 //! spin-then-event) and placement (both on one core, one per core), idle and with a

@@ -48,6 +48,12 @@ pub struct Row {
     pub round_trip: Option<LatencySummary>,
     /// Controller compute time (realtime cell rows).
     pub controller_compute: Option<LatencySummary>,
+    /// Round trip over the wire: torque sent to the drive → its state back at the
+    /// bridge (realtime cell rows with the plant behind a wire).
+    pub device_round_trip: Option<LatencySummary>,
+    /// Cycles whose answer from the drive never came in time (realtime cell rows
+    /// with the plant behind a wire).
+    pub device_answers_lost: Option<u64>,
     /// Overruns: wake-ups a period or more late, one per stall (realtime cell and
     /// timer rows).
     pub overruns: Option<u64>,
@@ -147,6 +153,14 @@ pub struct Goal {
 /// Transport of the realtime cell rows.
 pub(crate) const REALTIME: &str = "cell realtime";
 
+/// How the placement of the realtime row with the plant behind a wire begins.
+pub(crate) const UDP_PLACEMENT: &str = "UDP bridge + drive emulator";
+
+/// Whether a realtime row's plant is behind a wire (the UDP bridge).
+fn behind_wire(r: &Row) -> bool {
+    r.placement.starts_with(UDP_PLACEMENT)
+}
+
 /// Whether a scheduling label asks for SCHED_FIFO.
 fn is_fifo(load: &str) -> bool {
     load.starts_with("SCHED_FIFO")
@@ -204,20 +218,23 @@ impl Goal {
                 .clone()
                 .unwrap_or_else(|| format!("{what} row has no value")),
         };
+        // The direct cell (plant and controller over iceoryx2 only): the realtime
+        // goals are its; the cell behind a wire is compared with it below.
         let realtime = |hz: u32, wait: &str| {
             rows.iter().find(|r| {
                 r.transport == REALTIME
                     && r.rate_hz == Some(hz)
                     && r.wait == wait
                     && is_fifo(&r.load)
+                    && !behind_wire(r)
             })
         };
-        // Every 1 kHz realtime row against the timer floor of the plant's own wake-up
-        // (time-triggered: sleep-then-spin; otherwise a plain absolute sleep) under the
-        // same scheduling, measured in this run.
+        // Every direct 1 kHz realtime row against the timer floor of the plant's own
+        // wake-up (time-triggered: sleep-then-spin; otherwise a plain absolute sleep)
+        // under the same scheduling, measured in this run.
         for r in rows
             .iter()
-            .filter(|r| r.transport == REALTIME && r.rate_hz == Some(1000))
+            .filter(|r| r.transport == REALTIME && r.rate_hz == Some(1000) && !behind_wire(r))
         {
             let (method, label) = if r.wait == "time_triggered" {
                 ("sleep_then_spin", "sleep-then-spin")
@@ -298,6 +315,43 @@ impl Goal {
                 || why(tt, &format!("{rate} time_triggered")),
             ));
         }
+        // The same cell with the plant behind the UDP bridge and the drive emulator,
+        // measured beside the direct one: what the wire adds (reported, no bound).
+        let udp = rows.iter().find(|r| {
+            r.transport == REALTIME
+                && r.rate_hz == Some(1000)
+                && r.wait == "time_triggered"
+                && behind_wire(r)
+        });
+        let udp_p99 = udp.and_then(|r| r.round_trip).map(|s| s.p99_ns);
+        let direct_p99 = tt1.and_then(|r| r.round_trip).map(|s| s.p99_ns);
+        goals.push(Goal::check(
+            "1 kHz realtime round trip p99 through the UDP bridge + drive emulator vs direct, side by side: reported (time_triggered)".into(),
+            udp_p99.zip(direct_p99).map(|(u, d)| {
+                let ratio = u as f64 / d.max(1) as f64;
+                let wire = udp
+                    .and_then(|r| r.device_round_trip)
+                    .map_or("no wire round trip".to_string(), |w| {
+                        format!("wire p99 {}", us(w.p99_ns))
+                    });
+                let lost = udp.and_then(|r| r.device_answers_lost).unwrap_or(0);
+                (
+                    format!(
+                        "{} vs {}: {ratio:.2}× ({wire}, {lost} answers lost)",
+                        us(u),
+                        us(d)
+                    ),
+                    true,
+                )
+            }),
+            || {
+                if udp_p99.is_none() {
+                    why(udp, "1 kHz time_triggered UDP bridge")
+                } else {
+                    why(tt1, "1 kHz time_triggered")
+                }
+            },
+        ));
         let tt10 = realtime(10_000, "time_triggered");
         goals.push(Goal::check(
             "10 kHz realtime: ≥ 99 % of cycles on time (time_triggered)".into(),
@@ -445,14 +499,25 @@ impl Report {
             .filter(|r| r.transport == REALTIME)
             .collect();
         if !realtime.is_empty() {
-            s.push_str("\nRealtime cell (plant's period jitter, round trip state → command at the plant, controller compute; µs):\n\n");
+            s.push_str("\nRealtime cell (plant's period jitter, round trip state → command at the plant, controller compute; µs; a plant behind a wire: the wire's round trip, torque sent → state back, in the note):\n\n");
             s.push_str("| rate | wait | placement | scheduling | jitter p50 | jitter p99 | jitter p99.9 | jitter max | round trip p50 | round trip p99 | round trip p99.9 | round trip max | compute p50 | compute p99 | compute max | overruns | skipped | command misses | cycles | on time | note |\n");
             s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
             let count = |v: Option<u64>| v.map_or("-".to_string(), |v| v.to_string());
             for r in realtime {
                 let rt = r.round_trip;
                 let cc = r.controller_compute;
-                let mut note: Vec<String> = r.note.iter().cloned().collect();
+                let mut note = Vec::new();
+                if let Some(w) = r.device_round_trip {
+                    note.push(format!(
+                        "wire p50/p99 {:.1}/{:.1} µs, {} answers lost",
+                        w.p50_ns as f64 / 1e3,
+                        w.p99_ns as f64 / 1e3,
+                        r.device_answers_lost.unwrap_or(0)
+                    ));
+                } else if let Some(l) = r.device_answers_lost {
+                    note.push(format!("{l} answers lost"));
+                }
+                note.extend(r.note.iter().cloned());
                 if let Some(e) = &r.error {
                     note.push(format!("failed: {e}"));
                 }

@@ -1,6 +1,7 @@
 //! The measurement plan and its execution.
 
 use std::io::Write;
+use std::net::UdpSocket;
 use std::os::unix::net::UnixListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -15,7 +16,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::peer::{PAYLOAD, SocketWaiter};
-use crate::report::{Machine, REALTIME, Report, Row, rate_name};
+use crate::report::{Machine, REALTIME, Report, Row, UDP_PLACEMENT, rate_name};
 
 /// How a waiting side waits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -645,16 +646,25 @@ enum Placement {
     /// The rate's shipped realtime config's (plant alone on cpu 1, controller on cpu
     /// 0 with trajectory and logger).
     Realtime,
+    /// The whole cell of [`UDP_FILE`]: the same realtime placement with the UDP
+    /// bridge as the plant and the drive emulator (an auxiliary process) at the
+    /// other end of a loopback wire, on a free port of its own.
+    Udp,
 }
+
+/// The shipped config of the cell behind a wire, looked for next to `--config`.
+const UDP_FILE: &str = "case1-udp.toml";
 
 /// The realtime rows of each rate: wait, placement, SCHED_FIFO 80/79 + mlockall on
 /// plant and controller. Event waits share a core (a cross-core wake-up costs ~80
-/// µs here); busy-polling ones get a core each.
-const REALTIME_CASES: [(u32, RtWait, Placement, bool); 7] = [
+/// µs here); busy-polling ones get a core each. The 1 kHz time-triggered cell runs
+/// twice side by side: direct, and with the plant behind the UDP bridge.
+const REALTIME_CASES: [(u32, RtWait, Placement, bool); 8] = [
     (1000, RtWait::Event, Placement::Config, false),
     (1000, RtWait::Event, Placement::Config, true),
     (1000, RtWait::SpinThenEvent, Placement::Realtime, true),
     (1000, RtWait::TimeTriggered, Placement::Realtime, true),
+    (1000, RtWait::TimeTriggered, Placement::Udp, true),
     (10_000, RtWait::Event, Placement::Config, true),
     (10_000, RtWait::SpinThenEvent, Placement::Realtime, true),
     (10_000, RtWait::TimeTriggered, Placement::Realtime, true),
@@ -728,24 +738,14 @@ fn placement_label(processes: &toml::Table) -> String {
     }
 }
 
-/// The config of one realtime row: the rate's base, the placement, the wait on plant
-/// and controller, SCHED_FIFO 80/79 + mlockall on them when `fifo` (none otherwise);
-/// liveness lenient (a VM stall is counted, not a reason to stop: no hold or watchdog
-/// safe stop, overruns skipped); everything else as the base has it. Returns the file
-/// and the placement's label.
-fn realtime_config(
-    o: &BenchOptions,
-    src: &RateSource,
-    name: &str,
-    (wait, placement, fifo): (RtWait, Placement, bool),
-) -> Result<(PathBuf, String), Box<dyn std::error::Error + Send + Sync>> {
-    let mut processes = match placement {
-        Placement::Config => {
-            let doc: toml::Table = std::fs::read_to_string(&o.config)?.parse()?;
-            table_of(&doc, "process", &o.config)?
-        }
-        Placement::Realtime => src.realtime_processes.clone(),
-    };
+/// Sets the wait of plant and controller, and SCHED_FIFO 80/79 + mlockall on them
+/// when `fifo` (none otherwise), in `processes`; their other keys (cpu, command)
+/// stay.
+fn tune_roles(
+    processes: &mut toml::Table,
+    wait: RtWait,
+    fifo: bool,
+) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
     for (role, priority) in [("plant", 80), ("controller", 79)] {
         let t = processes
             .entry(role)
@@ -765,14 +765,129 @@ fn realtime_config(
             t.insert("mlockall".into(), true.into());
         }
     }
+    Ok(())
+}
+
+/// Liveness lenient: a VM stall is counted, not a reason to stop (no hold or
+/// watchdog safe stop, overruns skipped).
+fn lenient_timing() -> Result<toml::Table, toml::de::Error> {
+    "[timing]\nheartbeat_timeout_ms = 5000.0\nhold_cycles = 1000000\nwatchdog_ms = 60000.0\non_overrun = \"skip\"\n"
+        .parse()
+}
+
+/// The config of one realtime row: the rate's base, the placement, the wait on plant
+/// and controller, SCHED_FIFO 80/79 + mlockall on them when `fifo` (none otherwise);
+/// liveness lenient ([`lenient_timing`]); everything else as the base has it.
+/// Returns the file and the placement's label.
+fn realtime_config(
+    o: &BenchOptions,
+    src: &RateSource,
+    name: &str,
+    (wait, placement, fifo): (RtWait, Placement, bool),
+) -> Result<(PathBuf, String), Box<dyn std::error::Error + Send + Sync>> {
+    let mut processes = match placement {
+        Placement::Config => {
+            let doc: toml::Table = std::fs::read_to_string(&o.config)?.parse()?;
+            table_of(&doc, "process", &o.config)?
+        }
+        Placement::Realtime => src.realtime_processes.clone(),
+        Placement::Udp => return udp_config(o, name, wait, fifo),
+    };
+    tune_roles(&mut processes, wait, fifo)?;
     let label = placement_label(&processes);
     let mut overlay = src.overlay.clone();
-    merge(
-        &mut overlay,
-        "[timing]\nheartbeat_timeout_ms = 5000.0\nhold_cycles = 1000000\nwatchdog_ms = 60000.0\non_overrun = \"skip\"\n"
-            .parse()?,
-    );
+    merge(&mut overlay, lenient_timing()?);
     let cfg = cell_config(o, &src.base, name, Layout::Realtime(processes), overlay)?;
+    Ok((cfg, label))
+}
+
+/// A loopback address with a UDP port free right now (the kernel's pick; the socket
+/// is closed again for the drive emulator to bind).
+fn free_udp_addr() -> std::io::Result<String> {
+    let port = UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port();
+    Ok(format!("127.0.0.1:{port}"))
+}
+
+/// Replaces every argument equal to `from` by `to` in the `command` arrays of the
+/// tables of `tables`; returns how many it replaced.
+fn replace_in_commands(tables: &mut toml::Table, from: &str, to: &str) -> usize {
+    let mut n = 0;
+    for t in tables.iter_mut().filter_map(|(_, v)| v.as_table_mut()) {
+        let Some(command) = t.get_mut("command").and_then(toml::Value::as_array_mut) else {
+            continue;
+        };
+        for arg in command.iter_mut().filter(|a| a.as_str() == Some(from)) {
+            *arg = to.into();
+            n += 1;
+        }
+    }
+    n
+}
+
+/// The value following `flag` in the `command` of `table`.
+fn command_arg<'a>(table: &'a toml::Value, flag: &str) -> Option<&'a str> {
+    let command = table.get("command")?.as_array()?;
+    let at = command.iter().position(|a| a.as_str() == Some(flag))?;
+    command.get(at + 1)?.as_str()
+}
+
+/// The config of the realtime row behind a wire: [`UDP_FILE`] next to `--config`
+/// (an error if it is not there) with the row's wait and scheduling on plant and
+/// controller, liveness lenient, and the drive's address (its `--listen`, wherever
+/// the commands of `[process]` and `[auxiliary]` name it) moved to a free loopback
+/// port, so that no other cell or run shares the wire. Returns the file and the
+/// placement's label.
+fn udp_config(
+    o: &BenchOptions,
+    name: &str,
+    wait: RtWait,
+    fifo: bool,
+) -> Result<(PathBuf, String), Box<dyn std::error::Error + Send + Sync>> {
+    let base = o
+        .config
+        .parent()
+        .unwrap_or_else(|| Path::new("."))
+        .join(UDP_FILE);
+    if !base.is_file() {
+        return Err(format!("no {UDP_FILE} next to {}", o.config.display()).into());
+    }
+    let doc: toml::Table = std::fs::read_to_string(&base)?
+        .parse()
+        .map_err(|e| format!("{}: {e}", base.display()))?;
+    let mut processes = table_of(&doc, "process", &base)?;
+    let mut auxiliary = table_of(&doc, "auxiliary", &base)?;
+    let shipped = auxiliary
+        .values()
+        .find_map(|a| command_arg(a, "--listen"))
+        .ok_or_else(|| {
+            format!(
+                "{}: no `[auxiliary]` command with `--listen <address>`",
+                base.display()
+            )
+        })?
+        .to_string();
+    let addr = free_udp_addr()?;
+    let in_auxiliary = replace_in_commands(&mut auxiliary, &shipped, &addr);
+    let in_processes = replace_in_commands(&mut processes, &shipped, &addr);
+    if in_auxiliary == 0 || in_processes == 0 {
+        return Err(format!(
+            "{}: the drive's address {shipped} is not in a `[process]` command",
+            base.display()
+        )
+        .into());
+    }
+    tune_roles(&mut processes, wait, fifo)?;
+    let drive_cpu = auxiliary
+        .values()
+        .find_map(|a| command_arg(a, "--cpu"))
+        .map_or(String::new(), |c| format!(", drive cpu {c}"));
+    let label = format!(
+        "{UDP_PLACEMENT}, {}{drive_cpu}",
+        placement_label(&processes)
+    );
+    let mut overlay = lenient_timing()?;
+    overlay.insert("auxiliary".into(), auxiliary.into());
+    let cfg = cell_config(o, &base, name, Layout::Realtime(processes), overlay)?;
     Ok((cfg, label))
 }
 
@@ -872,15 +987,24 @@ fn realtime_rows(
     let configs: Vec<_> = cases
         .iter()
         .map(|&case| {
-            let name = format!("{tag}_rt{}_{}_{}", rate.hz, case.0.name(), u8::from(case.2));
-            match &src {
-                Ok(src) => realtime_config(o, src, &name, case)
+            let mut name = format!("{tag}_rt{}_{}_{}", rate.hz, case.0.name(), u8::from(case.2));
+            if case.1 == Placement::Udp {
+                name.push_str("_udp");
+            }
+            match (&src, case.1) {
+                (_, Placement::Udp) => udp_config(o, &name, case.0, case.2)
                     .and_then(|(cfg, label)| {
                         let scenario = Scenario::load(&cfg).map_err(|e| e.to_string())?;
                         Ok((cfg, label, scenario))
                     })
                     .map_err(|e| e.to_string()),
-                Err(e) => Err(e.clone()),
+                (Ok(src), _) => realtime_config(o, src, &name, case)
+                    .and_then(|(cfg, label)| {
+                        let scenario = Scenario::load(&cfg).map_err(|e| e.to_string())?;
+                        Ok((cfg, label, scenario))
+                    })
+                    .map_err(|e| e.to_string()),
+                (Err(e), _) => Err(e.clone()),
             }
         })
         .collect();
@@ -888,7 +1012,7 @@ fn realtime_rows(
     let (period_ns, margin_ns) = cases
         .iter()
         .zip(&configs)
-        .find(|(c, _)| c.0 == RtWait::TimeTriggered)
+        .find(|(c, _)| c.0 == RtWait::TimeTriggered && c.1 == Placement::Realtime)
         .and_then(|(_, r)| r.as_ref().ok())
         .map_or((nominal_ns, (nominal_ns / 2).min(100_000)), |(_, _, s)| {
             ((s.period * 1e9).round() as u64, s.timing.spin_margin_ns)
@@ -910,6 +1034,11 @@ fn realtime_rows(
         progress(&format!("realtime cell, {rname}, {}, {sched}", wait.name()));
         let mut row = Row::new(REALTIME, wait.name(), "", sched);
         row.rate_hz = Some(rate.hz);
+        if placement == Placement::Udp {
+            // Named before its config is made, so that a failed row still says what it
+            // was.
+            row.placement = UDP_PLACEMENT.into();
+        }
         let (cfg, label, scenario) = match config {
             Ok(c) => c,
             Err(e) => {
@@ -928,6 +1057,7 @@ fn realtime_rows(
                 )
             }
             (Ok(s), Placement::Realtime) => format!("cell from {}", s.from),
+            (_, Placement::Udp) => format!("cell from {UDP_FILE}"),
             (Err(_), _) => String::new(),
         }];
         let iteration_ns = (scenario.references.len() as f64 * scenario.period * 1e9) as u64;
@@ -935,7 +1065,12 @@ fn realtime_rows(
         unpin();
         match run_cell(o, &cfg, Mode::Realtime, iterations) {
             Ok((latency, fault)) => {
-                note.extend(fill_realtime(&mut row, &latency, fifo));
+                note.extend(fill_realtime(
+                    &mut row,
+                    &latency,
+                    fifo,
+                    placement == Placement::Udp,
+                ));
                 if fault.is_some() {
                     row.error = fault;
                 }
@@ -958,8 +1093,15 @@ fn file_name(p: &Path) -> String {
 /// A realtime row from the first run of its `latency.json`: period jitter (the
 /// row's p50…count), round trip, controller compute, overruns, skipped cycles,
 /// command misses, the cycles on time, samples lost and what plant and controller
-/// were granted. Returns remarks: SCHED_FIFO or mlockall refused where asked.
-fn fill_realtime(row: &mut Row, latency: &serde_json::Value, fifo: bool) -> Vec<String> {
+/// were granted; with `device` (a plant behind a wire) the wire's round trip and
+/// answers lost. Returns remarks: SCHED_FIFO or mlockall refused where asked, the
+/// wire's faults other than lost answers.
+fn fill_realtime(
+    row: &mut Row,
+    latency: &serde_json::Value,
+    fifo: bool,
+    device: bool,
+) -> Vec<String> {
     fill_from_run(row, latency, "period_jitter");
     let r = &latency["runs"][0];
     row.round_trip = summary_of(&r["round_trip"]).ok().filter(|s| s.count > 0);
@@ -984,6 +1126,31 @@ fn fill_realtime(row: &mut Row, latency: &serde_json::Value, fifo: bool) -> Vec<
     row.granted =
         Some(serde_json::json!({ "plant": g["plant"], "controller": g["controller"] }).to_string());
     let mut notes = Vec::new();
+    if device {
+        let d = &r["device"];
+        row.device_round_trip = summary_of(&d["round_trip"]).ok().filter(|s| s.count > 0);
+        row.device_answers_lost = d["answers_lost"].as_u64();
+        if row.device_round_trip.is_none() {
+            notes.push("no wire round trip recorded".into());
+        }
+        let faults: Vec<String> = [
+            ("crc_failures", "CRC failures"),
+            ("malformed", "malformed"),
+            ("wrong_cycle", "wrong cycle"),
+            ("stale", "stale"),
+            ("retransmits", "resent"),
+        ]
+        .into_iter()
+        .filter_map(|(k, what)| {
+            d[k].as_u64()
+                .filter(|n| *n > 0)
+                .map(|n| format!("{what} {n}"))
+        })
+        .collect();
+        if !faults.is_empty() {
+            notes.push(format!("wire: {}", faults.join(", ")));
+        }
+    }
     if fifo {
         for role in ["plant", "controller"] {
             if !g[role]["sched_fifo"].is_u64() {
@@ -1033,4 +1200,73 @@ fn cyclictest(samples: u64) -> Option<Row> {
     row.count = Some(samples);
     row.note = Some("cyclictest reports min/avg/max only: avg shown as p50".into());
     Some(row)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn options(config: PathBuf, scratch: &str) -> BenchOptions {
+        let scratch = std::env::temp_dir().join(format!(
+            "deltacell-bench-test-{}-{scratch}",
+            std::process::id()
+        ));
+        std::fs::create_dir_all(&scratch).unwrap();
+        BenchOptions {
+            quick: true,
+            round_trips: None,
+            exe: PathBuf::from("deltacell"),
+            config,
+            scratch,
+        }
+    }
+
+    fn repo_config(name: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../configs")
+            .join(name)
+    }
+
+    #[test]
+    fn udp_row_moves_the_drive_to_a_free_port_in_both_commands() {
+        let o = options(repo_config("case1.toml"), "udp");
+        let (cfg, label) = udp_config(&o, "udp_test", RtWait::TimeTriggered, true).unwrap();
+        assert_eq!(
+            label,
+            "UDP bridge + drive emulator, plant cpu 1, controller cpu 0, drive cpu 1"
+        );
+        let doc: toml::Table = std::fs::read_to_string(&cfg).unwrap().parse().unwrap();
+        let args = |v: &toml::Value| -> Vec<String> {
+            v["command"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|a| a.as_str().unwrap().to_string())
+                .collect()
+        };
+        let drive = args(&doc["auxiliary"]["drive"]);
+        let plant = args(&doc["process"]["plant"]);
+        let listen = &drive[drive.iter().position(|a| a == "--listen").unwrap() + 1];
+        assert_ne!(listen, "127.0.0.1:47401");
+        assert!(listen.starts_with("127.0.0.1:"), "{listen}");
+        assert!(plant.contains(listen), "{plant:?} vs {listen}");
+        assert!(!plant.iter().chain(&drive).any(|a| a == "127.0.0.1:47401"));
+        assert_eq!(doc["cell"]["name"].as_str(), Some("udp_test"));
+        assert_eq!(doc["process"]["plant"]["priority"].as_integer(), Some(80));
+        assert_eq!(doc["timing"]["on_overrun"].as_str(), Some("skip"));
+        Scenario::load(&cfg).unwrap();
+        let _ = std::fs::remove_dir_all(&o.scratch);
+    }
+
+    #[test]
+    fn udp_row_without_its_config_is_an_error() {
+        let dir =
+            std::env::temp_dir().join(format!("deltacell-bench-test-{}-noudp", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let o = options(dir.join("case1.toml"), "noudp-scratch");
+        let e = udp_config(&o, "x", RtWait::TimeTriggered, true).unwrap_err();
+        assert!(e.to_string().contains("no case1-udp.toml next to"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+        let _ = std::fs::remove_dir_all(&o.scratch);
+    }
 }

@@ -5,46 +5,12 @@
 //! which is upstream's, not ours. The test pins both facts (counting global
 //! allocator, after a warm-up) so that a regression, or an upstream fix, is seen.
 
-#![allow(unsafe_code)] // a GlobalAlloc impl is unsafe by definition
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell as StdCell;
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use deltacell_msgs::{Cell, Command, PlantState, Role, Stamp, Topic};
 
-struct Counting;
+#[path = "../../../tests/support/counting_alloc.rs"]
+mod counting_alloc;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-thread_local! {
-    static COUNTING: StdCell<bool> = const { StdCell::new(false) };
-}
-
-// SAFETY: forwards to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(StdCell::get) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.with(StdCell::get) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+use counting_alloc::counted;
 
 #[test]
 fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
@@ -60,13 +26,6 @@ fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
     let notifier = wake.notifier_builder().create().unwrap();
     let listener = wake.listener_builder().create().unwrap();
 
-    let counted = |f: &mut dyn FnMut()| {
-        let before = ALLOCATIONS.load(Ordering::Relaxed);
-        COUNTING.with(|c| c.set(true));
-        f();
-        COUNTING.with(|c| c.set(false));
-        ALLOCATIONS.load(Ordering::Relaxed) - before
-    };
     let cycle = |n: u64| {
         let stamp = Stamp {
             cycle: n,
@@ -100,7 +59,7 @@ fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
     }
     // The whole cycle: two publications, two receptions, a notification, a wait.
     let n_cycles = 10_000;
-    let all = counted(&mut || {
+    let ((), all) = counted(|| {
         for n in 100..100 + n_cycles {
             cycle(n);
         }
@@ -124,7 +83,7 @@ fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
             })
             .unwrap();
         notifier.notify().unwrap();
-        let rest = counted(&mut || {
+        let ((), rest) = counted(|| {
             let s = state_sub.receive().unwrap().expect("state");
             assert_eq!(s.stamp.cycle, n);
             drop(s);
@@ -133,11 +92,11 @@ fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
         });
         assert_eq!(rest, 0, "receive and wait allocated {rest} times");
     }
-    let one_send = counted(&mut || {
+    let ((), one_send) = counted(|| {
         state_pub.send_copy(PlantState::default()).unwrap();
     });
     assert!(one_send <= 1, "a publication allocated {one_send} times");
-    let wake_only = counted(&mut || {
+    let ((), wake_only) = counted(|| {
         notifier.notify().unwrap();
     });
     assert_eq!(wake_only, 0, "a notification allocated {wake_only} times");
@@ -170,14 +129,7 @@ fn the_lateness_bookkeeping_and_the_time_triggered_wait_allocate_nothing() {
         h_ns: h,
     };
     let mut lateness = Lateness::new(&scenario.timing, h);
-    let counted = |f: &mut dyn FnMut() -> u64| {
-        let before = ALLOCATIONS.load(Ordering::Relaxed);
-        COUNTING.with(|c| c.set(true));
-        let r = f();
-        COUNTING.with(|c| c.set(false));
-        (r, ALLOCATIONS.load(Ordering::Relaxed) - before)
-    };
-    let (resumed, allocations) = counted(&mut || {
+    let (resumed, allocations) = counted(|| {
         let mut resumed = 0;
         for n in 0..2_000u64 {
             match lateness.on_wake(&schedule, n, schedule.due(n) + (n % 5) * h / 2) {
