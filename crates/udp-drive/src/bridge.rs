@@ -63,6 +63,8 @@ pub struct UdpDrive {
     next_cycle: u64,
     /// Send time of the oldest frame not answered since the last valid answer.
     unanswered_since: Option<u64>,
+    /// Send time of the last frame.
+    last_send_ns: u64,
     counters: LinkCounters,
     probe_ns: u64,
     home: Vector3<f64>,
@@ -95,6 +97,7 @@ impl UdpDrive {
             iteration: 0,
             next_cycle: 0,
             unanswered_since: None,
+            last_send_ns: 0,
             counters: LinkCounters::default(),
             probe_ns: 0,
             home,
@@ -138,7 +141,13 @@ impl UdpDrive {
             Err(e) if is_transient(e.kind()) => {}
             Err(e) => return Err(DeviceFault::Link(e.kind())),
         }
+        // Silence counts while frames go out: a stall of the bridge itself (an
+        // overrun longer than the loss limit) starts the count again.
+        if sent_ns.saturating_sub(self.last_send_ns) > self.limits.lost_after_ns {
+            self.unanswered_since = None;
+        }
         self.unanswered_since.get_or_insert(sent_ns);
+        self.last_send_ns = sent_ns;
         Ok(sent_ns)
     }
 
