@@ -207,7 +207,10 @@ fn empty_controller_list_is_refused() {
 fn broken_toml_and_missing_file_are_refused() {
     let d = tempfile::tempdir().unwrap();
     let f = broken(d.path(), "syntax", |s| s.replace("[robot]", "[robot"));
-    refused(d.path(), &f, &[], "line 14");
+    // The line of `[robot]` in case1.toml (1-based).
+    let base = std::fs::read_to_string(config("case1.toml")).unwrap();
+    let line = base.lines().position(|l| l == "[robot]").unwrap() + 1;
+    refused(d.path(), &f, &[], &format!("line {line}"));
     refused(
         d.path(),
         d.path().join("missing.toml").to_str().unwrap(),
@@ -273,5 +276,32 @@ fn bad_auxiliary_processes_are_refused() {
     ] {
         let f = broken(d.path(), name, |s| s + "\n" + table);
         refused(d.path(), &f, &[], key);
+    }
+}
+
+#[test]
+fn bad_ipc_dir_is_refused() {
+    let d = tempfile::tempdir().unwrap();
+    let long = "/x".repeat(100);
+    for (name, value) in [
+        ("ipc_relative", "runs/ipc"),
+        ("ipc_empty", ""),
+        ("ipc_long", long.as_str()),
+        ("ipc_star", "/tmp/ipc*"),
+    ] {
+        let f = broken(d.path(), name, |s| {
+            s.replace(
+                "period_s = 0.001",
+                &format!("ipc_dir = \"{value}\"\nperiod_s = 0.001"),
+            )
+        });
+        refused(d.path(), &f, &[], "cell.ipc_dir");
+        // `run` refuses it before anything starts.
+        let out = d.path().join("out");
+        let o = run(d.path(), &["run", &f, "--out", out.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        assert!(stderr(&o).contains("`cell.ipc_dir`"), "{}", stderr(&o));
+        assert_eq!(stderr(&o).trim_end().lines().count(), 1, "{}", stderr(&o));
+        assert!(!out.exists());
     }
 }

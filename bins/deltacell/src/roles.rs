@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use clap::{Args, ValueEnum};
 use deltacell_bridge::{Device, IdealDevice, ServeError, SimDevice};
 use deltacell_config::Scenario;
-use deltacell_msgs::Role;
+use deltacell_msgs::{AccessError, Role};
 use deltacell_node::context::RoleContext;
 use deltacell_node::controller_role::Fault;
 
@@ -80,12 +80,30 @@ fn context(args: &RoleArgs, role: Role) -> Result<RoleContext, Failure> {
     if let Some(c) = &args.cell {
         scenario.name.clone_from(c);
     }
-    RoleContext::new(scenario, role)
-        .map_err(|e| Failure::Run(anyhow::anyhow!("{}: {e}", role.name())))
+    check_access(&scenario)?;
+    RoleContext::new(scenario, role).map_err(|e| role_failure(role, &*e))
+}
+
+/// The cell's place from `[cell] ipc_dir` of the config (every process of the cell
+/// reads the same file), checked before the role joins: a place this user may
+/// not use is bad input (exit 2), with the line `deltacell run` gives.
+fn check_access(scenario: &Scenario) -> Result<(), Failure> {
+    deltacell_node::cell_of(scenario)
+        .check_access()
+        .map_err(|e| Failure::Input(e.to_string()))
+}
+
+/// A role's setup or run error: an [`AccessError`] is bad input (exit 2), the rest
+/// a failed run (exit 1).
+fn role_failure(role: Role, e: &(dyn std::error::Error + Send + Sync + 'static)) -> Failure {
+    match e.downcast_ref::<AccessError>() {
+        Some(a) => Failure::Input(a.to_string()),
+        None => Failure::Run(anyhow::anyhow!("{}: {e}", role.name())),
+    }
 }
 
 fn finish(role: Role, r: Result<(), deltacell_node::context::RoleError>) -> Result<(), Failure> {
-    r.map_err(|e| Failure::Run(anyhow::anyhow!("{}: {e}", role.name())))
+    r.map_err(|e| role_failure(role, &*e))
 }
 
 pub(crate) fn plant(a: &PlantRoleArgs) -> Result<(), Failure> {
@@ -101,8 +119,17 @@ pub(crate) fn serve_plant<D: Device>(
     args: &deltacell_bridge::PlantArgs,
     open: impl FnOnce(&Scenario) -> Result<D, String>,
 ) -> Result<(), Failure> {
+    // The plant loads the config itself; its place is checked here first.
+    let mut scenario = Scenario::load(&args.config)?;
+    if let Some(c) = &args.cell {
+        scenario.name.clone_from(c);
+    }
+    check_access(&scenario)?;
     deltacell_bridge::run_plant(args, open).map_err(|e| match e {
-        ServeError::Run(_) => Failure::Run(anyhow::anyhow!("{e}")),
+        ServeError::Run(r) => match r.downcast_ref::<AccessError>() {
+            Some(a) => Failure::Input(a.to_string()),
+            None => Failure::Run(anyhow::anyhow!("{}", ServeError::Run(r))),
+        },
         ServeError::Config(_) | ServeError::Open(_) => Failure::Input(e.to_string()),
     })
 }

@@ -12,6 +12,7 @@ use serde::de::{self, Deserializer, SeqAccess, Visitor};
 #[serde(deny_unknown_fields, default)]
 pub(crate) struct Cell {
     pub name: Option<String>,
+    pub ipc_dir: Option<String>,
     pub period_s: f64,
     pub substeps: u32,
     pub iterations: u32,
@@ -23,6 +24,7 @@ impl Default for Cell {
         let p = deltacell_sim::PlantConfig::default();
         Self {
             name: None,
+            ipc_dir: None,
             period_s: p.period,
             substeps: p.substeps,
             iterations: 90,

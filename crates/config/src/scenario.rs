@@ -166,6 +166,9 @@ pub struct Scenario {
     pub file: PathBuf,
     /// The cell's name (`[cell] name`, default the file's stem).
     pub name: String,
+    /// `[cell] ipc_dir`: the iceoryx2 root folder of the cell instead of the
+    /// per-user default (an absolute path; its group and mode are the operator's).
+    pub ipc_dir: Option<PathBuf>,
     /// Control period h (s).
     pub period: f64,
     /// Iterations to run.
@@ -382,6 +385,12 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
             format!("{name:?}: expected 1 to 64 characters of a-z, A-Z, 0-9, '-', '_' (it names services and files)"),
         ));
     }
+    let ipc_dir = f
+        .cell
+        .ipc_dir
+        .as_deref()
+        .map(|d| ipc_dir(&c, d))
+        .transpose()?;
     let period = c.range("cell.period_s", f.cell.period_s, 1e-5, false, 0.1, "s")?;
     if !(1..=1000).contains(&f.cell.substeps) {
         return Err(c.fail(
@@ -704,6 +713,7 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
         timing,
         file: path.to_path_buf(),
         name,
+        ipc_dir,
         period,
         iterations: f.cell.iterations,
         seed: f.cell.seed,
@@ -814,6 +824,36 @@ fn process(
         wait,
         spin_margin_ns,
     })
+}
+
+/// Longest `[cell] ipc_dir` (bytes): iceoryx2 puts its Unix sockets below it, and
+/// a socket path has at most 107 bytes (the cell checks the exact length with its
+/// prefix when it starts).
+pub const MAX_IPC_DIR_LEN: usize = 64;
+
+/// `[cell] ipc_dir`: a non-empty absolute path, short enough for the files below it.
+fn ipc_dir(c: &Check<'_>, d: &str) -> Result<PathBuf, ConfigError> {
+    let key = "cell.ipc_dir";
+    if d.is_empty() || !d.starts_with('/') {
+        return Err(c.fail(
+            key,
+            format!(
+                "{d:?}: expected a non-empty absolute path (a folder for the cell's iceoryx2 files)"
+            ),
+        ));
+    }
+    if d.len() > MAX_IPC_DIR_LEN
+        || d.bytes()
+            .any(|b| b < 32 || matches!(b, b'<' | b'>' | b'"' | b'|' | b'?' | b'*'))
+    {
+        return Err(c.fail(
+            key,
+            format!(
+                "{d:?}: expected at most {MAX_IPC_DIR_LEN} bytes without control characters or any of < > \" | ? * (iceoryx2's paths)"
+            ),
+        ));
+    }
+    Ok(PathBuf::from(d))
 }
 
 /// A command line (`[process.<role>] command`, `[auxiliary.<name>] command`): a

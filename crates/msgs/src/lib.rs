@@ -10,7 +10,7 @@
 mod names;
 mod samples;
 
-pub use names::{Cell, Qos, Topic};
+pub use names::{AccessError, Cell, Qos, Topic};
 pub use samples::{
     Applied, Command, Control, ControlKind, DETAIL_LEN, LinkEvents, Mode, PlantState, Role,
     RoleState, SKIPPED_DEVICE, SKIPPED_FIRST, SKIPPED_MORE, Setpoint, Stamp, Status,

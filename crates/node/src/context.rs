@@ -61,7 +61,7 @@ impl RoleContext {
         }
         .apply();
         let wait = spec.wait;
-        let cell = Cell::new(&scenario.name, scenario.timing.logger_buffer);
+        let cell = crate::cell_of(&scenario);
         let node = cell.node(&format!("deltacell-{}", role.name()))?;
         let status_pub = cell
             .open::<Status>(&node, Topic::Status)?

@@ -16,4 +16,15 @@ pub mod trajectory_role;
 pub use clock::{monotonic_ns, sleep_then_spin_ns, sleep_until_ns, spin_until_ns};
 pub use latency::{Latency, LatencySummary};
 pub use rt::{Granted, RtRequest};
+
+/// The cell of a scenario, as every process of it derives it: its name, its
+/// subscriber buffer and its place (`[cell] ipc_dir`, else the user's own).
+#[must_use]
+pub fn cell_of(scenario: &deltacell_config::Scenario) -> deltacell_msgs::Cell {
+    deltacell_msgs::Cell::with_ipc_dir(
+        &scenario.name,
+        scenario.timing.logger_buffer,
+        scenario.ipc_dir.as_deref(),
+    )
+}
 pub mod supervisor;
