@@ -4,7 +4,7 @@
 //! command, two cells at once, another plant, roles started by hand). The plant
 //! contract itself is checked for every plant in `plant_conformance.rs`.
 //!
-//! Each test runs its own cell (own name, so own iceoryx2 prefix `dc_<name>_`) and
+//! Each test runs its own cell (own name, so own iceoryx2 prefix `dc<uid>_<name>_`) and
 //! generous heartbeat timeouts, so tests can run in parallel on a loaded machine.
 
 mod common;
@@ -14,21 +14,11 @@ use std::time::{Duration, Instant};
 
 use common::cell::{
     Supervisor, assert_all_gone, assert_cell_runs_again, cell_config, iterations_done,
-    start_long_run, unique, wait_first_iteration,
+    shm_files_of, start_long_run, unique, wait_first_iteration,
 };
 use common::{assert_same_as_sim, exe, latency, run, run_config, stderr, summary};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
-
-/// Files of cell `name`'s iceoryx2 prefix in /dev/shm.
-fn shm_files_of(name: &str) -> Vec<String> {
-    let prefix = deltacell_msgs::Cell::prefix_of(name);
-    std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
-        .filter(|n| n.starts_with(&prefix))
-        .collect()
-}
 
 #[test]
 fn lockstep_run_is_bit_identical_to_sim() {

@@ -31,12 +31,13 @@ fn start(dir: &Path, cfg: &Path, iterations: u32) -> (Supervisor, std::path::Pat
     start_run(dir, cfg, true, iterations)
 }
 
-/// Stops `pid` for `ms` milliseconds, then lets it go on.
+/// Stops `pid` for `ms` milliseconds, then lets it go on (unless the supervisor
+/// has killed it meanwhile: a role whose silence caused a safe stop is hung).
 fn pause(pid: u32, ms: u64) {
     let pid = Pid::from_raw(pid as i32);
     kill(pid, Signal::SIGSTOP).unwrap();
     std::thread::sleep(Duration::from_millis(ms));
-    kill(pid, Signal::SIGCONT).unwrap();
+    let _ = kill(pid, Signal::SIGCONT);
 }
 
 /// What a stalled cell did: its exit code, the supervisor's stderr, its files.

@@ -56,6 +56,8 @@ pub fn unique(tag: &str) -> String {
 pub struct Supervisor {
     pub child: Child,
     lines: Arc<Mutex<Vec<String>>>,
+    /// When each line of `lines` was read (same index).
+    arrived: Arc<Mutex<Vec<Instant>>>,
 }
 
 impl Supervisor {
@@ -68,14 +70,28 @@ impl Supervisor {
             .spawn()
             .unwrap();
         let lines = Arc::new(Mutex::new(Vec::new()));
-        let sink = Arc::clone(&lines);
+        let arrived = Arc::new(Mutex::new(Vec::new()));
+        let (sink, stamps) = (Arc::clone(&lines), Arc::clone(&arrived));
         let err = child.stderr.take().unwrap();
         std::thread::spawn(move || {
             for line in BufReader::new(err).lines().map_while(Result::ok) {
+                // The time first: a line seen in `lines` always has its time.
+                stamps.lock().unwrap().push(Instant::now());
                 sink.lock().unwrap().push(line);
             }
         });
-        Self { child, lines }
+        Self {
+            child,
+            lines,
+            arrived,
+        }
+    }
+
+    /// The first line `pred` holds for, and when it was read.
+    pub fn line_with_time(&self, pred: impl Fn(&str) -> bool) -> Option<(String, Instant)> {
+        let lines = self.lines.lock().unwrap();
+        let at = lines.iter().position(|l| pred(l))?;
+        Some((lines[at].clone(), self.arrived.lock().unwrap()[at]))
     }
 
     pub fn text(&self) -> String {
@@ -253,4 +269,14 @@ pub fn assert_cell_runs_again(dir: &Path, cfg: &Path) {
         "the cell did not run again: {}",
         super::stderr(&again)
     );
+}
+
+/// Files of cell `name`'s iceoryx2 prefix in /dev/shm.
+pub fn shm_files_of(name: &str) -> Vec<String> {
+    let prefix = deltacell_msgs::Cell::prefix_of(name);
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+        .filter(|n| n.starts_with(&prefix))
+        .collect()
 }

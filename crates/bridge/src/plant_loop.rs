@@ -399,6 +399,9 @@ fn starvation(last_setpoint: Option<(u64, u64)>, n: u64, now: u64) -> String {
     }
 }
 
+/// The detail of a lateness safe stop. One that blames a role begins with its name
+/// (`controller: …`, `trajectory: …`): the supervisor reads it to name the root
+/// cause (a blamed role it finds silent is the one it reports, as hung, first).
 fn stop_reason(
     stop: LatenessStop,
     device: &dyn Device,

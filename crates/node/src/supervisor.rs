@@ -6,16 +6,30 @@
 //! Before the roles it starts the scenario's auxiliary processes (`[auxiliary.<name>]`:
 //! programs the cell needs that are not roles, such as a drive emulator): watched for
 //! exit like a role (an exit is a fault), without heartbeat, stopped after the roles.
+//!
+//! A fault stop is fast and names the root cause. What is found at one look is
+//! ordered deaths and hangs first, safe stops after (their consequence). A hung
+//! role (no heartbeat for `heartbeat_timeout_ms`) cannot answer: it is SIGKILLed at
+//! once. A safe stop whose detail names another role as its cause (the plant's
+//! begin `controller: …` or `trajectory: …`; a starved controller's says
+//! `trajectory silent for 35 ms`) makes that role the root cause if it is silent for more than three heartbeat
+//! periods (a live role heartbeats every period), then or while the cell stops: it
+//! is hung too, killed, and named first (`trajectory (pid N) hung: no heartbeat for
+//! 152 ms; then: plant (pid M) safe stop: trajectory: 51 command misses …`). Then
+//! safe stop to the survivors, the logger closes the run until 0.5 s after the
+//! finding, shutdown (roles killed at 0.8 s, auxiliary processes 0.1 s later),
+//! reap: the supervisor exits within 1 s of the finding and says when it stopped.
+//! A logger lost mid-run leaves files cut back to its last completed iteration.
 
 use std::collections::BTreeMap;
 use std::os::unix::process::{CommandExt, ExitStatusExt};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use deltacell_config::{AuxiliarySpec, Scenario};
+use deltacell_config::{AuxiliarySpec, Scenario, TimingSpec};
 use deltacell_msgs::{Cell, Control, ControlKind, Mode, Role, RoleState, Status, Topic};
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
@@ -123,7 +137,7 @@ impl std::ops::DerefMut for Procs {
 
 impl Drop for Procs {
     fn drop(&mut self) {
-        kill_all(&mut self.0, |_| true);
+        let _ = kill_all(&mut self.0, |_| true);
     }
 }
 
@@ -151,7 +165,7 @@ pub fn supervise(
 ) -> Result<Ended, RoleError> {
     let ended = session(scenario, plan, progress);
     // Every node of the cell is gone now, ours included: leave nothing behind.
-    let _ = Cell::new(&scenario.name, scenario.timing.logger_buffer).remove_leftovers();
+    let _ = crate::cell_of(scenario).remove_leftovers();
     ended
 }
 
@@ -160,7 +174,7 @@ fn session(
     plan: &Plan,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<Ended, RoleError> {
-    let cell = Cell::new(&scenario.name, scenario.timing.logger_buffer);
+    let cell = crate::cell_of(scenario);
     if !plan.attach {
         let alive = cleanup_dead_nodes(&cell)?;
         if let Some(pid) = alive.first() {
@@ -311,42 +325,39 @@ fn session(
         loop {
             poll(&mut seen)?;
             let now = monotonic_ns();
-            // A dead child.
-            if let Some(fault) = exited(&mut procs) {
-                return Ok(fault_stop(
-                    &mut procs, &mut send, &mut seen, &poll, &cell, run, fault,
-                ));
-            }
+            // Everything wrong at this look, deaths and hangs before safe stops (a
+            // safe stop found in the same look is their consequence, not the cause).
+            let mut found = exits(&mut procs);
             // A hung role: silent for longer than the heartbeat timeout.
             for r in Role::ALL {
+                if found.iter().any(|f| f.names(r)) {
+                    continue;
+                }
                 let s = seen.get(r.name()).copied().unwrap_or_default();
-                if now.saturating_sub(s.at_ns.max(started)) > timing.heartbeat_timeout_ns {
-                    let pid = s.status.map_or(0, |s| s.pid);
-                    let fault = format!(
-                        "{} (pid {pid}) hung: no heartbeat for {} ms",
-                        r.name(),
-                        (now - s.at_ns.max(started)) / 1_000_000
-                    );
-                    return Ok(fault_stop(
-                        &mut procs, &mut send, &mut seen, &poll, &cell, run, fault,
-                    ));
+                let silent = now.saturating_sub(s.at_ns.max(started));
+                if silent > timing.heartbeat_timeout_ns {
+                    found.push(Finding::hung(r, pid_of(&procs, &seen, r), silent));
                 }
             }
             // A role reporting a fault.
-            if let Some(s) = Role::ALL
+            for s in Role::ALL
                 .iter()
                 .filter_map(|r| seen.get(r.name()).and_then(|s| s.status))
-                .find(|s| s.run == run && s.state == RoleState::SafeStop)
+                .filter(|s| s.run == run && s.state == RoleState::SafeStop)
             {
-                let fault = format!(
-                    "{} (pid {}) safe stop: {}",
-                    s.role.name(),
-                    s.pid,
-                    s.detail()
-                );
-                return Ok(fault_stop(
-                    &mut procs, &mut send, &mut seen, &poll, &cell, run, fault,
-                ));
+                found.push(Finding::safe_stop(&s));
+            }
+            if !found.is_empty() {
+                let mut stop = FaultStop {
+                    procs: &mut procs,
+                    seen: &mut seen,
+                    poll: &poll,
+                    cell: &cell,
+                    timing: &timing,
+                    run,
+                    out: (!plan.attach).then_some(plan.out.as_path()),
+                };
+                return Ok(stop.run(found, &mut send, progress));
             }
             let logger = seen.get("logger").and_then(|s| s.status);
             if let Some(l) = logger
@@ -388,20 +399,367 @@ fn session(
     Ok(Ended::Completed)
 }
 
-/// Safe stop after a fault: tell the survivors, let the logger flush, stop all.
-fn fault_stop(
-    procs: &mut [Proc],
-    send: &mut SendControl<'_>,
-    seen: &mut BTreeMap<&'static str, Seen>,
-    poll: &PollStatus<'_>,
-    cell: &Cell,
+/// How long a fault stop may take, counted from the moment the fault was found:
+/// the logger has until then to close the run (its files), the roles until
+/// [`FAULT_ROLES_EXIT_NS`] to exit on `Shutdown`; whoever is late is killed. With
+/// [`FAULT_AUXILIARY_GRACE`] for the auxiliary processes, a fault stop ends within
+/// 0.9 s of its finding, whatever a survivor does.
+const FAULT_LOGGER_CLOSE_NS: u64 = 500_000_000;
+/// See [`FAULT_LOGGER_CLOSE_NS`].
+const FAULT_ROLES_EXIT_NS: u64 = 800_000_000;
+/// See [`FAULT_LOGGER_CLOSE_NS`].
+const FAULT_AUXILIARY_GRACE: Duration = Duration::from_millis(100);
+/// The least a role gets to exit after `Shutdown` in a fault stop.
+const FAULT_MIN_ROLE_GRACE: Duration = Duration::from_millis(100);
+
+/// Graces of an orderly shutdown (run completed, interrupted, not ready).
+const ROLE_GRACE: Duration = Duration::from_secs(3);
+/// See [`ROLE_GRACE`].
+const AUXILIARY_GRACE: Duration = Duration::from_secs(1);
+
+/// A fault the supervisor found.
+#[derive(Debug, Clone)]
+enum Finding {
+    /// A process exited or was killed by a signal.
+    Died { who: String, text: String },
+    /// A role silent too long: it cannot answer, it is killed.
+    Hung { role: Role, text: String },
+    /// A role reported a safe stop; `blames` is the role its detail names as the cause.
+    SafeStop { text: String, blames: Option<Role> },
+}
+
+impl Finding {
+    fn hung(role: Role, pid: u32, silent_ns: u64) -> Self {
+        Self::Hung {
+            role,
+            text: hung_text(role, pid, silent_ns),
+        }
+    }
+
+    fn safe_stop(s: &Status) -> Self {
+        let detail = s.detail();
+        Self::SafeStop {
+            text: format!("{} (pid {}) safe stop: {detail}", s.role.name(), s.pid),
+            blames: blamed(s.role, &detail),
+        }
+    }
+
+    /// True if this is the death or hang of `role`.
+    fn names(&self, role: Role) -> bool {
+        match self {
+            Self::Died { who, .. } => who == role.name(),
+            Self::Hung { role: r, .. } => *r == role,
+            Self::SafeStop { .. } => false,
+        }
+    }
+}
+
+fn hung_text(role: Role, pid: u32, silent_ns: u64) -> String {
+    format!(
+        "{} (pid {pid}) hung: no heartbeat for {} ms",
+        role.name(),
+        silent_ns / 1_000_000
+    )
+}
+
+/// The role a safe stop's detail names as its cause, other than the reporter: the
+/// plant's stops begin with it (`trajectory: 51 command misses in a row …`,
+/// `controller: watchdog …`), and a starved controller's says `trajectory silent`.
+fn blamed(reporter: Role, detail: &str) -> Option<Role> {
+    let named = |name: &str| {
+        Role::ALL
+            .into_iter()
+            .find(|r| r.name() == name && *r != reporter)
+    };
+    detail
+        .split_once(':')
+        .and_then(|(head, _)| named(head.trim()))
+        .or_else(|| {
+            detail
+                .contains("trajectory silent")
+                .then_some(Role::Trajectory)
+        })
+        .filter(|r| *r != reporter)
+}
+
+/// The pid of `role`: its child's, or the one its status gives.
+fn pid_of(procs: &[Proc], seen: &BTreeMap<&'static str, Seen>, role: Role) -> u32 {
+    procs
+        .iter()
+        .find(|p| !p.auxiliary && p.name == role.name())
+        .map(|p| p.pid)
+        .or_else(|| seen.get(role.name()).and_then(|s| s.status).map(|s| s.pid))
+        .unwrap_or(0)
+}
+
+/// SIGKILL to role `name` (if it is a child still running), and reap. True if it
+/// was killed.
+fn kill_role(procs: &mut [Proc], name: &str) -> bool {
+    let mut killed = false;
+    for p in procs.iter_mut().filter(|p| !p.auxiliary && p.name == name) {
+        if let Some(c) = p.child.as_mut() {
+            if matches!(c.try_wait(), Ok(None)) {
+                let _ = c.kill();
+                killed = true;
+            }
+            let _ = c.wait();
+        }
+        p.child = None;
+    }
+    killed
+}
+
+/// What the supervisor tells of a fault: the root cause first, then what followed.
+struct Account {
+    found_at_ns: u64,
+    items: Vec<String>,
+    /// Roles found dead or hung.
+    gone: Vec<Role>,
+    /// Roles the supervisor killed, found hung.
+    killed: Vec<Role>,
+    /// A role a safe stop named as its cause, not silent (yet), and where that
+    /// safe stop stands in `items`: found silent later, it goes before it.
+    suspect: Option<(Role, usize)>,
+}
+
+impl Account {
+    fn text(&self) -> String {
+        self.items.join("; then: ")
+    }
+
+    /// The suspect (the role the safe stop at `items[at]` blamed), once silent for
+    /// more than three heartbeat periods (two heartbeats missed; a live role
+    /// heartbeats every period), is the root cause: hung, killed at once, named
+    /// before that safe stop. A suspect that reported `Stopped` (it answered the
+    /// shutdown) or exited is not hung. Only the suspect: any other role is left
+    /// to the shutdown and its grace (a plant taking the torque off, say, is busy,
+    /// not hung).
+    fn check_suspect(
+        &mut self,
+        procs: &mut [Proc],
+        seen: &BTreeMap<&'static str, Seen>,
+        timing: &TimingSpec,
+    ) {
+        let Some((role, at)) = self.suspect else {
+            return;
+        };
+        let status = seen.get(role.name()).and_then(|s| s.status);
+        let exited = procs
+            .iter_mut()
+            .find(|p| !p.auxiliary && p.name == role.name())
+            .is_some_and(|p| !running(p));
+        if exited || status.is_some_and(|s| s.state == RoleState::Stopped) {
+            self.suspect = None;
+            return;
+        }
+        // Since its last status was published: the safe stop's evidence.
+        let silent = monotonic_ns().saturating_sub(status.map_or(0, |s| s.time_ns));
+        if silent > (3 * timing.heartbeat_ns).min(timing.heartbeat_timeout_ns) {
+            let text = hung_text(role, pid_of(procs, seen, role), silent);
+            if kill_role(procs, role.name()) {
+                self.killed.push(role);
+            }
+            self.gone.push(role);
+            self.items.insert(at, text);
+            self.suspect = None;
+        }
+    }
+}
+
+/// A fault stop under way: what it needs of the session.
+struct FaultStop<'a, 'p> {
+    procs: &'a mut Procs,
+    seen: &'a mut BTreeMap<&'static str, Seen>,
+    poll: &'a PollStatus<'p>,
+    cell: &'a Cell,
+    timing: &'a TimingSpec,
     run: u32,
-    fault: String,
-) -> Ended {
-    let _ = send(ControlKind::SafeStop, run, 0, &fault);
-    wait_logger(seen, poll, run, Duration::from_secs(2));
-    shutdown(procs, send, cell);
-    Ended::Fault(fault)
+    /// The run folder, if the logger is the supervisor's child.
+    out: Option<&'a Path>,
+}
+
+impl FaultStop<'_, '_> {
+    /// Stops the cell after `found` (all found at one look): the dead and hung
+    /// first, hung roles killed at once; a role a safe stop blames and that is
+    /// silent is the root cause, hung too; safe stop to the survivors; the logger
+    /// closes the run (until 0.5 s after the finding); shutdown, late roles killed
+    /// (0.8 s); auxiliary processes; reap. The account leads with the root cause.
+    fn run(
+        &mut self,
+        mut found: Vec<Finding>,
+        send: &mut SendControl<'_>,
+        progress: &mut dyn FnMut(Progress),
+    ) -> Ended {
+        let found_at = monotonic_ns();
+        // Stable: deaths and hangs in the order found, then the safe stops.
+        found.sort_by_key(|f| matches!(f, Finding::SafeStop { .. }));
+        let mut account = Account {
+            found_at_ns: found_at,
+            items: Vec::new(),
+            gone: Vec::new(),
+            killed: Vec::new(),
+            suspect: None,
+        };
+        for f in found {
+            match f {
+                Finding::Died { who, text } => {
+                    if let Some(r) = Role::ALL.into_iter().find(|r| r.name() == who) {
+                        account.gone.push(r);
+                    }
+                    account.items.push(text);
+                }
+                Finding::Hung { role, text } => {
+                    if kill_role(self.procs, role.name()) {
+                        account.killed.push(role);
+                    }
+                    account.gone.push(role);
+                    account.items.push(text);
+                }
+                Finding::SafeStop { text, blames } => {
+                    account.items.push(text);
+                    if let Some(r) = blames
+                        && !account.gone.contains(&r)
+                        && account.suspect.is_none()
+                    {
+                        account.suspect = Some((r, account.items.len() - 1));
+                    }
+                }
+            }
+        }
+        account.check_suspect(self.procs, self.seen, self.timing);
+        progress(Progress::Note(format!(
+            "fault found: {}; stopping the cell",
+            account.text()
+        )));
+        let _ = send(ControlKind::SafeStop, self.run, 0, &account.text());
+
+        // The logger closes the run (its files), unless it is gone.
+        let logger_close_by = found_at + FAULT_LOGGER_CLOSE_NS;
+        let mut logger_closed = false;
+        while !account.gone.contains(&Role::Logger) && monotonic_ns() < logger_close_by {
+            let _ = (self.poll)(self.seen);
+            account.check_suspect(self.procs, self.seen, self.timing);
+            logger_closed = closed_run(self.seen, self.run);
+            let running_logger = self
+                .procs
+                .iter_mut()
+                .any(|p| !p.auxiliary && p.name == Role::Logger.name() && running(p));
+            if logger_closed || (!self.procs.is_empty() && !running_logger) {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+
+        let role_grace =
+            Duration::from_nanos((found_at + FAULT_ROLES_EXIT_NS).saturating_sub(monotonic_ns()))
+                .max(FAULT_MIN_ROLE_GRACE);
+        let (seen, poll, timing) = (&mut *self.seen, self.poll, self.timing);
+        let late = shutdown_within(
+            self.procs,
+            send,
+            self.cell,
+            role_grace,
+            FAULT_AUXILIARY_GRACE,
+            &mut |procs: &mut [Proc]| {
+                let _ = poll(seen);
+                account.check_suspect(procs, seen, timing);
+            },
+        );
+        let logger_killed =
+            account.killed.contains(&Role::Logger) || late.iter().any(|n| n == Role::Logger.name());
+        let mut text = account.text();
+        let logger_dead = account.gone.contains(&Role::Logger);
+        if (logger_dead || logger_killed) && !logger_closed {
+            let end = self
+                .out
+                .and_then(trim_to_completed)
+                .map_or_else(String::new, |e| format!(" ({e})"));
+            text.push_str(&format!(
+                "; the logger {}: the files end at its last completed iteration{end}",
+                if logger_killed { "was killed" } else { "died" }
+            ));
+        }
+        let late: Vec<&String> = late
+            .iter()
+            .filter(|n| n.as_str() != Role::Logger.name())
+            .collect();
+        if !late.is_empty() {
+            text.push_str(&format!(
+                "; killed at the end of the shutdown grace: {}",
+                late.iter()
+                    .map(|n| n.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+        }
+        text.push_str(&format!(
+            "; cell stopped {:.2} s after the fault was found",
+            (monotonic_ns() - account.found_at_ns) as f64 * 1e-9
+        ));
+        Ended::Fault(text)
+    }
+}
+
+/// True once the logger has closed run `run`.
+fn closed_run(seen: &BTreeMap<&'static str, Seen>, run: u32) -> bool {
+    seen.get("logger").and_then(|s| s.status).is_some_and(|s| {
+        s.run == run
+            && matches!(
+                s.state,
+                RoleState::Finished | RoleState::SafeStop | RoleState::Stopped
+            )
+    })
+}
+
+/// After the logger was lost mid-run: cuts `iterations.csv` and `trace.csv` back
+/// to the iterations `summary.json` holds. The summary is replaced atomically, the
+/// CSV files are appended to, so a logger stopped mid-write can leave a row or a
+/// part of one beyond it. Returns the last completed iteration, described.
+fn trim_to_completed(out: &Path) -> Option<String> {
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).ok()?).ok()?;
+    let mut done: Vec<(String, u64)> = Vec::new();
+    for c in summary["controllers"].as_array()? {
+        let name = c["name"].as_str().unwrap_or_default();
+        for it in c["iterations"].as_array().into_iter().flatten() {
+            done.push((name.to_string(), it["k"].as_u64().unwrap_or(0)));
+        }
+    }
+    // Rows are written in order: keep the header and the rows of completed
+    // iterations (name in column 0, k in column `k`), up to the first other one.
+    let trim = |file: &str, k: usize| {
+        let path = out.join(file);
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            return;
+        };
+        let mut keep = 0;
+        for (n, line) in text.split_inclusive('\n').enumerate() {
+            let f: Vec<&str> = line.trim_end().split(',').collect();
+            let ours = n == 0
+                || (f.len() > k
+                    && done
+                        .iter()
+                        .any(|(name, kk)| f[0] == name && f[k] == kk.to_string()));
+            if !line.ends_with('\n') || !ours {
+                break;
+            }
+            keep += line.len();
+        }
+        if keep < text.len()
+            && let Ok(f) = std::fs::OpenOptions::new().write(true).open(&path)
+        {
+            let _ = f.set_len(keep as u64);
+        }
+    };
+    trim("iterations.csv", 2);
+    trim("trace.csv", 1);
+    for tmp in ["summary.tmp", "latency.json.tmp"] {
+        let _ = std::fs::remove_file(out.join(tmp));
+    }
+    Some(match done.last() {
+        Some((name, k)) => format!("iteration {k} of {name}"),
+        None => "none completed".into(),
+    })
 }
 
 /// Waits until the logger has closed run `run` (or `limit` passed).
@@ -414,27 +772,34 @@ fn wait_logger(
     let end = monotonic_ns() + limit.as_nanos() as u64;
     while monotonic_ns() < end {
         let _ = poll(seen);
-        if seen.get("logger").and_then(|s| s.status).is_some_and(|s| {
-            s.run == run
-                && matches!(
-                    s.state,
-                    RoleState::Finished | RoleState::SafeStop | RoleState::Stopped
-                )
-        }) {
+        if closed_run(seen, run) {
             return;
         }
         std::thread::sleep(Duration::from_millis(2));
     }
 }
 
-/// Shutdown to every role, a grace period, then SIGKILL; reap; then the auxiliary
-/// processes: SIGTERM to each one's process group, a grace period, SIGKILL; reap;
-/// remove what dead nodes left.
+/// An orderly shutdown: [`shutdown_within`] with the graces of a normal end.
 fn shutdown(procs: &mut [Proc], send: &mut SendControl<'_>, cell: &Cell) {
+    shutdown_within(procs, send, cell, ROLE_GRACE, AUXILIARY_GRACE, &mut |_| {});
+}
+
+/// Shutdown to every role, up to `role_grace`, then SIGKILL; reap; then the
+/// auxiliary processes: SIGTERM to each one's process group, up to
+/// `auxiliary_grace`, SIGKILL; reap; remove what dead nodes left. `watch` runs
+/// at every look while waiting. Returns the processes that had to be killed.
+fn shutdown_within(
+    procs: &mut [Proc],
+    send: &mut SendControl<'_>,
+    cell: &Cell,
+    role_grace: Duration,
+    auxiliary_grace: Duration,
+    watch: &mut dyn FnMut(&mut [Proc]),
+) -> Vec<String> {
     let _ = send(ControlKind::Shutdown, 0, 0, "");
     let is_role = |p: &Proc| !p.auxiliary;
-    wait_exit(procs, is_role, Duration::from_secs(3));
-    kill_all(procs, is_role);
+    wait_exit(procs, is_role, role_grace, watch);
+    let mut killed = kill_all(procs, is_role);
     let is_auxiliary = |p: &Proc| p.auxiliary;
     for p in procs.iter_mut().filter(|p| is_auxiliary(p)) {
         if running(p) {
@@ -442,9 +807,10 @@ fn shutdown(procs: &mut [Proc], send: &mut SendControl<'_>, cell: &Cell) {
             let _ = killpg(Pid::from_raw(p.pid as i32), Signal::SIGTERM);
         }
     }
-    wait_exit(procs, is_auxiliary, Duration::from_secs(1));
-    kill_all(procs, is_auxiliary);
+    wait_exit(procs, is_auxiliary, auxiliary_grace, &mut |_| {});
+    killed.extend(kill_all(procs, is_auxiliary));
     let _ = cleanup_dead_nodes(cell);
+    killed
 }
 
 /// True while `p` has not exited (it may have exited unreaped: then false).
@@ -454,17 +820,25 @@ fn running(p: &mut Proc) -> bool {
         .is_some_and(|c| matches!(c.try_wait(), Ok(None)))
 }
 
-/// Waits until every process of `which` has exited, or `limit` passed.
-fn wait_exit(procs: &mut [Proc], which: impl Fn(&Proc) -> bool, limit: Duration) {
+/// Waits until every process of `which` has exited, or `limit` passed; `watch`
+/// runs at every look.
+fn wait_exit(
+    procs: &mut [Proc],
+    which: impl Fn(&Proc) -> bool,
+    limit: Duration,
+    watch: &mut dyn FnMut(&mut [Proc]),
+) {
     let end = monotonic_ns() + limit.as_nanos() as u64;
     while monotonic_ns() < end && procs.iter_mut().any(|p| which(p) && running(p)) {
-        std::thread::sleep(Duration::from_millis(5));
+        watch(procs);
+        std::thread::sleep(Duration::from_millis(2));
     }
 }
 
 /// SIGKILL to every process of `which` still running (an auxiliary's whole process
-/// group), and reap.
-fn kill_all(procs: &mut [Proc], which: impl Fn(&Proc) -> bool) {
+/// group), and reap. Returns the names of those it killed.
+fn kill_all(procs: &mut [Proc], which: impl Fn(&Proc) -> bool) -> Vec<String> {
+    let mut killed = Vec::new();
     for p in procs.iter_mut().filter(|p| which(p)) {
         let (auxiliary, pid) = (p.auxiliary, p.pid);
         if let Some(c) = p.child.as_mut() {
@@ -474,11 +848,31 @@ fn kill_all(procs: &mut [Proc], which: impl Fn(&Proc) -> bool) {
                     let _ = killpg(Pid::from_raw(pid as i32), Signal::SIGKILL);
                 }
                 let _ = c.kill();
+                killed.push(p.name.clone());
             }
             let _ = c.wait();
         }
         p.child = None;
     }
+    killed
+}
+
+/// Every child that exited, as findings (reaped: reported once).
+fn exits(procs: &mut [Proc]) -> Vec<Finding> {
+    let mut found = Vec::new();
+    for p in procs.iter_mut() {
+        if let Some(c) = p.child.as_mut()
+            && let Ok(Some(status)) = c.try_wait()
+        {
+            let what = describe_exit(status);
+            found.push(Finding::Died {
+                who: p.name.clone(),
+                text: format!("{} (pid {}) {what}", p.name, p.pid),
+            });
+            p.child = None;
+        }
+    }
+    found
 }
 
 /// The first child that exited, described.
@@ -622,4 +1016,85 @@ pub fn cleanup_dead_nodes(cell: &Cell) -> Result<Vec<u32>, RoleError> {
         CallbackProgression::Continue
     })?;
     Ok(alive)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_safe_stop_blames_the_role_its_detail_begins_with() {
+        let plant = |d: &str| blamed(Role::Plant, d);
+        assert_eq!(
+            plant(
+                "trajectory: 51 command misses in a row at cycle 9 (iteration 1, sample 9) (hold_cycles = 50); controller had no setpoint for cycle 9: trajectory silent for 151 ms (last setpoint: cycle 8)"
+            ),
+            Some(Role::Trajectory)
+        );
+        assert_eq!(
+            plant(
+                "controller: watchdog at cycle 9 (iteration 1, sample 9): no fresh command for 20.0 ms"
+            ),
+            Some(Role::Controller)
+        );
+        assert_eq!(
+            plant(
+                "controller: 4 command misses in a row at cycle 9 (iteration 1, sample 9) (hold_cycles = 3)"
+            ),
+            Some(Role::Controller)
+        );
+        for own in [
+            "overrun at cycle 3 (iteration 1, sample 3): the plant woke 300.0 ms late",
+            "drive 127.0.0.1:47401: 6 answers lost in a row at cycle 3",
+            "safe stop at cycle 2000 (iteration 3, sample 400): minimal bridge: non-finite torque command",
+            "safe stop requested by the supervisor",
+            "",
+        ] {
+            assert_eq!(plant(own), None, "{own}");
+        }
+        assert_eq!(blamed(Role::Controller, "cycle 5: singular"), None);
+        assert_eq!(blamed(Role::Trajectory, "trajectory: itself"), None);
+    }
+
+    #[test]
+    fn a_lost_logger_s_files_are_cut_back_to_the_completed_iterations() {
+        let dir = std::env::temp_dir().join(format!("deltacell-trim-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let summary = r#"{"controllers": [
+            {"name": "pid", "iterations": [{"k": 1}, {"k": 2}]},
+            {"name": "mbilc", "iterations": [{"k": 1}]}
+        ]}"#;
+        std::fs::write(dir.join("summary.json"), summary).unwrap();
+        std::fs::write(dir.join("summary.tmp"), "{").unwrap();
+        let head = "controller,kind,k,rmse\n";
+        let whole = "pid,pid,1,0.1\npid,pid,2,0.1\nmbilc,mbilc,1,0.2\n";
+        // A row the summary did not get to, and part of one.
+        std::fs::write(
+            dir.join("iterations.csv"),
+            format!("{head}{whole}mbilc,mbilc,2,0.2\nmbilc,mb"),
+        )
+        .unwrap();
+        let thead = "controller,k,i,x\n";
+        let trace = "pid,1,0,1.0\npid,1,1,1.0\npid,2,0,1.0\nmbilc,1,0,2.0\n";
+        std::fs::write(
+            dir.join("trace.csv"),
+            format!("{thead}{trace}mbilc,2,0,2.0\nmbilc,2,1,2."),
+        )
+        .unwrap();
+        assert_eq!(
+            trim_to_completed(&dir).as_deref(),
+            Some("iteration 1 of mbilc")
+        );
+        let read = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap();
+        assert_eq!(read("iterations.csv"), format!("{head}{whole}"));
+        assert_eq!(read("trace.csv"), format!("{thead}{trace}"));
+        assert!(!dir.join("summary.tmp").exists());
+        // Files that agree already are left alone.
+        assert_eq!(
+            trim_to_completed(&dir).as_deref(),
+            Some("iteration 1 of mbilc")
+        );
+        assert_eq!(read("iterations.csv"), format!("{head}{whole}"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
