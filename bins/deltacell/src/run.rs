@@ -4,9 +4,9 @@ use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 use deltacell_config::Scenario;
-use deltacell_msgs::Mode;
+use deltacell_msgs::{AccessError, Mode};
 use deltacell_node::supervisor::{Ended, Plan, Progress, supervise};
-use deltacell_report::{ControllerResult, iteration_table, side_by_side};
+use deltacell_report::{ControllerResult, check_output_dir, iteration_table, side_by_side};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::sim::{apply_overrides, select};
@@ -55,6 +55,11 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), Failure> {
                 .unwrap_or(0) as u32
         })
         .collect();
+    // Every process of the cell reads `[cell] ipc_dir` from this same file; a
+    // place this user may not use is bad input (exit 2), before anything starts.
+    deltacell_node::cell_of(&scenario)
+        .check_access()
+        .map_err(|e| Failure::Input(e.to_string()))?;
     let out = args
         .out
         .clone()
@@ -65,6 +70,11 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), Failure> {
         None if scenario.timing.realtime => Mode::Realtime,
         None => Mode::Lockstep,
     };
+    // A folder that cannot take the files is bad input: refused before anything
+    // starts (roles started by hand write where their own `--out` says).
+    if !args.attach {
+        check_output_dir(&out).map_err(|e| Failure::Input(e.to_string()))?;
+    }
     let exe = std::env::current_exe()
         .map_err(|e| Failure::Run(anyhow::anyhow!("cannot find own executable: {e}")))?;
     let plan = Plan {
@@ -103,8 +113,12 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), Failure> {
             ));
         }
     };
-    let ended = supervise(&scenario, &plan, &mut report)
-        .map_err(|e| Failure::Run(anyhow::anyhow!("{e}")))?;
+    let ended = supervise(&scenario, &plan, &mut report).map_err(|e| {
+        match e.downcast_ref::<AccessError>() {
+            Some(a) => Failure::Input(a.to_string()),
+            None => Failure::Run(anyhow::anyhow!("{e}")),
+        }
+    })?;
     bar.finish_and_clear();
     let elapsed = started.elapsed();
 

@@ -4,12 +4,12 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::Context;
 use clap::Args;
 use deltacell_config::{ControllerSpec, MAX_ITERATIONS, Scenario};
 use deltacell_model::Delta;
 use deltacell_report::{
-    ControllerResult, Recorder, SampleRecord, Summary, iteration_table, side_by_side, write_run,
+    ControllerResult, Recorder, SampleRecord, Summary, check_output_dir, iteration_table,
+    side_by_side, write_run,
 };
 use deltacell_sim::{Event, Plant, run_iterations};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
@@ -147,6 +147,8 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
         .out
         .clone()
         .unwrap_or_else(|| default_out_dir(&scenario.name));
+    // A folder that cannot take the files is bad input: refused before the run.
+    check_output_dir(&out).map_err(|e| Failure::Input(e.to_string()))?;
 
     let started = Instant::now();
     let progress = MultiProgress::new();
@@ -189,7 +191,9 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
         metrics_over: deltacell_report::METRICS_OVER.to_string(),
         controllers: results,
     };
-    write_run(&out, &summary).with_context(|| format!("writing results to {}", out.display()))?;
+    // A write that fails (disk full) is a run fault: the files keep what was
+    // complete and summary.json, if it can be written, says which file and why.
+    write_run(&out, &summary).map_err(|e| anyhow::anyhow!("writing {e}"))?;
     print_out(&format!(
         "\n{} controller(s) × {} iterations in {:.2} s; wrote {}/{{summary.json, iterations.csv, trace.csv}}\n",
         summary.controllers.len(),

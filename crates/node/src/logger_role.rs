@@ -85,9 +85,18 @@ const MAX_LISTED_OVERRUNS: usize = 1000;
 
 /// Runs the logger until shutdown, writing into `out`.
 ///
+/// A write error (disk full, the folder gone: [`RunWriter`] names the file and the
+/// OS error) ends the run in safe stop, the status detail saying `writing <file>:
+/// <OS error>` for the supervisor to name; the files keep what was complete and
+/// `summary.json` the reason, if it can still be written. The logger then waits
+/// for shutdown and exits with that error.
+///
 /// # Errors
-/// Setup errors, and I/O errors writing the files.
+/// Setup errors (an output folder that cannot be written among them), and the
+/// first error writing the files.
 pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
+    // A folder that cannot take the files is a setup error, before anything runs.
+    deltacell_report::check_output_dir(&out)?;
     let cell = ctx.cell.clone();
     let state_sub = cell
         .open::<PlantState>(&ctx.node, Topic::State)?
@@ -119,16 +128,22 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
     let mut runs: Vec<Value> = Vec::new();
     let mut roles: BTreeMap<&'static str, Status> = BTreeMap::new();
     let mut total_lost = 0u64;
+    // The first error writing the files: what the logger exits with.
+    let mut write_error: Option<String> = None;
 
     while let Some(start) = ctx.next_start()? {
         let run = start.run;
         let Some(spec) = scenario.controllers.get(start.controller as usize) else {
+            ctx.status.run = run;
+            ctx.status
+                .set_detail(&format!("no controller {} in the config", start.controller));
             ctx.report(RoleState::SafeStop);
             continue;
         };
-        let w = match writer.as_mut() {
-            Some(w) => w,
-            None => writer.insert(RunWriter::create(
+        ctx.status.set_detail("");
+        let created = match writer.as_mut() {
+            Some(w) => Ok(w),
+            None => RunWriter::create(
                 &out,
                 RunHeader {
                     mode: match start.mode {
@@ -141,9 +156,24 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
                     seed: scenario.seed,
                     period_s: scenario.period,
                 },
-            )?),
+            )
+            .map(|w| writer.insert(w)),
         };
-        w.begin_controller(&spec.name, spec.kind())?;
+        // The files cannot be written (any more): nothing to record into.
+        let began = created.and_then(|w| w.begin_controller(&spec.name, spec.kind()).map(|()| w));
+        let w = match written(&mut write_error, began) {
+            Ok(w) => w,
+            Err(why) => {
+                if let Some(w) = writer.as_mut() {
+                    // summary.json says why, if it can still be written.
+                    let _ = w.end_controller(Some(why.clone()));
+                }
+                ctx.status.run = run;
+                ctx.status.set_detail(&why);
+                ctx.report(RoleState::SafeStop);
+                continue;
+            }
+        };
         let mut recorder = Recorder::new(
             Delta::new(scenario.robot),
             &scenario.traced_for(start.iterations),
@@ -164,7 +194,7 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
         ctx.status.cycle = 0;
         ctx.status.last_iteration = 0;
         ctx.report(RoleState::Running);
-        let end = 'run: loop {
+        let mut end = 'run: loop {
             let mut got = 0usize;
             while let Some(s) = state_sub.receive()? {
                 if s.stamp.run == run {
@@ -324,7 +354,10 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
                     && let Some(m) = recorder.end_iteration(k)
                 {
                     let rows = &recorder.trace()[trace_written..];
-                    w.iteration(&m, rows)?;
+                    if let Err(why) = written(&mut write_error, w.iteration(&m, rows)) {
+                        failure = Some(why);
+                        break 'run RoleState::SafeStop;
+                    }
                     trace_written = recorder.trace().len();
                     ctx.status.last_iteration = k;
                     ctx.status.last_rmse_x_mm = m.rmse_mm.x;
@@ -352,7 +385,12 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
         let lost: u64 = seq.iter().map(|s| s.lost).sum();
         total_lost += lost;
         ctx.status.lost = total_lost;
-        w.end_controller(failure)?;
+        // Why a safe stop, for the supervisor: the first reason.
+        let mut why = failure.clone().filter(|_| end == RoleState::SafeStop);
+        if let Err(e) = written(&mut write_error, w.end_controller(failure)) {
+            end = RoleState::SafeStop;
+            why.get_or_insert(e);
+        }
         runs.push(json!({
             "controller": spec.name,
             "kind": spec.kind(),
@@ -389,14 +427,34 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
         }));
         // The logger's own grant beside the others'.
         roles.insert(Role::Logger.name(), ctx.status);
-        write_latency(&out, &scenario.name, start.mode, &runs, &roles)?;
+        let latency = write_latency(&out, &scenario.name, start.mode, &runs, &roles);
+        if let Err(e) = written(&mut write_error, latency) {
+            end = RoleState::SafeStop;
+            why.get_or_insert(e);
+        }
+        if let Some(why) = &why {
+            ctx.status.set_detail(why);
+        }
         ctx.report(end);
     }
     if let Some(w) = writer {
-        w.finish()?;
+        let _ = written(&mut write_error, w.finish());
     }
     ctx.report(RoleState::Stopped);
-    Ok(())
+    match write_error {
+        Some(why) => Err(why.into()),
+        None => Ok(()),
+    }
+}
+
+/// A write's error as the reason of a safe stop (`writing <file>: <OS error>`);
+/// the first one is kept in `first`.
+fn written<T>(first: &mut Option<String>, r: std::io::Result<T>) -> Result<T, String> {
+    r.map_err(|e| {
+        let why = format!("writing {e}");
+        first.get_or_insert_with(|| why.clone());
+        why
+    })
 }
 
 fn granted(s: &Status) -> Value {
@@ -434,10 +492,15 @@ fn write_latency(
         "granted": granted,
         "runs": runs,
     });
+    // Whole or not at all (a temporary file renamed over it); an error names it.
+    let path = out.join("latency.json");
+    let named =
+        |e: std::io::Error| std::io::Error::new(e.kind(), format!("{}: {e}", path.display()));
     let tmp = out.join("latency.json.tmp");
-    std::fs::write(
-        &tmp,
-        serde_json::to_string_pretty(&doc).map_err(std::io::Error::other)?,
-    )?;
-    std::fs::rename(tmp, out.join("latency.json"))
+    let text = serde_json::to_string_pretty(&doc).map_err(|e| named(std::io::Error::other(e)))?;
+    if let Err(e) = std::fs::write(&tmp, text) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(named(e));
+    }
+    std::fs::rename(tmp, &path).map_err(named)
 }

@@ -12,5 +12,7 @@ mod output;
 mod tables;
 
 pub use metrics::{Axes, IterationMetrics, Recorder, SampleRecord, TraceRow};
-pub use output::{ControllerResult, METRICS_OVER, RunHeader, RunWriter, Summary, write_run};
+pub use output::{
+    ControllerResult, METRICS_OVER, RunHeader, RunWriter, Summary, check_output_dir, write_run,
+};
 pub use tables::{iteration_table, side_by_side};
