@@ -2,6 +2,7 @@
 //! around the library crates.
 
 mod bench;
+mod chaos;
 mod gains;
 mod roles;
 mod run;
@@ -53,6 +54,15 @@ enum Command {
     /// A helper process of the benchmark (started by `deltacell bench`).
     #[command(hide = true)]
     BenchPeer(bench::PeerCliArgs),
+    /// Fault-injection campaign: trial after trial, kill, stop or stall a role of
+    /// a running cell and check that it fails as it must and leaves nothing behind.
+    Chaos(chaos::ChaosArgs),
+    /// A long realtime run under a busy-loop process pinned to every core: samples
+    /// lost, overruns, command misses, jitter and round trip.
+    Soak(chaos::SoakArgs),
+    /// A CPU hog of the soak (started by `deltacell soak`).
+    #[command(hide = true)]
+    SoakHog(chaos::HogArgs),
 }
 
 /// How a subcommand failed, and so the exit code.
@@ -90,6 +100,9 @@ fn main() -> ExitCode {
         Command::Logger(args) => roles::logger(&args),
         Command::Bench(args) => bench::run(&args),
         Command::BenchPeer(args) => bench::peer(&args),
+        Command::Chaos(args) => chaos::chaos(&args),
+        Command::Soak(args) => chaos::soak(&args),
+        Command::SoakHog(args) => chaos::hog(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

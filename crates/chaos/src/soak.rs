@@ -1,0 +1,520 @@
+//! `deltacell soak`: one long realtime run of a config with a busy-loop process
+//! pinned to every core the soak may use, and what that cost the cell.
+
+use std::fs::File;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use deltacell_config::{MAX_ITERATIONS, Scenario};
+use nix::sched::{CpuSet, sched_getaffinity, sched_setaffinity};
+use nix::sys::signal::Signal;
+use nix::unistd::{Pid, getppid};
+use serde::Serialize;
+use serde_json::Value;
+
+use crate::ChaosError;
+use crate::watch::{Tracked, Watched};
+
+/// What `deltacell soak` was asked to do.
+#[derive(Debug, Clone)]
+pub struct SoakOptions {
+    /// The scenario file.
+    pub config: PathBuf,
+    /// The `deltacell` executable (runs the cell and the hogs).
+    pub exe: PathBuf,
+    /// How long the realtime run lasts (rounded up to whole iterations).
+    pub duration: Duration,
+    /// Output folder of the run [default: `runs/<cell>-soak/`].
+    pub out: Option<PathBuf>,
+    /// The controller [default: the config's first model-based ILC, else its first].
+    pub controller: Option<String>,
+    /// Start the CPU hogs (off only to compare).
+    pub hog: bool,
+    /// Write the report here as JSON.
+    pub json: Option<PathBuf>,
+}
+
+/// One CPU hog.
+#[derive(Debug, Clone, Serialize)]
+pub struct HogRecord {
+    /// The core it is pinned to.
+    pub cpu: usize,
+    /// Its pid.
+    pub pid: u32,
+    /// `sched_setaffinity` succeeded and reads back as this core alone.
+    pub pinned: bool,
+}
+
+/// What a soak found.
+#[derive(Debug, Clone, Serialize)]
+pub struct SoakReport {
+    /// The config.
+    pub config: PathBuf,
+    /// Its cell.
+    pub cell: String,
+    /// The controller run.
+    pub controller: String,
+    /// Control period, s.
+    pub period_s: f64,
+    /// 1 / period, Hz.
+    pub rate_hz: f64,
+    /// Samples per iteration (the path's length).
+    pub samples_per_iteration: usize,
+    /// One iteration = samples × period, s.
+    pub iteration_s: f64,
+    /// Asked for, s.
+    pub duration_s: f64,
+    /// Iterations run: ⌈duration / iteration⌉.
+    pub iterations: u32,
+    /// Output folder of the run.
+    pub out: PathBuf,
+    /// The hogs (one per core), started before the run, killed after it.
+    pub hogs: Vec<HogRecord>,
+    /// Every hog was gone after the soak killed them.
+    pub hogs_gone: bool,
+    /// Wall time of the run, s.
+    pub wall_s: f64,
+    /// Exit code of `deltacell run` (`None`: a signal, or it never ended).
+    pub exit: Option<i32>,
+    /// Its `deltacell: error:` line, if any.
+    pub error_line: Option<String>,
+    /// Stopped by SIGINT/SIGTERM before the end.
+    pub interrupted: bool,
+    /// Samples lost by the logger (every topic, by sequence number, and unjoined cycles).
+    pub samples_lost: Option<u64>,
+    /// `samples_lost` of `latency.json` as written.
+    pub samples_lost_by_topic: Value,
+    /// Cycles the logger recorded.
+    pub cycles_recorded: Option<u64>,
+    /// Cycles of the run.
+    pub cycles_expected: Option<u64>,
+    /// Times the plant woke a period or more late.
+    pub overruns: Option<u64>,
+    /// Cycles skipped by those overruns.
+    pub skipped_cycles: Option<u64>,
+    /// The longest overrun, ms.
+    pub longest_overrun_ms: Option<f64>,
+    /// Commands not in by the deadline.
+    pub command_misses: Option<u64>,
+    /// Most misses in a row.
+    pub longest_miss_run: Option<u64>,
+    /// (cycles − skipped − misses) / cycles, over the cycles recorded.
+    pub on_time_share: Option<f64>,
+    /// Period jitter (wake-up − deadline) p50, µs.
+    pub jitter_p50_us: Option<f64>,
+    /// Period jitter p99, µs.
+    pub jitter_p99_us: Option<f64>,
+    /// Round trip (state published → command received) p50, µs.
+    pub round_trip_p50_us: Option<f64>,
+    /// Round trip p99, µs.
+    pub round_trip_p99_us: Option<f64>,
+    /// No sample lost, the run completed (exit 0), not interrupted.
+    pub pass: bool,
+    /// Why not.
+    pub reasons: Vec<String>,
+}
+
+/// The hogs, killed (and reaped) when dropped: on every way out of [`soak`].
+struct Hogs(Vec<(Child, HogRecord)>);
+
+impl Hogs {
+    fn start(exe: &std::path::Path, cpus: &[usize]) -> Result<Self, ChaosError> {
+        let mut hogs = Self(Vec::new());
+        for &cpu in cpus {
+            let child = Command::new(exe)
+                .args([
+                    "soak-hog",
+                    "--cpu",
+                    &cpu.to_string(),
+                    "--parent",
+                    &std::process::id().to_string(),
+                ])
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .spawn()
+                .map_err(|e| ChaosError::Run(format!("cannot start a CPU hog: {e}")))?;
+            let pid = child.id();
+            let pinned = pin(Pid::from_raw(pid as i32), cpu);
+            hogs.0.push((child, HogRecord { cpu, pid, pinned }));
+        }
+        Ok(hogs)
+    }
+
+    fn records(&self) -> Vec<HogRecord> {
+        self.0.iter().map(|(_, r)| r.clone()).collect()
+    }
+
+    fn stop(&mut self) -> bool {
+        let tracked: Vec<Tracked> = self
+            .0
+            .iter()
+            .map(|(_, r)| Tracked::new("hog", r.pid))
+            .collect();
+        for (c, _) in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        self.0.clear();
+        tracked.iter().all(|t| !t.alive())
+    }
+}
+
+impl Drop for Hogs {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// Pins `pid` to `cpu` alone; true if it reads back so.
+fn pin(pid: Pid, cpu: usize) -> bool {
+    let mut set = CpuSet::new();
+    set.set(cpu).is_ok()
+        && sched_setaffinity(pid, &set).is_ok()
+        && sched_getaffinity(pid).is_ok_and(|got| {
+            (0..CpuSet::count()).all(|c| got.is_set(c).unwrap_or(false) == (c == cpu))
+        })
+}
+
+/// The cores this process may run on.
+fn my_cpus() -> Vec<usize> {
+    sched_getaffinity(Pid::from_raw(0))
+        .map(|set| {
+            (0..CpuSet::count())
+                .filter(|c| set.is_set(*c).unwrap_or(false))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// A CPU hog (`deltacell soak-hog`): pinned to `cpu`, dies with the soak that
+/// started it (`parent`), busy-loops until killed.
+pub fn hog(cpu: usize, parent: u32) -> ! {
+    let _ = nix::sys::prctl::set_pdeathsig(Signal::SIGKILL);
+    if getppid().as_raw() as u32 != parent {
+        // The soak died before the death signal was armed.
+        std::process::exit(1);
+    }
+    let _ = pin(Pid::from_raw(0), cpu);
+    let mut x: u64 = 1;
+    loop {
+        x = std::hint::black_box(
+            x.wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407),
+        );
+    }
+}
+
+/// Runs the soak, printing the report through `print` (and the run's stderr on
+/// this process's stderr as it comes).
+///
+/// # Errors
+/// [`ChaosError::Input`] for a bad config, controller or duration (nothing
+/// started); [`ChaosError::Run`] if the hogs or the run cannot be started or the
+/// JSON cannot be written.
+#[allow(clippy::too_many_lines)]
+pub fn soak(opts: &SoakOptions, print: &mut dyn FnMut(&str)) -> Result<SoakReport, ChaosError> {
+    let input = ChaosError::Input;
+    let scenario = Scenario::load(&opts.config).map_err(|e| input(e.to_string()))?;
+    let controller = match &opts.controller {
+        Some(c) if scenario.controllers.iter().any(|s| &s.name == c) => c.clone(),
+        Some(c) => {
+            return Err(input(format!(
+                "--controller: {c:?} is not a controller of {}",
+                opts.config.display()
+            )));
+        }
+        None => scenario
+            .controllers
+            .iter()
+            .find(|s| s.kind() == "mbilc")
+            .unwrap_or(&scenario.controllers[0])
+            .name
+            .clone(),
+    };
+    let samples = scenario.references.len();
+    let iteration_s = samples as f64 * scenario.period;
+    let duration_s = opts.duration.as_secs_f64();
+    let wanted = (duration_s / iteration_s).ceil().max(1.0);
+    if wanted > f64::from(MAX_ITERATIONS) {
+        return Err(input(format!(
+            "--duration: {duration_s:.0} s is {wanted:.0} iterations of {iteration_s:.3} s, more than {MAX_ITERATIONS}"
+        )));
+    }
+    let iterations = wanted as u32;
+    let out = opts
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}-soak", scenario.name)));
+    std::fs::create_dir_all(&out)
+        .map_err(|e| ChaosError::Run(format!("{}: {e}", out.display())))?;
+    // Stale files of an earlier soak must not be read as this one's.
+    for f in [
+        "summary.json",
+        "latency.json",
+        "iterations.csv",
+        "trace.csv",
+    ] {
+        let _ = std::fs::remove_file(out.join(f));
+    }
+
+    let interrupted = Arc::new(AtomicBool::new(false));
+    let ids: Vec<_> = [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM]
+        .iter()
+        .filter_map(|s| signal_hook::flag::register(*s, Arc::clone(&interrupted)).ok())
+        .collect();
+    let cpus = my_cpus();
+    let mut hogs = if opts.hog {
+        Hogs::start(&opts.exe, &cpus)?
+    } else {
+        Hogs(Vec::new())
+    };
+    let hog_records = hogs.records();
+    print(&format!(
+        "soak: {}, cell {}, realtime at {:.0} Hz, {controller}, {iterations} iterations × {iteration_s:.3} s = {:.1} s; {}",
+        opts.config.display(),
+        scenario.name,
+        1.0 / scenario.period,
+        f64::from(iterations) * iteration_s,
+        if hog_records.is_empty() {
+            "no CPU hog".to_string()
+        } else {
+            format!(
+                "CPU hog on {}",
+                hog_records
+                    .iter()
+                    .map(|h| format!(
+                        "cpu {} (pid {}{})",
+                        h.cpu,
+                        h.pid,
+                        if h.pinned { "" } else { ", NOT pinned" }
+                    ))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        }
+    ));
+    let args: Vec<String> = [
+        "run",
+        &opts.config.display().to_string(),
+        "--mode",
+        "realtime",
+        "--controller",
+        &controller,
+        "--iterations",
+        &iterations.to_string(),
+        "--out",
+        &out.display().to_string(),
+    ]
+    .map(str::to_string)
+    .to_vec();
+    let stdout =
+        File::create(out.join("run-stdout.txt")).map_or_else(|_| Stdio::null(), Stdio::from);
+    let started = Instant::now();
+    let mut run = Watched::spawn(&opts.exe, &args, stdout, true)
+        .map_err(|e| ChaosError::Run(format!("cannot start {}: {e}", opts.exe.display())))?;
+    let limit = Duration::from_secs_f64(f64::from(iterations) * iteration_s * 1.5)
+        + Duration::from_nanos(scenario.timing.ready_timeout_ns)
+        + Duration::from_secs(120);
+    let mut passed_on = false;
+    let mut next_note = started + Duration::from_secs(30);
+    let mut timed_out = false;
+    let ended = loop {
+        if let Some(e) = run.wait_until(Instant::now() + Duration::from_millis(50)) {
+            break Some(e);
+        }
+        if interrupted.load(Ordering::Relaxed) && !passed_on {
+            run.signal(Signal::SIGINT);
+            passed_on = true;
+        }
+        if started.elapsed() > limit {
+            timed_out = true;
+            run.stop();
+            break run.poll();
+        }
+        if Instant::now() >= next_note {
+            next_note += Duration::from_secs(30);
+            print(&format!(
+                "soak: {:.0} s of {:.0} s",
+                started.elapsed().as_secs_f64(),
+                f64::from(iterations) * iteration_s
+            ));
+        }
+    };
+    let wall_s = started.elapsed().as_secs_f64();
+    let hogs_gone = hogs.stop();
+    for id in ids {
+        signal_hook::low_level::unregister(id);
+    }
+    run.drain(Duration::from_millis(300));
+    run.save(&out.join("run-stderr.txt"), &[]);
+    let error_line = run
+        .lines()
+        .iter()
+        .rev()
+        .find(|(_, l)| l.contains("deltacell: error:"))
+        .map(|(_, l)| l.clone());
+    let exit = ended.and_then(|(s, _)| s.code());
+    let was_interrupted = interrupted.load(Ordering::Relaxed);
+
+    let run0: Option<Value> = std::fs::read_to_string(out.join("latency.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+        .and_then(|v| v["runs"].get(0).cloned());
+    let r0 = run0.clone().unwrap_or(Value::Null);
+    let u = |k: &str| r0[k].as_u64();
+    let us = |k: &str, p: &str| r0[k][p].as_f64().map(|v| v / 1e3);
+    let lost_by_topic = r0["samples_lost"].clone();
+    let samples_lost = lost_by_topic
+        .as_object()
+        .map(|m| m.values().filter_map(Value::as_u64).sum::<u64>());
+    // Over the cycles that ran (all of them unless the run stopped early).
+    let cycles = u("cycles_recorded").or(u("cycles_expected"));
+    let on_time_share = match (cycles, u("skipped_cycles"), u("command_misses")) {
+        (Some(c), Some(s), Some(m)) if c > 0 => Some(c.saturating_sub(s + m) as f64 / c as f64),
+        _ => None,
+    };
+    let mut reasons = Vec::new();
+    if timed_out {
+        reasons.push(format!(
+            "the run did not end within {:.0} s",
+            limit.as_secs_f64()
+        ));
+    }
+    if was_interrupted {
+        reasons.push("interrupted (SIGINT/SIGTERM) before the end".into());
+    }
+    if exit != Some(0) {
+        reasons.push(format!(
+            "the run failed (exit {exit:?}){}",
+            error_line
+                .as_deref()
+                .map(|l| format!(": {l}"))
+                .unwrap_or_default()
+        ));
+    }
+    match samples_lost {
+        None => reasons.push("no latency.json with samples_lost for the run".into()),
+        Some(0) => {}
+        Some(n) => reasons.push(format!("{n} samples lost ({lost_by_topic})")),
+    }
+    if !hogs_gone {
+        reasons.push("a CPU hog survived".into());
+    }
+    let report = SoakReport {
+        config: opts.config.clone(),
+        cell: scenario.name.clone(),
+        controller,
+        period_s: scenario.period,
+        rate_hz: 1.0 / scenario.period,
+        samples_per_iteration: samples,
+        iteration_s,
+        duration_s,
+        iterations,
+        out: out.clone(),
+        hogs: hog_records,
+        hogs_gone,
+        wall_s,
+        exit,
+        error_line,
+        interrupted: was_interrupted,
+        samples_lost,
+        samples_lost_by_topic: lost_by_topic,
+        cycles_recorded: u("cycles_recorded"),
+        cycles_expected: u("cycles_expected"),
+        overruns: u("overruns"),
+        skipped_cycles: u("skipped_cycles"),
+        longest_overrun_ms: r0["overrun_length"]["max_ns"]
+            .as_f64()
+            .filter(|_| u("overruns").unwrap_or(0) > 0)
+            .map(|v| v / 1e6),
+        command_misses: u("command_misses"),
+        longest_miss_run: u("longest_miss_run"),
+        on_time_share,
+        jitter_p50_us: us("period_jitter", "p50_ns"),
+        jitter_p99_us: us("period_jitter", "p99_ns"),
+        round_trip_p50_us: us("round_trip", "p50_ns"),
+        round_trip_p99_us: us("round_trip", "p99_ns"),
+        pass: reasons.is_empty(),
+        reasons,
+    };
+    print(&report_text(&report));
+    if let Some(path) = &opts.json {
+        let text =
+            serde_json::to_string_pretty(&report).map_err(|e| ChaosError::Run(e.to_string()))?;
+        std::fs::write(path, text)
+            .map_err(|e| ChaosError::Run(format!("{}: {e}", path.display())))?;
+    }
+    Ok(report)
+}
+
+fn report_text(r: &SoakReport) -> String {
+    let n = |v: Option<u64>| v.map_or_else(|| "-".into(), |v| v.to_string());
+    let f = |v: Option<f64>, d: usize| v.map_or_else(|| "-".into(), |v| format!("{v:.d$}"));
+    let mut s = String::from("\nsoak report\n");
+    s.push_str(&format!(
+        "  run             {} iterations of {}, {:.1} s wall; out {}\n",
+        r.iterations,
+        r.controller,
+        r.wall_s,
+        r.out.display()
+    ));
+    s.push_str(&format!(
+        "  exit            {}{}\n",
+        r.exit
+            .map_or_else(|| "none (signal)".into(), |c| c.to_string()),
+        match (&r.exit, &r.error_line) {
+            (Some(0), _) if r.interrupted =>
+                " (interrupted: stopped in order, no crash)".to_string(),
+            (Some(0), _) => " (completed, no crash)".to_string(),
+            (_, Some(l)) => format!(" (FAILED: {l})"),
+            _ => " (FAILED)".to_string(),
+        }
+    ));
+    s.push_str(&format!(
+        "  samples lost    {} ({}); cycles recorded {} of {}\n",
+        n(r.samples_lost),
+        r.samples_lost_by_topic,
+        n(r.cycles_recorded),
+        n(r.cycles_expected)
+    ));
+    s.push_str(&format!(
+        "  overruns        {} (skipped cycles {}, longest {} ms)\n",
+        n(r.overruns),
+        n(r.skipped_cycles),
+        f(r.longest_overrun_ms, 1)
+    ));
+    s.push_str(&format!(
+        "  command misses  {} (longest run {})\n",
+        n(r.command_misses),
+        n(r.longest_miss_run)
+    ));
+    s.push_str(&format!(
+        "  on time         {} % ({} cycles: {} skipped, {} command misses)\n",
+        f(r.on_time_share.map(|v| v * 100.0), 3),
+        n(r.cycles_recorded),
+        n(r.skipped_cycles),
+        n(r.command_misses)
+    ));
+    s.push_str(&format!(
+        "  jitter          p50 {} µs, p99 {} µs\n",
+        f(r.jitter_p50_us, 1),
+        f(r.jitter_p99_us, 1)
+    ));
+    s.push_str(&format!(
+        "  round trip      p50 {} µs, p99 {} µs\n",
+        f(r.round_trip_p50_us, 1),
+        f(r.round_trip_p99_us, 1)
+    ));
+    s.push_str(&format!(
+        "  result          {}",
+        if r.pass {
+            "pass".to_string()
+        } else {
+            format!("FAIL: {}", r.reasons.join("; "))
+        }
+    ));
+    s
+}
