@@ -323,7 +323,7 @@ fn a_disk_that_fills_up_mid_run_leaves_the_complete_iterations() {
     let cfg = cell_config(
         dir.path(),
         &unique("tmpfs_full"),
-        "[output]\ntrace_iterations = [1]\n",
+        "[output]\ntrace_iterations = [1]\nmcap = false\n",
     );
     // What a run writes, on a roomy disk.
     let reference = dir.path().join("reference");

@@ -79,12 +79,17 @@ pub(crate) fn select<'a>(
     }
 }
 
-/// Runs one controller of the scenario to completion (or to its first failure).
+/// One cycle as the loop saw it, kept for `run.mcap`: the state, the command and
+/// what the plant applied (the reference is the table's, sample `state.i`).
+type Cycle = (deltacell_sim::PlantState, [f64; 3], deltacell_sim::Applied);
+
+/// Runs one controller of the scenario to completion (or to its first failure);
+/// with `[output] mcap`, also gives every cycle it ran.
 fn run_controller(
     scenario: &Scenario,
     spec: &ControllerSpec,
     bar: &ProgressBar,
-) -> ControllerResult {
+) -> (ControllerResult, Vec<Cycle>) {
     let mut plant = Plant::new(scenario.robot, scenario.plant.clone());
     let mut controller = scenario.build_controller(spec);
     let mut recorder = Recorder::new(
@@ -93,6 +98,11 @@ fn run_controller(
         scenario.iterations,
         scenario.references.len(),
     );
+    let mut cycles: Vec<Cycle> = if scenario.mcap {
+        Vec::with_capacity(scenario.iterations as usize * scenario.references.len())
+    } else {
+        Vec::new()
+    };
     let outcome = run_iterations(
         &mut controller,
         &mut plant,
@@ -103,18 +113,24 @@ fn run_controller(
                 Event::Sample {
                     reference,
                     state,
+                    command,
                     applied,
-                } => recorder.sample(&SampleRecord {
-                    k: state.k,
-                    i: state.i,
-                    t: state.t,
-                    q_ref: reference.q,
-                    x_ref: reference.x,
-                    q: state.q,
-                    tau: applied.torque,
-                    limited: applied.limited,
-                    skipped: false,
-                })?,
+                } => {
+                    if scenario.mcap {
+                        cycles.push((*state, (*command).into(), *applied));
+                    }
+                    recorder.sample(&SampleRecord {
+                        k: state.k,
+                        i: state.i,
+                        t: state.t,
+                        q_ref: reference.q,
+                        x_ref: reference.x,
+                        q: state.q,
+                        tau: applied.torque,
+                        limited: applied.limited,
+                        skipped: false,
+                    })?;
+                }
                 Event::IterationEnd { k } => {
                     if let Some(m) = recorder.end_iteration(k) {
                         bar.set_message(format!(
@@ -130,13 +146,100 @@ fn run_controller(
     );
     bar.finish();
     let (iterations, trace) = recorder.into_parts();
-    ControllerResult {
+    let result = ControllerResult {
         name: spec.name.clone(),
         kind: spec.kind().to_string(),
         iterations,
         failure: outcome.err().map(|e| e.to_string()),
         trace,
+    };
+    (result, cycles)
+}
+
+/// Writes `<out>/run.mcap` from the cycles of each controller run: the messages a
+/// lockstep run of the process set records (the same stamps, payloads and log
+/// times; see `deltacell_record`).
+fn write_mcap(
+    out: &std::path::Path,
+    scenario: &Scenario,
+    results: &[ControllerResult],
+    cycles: &[Vec<Cycle>],
+) -> std::io::Result<()> {
+    use deltacell_msgs::{Applied, Command, PlantState, Setpoint, Stamp};
+    use deltacell_record::{Header, Recorder, RunEnd, RunStart, Timeline};
+    let n = scenario.references.len();
+    let mut rec = Recorder::create(
+        out,
+        &Header {
+            timeline: Timeline::Sim,
+            cell: &scenario.name,
+            config: &scenario.file,
+            seed: scenario.seed,
+            period_s: scenario.period,
+            samples_per_iteration: n,
+        },
+    )?;
+    for (run, (result, cycles)) in results.iter().zip(cycles).enumerate() {
+        let run = run as u32;
+        rec.begin_run(&RunStart {
+            run,
+            controller: &result.name,
+            kind: &result.kind,
+            iterations: scenario.iterations,
+        });
+        for (state, command, applied) in cycles {
+            let cycle = u64::from(state.k - 1) * n as u64 + state.i as u64;
+            // As the plant, trajectory and controller stamp them in lockstep:
+            // every topic's sequence number is the cycle's.
+            let stamp = Stamp {
+                cycle,
+                seq: cycle,
+                time_ns: 0,
+                iteration: state.k,
+                sample: state.i as u32,
+                run,
+                reserved: 0,
+            };
+            let r = &scenario.references.as_slice()[state.i];
+            rec.state(&PlantState {
+                stamp,
+                t: state.t,
+                q: state.q.into(),
+                qd: state.qd.into(),
+                ..PlantState::default()
+            });
+            rec.setpoint(&Setpoint {
+                stamp,
+                t: r.t,
+                q: r.q.into(),
+                qd: r.qd.into(),
+                qdd: r.qdd.into(),
+                x: r.x.into(),
+            });
+            rec.command(&Command {
+                stamp,
+                tau: *command,
+                compute_ns: 0,
+            });
+            rec.applied(&Applied {
+                stamp,
+                tau: applied.torque.into(),
+                limited: u32::from(applied.limited),
+                ..Applied::default()
+            });
+            if state.i + 1 == n {
+                rec.end_iteration()?;
+            }
+        }
+        rec.end_run(&RunEnd {
+            cycles_recorded: cycles.len() as u64,
+            failure: result.failure.as_deref(),
+            safe_stop: false,
+            granted: None,
+            backlog_peak: None,
+        })?;
     }
+    rec.finish()
 }
 
 pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
@@ -156,7 +259,7 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
         .expect("static template")
         .progress_chars("=> ");
     let scenario_ref = &scenario;
-    let results: Vec<ControllerResult> = std::thread::scope(|scope| {
+    let (results, cycles): (Vec<ControllerResult>, Vec<Vec<Cycle>>) = std::thread::scope(|scope| {
         let handles: Vec<_> = specs
             .iter()
             .map(|spec| {
@@ -169,7 +272,7 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
         handles
             .into_iter()
             .map(|h| h.join().expect("controller thread panicked"))
-            .collect()
+            .unzip()
     });
     let elapsed = started.elapsed();
 
@@ -194,12 +297,19 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
     // A write that fails (disk full) is a run fault: the files keep what was
     // complete and summary.json, if it can be written, says which file and why.
     write_run(&out, &summary).map_err(|e| anyhow::anyhow!("writing {e}"))?;
+    // Then every sample of every cycle, as a lockstep run's logger records them.
+    if scenario.mcap {
+        write_mcap(&out, &scenario, &summary.controllers, &cycles)
+            .map_err(|e| anyhow::anyhow!("writing {e}"))?;
+    }
+    drop(cycles);
     print_out(&format!(
-        "\n{} controller(s) × {} iterations in {:.2} s; wrote {}/{{summary.json, iterations.csv, trace.csv}}\n",
+        "\n{} controller(s) × {} iterations in {:.2} s; wrote {}/{{summary.json, iterations.csv, trace.csv{}}}\n",
         summary.controllers.len(),
         scenario.iterations,
         elapsed.as_secs_f64(),
-        out.display()
+        out.display(),
+        if scenario.mcap { ", run.mcap" } else { "" }
     ));
     let failed: Vec<String> = summary
         .controllers

@@ -203,12 +203,15 @@ impl Default for Theorem {
 #[serde(deny_unknown_fields, default)]
 pub(crate) struct Output {
     pub trace_iterations: Vec<u32>,
+    /// Write `run.mcap` (every sample of every topic).
+    pub mcap: bool,
 }
 
 impl Default for Output {
     fn default() -> Self {
         Self {
             trace_iterations: vec![1, 10, 30, 50],
+            mcap: true,
         }
     }
 }

@@ -191,6 +191,8 @@ pub struct Scenario {
     pub theorem: TheoremConstants,
     /// Iterations whose samples go to `trace.csv` (the last is always added).
     pub trace_iterations: Vec<u32>,
+    /// `[output] mcap`: write `run.mcap` (every sample of the run; default true).
+    pub mcap: bool,
     /// `[process.plant]`, `[process.controller]`, `[process.trajectory]`, `[process.logger]`.
     pub processes: [ProcessSpec; 4],
     /// `[auxiliary.<name>]`, sorted by name.
@@ -733,6 +735,7 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
         controllers,
         theorem,
         trace_iterations: f.output.trace_iterations,
+        mcap: f.output.mcap,
     })
 }
 

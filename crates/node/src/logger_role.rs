@@ -91,12 +91,21 @@ const MAX_LISTED_OVERRUNS: usize = 1000;
 /// `summary.json` the reason, if it can still be written. The logger then waits
 /// for shutdown and exits with that error.
 ///
+/// With `live` (`--live ADDR`) it also serves the cell's topics to a viewer
+/// (deltacell-live): the loop only hands each joined cycle off, never waiting.
+///
 /// # Errors
-/// Setup errors (an output folder that cannot be written among them), and the
-/// first error writing the files.
-pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
+/// Setup errors (an output folder that cannot be written, a live address that
+/// cannot be listened on among them), and the first error writing the files.
+pub fn run(
+    mut ctx: RoleContext,
+    out: PathBuf,
+    live: Option<std::net::SocketAddr>,
+) -> Result<(), RoleError> {
     // A folder that cannot take the files is a setup error, before anything runs.
     deltacell_report::check_output_dir(&out)?;
+    // So is a live view that cannot listen (a `deltacell_live::LiveError`).
+    let live_view = deltacell_live::serve(live, &ctx.scenario.name, ctx.scenario.robot)?;
     let cell = ctx.cell.clone();
     let state_sub = cell
         .open::<PlantState>(&ctx.node, Topic::State)?
@@ -130,6 +139,8 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
     let mut total_lost = 0u64;
     // The first error writing the files: what the logger exits with.
     let mut write_error: Option<String> = None;
+    // run.mcap: every sample as it arrives (`[output] mcap`; deltacell-record).
+    let mut mcap = deltacell_record::Session::new(&scenario);
 
     while let Some(start) = ctx.next_start()? {
         let run = start.run;
@@ -161,6 +172,7 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
         };
         // The files cannot be written (any more): nothing to record into.
         let began = created.and_then(|w| w.begin_controller(&spec.name, spec.kind()).map(|()| w));
+        let began = began.and_then(|w| mcap.begin_run(&out, &scenario, &start, spec).map(|()| w));
         let w = match written(&mut write_error, began) {
             Ok(w) => w,
             Err(why) => {
@@ -199,6 +211,7 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
             while let Some(s) = state_sub.receive()? {
                 if s.stamp.run == run {
                     seq[0].see(s.stamp.seq);
+                    mcap.state(&s);
                     states.push_back(*s);
                     got += 1;
                 }
@@ -206,6 +219,7 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
             while let Some(s) = setpoint_sub.receive()? {
                 if s.stamp.run == run {
                     seq[1].see(s.stamp.seq);
+                    mcap.setpoint(&s);
                     setpoints.push_back(*s);
                     got += 1;
                 }
@@ -213,6 +227,7 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
             while let Some(s) = command_sub.receive()? {
                 if s.stamp.run == run {
                     seq[2].see(s.stamp.seq);
+                    mcap.command(&s);
                     timing.compute.record(s.compute_ns);
                     got += 1;
                 }
@@ -220,11 +235,13 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
             while let Some(s) = applied_sub.receive()? {
                 if s.stamp.run == run {
                     seq[3].see(s.stamp.seq);
+                    mcap.applied(&s);
                     applied.push_back(*s);
                     got += 1;
                 }
             }
             while let Some(s) = status_sub.receive()? {
+                mcap.status(&s);
                 let name = s.role.name();
                 if s.role != Role::Logger {
                     roles.insert(name, *s);
@@ -272,6 +289,10 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
                         "cycle {c}: the measured joints cannot be assembled: {e}"
                     ));
                     break 'run RoleState::SafeStop;
+                }
+                // For display: a non-blocking hand-off (dropped if the viewer lags).
+                if let Some(l) = &live_view {
+                    l.cycle(&st, &sp, &ap);
                 }
                 let live = ap.skipped == 0 && ap.command_missed == 0;
                 if live {
@@ -354,7 +375,8 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
                     && let Some(m) = recorder.end_iteration(k)
                 {
                     let rows = &recorder.trace()[trace_written..];
-                    if let Err(why) = written(&mut write_error, w.iteration(&m, rows)) {
+                    let committed = w.iteration(&m, rows).and_then(|()| mcap.end_iteration());
+                    if let Err(why) = written(&mut write_error, committed) {
                         failure = Some(why);
                         break 'run RoleState::SafeStop;
                     }
@@ -362,6 +384,9 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
                     ctx.status.last_iteration = k;
                     ctx.status.last_rmse_x_mm = m.rmse_mm.x;
                     ctx.status.last_rmse_z_mm = m.rmse_mm.z;
+                    if let Some(l) = &live_view {
+                        l.iteration(run, &spec.name, k, m.rmse_mm.x, m.rmse_mm.z);
+                    }
                 }
             }
             ctx.status.cycle = recorded;
@@ -387,6 +412,7 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
         ctx.status.lost = total_lost;
         // Why a safe stop, for the supervisor: the first reason.
         let mut why = failure.clone().filter(|_| end == RoleState::SafeStop);
+        mcap.outcome(recorded, failure.as_deref());
         if let Err(e) = written(&mut write_error, w.end_controller(failure)) {
             end = RoleState::SafeStop;
             why.get_or_insert(e);
@@ -427,7 +453,8 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
         }));
         // The logger's own grant beside the others'.
         roles.insert(Role::Logger.name(), ctx.status);
-        let latency = write_latency(&out, &scenario.name, start.mode, &runs, &roles);
+        let latency = write_latency(&out, &scenario.name, start.mode, &runs, &roles)
+            .and_then(|()| mcap.end_run(end == RoleState::SafeStop, &roles));
         if let Err(e) = written(&mut write_error, latency) {
             end = RoleState::SafeStop;
             why.get_or_insert(e);
@@ -440,6 +467,7 @@ pub fn run(mut ctx: RoleContext, out: PathBuf) -> Result<(), RoleError> {
     if let Some(w) = writer {
         let _ = written(&mut write_error, w.finish());
     }
+    let _ = written(&mut write_error, mcap.finish());
     ctx.report(RoleState::Stopped);
     match write_error {
         Some(why) => Err(why.into()),

@@ -17,6 +17,8 @@ pub enum Event<'a> {
         reference: &'a Reference,
         /// The measured state the controller acted on.
         state: &'a PlantState,
+        /// The torque the controller commanded (before the plant's clipping).
+        command: &'a Vector3<f64>,
         /// What the plant applied.
         applied: &'a Applied,
     },
@@ -86,6 +88,7 @@ pub fn run_iterations<C: Controller + ?Sized>(
             observer(Event::Sample {
                 reference,
                 state: &state,
+                command: &command,
                 applied: &applied,
             })
             .map_err(|e| fail(RunErrorKind::Record(e)))?;

@@ -1,0 +1,59 @@
+//! `run.mcap`: every sample of a run in one MCAP file, the robotics log format that
+//! Foxglove, PlotJuggler and ROS 2 tools read without deltacell.
+//!
+//! - One channel per topic, `/deltacell/<cell>/<topic>` (the cell's service names:
+//!   `plant/state`, `trajectory/setpoint`, `controller/command`, `plant/applied`,
+//!   `status`), message encoding `json`, schema encoding `jsonschema` (see
+//!   [`payload`] for what a payload holds and why the wall clock is not in it).
+//! - zstd-compressed chunks, one per iteration (at most [`CHUNK_SIZE`] bytes of
+//!   JSON), with message indexes and the summary (statistics, chunk index) at the
+//!   end.
+//! - The config file as an attachment; the session (`deltacell`) and each
+//!   controller run (`deltacell.run`) as metadata records.
+//!
+//! The logger of `deltacell run` hands every sample it receives to a writer
+//! thread ([`Session`], which drives a [`Recorder`]); `deltacell sim` feeds a
+//! [`Recorder`] the same samples from its loop after the run. [`read`] reads a
+//! file back (tests, tools; `cargo run -p deltacell-record --example info --
+//! run.mcap` prints one).
+
+pub mod payload;
+pub mod read;
+mod session;
+mod writer;
+
+pub use session::Session;
+pub use writer::{CHUNK_SIZE, Header, Recorder, RunEnd, RunStart, Timeline};
+
+/// The file's name in a run's output folder.
+pub const FILE_NAME: &str = "run.mcap";
+
+/// The recorded topics, in channel order: the cell's service names' topic part.
+pub const TOPICS: [&str; 5] = [
+    "plant/state",
+    "trajectory/setpoint",
+    "controller/command",
+    "plant/applied",
+    "status",
+];
+
+/// A recorded topic (index into [`TOPICS`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Topic {
+    /// `PlantState`.
+    State = 0,
+    /// `Setpoint`.
+    Setpoint = 1,
+    /// `Command`.
+    Command = 2,
+    /// `Applied`.
+    Applied = 3,
+    /// `Status`.
+    Status = 4,
+}
+
+/// The MCAP topic of `topic` in cell `cell`: `/deltacell/<cell>/<topic>`.
+#[must_use]
+pub fn topic_name(cell: &str, topic: &str) -> String {
+    format!("/deltacell/{cell}/{topic}")
+}

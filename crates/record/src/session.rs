@@ -1,0 +1,373 @@
+//! The logger's side: `run.mcap` over a session of `deltacell run`, created with the
+//! first run when `[output] mcap` is on, a no-op otherwise.
+//!
+//! The logger's poll loop only copies each sample into a queue; a writer thread of
+//! its own encodes, compresses and writes, at a lower priority (nice
+//! [`WRITER_NICE`]) on the logger's CPU. So the loop's passes (and its
+//! heartbeats) take about what they took without the file: a pass that drains
+//! half a subscriber buffer (8192 cycles, 32 768 samples) would otherwise spend
+//! ~50–80 ms encoding, and the loop would share its CPU evenly with the writer;
+//! either makes the logger miss `case1.toml`'s 80 ms hang timeout. The writer
+//! uses the time the logger leaves; its queue is the slack (the most it held is
+//! in each run's metadata, `writer_backlog_peak`).
+
+use std::collections::BTreeMap;
+use std::io;
+use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+
+use deltacell_config::{ControllerSpec, Scenario};
+use deltacell_msgs::{Applied, Command, Control, Mode, PlantState, Setpoint, Status};
+use serde_json::{Value, json};
+
+use crate::{Header, Recorder, RunEnd, RunStart, Timeline};
+
+/// What the logger hands the writer thread.
+enum Item {
+    Begin {
+        run: u32,
+        controller: String,
+        kind: String,
+        iterations: u32,
+    },
+    State(PlantState),
+    Setpoint(Setpoint),
+    Command(Command),
+    Applied(Applied),
+    Status(Box<Status>),
+    EndIteration,
+    EndRun {
+        cycles_recorded: u64,
+        failure: Option<String>,
+        safe_stop: bool,
+        granted: Value,
+    },
+}
+
+/// The first error of the writer thread, as (kind, text).
+type Fault = Arc<Mutex<Option<(io::ErrorKind, String)>>>;
+
+/// The writer thread and the queue to it.
+struct Writer {
+    tx: Sender<Item>,
+    thread: JoinHandle<io::Result<()>>,
+    fault: Fault,
+    /// Items queued (the thread counts those it has written).
+    queued: Arc<AtomicU64>,
+}
+
+/// `run.mcap` of a logger's session: every sample it receives goes in, in the
+/// order received. Every call is a no-op with `[output] mcap = false`.
+///
+/// No call blocks on the file but [`Session::finish`] (which waits for the queue
+/// to be written). Errors writing the file surface at the next
+/// [`Session::check`], [`Session::end_iteration`] (the logger calls it when it
+/// commits an iteration) or [`Session::end_run`] after the writer met them, and
+/// at [`Session::finish`].
+#[derive(Default)]
+pub struct Session {
+    enabled: bool,
+    writer: Option<Writer>,
+    outcome: (u64, Option<String>),
+}
+
+impl std::fmt::Debug for Session {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Session")
+            .field("enabled", &self.enabled)
+            .field("open", &self.writer.is_some())
+            .finish_non_exhaustive()
+    }
+}
+
+fn set_fault(fault: &Fault, e: &io::Error) {
+    let mut f = fault
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    f.get_or_insert((e.kind(), e.to_string()));
+}
+
+/// Nice value of the writer thread: under contention the kernel gives the
+/// logger's own loop (nice 0) about 90 % of the CPU they share.
+pub const WRITER_NICE: i32 = 10;
+
+/// Lowers the calling thread's priority to [`WRITER_NICE`]; false if refused.
+#[allow(unsafe_code)]
+fn lower_priority() -> bool {
+    // SAFETY: setpriority(2) touches no memory of ours; on Linux, PRIO_PROCESS
+    // with who = 0 is the calling thread (the nice value is per thread).
+    unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, WRITER_NICE) == 0 }
+}
+
+/// The writer thread: writes what comes until the queue closes, then finishes
+/// the file.
+fn write_all(
+    mut rec: Recorder,
+    rx: &Receiver<Item>,
+    fault: &Fault,
+    queued: &AtomicU64,
+) -> io::Result<()> {
+    // Refused (a seccomp filter): it then competes as an equal, still off the
+    // cell's critical path.
+    let _ = lower_priority();
+    let mut done = 0u64;
+    // The most items waiting behind the one being written, this run.
+    let mut backlog = 0u64;
+    for item in rx {
+        done += 1;
+        backlog = backlog.max(queued.load(Ordering::Relaxed).saturating_sub(done));
+        let r = match item {
+            Item::Begin {
+                run,
+                controller,
+                kind,
+                iterations,
+            } => {
+                rec.begin_run(&RunStart {
+                    run,
+                    controller: &controller,
+                    kind: &kind,
+                    iterations,
+                });
+                backlog = 0;
+                Ok(())
+            }
+            Item::State(s) => {
+                rec.state(&s);
+                Ok(())
+            }
+            Item::Setpoint(s) => {
+                rec.setpoint(&s);
+                Ok(())
+            }
+            Item::Command(s) => {
+                rec.command(&s);
+                Ok(())
+            }
+            Item::Applied(s) => {
+                rec.applied(&s);
+                Ok(())
+            }
+            Item::Status(s) => {
+                rec.status(&s);
+                Ok(())
+            }
+            Item::EndIteration => rec.end_iteration(),
+            Item::EndRun {
+                cycles_recorded,
+                failure,
+                safe_stop,
+                granted,
+            } => rec.end_run(&RunEnd {
+                cycles_recorded,
+                failure: failure.as_deref(),
+                safe_stop,
+                granted: Some(&granted),
+                backlog_peak: Some(backlog),
+            }),
+        };
+        if let Err(e) = r {
+            set_fault(fault, &e);
+        }
+    }
+    let r = rec.finish();
+    if let Err(e) = &r {
+        set_fault(fault, e);
+    }
+    r
+}
+
+impl Session {
+    /// A session for `scenario` (`[output] mcap` decides whether it records).
+    #[must_use]
+    pub fn new(scenario: &Scenario) -> Self {
+        Self {
+            enabled: scenario.mcap,
+            writer: None,
+            outcome: (0, None),
+        }
+    }
+
+    fn send(&self, item: Item) {
+        if let Some(w) = &self.writer {
+            w.queued.fetch_add(1, Ordering::Relaxed);
+            // A writer thread that is gone has said why in `fault`.
+            let _ = w.tx.send(item);
+        }
+    }
+
+    /// Run `start.run` of controller `spec` begins; the first one creates
+    /// `<out>/run.mcap` (here: an error creating it is this call's) and starts
+    /// the writer thread.
+    ///
+    /// # Errors
+    /// Creating the file (naming it), or the first error so far.
+    pub fn begin_run(
+        &mut self,
+        out: &Path,
+        scenario: &Scenario,
+        start: &Control,
+        spec: &ControllerSpec,
+    ) -> io::Result<()> {
+        if !self.enabled {
+            return Ok(());
+        }
+        if self.writer.is_none() {
+            let timeline = match start.mode {
+                Mode::Lockstep => Timeline::Lockstep,
+                Mode::Realtime => Timeline::Realtime,
+            };
+            let header = Header {
+                timeline,
+                cell: &scenario.name,
+                config: &scenario.file,
+                seed: scenario.seed,
+                period_s: scenario.period,
+                samples_per_iteration: scenario.references.len(),
+            };
+            let rec = Recorder::create(out, &header)?;
+            let (tx, rx) = channel();
+            let fault = Fault::default();
+            let queued = Arc::new(AtomicU64::new(0));
+            let (f, q) = (Arc::clone(&fault), Arc::clone(&queued));
+            let thread = std::thread::Builder::new()
+                .name("run.mcap".into())
+                .spawn(move || write_all(rec, &rx, &f, &q))?;
+            self.writer = Some(Writer {
+                tx,
+                thread,
+                fault,
+                queued,
+            });
+        }
+        self.check()?;
+        self.send(Item::Begin {
+            run: start.run,
+            controller: spec.name.clone(),
+            kind: spec.kind().to_string(),
+            iterations: start.iterations,
+        });
+        self.outcome = (0, None);
+        Ok(())
+    }
+
+    /// Records a `PlantState`.
+    pub fn state(&mut self, s: &PlantState) {
+        self.send(Item::State(*s));
+    }
+
+    /// Records a `Setpoint`.
+    pub fn setpoint(&mut self, s: &Setpoint) {
+        self.send(Item::Setpoint(*s));
+    }
+
+    /// Records a `Command`.
+    pub fn command(&mut self, s: &Command) {
+        self.send(Item::Command(*s));
+    }
+
+    /// Records an `Applied`.
+    pub fn applied(&mut self, s: &Applied) {
+        self.send(Item::Applied(*s));
+    }
+
+    /// Records a `Status`.
+    pub fn status(&mut self, s: &Status) {
+        self.send(Item::Status(Box::new(*s)));
+    }
+
+    /// The first error writing the file met so far.
+    ///
+    /// # Errors
+    /// That error, naming the file.
+    pub fn check(&self) -> io::Result<()> {
+        let Some(w) = &self.writer else {
+            return Ok(());
+        };
+        let f = w
+            .fault
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        match &*f {
+            Some((kind, text)) => Err(io::Error::new(*kind, text.clone())),
+            None => Ok(()),
+        }
+    }
+
+    /// An iteration is complete (the logger committed it to the other files):
+    /// the writer closes the current chunk when it gets there, so that
+    /// `run.mcap` holds it too.
+    ///
+    /// # Errors
+    /// The first error writing the file met so far.
+    pub fn end_iteration(&mut self) -> io::Result<()> {
+        self.send(Item::EndIteration);
+        self.check()
+    }
+
+    /// What the run came to: cycles recorded and why it stopped early (kept for
+    /// [`Session::end_run`]).
+    pub fn outcome(&mut self, cycles_recorded: u64, failure: Option<&str>) {
+        self.outcome = (cycles_recorded, failure.map(str::to_string));
+    }
+
+    /// The run ends: its metadata record, with what each role was granted.
+    ///
+    /// # Errors
+    /// The first error writing the file met so far.
+    pub fn end_run(
+        &mut self,
+        safe_stop: bool,
+        roles: &BTreeMap<&'static str, Status>,
+    ) -> io::Result<()> {
+        if self.writer.is_none() {
+            return Ok(());
+        }
+        let granted: serde_json::Map<String, Value> = roles
+            .iter()
+            .map(|(k, s)| ((*k).to_string(), granted(s)))
+            .collect();
+        let (cycles_recorded, failure) = std::mem::take(&mut self.outcome);
+        self.send(Item::EndRun {
+            cycles_recorded,
+            failure,
+            safe_stop,
+            granted: Value::Object(granted),
+        });
+        self.check()
+    }
+
+    /// Closes the file (summary and footer), once everything queued is written.
+    ///
+    /// # Errors
+    /// The first error writing the file.
+    pub fn finish(self) -> io::Result<()> {
+        let Some(w) = self.writer else {
+            return Ok(());
+        };
+        drop(w.tx);
+        match w.thread.join() {
+            Ok(r) => r,
+            Err(_) => Err(io::Error::other("the run.mcap writer thread panicked")),
+        }
+    }
+}
+
+/// A role's grants as `latency.json` has them.
+fn granted(s: &Status) -> Value {
+    let v = |code: i64| match code {
+        -1 => json!("not requested"),
+        -2 => json!("refused"),
+        c => json!(c),
+    };
+    json!({
+        "pid": s.pid,
+        "cpu": v(i64::from(s.granted_cpu)),
+        "sched_fifo": v(i64::from(s.granted_fifo)),
+        "mlockall": match s.granted_mlock { -1 => json!("not requested"), 0 => json!("refused"), _ => json!(true) },
+        "timer_slack_ns": v(s.granted_slack_ns),
+    })
+}
