@@ -73,6 +73,10 @@ pub(crate) struct LoggerArgs {
     /// Output folder [default: runs/<cell name>/].
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Serve the cell's topics live over the Foxglove WebSocket protocol on ADDR
+    /// (e.g. 127.0.0.1:8765); an address that cannot be listened on is exit 2.
+    #[arg(long, value_name = "ADDR")]
+    live: Option<std::net::SocketAddr>,
 }
 
 fn context(args: &RoleArgs, role: Role) -> Result<RoleContext, Failure> {
@@ -154,5 +158,12 @@ pub(crate) fn logger(a: &LoggerArgs) -> Result<(), Failure> {
         .out
         .clone()
         .unwrap_or_else(|| default_out_dir(&ctx.scenario.name));
-    finish(Role::Logger, deltacell_node::logger_role::run(ctx, out))
+    let ran = deltacell_node::logger_role::run(ctx, out, a.live);
+    // A live address that cannot be listened on is bad input (exit 2), one line.
+    if let Err(e) = &ran
+        && let Some(l) = e.downcast_ref::<deltacell_live::LiveError>()
+    {
+        return Err(Failure::Input(format!("{}: {l}", Role::Logger.name())));
+    }
+    finish(Role::Logger, ran)
 }

@@ -1,11 +1,12 @@
 //! `deltacell run`: the cell as separate processes under the supervisor.
 
+use std::net::{SocketAddr, TcpListener};
 use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 use deltacell_config::Scenario;
 use deltacell_msgs::{AccessError, Mode};
-use deltacell_node::supervisor::{Ended, Plan, Progress, supervise};
+use deltacell_node::supervisor::{Ended, Plan, Progress, supervise_live};
 use deltacell_report::{ControllerResult, check_output_dir, iteration_table, side_by_side};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -34,6 +35,16 @@ pub(crate) struct RunArgs {
     /// instead of starting them.
     #[arg(long)]
     attach: bool,
+    /// Serve the cell's topics live (q, q_d, τ, tracking error, RMSE per
+    /// iteration) over the Foxglove WebSocket protocol, from the logger; connect
+    /// Foxglove or Lichtblick to ws://ADDR [ADDR default: 127.0.0.1:8765].
+    #[arg(
+        long,
+        value_name = "ADDR",
+        num_args = 0..=1,
+        default_missing_value = deltacell_live::DEFAULT_ADDR
+    )]
+    live: Option<SocketAddr>,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -75,6 +86,11 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), Failure> {
     if !args.attach {
         check_output_dir(&out).map_err(|e| Failure::Input(e.to_string()))?;
     }
+    if let (Some(addr), true) = (args.live, args.attach) {
+        return Err(Failure::Input(format!(
+            "--live {addr} with --attach: the logger was started by hand; give it `--live {addr}` itself"
+        )));
+    }
     let exe = std::env::current_exe()
         .map_err(|e| Failure::Run(anyhow::anyhow!("cannot find own executable: {e}")))?;
     let plan = Plan {
@@ -113,11 +129,20 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), Failure> {
             ));
         }
     };
-    let ended = supervise(&scenario, &plan, &mut report).map_err(|e| {
-        match e.downcast_ref::<AccessError>() {
-            Some(a) => Failure::Input(a.to_string()),
-            None => Failure::Run(anyhow::anyhow!("{e}")),
-        }
+    // An address the live view cannot listen on is bad input, found before
+    // anything starts (the logger's own bind failing later is its setup error).
+    // The probe is closed again at once (it never accepted: no TIME_WAIT).
+    if let Some(addr) = args.live
+        && let Err(e) = TcpListener::bind(addr)
+    {
+        return Err(Failure::Input(format!(
+            "--live {addr}: cannot listen there: {e}"
+        )));
+    }
+    let supervised = supervise_live(&scenario, &plan, args.live, &mut report);
+    let ended = supervised.map_err(|e| match e.downcast_ref::<AccessError>() {
+        Some(a) => Failure::Input(a.to_string()),
+        None => Failure::Run(anyhow::anyhow!("{e}")),
     })?;
     bar.finish_and_clear();
     let elapsed = started.elapsed();

@@ -163,7 +163,21 @@ pub fn supervise(
     plan: &Plan,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<Ended, RoleError> {
-    let ended = session(scenario, plan, progress);
+    supervise_live(scenario, plan, None, progress)
+}
+
+/// Runs the session, the logger serving the live view on `live` if given (its
+/// command gets `--live <addr>`, as it gets `--out <dir>`).
+///
+/// # Errors
+/// As [`supervise`].
+pub fn supervise_live(
+    scenario: &Scenario,
+    plan: &Plan,
+    live: Option<std::net::SocketAddr>,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<Ended, RoleError> {
+    let ended = session(scenario, plan, live, progress);
     // Every node of the cell is gone now, ours included: leave nothing behind.
     let _ = crate::cell_of(scenario).remove_leftovers();
     ended
@@ -172,6 +186,7 @@ pub fn supervise(
 fn session(
     scenario: &Scenario,
     plan: &Plan,
+    live: Option<std::net::SocketAddr>,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<Ended, RoleError> {
     let cell = crate::cell_of(scenario);
@@ -213,7 +228,7 @@ fn session(
             .map(Launch::Auxiliary)
             .chain(Role::ALL.into_iter().map(Launch::Role));
         for what in launches {
-            let p = spawn(scenario, plan, what)?;
+            let p = spawn(scenario, plan, live, what)?;
             progress(Progress::Note(format!(
                 "started {} (pid {})",
                 p.name, p.pid
@@ -936,11 +951,16 @@ fn describe_grant(s: &Status) -> String {
 }
 
 /// Starts a role (the configured command or `deltacell <role>`) or an auxiliary
-/// process (its command), with `--config <file>` appended (and `--out <dir>` for
-/// the logger), in its own process group (a terminal's Ctrl-C goes to the
-/// supervisor only) and with SIGTERM as its parent-death signal (no orphan keeps
-/// the robot moving).
-fn spawn(scenario: &Scenario, plan: &Plan, what: Launch<'_>) -> Result<Proc, RoleError> {
+/// process (its command), with `--config <file>` appended (and `--out <dir>`, and
+/// `--live <addr>` if given, for the logger), in its own process group (a
+/// terminal's Ctrl-C goes to the supervisor only) and with SIGTERM as its
+/// parent-death signal (no orphan keeps the robot moving).
+fn spawn(
+    scenario: &Scenario,
+    plan: &Plan,
+    live: Option<std::net::SocketAddr>,
+    what: Launch<'_>,
+) -> Result<Proc, RoleError> {
     // A command whose program is `deltacell` runs this executable (configs name
     // the cell's own subcommands, e.g. `bridge-udp`, without knowing where it is).
     let command = |c: &[String]| {
@@ -966,6 +986,9 @@ fn spawn(scenario: &Scenario, plan: &Plan, what: Launch<'_>) -> Result<Proc, Rol
     cmd.arg("--config").arg(&plan.config);
     if matches!(what, Launch::Role(Role::Logger)) {
         cmd.arg("--out").arg(&plan.out);
+        if let Some(addr) = live {
+            cmd.arg("--live").arg(addr.to_string());
+        }
     }
     #[allow(unsafe_code)]
     // SAFETY: only async-signal-safe calls (setpgid, prctl, getppid) between fork and exec.
