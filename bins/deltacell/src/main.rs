@@ -4,6 +4,8 @@
 mod bench;
 mod chaos;
 mod gains;
+mod plot;
+mod report;
 mod roles;
 mod run;
 mod sim;
@@ -63,6 +65,12 @@ enum Command {
     /// A CPU hog of the soak (started by `deltacell soak`).
     #[command(hide = true)]
     SoakHog(chaos::HogArgs),
+    /// Draw the paper's figures from a run folder (SVG or PNG): errors per
+    /// iteration, tracking error, torques, path, and the loop timing of a realtime run.
+    Plot(plot::PlotArgs),
+    /// Print a run folder's tables (the paper's Table 2 layout, the controllers side
+    /// by side, the timing) and write its index.html; or sweep the robust term μ.
+    Report(report::ReportArgs),
 }
 
 /// How a subcommand failed, and so the exit code.
@@ -103,6 +111,8 @@ fn main() -> ExitCode {
         Command::Chaos(args) => chaos::chaos(&args),
         Command::Soak(args) => chaos::soak(&args),
         Command::SoakHog(args) => chaos::hog(&args),
+        Command::Plot(args) => plot::run(&args),
+        Command::Report(args) => report::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

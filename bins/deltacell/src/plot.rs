@@ -1,0 +1,99 @@
+//! `deltacell plot`: the paper's figures from a run folder.
+
+use std::path::{Path, PathBuf};
+
+use clap::{Args, ValueEnum};
+use deltacell_config::Scenario;
+use deltacell_figures::{Figure, Format, Options, PayloadMark, Run, render, write_figures};
+use deltacell_report::check_output_dir;
+
+use crate::{Failure, print_out};
+
+/// `--format`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum FormatArg {
+    /// Scalable vector graphics.
+    Svg,
+    /// Portable network graphics.
+    Png,
+}
+
+/// Flags of `deltacell plot`.
+#[derive(Debug, Args)]
+pub(crate) struct PlotArgs {
+    /// Run folder written by `deltacell sim` or `deltacell run` (summary.json,
+    /// iterations.csv, trace.csv; latency.json when present).
+    run_dir: PathBuf,
+    /// Folder for the figures [default: <run dir>/figures/].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// File format of the figures.
+    #[arg(long, value_enum, default_value = "svg")]
+    format: FormatArg,
+}
+
+/// Reads and checks a run folder: a missing, malformed or cut-short file is bad
+/// input, named with what is wrong.
+pub(crate) fn load_run(dir: &Path) -> Result<Run, Failure> {
+    deltacell_figures::load(dir).map_err(|e| Failure::Input(e.to_string()))
+}
+
+/// The payload schedule of the config the run names in `summary.json`, or `None`
+/// (said on stderr) if that config cannot be read as a scenario any more.
+pub(crate) fn payload_of(run: &Run) -> Option<Vec<PayloadMark>> {
+    match Scenario::load(Path::new(&run.summary.config)) {
+        Ok(s) => Some(
+            s.plant
+                .payload
+                .iter()
+                .map(|p| PayloadMark {
+                    from_iteration: p.from_iteration,
+                    to_iteration: p.to_iteration,
+                    mass_kg: p.mass,
+                })
+                .collect(),
+        ),
+        Err(e) => {
+            eprintln!(
+                "deltacell: warning: the config named in {}: {e}: payload schedule unknown, the figures have no payload mark",
+                run.dir.join("summary.json").display()
+            );
+            None
+        }
+    }
+}
+
+/// Draws every figure of `run` in memory, then writes each into `out` atomically;
+/// returns them.
+pub(crate) fn draw(run: &Run, options: &Options, out: &Path) -> Result<Vec<Figure>, Failure> {
+    let figures = render(run, options).map_err(|e| Failure::Run(anyhow::anyhow!(e)))?;
+    write_figures(out, &figures).map_err(|e| Failure::Run(anyhow::anyhow!("writing {e}")))?;
+    Ok(figures)
+}
+
+pub(crate) fn run(args: &PlotArgs) -> Result<(), Failure> {
+    let run = load_run(&args.run_dir)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| args.run_dir.join("figures"));
+    // A folder that cannot take the figures is bad input: refused before drawing.
+    check_output_dir(&out).map_err(|e| Failure::Input(e.to_string()))?;
+    let format = match args.format {
+        FormatArg::Svg => Format::Svg,
+        FormatArg::Png => Format::Png,
+    };
+    let options = Options {
+        format,
+        payload: payload_of(&run),
+    };
+    let written = draw(&run, &options, &out)?;
+    let names: Vec<&str> = written.iter().map(|f| f.file.as_str()).collect();
+    print_out(&format!(
+        "wrote {} figures to {}/: {}\n",
+        names.len(),
+        out.display(),
+        names.join(", ")
+    ));
+    Ok(())
+}
