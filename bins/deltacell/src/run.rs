@@ -186,13 +186,14 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), Failure> {
             .unwrap_or(0);
     }
     text.push_str(&format!(
-        "\n{} mode, {:.2} s; wrote {}/{{summary.json, iterations.csv, trace.csv, latency.json}}\n",
+        "\n{} mode, {:.2} s; wrote {}/{{summary.json, iterations.csv, trace.csv, latency.json{}}}\n",
         match mode {
             Mode::Lockstep => "lockstep",
             Mode::Realtime => "realtime",
         },
         elapsed.as_secs_f64(),
-        out.display()
+        out.display(),
+        if scenario.mcap { ", run.mcap" } else { "" }
     ));
     print_out(&text);
     match ended {
