@@ -129,26 +129,8 @@ pub fn escape(text: &str) -> String {
 }
 
 /// Three significant digits the way the README prints them: 185, 13.3, 9.90,
-/// 0.692.
-#[must_use]
-pub fn fmt_value(v: f64) -> String {
-    let a = v.abs();
-    if !v.is_finite() {
-        format!("{v}")
-    } else if a == 0.0 {
-        "0".into()
-    } else if a >= 100.0 {
-        format!("{v:.0}")
-    } else if a >= 10.0 {
-        format!("{v:.1}")
-    } else if a >= 1.0 {
-        format!("{v:.2}")
-    } else if a >= 0.001 {
-        format!("{v:.3}")
-    } else {
-        format!("{v:.1e}")
-    }
-}
+/// 0.692 (the tables' own rule).
+pub use deltacell_report::fmt_value;
 
 /// The iterations of the paper's Table 2.
 pub const TABLE2_ITERATIONS: [u32; 5] = [1, 10, 30, 50, 90];

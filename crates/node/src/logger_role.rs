@@ -485,21 +485,6 @@ fn written<T>(first: &mut Option<String>, r: std::io::Result<T>) -> Result<T, St
     })
 }
 
-fn granted(s: &Status) -> Value {
-    let v = |code: i64| match code {
-        -1 => json!("not requested"),
-        -2 => json!("refused"),
-        c => json!(c),
-    };
-    json!({
-        "pid": s.pid,
-        "cpu": v(i64::from(s.granted_cpu)),
-        "sched_fifo": v(i64::from(s.granted_fifo)),
-        "mlockall": match s.granted_mlock { -1 => json!("not requested"), 0 => json!("refused"), _ => json!(true) },
-        "timer_slack_ns": v(s.granted_slack_ns),
-    })
-}
-
 fn write_latency(
     out: &std::path::Path,
     cell: &str,
@@ -509,7 +494,7 @@ fn write_latency(
 ) -> std::io::Result<()> {
     let granted: serde_json::Map<String, Value> = roles
         .iter()
-        .map(|(k, s)| ((*k).to_string(), granted(s)))
+        .map(|(k, s)| ((*k).to_string(), deltacell_record::granted(s)))
         .collect();
     let safe_stops = runs.iter().filter(|r| r["safe_stop"] == true).count();
     let doc = json!({

@@ -22,7 +22,7 @@ pub mod read;
 mod session;
 mod writer;
 
-pub use session::Session;
+pub use session::{Session, granted};
 pub use writer::{CHUNK_SIZE, Header, Recorder, RunEnd, RunStart, Timeline};
 
 /// The file's name in a run's output folder.

@@ -356,8 +356,9 @@ impl Session {
     }
 }
 
-/// A role's grants as `latency.json` has them.
-fn granted(s: &Status) -> Value {
+/// A role's grants as `latency.json` and the MCAP metadata have them.
+#[must_use]
+pub fn granted(s: &Status) -> Value {
     let v = |code: i64| match code {
         -1 => json!("not requested"),
         -2 => json!("refused"),

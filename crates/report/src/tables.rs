@@ -86,8 +86,10 @@ pub fn side_by_side(results: &[ControllerResult]) -> String {
     s
 }
 
-/// Three significant digits, without switching to exponents for the usual range.
-fn fmt_value(v: f64) -> String {
+/// Three significant digits, without switching to exponents for the usual range
+/// (185, 13.3, 9.90, 0.692; NaN and inf as such).
+#[must_use]
+pub fn fmt_value(v: f64) -> String {
     let a = v.abs();
     if a == 0.0 {
         "0".into()
