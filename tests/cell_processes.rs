@@ -111,13 +111,9 @@ fn killing_the_logger_mid_run_stops_the_cell_and_names_it() {
 }
 
 #[test]
-fn a_hung_role_is_detected_by_its_missing_heartbeat() {
+fn a_hung_role_is_detected_by_its_missing_progress() {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = cell_config(
-        dir.path(),
-        &unique("hang"),
-        "[timing]\nheartbeat_timeout_ms = 80.0\n",
-    );
+    let cfg = cell_config(dir.path(), &unique("hang"), "");
     let (mut sup, out) = start_long_run(dir.path(), &cfg);
     let pids = sup.pids();
     let victim = sup.pid_of("controller");
@@ -126,7 +122,7 @@ fn a_hung_role_is_detected_by_its_missing_heartbeat() {
     assert_eq!(sup.wait(), Some(1), "{}", sup.text());
     assert!(
         sup.text()
-            .contains(&format!("controller (pid {victim}) hung: no heartbeat")),
+            .contains(&format!("controller (pid {victim}) hung: no progress for ")),
         "{}",
         sup.text()
     );

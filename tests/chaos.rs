@@ -36,13 +36,8 @@ fn a_short_campaign_of_mixed_faults_breaks_no_invariant() {
     let _turn = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let name = unique("chaos");
-    // The realtime configs' hang timeout: generous for a loaded machine, short
-    // enough for quick trials.
-    let cfg = cell_config(
-        dir.path(),
-        &name,
-        "[timing]\nheartbeat_timeout_ms = 500.0\n",
-    );
+    // The shipped health bounds.
+    let cfg = cell_config(dir.path(), &name, "");
     let report = dir.path().join("chaos.json");
     let out = dir.path().join("campaign");
     let r = run_in(

@@ -1,5 +1,5 @@
 //! Fast, accurate fault stops (issue #9): a role that hangs (SIGSTOP mid-run) is
-//! found by its missing heartbeat, killed at once, and the cell is stopped in order
+//! found by its missing progress, killed at once, and the cell is stopped in order
 //! within 1 s of the finding (logger flush included); the supervisor's error line
 //! leads with the root cause, also when a safe stop it caused is seen first; a hung
 //! logger leaves files that end at its last completed iteration and say so.
@@ -8,7 +8,7 @@
 //! `fault found:` line is read to the moment it has exited, and checked against the
 //! issue's requirement (1 s); the supervisor's own account of it (`cell stopped
 //! 0.12 s after the fault was found`) is checked too. Each role is stopped in a
-//! lockstep cell (hang timeout 300 ms); the trajectory and the controller also in
+//! lockstep cell (shipped: progress bound 2 s); the trajectory and the controller also in
 //! the shipped realtime cell, where the plant's safe stop is seen first. These
 //! tests take turns (a lock): a cell stopping under a neighbour's load would
 //! measure the neighbour.
@@ -63,15 +63,12 @@ impl Drop for Reaper {
     }
 }
 
-/// Case 1 in lockstep, its hang timeout 300 ms: long enough that a loaded machine
-/// does not silence a role that long before the test stops one (the shipped 80 ms
-/// is a hair trigger there), short enough to keep the test quick. The stop after
-/// the finding does not depend on it.
+/// Case 1 in lockstep as shipped (its 2 s progress bound included).
 fn lockstep(dir: &Path, name: &str) -> PathBuf {
-    cell_config(dir, name, "[timing]\nheartbeat_timeout_ms = 300.0\n")
+    cell_config(dir, name, "")
 }
 
-/// The shipped realtime cell, timing unchanged (its 500 ms hang timeout included).
+/// The shipped realtime cell, timing unchanged (its 500 ms progress bound included).
 fn shipped_realtime(dir: &Path, name: &str) -> PathBuf {
     shipped_config("case1-realtime.toml", dir, name, "")
 }
@@ -147,10 +144,7 @@ fn reported_stop(error: &str) -> Duration {
 /// process left, the completed iterations on disk.
 fn assert_fast_stop_naming(s: &Stopped, role: &str) {
     assert_eq!(s.code, Some(1), "{}", s.text);
-    let lead = format!(
-        "deltacell: error: {role} (pid {}) hung: no heartbeat for ",
-        s.victim
-    );
+    let lead = format!("deltacell: error: {role} (pid {}) hung: ", s.victim);
     assert!(
         s.error.starts_with(&lead),
         "expected `{lead}…`:\n{}",

@@ -191,7 +191,7 @@ fn stops_by_itself_when_commands_stop_coming(plant: &Plant) {
         // plant's own deadline (50 misses held, then safe stop; lenient enough for a
         // loaded CI machine) must act first.
         let extra = format!(
-            "{}\n[timing]\nheartbeat_timeout_ms = 5000.0\nhold_cycles = 50\ncommand_deadline_us = 900.0\n",
+            "{}\n[timing]\nprogress_timeout_realtime_ms = 5000.0\nhold_cycles = 50\ncommand_deadline_us = 900.0\n",
             plant.tables
         );
         let cfg = cell_config(dir.path(), &unique(&format!("silent_{label}")), &extra);

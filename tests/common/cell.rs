@@ -10,17 +10,15 @@ use std::time::{Duration, Instant};
 use super::{config, exe, summary};
 
 /// Case 1 as cell `name`, with the tables of `extra` (TOML) merged over it;
-/// returns the file. Liveness timeouts are generous for a loaded CI machine unless
-/// `extra` sets its own.
+/// returns the file. Its health bounds are the shipped ones: a loaded CI machine
+/// is what they are made for.
 pub fn cell_config(dir: &Path, name: &str, extra: &str) -> PathBuf {
     cell_config_from("case1.toml", dir, name, extra)
 }
 
 /// As [`cell_config`], from another scenario file of `configs/`.
 pub fn cell_config_from(file: &str, dir: &Path, name: &str, extra: &str) -> PathBuf {
-    let mut over: toml::Table = "[timing]\nheartbeat_timeout_ms = 2000.0\n".parse().unwrap();
-    merge(&mut over, extra.parse::<toml::Table>().unwrap());
-    shipped_config(file, dir, name, &toml::to_string(&over).unwrap())
+    shipped_config(file, dir, name, extra)
 }
 
 /// A scenario file of `configs/` as cell `name`, with `extra` merged and nothing

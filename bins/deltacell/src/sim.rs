@@ -228,7 +228,7 @@ fn write_mcap(
                 ..Applied::default()
             });
             if state.i + 1 == n {
-                rec.end_iteration()?;
+                rec.end_iteration(state.k)?;
             }
         }
         rec.end_run(&RunEnd {

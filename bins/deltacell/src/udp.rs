@@ -77,7 +77,7 @@ pub(crate) fn bridge(a: &BridgeArgs) -> Result<(), Failure> {
             lost_after_ns: ns(a.lost_after_ms),
             // Lockstep: the cell paces the drive; the supervisor must still hear
             // of a lost drive from the plant before it calls the plant hung.
-            lockstep_lost_after_ns: scenario.timing.heartbeat_timeout_ns / 2,
+            lockstep_lost_after_ns: scenario.timing.progress_timeout_ns / 2,
             connect_timeout_ns: ns(a.connect_timeout_ms),
             ..LinkLimits::default()
         };

@@ -541,7 +541,7 @@ fn cell_row(
 ) -> Row {
     let mut row = Row::new("cell", wait.name(), placement, load);
     let extra = format!(
-        "[timing]\nheartbeat_timeout_ms = 5000.0\nsetpoint_lead = 16\n[process.plant]\ncpu = {plant_cpu}\n{}[process.controller]\ncpu = {controller_cpu}\n{}",
+        "[timing]\nprogress_timeout_ms = 5000.0\nprogress_timeout_realtime_ms = 5000.0\nsetpoint_lead = 16\n[process.plant]\ncpu = {plant_cpu}\n{}[process.controller]\ncpu = {controller_cpu}\n{}",
         wait.toml(),
         wait.toml()
     );
@@ -771,7 +771,7 @@ fn tune_roles(
 /// Liveness lenient: a VM stall is counted, not a reason to stop (no hold or
 /// watchdog safe stop, overruns skipped).
 fn lenient_timing() -> Result<toml::Table, toml::de::Error> {
-    "[timing]\nheartbeat_timeout_ms = 5000.0\nhold_cycles = 1000000\nwatchdog_ms = 60000.0\non_overrun = \"skip\"\n"
+    "[timing]\nprogress_timeout_realtime_ms = 5000.0\nhold_cycles = 1000000\nwatchdog_ms = 60000.0\non_overrun = \"skip\"\n"
         .parse()
 }
 

@@ -75,6 +75,8 @@ pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleErro
         let realtime = start.mode == Mode::Realtime;
         ctx.status.run = run;
         ctx.status.cycle = 0;
+        ctx.status.done = 0;
+        ctx.status.published = 0;
         let mut lateness = Lateness::new(&timing, h_ns);
         show(&mut ctx.status, &lateness);
         ctx.status.set_detail("");
@@ -196,6 +198,7 @@ pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleErro
                         },
                         reserved: 0,
                     })?;
+                    ctx.status.published = n + 1;
                     let mut command_sent = 0u64;
                     let command = if skipped || unknown {
                         // The stall covered this period, or the state is unknown:
@@ -340,6 +343,7 @@ pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleErro
                     })?;
                     link = now_link;
                     ctx.status.cycle = n;
+                    ctx.status.done = n + 1;
                     show(&mut ctx.status, &lateness);
                     ctx.heartbeat();
                     n += 1;

@@ -260,7 +260,7 @@ pub struct TrialRecord {
     /// detected the fault.
     pub detection_line_at_exit: Option<bool>,
     /// Upper bound of the supervisor's detection after the injection from its own
-    /// rules (waitpid poll; `heartbeat_timeout_ms` for a hang) plus slack, ms.
+    /// rules (waitpid poll; the mode's progress timeout for a hang) plus slack, ms.
     pub detection_bound_ms: Option<f64>,
     /// Injection → supervisor exit, ms.
     pub exit_ms: Option<f64>,
@@ -368,7 +368,8 @@ struct Ctx<'a> {
     prefix: String,
     root: PathBuf,
     out: PathBuf,
-    heartbeat_timeout_ms: f64,
+    /// The config's `[timing]`: its progress bounds per mode.
+    timing: deltacell_config::TimingSpec,
     ready_timeout: Duration,
     iteration_s: f64,
     interrupted: Arc<AtomicBool>,
@@ -498,7 +499,7 @@ pub fn campaign(
         cell,
         config,
         out,
-        heartbeat_timeout_ms: scenario.timing.heartbeat_timeout_ns as f64 * 1e-6,
+        timing: scenario.timing,
         ready_timeout: Duration::from_nanos(scenario.timing.ready_timeout_ns),
         iteration_s: scenario.references.len() as f64 * scenario.period,
         interrupted,
@@ -809,7 +810,9 @@ fn run_trial(ctx: &Ctx<'_>, d: &Draw) -> TrialRecord {
         // finds it; else from the bound of its own detection rules (a lower bound).
         let bound = DETECTION_SLACK_MS
             + match d.fault {
-                Fault::Stop => ctx.heartbeat_timeout_ms,
+                Fault::Stop => {
+                    ctx.timing.progress_timeout_ns(d.mode == Mode::Realtime) as f64 * 1e-6
+                }
                 _ => 0.0,
             };
         r.detection_bound_ms = Some(bound);

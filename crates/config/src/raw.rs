@@ -205,6 +205,8 @@ pub(crate) struct Output {
     pub trace_iterations: Vec<u32>,
     /// Write `run.mcap` (every sample of every topic).
     pub mcap: bool,
+    /// Items the logger may queue to its `run.mcap` writer thread.
+    pub record_queue: usize,
 }
 
 impl Default for Output {
@@ -212,6 +214,7 @@ impl Default for Output {
         Self {
             trace_iterations: vec![1, 10, 30, 50],
             mcap: true,
+            record_queue: 65536,
         }
     }
 }
@@ -278,7 +281,11 @@ pub(crate) struct Timing {
     pub command_deadline_us: Option<f64>,
     pub hold_cycles: u32,
     pub heartbeat_ms: f64,
-    pub heartbeat_timeout_ms: f64,
+    /// Replaced by `progress_timeout_ms`: kept only to say so.
+    pub heartbeat_timeout_ms: Option<f64>,
+    pub progress_timeout_ms: f64,
+    pub progress_timeout_realtime_ms: f64,
+    pub on_logger_lag: LoggerLagKind,
     pub ready_timeout_s: f64,
     pub logger_buffer: usize,
     pub setpoint_lead: u32,
@@ -286,6 +293,14 @@ pub(crate) struct Timing {
     pub watchdog_ms: f64,
     pub on_overrun: OverrunKind,
     pub overrun_limit_ms: f64,
+}
+
+/// `[timing] on_logger_lag`
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub(crate) enum LoggerLagKind {
+    Continue,
+    SafeStop,
 }
 
 /// `[timing] on_overrun`
@@ -303,7 +318,10 @@ impl Default for Timing {
             command_deadline_us: None,
             hold_cycles: 3,
             heartbeat_ms: 10.0,
-            heartbeat_timeout_ms: 80.0,
+            heartbeat_timeout_ms: None,
+            progress_timeout_ms: 2000.0,
+            progress_timeout_realtime_ms: 500.0,
+            on_logger_lag: LoggerLagKind::Continue,
             ready_timeout_s: 10.0,
             logger_buffer: 16384,
             setpoint_lead: 1,

@@ -95,6 +95,32 @@ pub enum OverrunPolicy {
     },
 }
 
+/// `[timing] on_logger_lag`: what a realtime run does when the logger has fallen
+/// behind by three quarters of `logger_buffer` (the oldest samples will soon be
+/// dropped by the subscriptions' safe overflow). Lockstep never gets there: the
+/// plant waits for the logger.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LoggerLagPolicy {
+    /// The run goes on; the supervisor names the lag, the logger counts every
+    /// lost sample (`latency.json` `samples_lost`) and an iteration it lost
+    /// samples of has fewer `samples` in `iterations.csv`.
+    Continue,
+    /// Safe stop naming the lag; the files keep every completed iteration.
+    SafeStop,
+}
+
+impl TimingSpec {
+    /// The progress bound of `realtime` or lockstep runs (ns).
+    #[must_use]
+    pub fn progress_timeout_ns(&self, realtime: bool) -> u64 {
+        if realtime {
+            self.progress_timeout_realtime_ns
+        } else {
+            self.progress_timeout_ns
+        }
+    }
+}
+
 /// `[process.<role>]`: how to start a role and what it asks of the OS.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ProcessSpec {
@@ -146,10 +172,15 @@ pub struct TimingSpec {
     pub watchdog_ns: u64,
     /// Realtime: what an overrun does.
     pub on_overrun: OverrunPolicy,
-    /// Every role publishes its status this often (ns).
+    /// Every role publishes its status (its progress) this often (ns).
     pub heartbeat_ns: u64,
-    /// A role silent for this long is declared hung (ns).
-    pub heartbeat_timeout_ns: u64,
+    /// Lockstep: a role with work waiting that completes no cycle for this long
+    /// is hung (ns).
+    pub progress_timeout_ns: u64,
+    /// Realtime: the same bound (ns).
+    pub progress_timeout_realtime_ns: u64,
+    /// Realtime: what a logger lagging near its buffer does to the run.
+    pub on_logger_lag: LoggerLagPolicy,
     /// How long the supervisor waits for every role to be ready (ns).
     pub ready_timeout_ns: u64,
     /// Samples each subscriber of a cycle topic can hold (the logger's slack).
@@ -193,6 +224,9 @@ pub struct Scenario {
     pub trace_iterations: Vec<u32>,
     /// `[output] mcap`: write `run.mcap` (every sample of the run; default true).
     pub mcap: bool,
+    /// `[output] record_queue`: items the logger may queue to its `run.mcap`
+    /// writer (a full queue makes the logger wait: its lag, not its memory, grows).
+    pub record_queue: usize,
     /// `[process.plant]`, `[process.controller]`, `[process.trajectory]`, `[process.logger]`.
     pub processes: [ProcessSpec; 4],
     /// `[auxiliary.<name>]`, sorted by name.
@@ -605,6 +639,17 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
             ))
         }
     };
+    if let Some(v) = t.heartbeat_timeout_ms {
+        return Err(c.fail(
+            "timing.heartbeat_timeout_ms",
+            format!(
+                "{v}: no longer used: a role is hung when work waits for it and it completes nothing, not when a heartbeat is late; set timing.progress_timeout_ms (lockstep, default 2000) and timing.progress_timeout_realtime_ms (default 500) instead"
+            ),
+        ));
+    }
+    let progress_ms = |key: &str, v: f64| -> Result<u64, ConfigError> {
+        Ok((c.range(key, v, 0.0, true, 6e5, "ms")? * 1e6) as u64)
+    };
     let watchdog_ns = c.range("timing.watchdog_ms", t.watchdog_ms, 0.0, true, 6e4, "ms")? * 1e6;
     if watchdog_ns < period * 1e9 {
         return Err(c.fail(
@@ -652,21 +697,15 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
                 ),
             )
         })?,
-        heartbeat_timeout_ns: us(
-            "timing.heartbeat_timeout_ms",
-            t.heartbeat_timeout_ms * 1e3,
-            2e3,
-            6e7,
-        )
-        .map_err(|_| {
-            c.fail(
-                "timing.heartbeat_timeout_ms",
-                format!(
-                    "{}: expected a finite number 2 ≤ value ≤ 60000 (ms)",
-                    t.heartbeat_timeout_ms
-                ),
-            )
-        })?,
+        progress_timeout_ns: progress_ms("timing.progress_timeout_ms", t.progress_timeout_ms)?,
+        progress_timeout_realtime_ns: progress_ms(
+            "timing.progress_timeout_realtime_ms",
+            t.progress_timeout_realtime_ms,
+        )?,
+        on_logger_lag: match t.on_logger_lag {
+            raw::LoggerLagKind::Continue => LoggerLagPolicy::Continue,
+            raw::LoggerLagKind::SafeStop => LoggerLagPolicy::SafeStop,
+        },
         ready_timeout_ns: us("timing.ready_timeout_s", t.ready_timeout_s * 1e6, 1e5, 6e8).map_err(
             |_| {
                 c.fail(
@@ -690,12 +729,30 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
             ),
         ));
     }
-    if timing.heartbeat_timeout_ns < 2 * timing.heartbeat_ns {
+    for (key, ns) in [
+        ("timing.progress_timeout_ms", timing.progress_timeout_ns),
+        (
+            "timing.progress_timeout_realtime_ms",
+            timing.progress_timeout_realtime_ns,
+        ),
+    ] {
+        if ns < 10 * timing.heartbeat_ns {
+            return Err(c.fail(
+                key,
+                format!(
+                    "{} ms: expected at least ten times timing.heartbeat_ms = {} ms (progress is seen once a heartbeat)",
+                    ns as f64 * 1e-6,
+                    t.heartbeat_ms
+                ),
+            ));
+        }
+    }
+    if !(1024..=1 << 24).contains(&f.output.record_queue) {
         return Err(c.fail(
-            "timing.heartbeat_timeout_ms",
+            "output.record_queue",
             format!(
-                "{} ms: expected at least twice timing.heartbeat_ms = {} ms",
-                t.heartbeat_timeout_ms, t.heartbeat_ms
+                "{}: expected an integer 1024 ≤ value ≤ 16777216 (items)",
+                f.output.record_queue
             ),
         ));
     }
@@ -736,6 +793,7 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
         theorem,
         trace_iterations: f.output.trace_iterations,
         mcap: f.output.mcap,
+        record_queue: f.output.record_queue,
     })
 }
 

@@ -310,6 +310,14 @@ pub struct Status {
     pub run: u32,
     /// Last cycle it handled in that run (the logger: last cycle recorded + 1).
     pub cycle: u64,
+    /// Cycles of the run this role has completed: the supervisor judges a role by
+    /// this count advancing where work waits for it. Plant: cycles applied;
+    /// controller: states answered (or skipped); trajectory: setpoints published;
+    /// logger: cycles recorded.
+    pub done: u64,
+    /// Plant: states published in the run (`done`, or `done` + 1 while it waits
+    /// for the command of the last one); 0 for the other roles.
+    pub published: u64,
     /// Logger: samples lost so far in this session, by sequence number.
     pub lost: u64,
     /// Plant: command misses in this run (no `Command n` within the deadline).
@@ -346,6 +354,8 @@ impl Default for Status {
             state: RoleState::Starting,
             run: 0,
             cycle: 0,
+            done: 0,
+            published: 0,
             lost: 0,
             command_misses: 0,
             overruns: 0,

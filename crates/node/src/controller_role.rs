@@ -61,6 +61,7 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
         };
         let mut controller = ctx.scenario.build_controller(spec);
         ctx.status.run = run;
+        ctx.status.done = 0;
         ctx.status.set_detail("");
         ctx.report(RoleState::Running);
         filled.fill(false);
@@ -112,6 +113,7 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
                     skip(&mut controller, &mut iteration, &st);
                     next = st.stamp.cycle + 1;
                     ctx.status.cycle = st.stamp.cycle;
+                    ctx.status.done = next;
                     if next == total {
                         break 'run RoleState::Finished;
                     }
@@ -169,6 +171,7 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
                     sent += 1;
                     ctx.status.cycle = st.stamp.cycle;
                     next = st.stamp.cycle + 1;
+                    ctx.status.done = next;
                     waited_from = monotonic_ns();
                     if next == total {
                         break 'run RoleState::Finished;

@@ -7,10 +7,12 @@
 mod clock;
 pub mod context;
 pub mod controller_role;
+pub mod health;
 mod latency;
 pub mod lateness;
 pub mod logger_role;
 mod rt;
+mod run_files;
 pub mod trajectory_role;
 
 pub use clock::{monotonic_ns, sleep_then_spin_ns, sleep_until_ns, spin_until_ns};

@@ -12,11 +12,12 @@ use deltacell_msgs::{
     Applied, Command, Mode, PlantState, Role, RoleState, SKIPPED_FIRST, SKIPPED_MORE, Setpoint,
     Status, Topic,
 };
-use deltacell_report::{Recorder, RunHeader, RunWriter, SampleRecord};
+use deltacell_report::{Recorder, RunHeader, SampleRecord};
 use serde_json::{Value, json};
 
 use crate::Latency;
 use crate::context::{Interrupt, RoleContext, RoleError};
+use crate::run_files::RunFiles;
 
 /// Per-topic bookkeeping: the next sequence number expected and what was lost.
 #[derive(Debug, Default, Clone, Copy)]
@@ -133,7 +134,8 @@ pub fn run(
     let scenario = ctx.scenario.clone();
     let n_samples = scenario.references.len();
     let cap = scenario.timing.logger_buffer;
-    let mut writer: Option<RunWriter> = None;
+    // summary.json, iterations.csv, trace.csv: written off this loop.
+    let files = RunFiles::start(out.clone())?;
     let mut runs: Vec<Value> = Vec::new();
     let mut roles: BTreeMap<&'static str, Status> = BTreeMap::new();
     let mut total_lost = 0u64;
@@ -152,40 +154,33 @@ pub fn run(
             continue;
         };
         ctx.status.set_detail("");
-        let created = match writer.as_mut() {
-            Some(w) => Ok(w),
-            None => RunWriter::create(
-                &out,
-                RunHeader {
-                    mode: match start.mode {
-                        Mode::Lockstep => "lockstep",
-                        Mode::Realtime => "realtime",
-                    }
-                    .into(),
-                    config: scenario.file.display().to_string(),
-                    cell: scenario.name.clone(),
-                    seed: scenario.seed,
-                    period_s: scenario.period,
-                },
-            )
-            .map(|w| writer.insert(w)),
+        let header = RunHeader {
+            mode: match start.mode {
+                Mode::Lockstep => "lockstep",
+                Mode::Realtime => "realtime",
+            }
+            .into(),
+            config: scenario.file.display().to_string(),
+            cell: scenario.name.clone(),
+            seed: scenario.seed,
+            period_s: scenario.period,
         };
         // The files cannot be written (any more): nothing to record into.
-        let began = created.and_then(|w| w.begin_controller(&spec.name, spec.kind()).map(|()| w));
-        let began = began.and_then(|w| mcap.begin_run(&out, &scenario, &start, spec).map(|()| w));
-        let w = match written(&mut write_error, began) {
-            Ok(w) => w,
+        let began = files
+            .begin_controller(header, &spec.name, spec.kind())
+            .and_then(|()| mcap.begin_run(&out, &scenario, &start, spec));
+        let w = &files;
+        match written(&mut write_error, began) {
+            Ok(()) => {}
             Err(why) => {
-                if let Some(w) = writer.as_mut() {
-                    // summary.json says why, if it can still be written.
-                    let _ = w.end_controller(Some(why.clone()));
-                }
+                // summary.json says why, if it can still be written.
+                let _ = files.end_controller(Some(why.clone()));
                 ctx.status.run = run;
                 ctx.status.set_detail(&why);
                 ctx.report(RoleState::SafeStop);
                 continue;
             }
-        };
+        }
         let mut recorder = Recorder::new(
             Delta::new(scenario.robot),
             &scenario.traced_for(start.iterations),
@@ -201,14 +196,24 @@ pub fn run(
         let mut recorded = 0u64;
         let mut trace_written = 0usize;
         let mut unjoined = 0u64;
+        // The iteration samples are being recorded for, until committed.
+        let mut open: Option<u32> = None;
         let mut failure: Option<String> = None;
         ctx.status.run = run;
         ctx.status.cycle = 0;
+        ctx.status.done = 0;
         ctx.status.last_iteration = 0;
         ctx.report(RoleState::Running);
         let mut end = 'run: loop {
             let mut got = 0usize;
-            while let Some(s) = state_sub.receive()? {
+            // A pass takes at most PASS_LIMIT samples of each topic: it stays short
+            // (its progress is published between passes) whatever the backlog.
+            let (mut got_state, mut got_setpoint, mut got_command, mut got_applied) =
+                (0usize, 0usize, 0usize, 0usize);
+            while got_state < PASS_LIMIT
+                && let Some(s) = state_sub.receive()?
+            {
+                got_state += 1;
                 if s.stamp.run == run {
                     seq[0].see(s.stamp.seq);
                     mcap.state(&s);
@@ -216,7 +221,10 @@ pub fn run(
                     got += 1;
                 }
             }
-            while let Some(s) = setpoint_sub.receive()? {
+            while got_setpoint < PASS_LIMIT
+                && let Some(s) = setpoint_sub.receive()?
+            {
+                got_setpoint += 1;
                 if s.stamp.run == run {
                     seq[1].see(s.stamp.seq);
                     mcap.setpoint(&s);
@@ -224,7 +232,10 @@ pub fn run(
                     got += 1;
                 }
             }
-            while let Some(s) = command_sub.receive()? {
+            while got_command < PASS_LIMIT
+                && let Some(s) = command_sub.receive()?
+            {
+                got_command += 1;
                 if s.stamp.run == run {
                     seq[2].see(s.stamp.seq);
                     mcap.command(&s);
@@ -232,7 +243,10 @@ pub fn run(
                     got += 1;
                 }
             }
-            while let Some(s) = applied_sub.receive()? {
+            while got_applied < PASS_LIMIT
+                && let Some(s) = applied_sub.receive()?
+            {
+                got_applied += 1;
                 if s.stamp.run == run {
                     seq[3].see(s.stamp.seq);
                     mcap.applied(&s);
@@ -272,6 +286,16 @@ pub fn run(
                 applied.pop_front();
                 let k = st.stamp.iteration;
                 let i = st.stamp.sample as usize;
+                // Samples of the open iteration's end were lost (the logger fell
+                // behind in realtime): it is committed with the samples it has.
+                if let Some(o) = open.filter(|o| *o != k) {
+                    let committed = commit(o, &mut recorder, w, &mut mcap, &mut trace_written);
+                    if let Err(why) = committed_as(&mut write_error, &mut ctx, committed, o) {
+                        failure = Some(why);
+                        break 'run RoleState::SafeStop;
+                    }
+                }
+                open = Some(k);
                 if let Err(e) = recorder.sample(&SampleRecord {
                     k,
                     i,
@@ -371,27 +395,43 @@ pub fn run(
                     .setpoint_lead
                     .record(st.stamp.time_ns.saturating_sub(sp.stamp.time_ns));
                 recorded = c + 1;
-                if i + 1 == n_samples
-                    && let Some(m) = recorder.end_iteration(k)
-                {
-                    let rows = &recorder.trace()[trace_written..];
-                    let committed = w.iteration(&m, rows).and_then(|()| mcap.end_iteration());
-                    if let Err(why) = written(&mut write_error, committed) {
-                        failure = Some(why);
-                        break 'run RoleState::SafeStop;
-                    }
-                    trace_written = recorder.trace().len();
-                    ctx.status.last_iteration = k;
-                    ctx.status.last_rmse_x_mm = m.rmse_mm.x;
-                    ctx.status.last_rmse_z_mm = m.rmse_mm.z;
-                    if let Some(l) = &live_view {
-                        l.iteration(run, &spec.name, k, m.rmse_mm.x, m.rmse_mm.z);
+                if i + 1 == n_samples {
+                    open = None;
+                    let committed = commit(k, &mut recorder, w, &mut mcap, &mut trace_written);
+                    match committed_as(&mut write_error, &mut ctx, committed, k) {
+                        Err(why) => {
+                            failure = Some(why);
+                            break 'run RoleState::SafeStop;
+                        }
+                        Ok(Some(m)) => {
+                            if let Some(l) = &live_view {
+                                l.iteration(run, &spec.name, k, m.rmse_mm.x, m.rmse_mm.z);
+                            }
+                        }
+                        Ok(None) => {}
                     }
                 }
             }
             ctx.status.cycle = recorded;
+            ctx.status.done = recorded;
             ctx.status.lost = total_lost + seq.iter().map(|s| s.lost).sum::<u64>();
             if recorded == total {
+                break 'run RoleState::Finished;
+            }
+            // The plant finished and nothing more comes: the cycles not recorded
+            // were lost (counted by sequence number); the open iteration is
+            // committed with what it has.
+            let plant_done = roles
+                .get(Role::Plant.name())
+                .is_some_and(|p| p.run == run && p.state == RoleState::Finished && p.done == total);
+            if plant_done && got == 0 && recorded < total {
+                if let Some(o) = open.take() {
+                    let committed = commit(o, &mut recorder, w, &mut mcap, &mut trace_written);
+                    if let Err(why) = committed_as(&mut write_error, &mut ctx, committed, o) {
+                        failure = Some(why);
+                        break 'run RoleState::SafeStop;
+                    }
+                }
                 break 'run RoleState::Finished;
             }
             if let Some(interrupt) = ctx.interruption()? {
@@ -464,15 +504,53 @@ pub fn run(
         }
         ctx.report(end);
     }
-    if let Some(w) = writer {
-        let _ = written(&mut write_error, w.finish());
-    }
+    let _ = written(&mut write_error, files.finish());
     let _ = written(&mut write_error, mcap.finish());
     ctx.report(RoleState::Stopped);
     match write_error {
         Some(why) => Err(why.into()),
         None => Ok(()),
     }
+}
+
+/// Samples of each topic one pass of the logger takes at most (the rest waits in
+/// the subscriber's buffer): a pass over a full backlog stays a few ms long.
+const PASS_LIMIT: usize = 256;
+
+/// Closes iteration `k` in the recorder and commits it to the files (its rows of
+/// `trace.csv`, its row of `iterations.csv`, `summary.json`, its chunk of
+/// `run.mcap`). `None` if it had no samples.
+fn commit(
+    k: u32,
+    recorder: &mut Recorder,
+    w: &RunFiles,
+    mcap: &mut deltacell_record::Session,
+    trace_written: &mut usize,
+) -> std::io::Result<Option<deltacell_report::IterationMetrics>> {
+    let Some(m) = recorder.end_iteration(k) else {
+        return Ok(None);
+    };
+    let rows = &recorder.trace()[*trace_written..];
+    w.iteration(&m, rows).and_then(|()| mcap.end_iteration(k))?;
+    *trace_written = recorder.trace().len();
+    Ok(Some(m))
+}
+
+/// A commit's outcome: its error as the reason of a safe stop ([`written`]), or
+/// the iteration shown in the status for the supervisor's progress line.
+fn committed_as(
+    first: &mut Option<String>,
+    ctx: &mut RoleContext,
+    r: std::io::Result<Option<deltacell_report::IterationMetrics>>,
+    k: u32,
+) -> Result<Option<deltacell_report::IterationMetrics>, String> {
+    let m = written(first, r)?;
+    if let Some(m) = &m {
+        ctx.status.last_iteration = k;
+        ctx.status.last_rmse_x_mm = m.rmse_mm.x;
+        ctx.status.last_rmse_z_mm = m.rmse_mm.z;
+    }
+    Ok(m)
 }
 
 /// A write's error as the reason of a safe stop (`writing <file>: <OS error>`);

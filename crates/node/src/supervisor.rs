@@ -1,25 +1,33 @@
 //! `deltacell run`: starts the cell's processes, waits until every port is connected
-//! and every role is ready, runs each controller in turn, watches liveness (child
-//! exit, heartbeats, reported faults, SIGINT/SIGTERM), stops everything in order and
+//! and every role is ready, runs each controller in turn, watches health (child
+//! exit, progress, reported faults, SIGINT/SIGTERM), stops everything in order and
 //! leaves no stale iceoryx2 resources behind.
 //!
 //! Before the roles it starts the scenario's auxiliary processes (`[auxiliary.<name>]`:
 //! programs the cell needs that are not roles, such as a drive emulator): watched for
-//! exit like a role (an exit is a fault), without heartbeat, stopped after the roles.
+//! exit like a role (an exit is a fault), without progress, stopped after the roles.
+//!
+//! Busy is not hung: a death is found at once (waitpid), a hang by progress
+//! ([`crate::health`]: work waited for the role and it completed nothing for
+//! `progress_timeout_ms`, or `progress_timeout_realtime_ms`), never by a late
+//! heartbeat. A starved role slows the cell; it does not stop it. The logger's
+//! lag is its buffer's matter: named near the buffer's end, then counted or a
+//! safe stop (`on_logger_lag`).
 //!
 //! A fault stop is fast and names the root cause. What is found at one look is
 //! ordered deaths and hangs first, safe stops after (their consequence). A hung
-//! role (no heartbeat for `heartbeat_timeout_ms`) cannot answer: it is SIGKILLed at
-//! once. A safe stop whose detail names another role as its cause (the plant's
-//! begin `controller: …` or `trajectory: …`; a starved controller's says
-//! `trajectory silent for 35 ms`) makes that role the root cause if it is silent for more than three heartbeat
-//! periods (a live role heartbeats every period), then or while the cell stops: it
-//! is hung too, killed, and named first (`trajectory (pid N) hung: no heartbeat for
-//! 152 ms; then: plant (pid M) safe stop: trajectory: 51 command misses …`). Then
-//! safe stop to the survivors, the logger closes the run until 0.5 s after the
-//! finding, shutdown (roles killed at 0.8 s, auxiliary processes 0.1 s later),
-//! reap: the supervisor exits within 1 s of the finding and says when it stopped.
-//! A logger lost mid-run leaves files cut back to its last completed iteration.
+//! role cannot answer: it is SIGKILLed at once. A safe stop whose detail names
+//! another role as its cause (the plant's begin `controller: …` or
+//! `trajectory: …`; a starved controller's says `trajectory silent for 35 ms`)
+//! makes that role the root cause if it has been silent (no status at all) for
+//! [`SUSPECT_SILENCE_NS`], then or while the cell stops: it is hung too, killed,
+//! and named first (`trajectory (pid N) hung: silent for 352 ms; then: plant
+//! (pid M) safe stop: trajectory: 51 command misses …`). Then safe stop to the
+//! survivors, the logger closes the run until 0.5 s after the finding, shutdown
+//! (roles killed at 0.8 s, auxiliary processes 0.1 s later), reap: the
+//! supervisor exits within 1 s of the finding and says when it stopped. A logger
+//! lost mid-run leaves files cut back to its last completed iteration, `run.mcap`
+//! included (completed with its index: [`deltacell_record::recover`]).
 
 use std::collections::BTreeMap;
 use std::os::unix::process::{CommandExt, ExitStatusExt};
@@ -29,7 +37,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use deltacell_config::{AuxiliarySpec, Scenario, TimingSpec};
+use deltacell_config::{AuxiliarySpec, LoggerLagPolicy, Scenario, TimingSpec};
 use deltacell_msgs::{Cell, Control, ControlKind, Mode, Role, RoleState, Status, Topic};
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
@@ -37,6 +45,7 @@ use nix::sys::signal::{Signal, killpg};
 use nix::unistd::Pid;
 
 use crate::context::{RoleError, role_index};
+use crate::health::{Health, RunShape};
 use crate::monotonic_ns;
 
 /// How far after `Start` cycle 0 is due (ns).
@@ -151,7 +160,6 @@ type PollStatus<'a> = dyn Fn(&mut BTreeMap<&'static str, Seen>) -> Result<(), Ro
 #[derive(Debug, Clone, Copy, Default)]
 struct Seen {
     status: Option<Status>,
-    at_ns: u64,
 }
 
 /// Runs the session.
@@ -268,13 +276,7 @@ fn session(
     let timing = scenario.timing;
     let poll = |seen: &mut BTreeMap<&'static str, Seen>| -> Result<(), RoleError> {
         while let Some(s) = status_sub.receive()? {
-            seen.insert(
-                s.role.name(),
-                Seen {
-                    status: Some(*s),
-                    at_ns: monotonic_ns(),
-                },
-            );
+            seen.insert(s.role.name(), Seen { status: Some(*s) });
         }
         Ok(())
     };
@@ -335,7 +337,17 @@ fn session(
         let run = run as u32;
         let name = &scenario.controllers[*controller as usize].name;
         send(ControlKind::Start, run, *controller, "")?;
-        let started = monotonic_ns();
+        let total = u64::from(plan.iterations) * scenario.references.len() as u64;
+        let mut health = Health::new(RunShape {
+            mode: plan.mode,
+            run,
+            total,
+            lead: u64::from(timing.setpoint_lead).min(total),
+            buffer: timing.logger_buffer as u64,
+            t0_ns: monotonic_ns() + START_LEAD_NS,
+            timeout_ns: timing.progress_timeout_ns(plan.mode == Mode::Realtime),
+        });
+        let mut lag_named = false;
         let mut last_iteration = 0;
         loop {
             poll(&mut seen)?;
@@ -343,15 +355,48 @@ fn session(
             // Everything wrong at this look, deaths and hangs before safe stops (a
             // safe stop found in the same look is their consequence, not the cause).
             let mut found = exits(&mut procs);
-            // A hung role: silent for longer than the heartbeat timeout.
-            for r in Role::ALL {
-                if found.iter().any(|f| f.names(r)) {
-                    continue;
-                }
-                let s = seen.get(r.name()).copied().unwrap_or_default();
-                let silent = now.saturating_sub(s.at_ns.max(started));
-                if silent > timing.heartbeat_timeout_ns {
-                    found.push(Finding::hung(r, pid_of(&procs, &seen, r), silent));
+            // A hung role: work waited for it and it completed nothing for longer
+            // than the mode's bound (`health`).
+            let status: [Option<Status>; 4] =
+                Role::ALL.map(|r| seen.get(r.name()).and_then(|s| s.status));
+            let ended = Role::ALL.map(|r| {
+                found.iter().any(|f| f.names(r))
+                    || seen.get(r.name()).and_then(|s| s.status).is_some_and(|s| {
+                        s.run == run
+                            && matches!(
+                                s.state,
+                                RoleState::Finished | RoleState::SafeStop | RoleState::Stopped
+                            )
+                    })
+            });
+            for stall in health.look(now, &status, &ended) {
+                let pid = pid_of(&procs, &seen, stall.role);
+                found.push(Finding::Hung {
+                    role: stall.role,
+                    text: format!(
+                        "{} (pid {pid}) hung: no progress for {} ms with work waiting ({})",
+                        stall.role.name(),
+                        stall.for_ns / 1_000_000,
+                        stall.waiting
+                    ),
+                });
+            }
+            // The logger's lag near its buffer: not a hang, a matter of the buffer.
+            if let Some(lag) = health.logger_lag(&status)
+                && !lag_named
+            {
+                lag_named = true;
+                let text = format!(
+                    "logger fell behind by {lag} cycles, buffer {}",
+                    timing.logger_buffer
+                );
+                match timing.on_logger_lag {
+                    LoggerLagPolicy::SafeStop => found.push(Finding::Lag {
+                        text: format!("{text} (timing.on_logger_lag = \"safe_stop\")"),
+                    }),
+                    LoggerLagPolicy::Continue => progress(Progress::Note(format!(
+                        "{text}: the oldest samples are dropped, counted and marked (timing.on_logger_lag = \"continue\")"
+                    ))),
                 }
             }
             // A role reporting a fault.
@@ -368,7 +413,6 @@ fn session(
                     seen: &mut seen,
                     poll: &poll,
                     cell: &cell,
-                    timing: &timing,
                     run,
                     out: (!plan.attach).then_some(plan.out.as_path()),
                 };
@@ -393,6 +437,9 @@ fn session(
                     });
                 }
                 if l.state == RoleState::Finished {
+                    progress(Progress::Note(describe_health(
+                        name, &health, &timing, plan.mode,
+                    )));
                     break;
                 }
             }
@@ -437,20 +484,17 @@ const AUXILIARY_GRACE: Duration = Duration::from_secs(1);
 enum Finding {
     /// A process exited or was killed by a signal.
     Died { who: String, text: String },
-    /// A role silent too long: it cannot answer, it is killed.
+    /// A role that completed nothing with work waiting, or silent after a safe
+    /// stop it caused: it cannot answer, it is killed.
     Hung { role: Role, text: String },
+    /// The logger's lag near its buffer, with `on_logger_lag = "safe_stop"`: the
+    /// cell stops, the logger (alive) closes its files.
+    Lag { text: String },
     /// A role reported a safe stop; `blames` is the role its detail names as the cause.
     SafeStop { text: String, blames: Option<Role> },
 }
 
 impl Finding {
-    fn hung(role: Role, pid: u32, silent_ns: u64) -> Self {
-        Self::Hung {
-            role,
-            text: hung_text(role, pid, silent_ns),
-        }
-    }
-
     fn safe_stop(s: &Status) -> Self {
         let detail = s.detail();
         Self::SafeStop {
@@ -464,16 +508,33 @@ impl Finding {
         match self {
             Self::Died { who, .. } => who == role.name(),
             Self::Hung { role: r, .. } => *r == role,
-            Self::SafeStop { .. } => false,
+            Self::SafeStop { .. } | Self::Lag { .. } => false,
         }
     }
 }
 
-fn hung_text(role: Role, pid: u32, silent_ns: u64) -> String {
+/// A role a safe stop blames, silent for longer than this since its last status,
+/// is hung: a live role publishes one every heartbeat, waiting or not, and a
+/// shared machine does not keep one from running this long (measured: README).
+const SUSPECT_SILENCE_NS: u64 = 300_000_000;
+
+/// How a run's health went, for its closing note: the longest wait with work
+/// waiting and nothing completed, per role, against the bound.
+fn describe_health(name: &str, health: &Health, timing: &TimingSpec, mode: Mode) -> String {
+    let roles: Vec<String> = Role::ALL
+        .iter()
+        .map(|r| {
+            format!(
+                "{} {} ms",
+                r.name(),
+                health.longest_stall_ns(*r) / 1_000_000
+            )
+        })
+        .collect();
     format!(
-        "{} (pid {pid}) hung: no heartbeat for {} ms",
-        role.name(),
-        silent_ns / 1_000_000
+        "{name}: longest stall (work waiting, nothing completed): {}; hung past {} ms",
+        roles.join(", "),
+        timing.progress_timeout_ns(mode == Mode::Realtime) / 1_000_000
     )
 }
 
@@ -543,18 +604,13 @@ impl Account {
     }
 
     /// The suspect (the role the safe stop at `items[at]` blamed), once silent for
-    /// more than three heartbeat periods (two heartbeats missed; a live role
-    /// heartbeats every period), is the root cause: hung, killed at once, named
+    /// more than [`SUSPECT_SILENCE_NS`] (a live role publishes a status every
+    /// heartbeat period), is the root cause: hung, killed at once, named
     /// before that safe stop. A suspect that reported `Stopped` (it answered the
     /// shutdown) or exited is not hung. Only the suspect: any other role is left
     /// to the shutdown and its grace (a plant taking the torque off, say, is busy,
     /// not hung).
-    fn check_suspect(
-        &mut self,
-        procs: &mut [Proc],
-        seen: &BTreeMap<&'static str, Seen>,
-        timing: &TimingSpec,
-    ) {
+    fn check_suspect(&mut self, procs: &mut [Proc], seen: &BTreeMap<&'static str, Seen>) {
         let Some((role, at)) = self.suspect else {
             return;
         };
@@ -569,8 +625,13 @@ impl Account {
         }
         // Since its last status was published: the safe stop's evidence.
         let silent = monotonic_ns().saturating_sub(status.map_or(0, |s| s.time_ns));
-        if silent > (3 * timing.heartbeat_ns).min(timing.heartbeat_timeout_ns) {
-            let text = hung_text(role, pid_of(procs, seen, role), silent);
+        if silent > SUSPECT_SILENCE_NS {
+            let text = format!(
+                "{} (pid {}) hung: silent for {} ms",
+                role.name(),
+                pid_of(procs, seen, role),
+                silent / 1_000_000
+            );
             if kill_role(procs, role.name()) {
                 self.killed.push(role);
             }
@@ -587,7 +648,6 @@ struct FaultStop<'a, 'p> {
     seen: &'a mut BTreeMap<&'static str, Seen>,
     poll: &'a PollStatus<'p>,
     cell: &'a Cell,
-    timing: &'a TimingSpec,
     run: u32,
     /// The run folder, if the logger is the supervisor's child.
     out: Option<&'a Path>,
@@ -606,7 +666,7 @@ impl FaultStop<'_, '_> {
         progress: &mut dyn FnMut(Progress),
     ) -> Ended {
         let found_at = monotonic_ns();
-        // Stable: deaths and hangs in the order found, then the safe stops.
+        // Stable: deaths, hangs and a lag in the order found, then the safe stops.
         found.sort_by_key(|f| matches!(f, Finding::SafeStop { .. }));
         let mut account = Account {
             found_at_ns: found_at,
@@ -630,6 +690,7 @@ impl FaultStop<'_, '_> {
                     account.gone.push(role);
                     account.items.push(text);
                 }
+                Finding::Lag { text } => account.items.push(text),
                 Finding::SafeStop { text, blames } => {
                     account.items.push(text);
                     if let Some(r) = blames
@@ -641,7 +702,7 @@ impl FaultStop<'_, '_> {
                 }
             }
         }
-        account.check_suspect(self.procs, self.seen, self.timing);
+        account.check_suspect(self.procs, self.seen);
         progress(Progress::Note(format!(
             "fault found: {}; stopping the cell",
             account.text()
@@ -653,7 +714,7 @@ impl FaultStop<'_, '_> {
         let mut logger_closed = false;
         while !account.gone.contains(&Role::Logger) && monotonic_ns() < logger_close_by {
             let _ = (self.poll)(self.seen);
-            account.check_suspect(self.procs, self.seen, self.timing);
+            account.check_suspect(self.procs, self.seen);
             logger_closed = closed_run(self.seen, self.run);
             let running_logger = self
                 .procs
@@ -668,7 +729,7 @@ impl FaultStop<'_, '_> {
         let role_grace =
             Duration::from_nanos((found_at + FAULT_ROLES_EXIT_NS).saturating_sub(monotonic_ns()))
                 .max(FAULT_MIN_ROLE_GRACE);
-        let (seen, poll, timing) = (&mut *self.seen, self.poll, self.timing);
+        let (seen, poll) = (&mut *self.seen, self.poll);
         let late = shutdown_within(
             self.procs,
             send,
@@ -677,7 +738,7 @@ impl FaultStop<'_, '_> {
             FAULT_AUXILIARY_GRACE,
             &mut |procs: &mut [Proc]| {
                 let _ = poll(seen);
-                account.check_suspect(procs, seen, timing);
+                account.check_suspect(procs, seen);
             },
         );
         let logger_killed =
@@ -726,18 +787,55 @@ fn closed_run(seen: &BTreeMap<&'static str, Seen>, run: u32) -> bool {
     })
 }
 
-/// After the logger was lost mid-run: cuts `iterations.csv` and `trace.csv` back
-/// to the iterations `summary.json` holds. The summary is replaced atomically, the
-/// CSV files are appended to, so a logger stopped mid-write can leave a row or a
-/// part of one beyond it. Returns the last completed iteration, described.
+/// After the logger was lost mid-run: completes `run.mcap` up to its last
+/// complete iteration ([`deltacell_record::recover`]: cut back, index added), then
+/// cuts `iterations.csv` and `trace.csv` back to the iterations both
+/// `summary.json` and the record hold, and drops from the summary any the record
+/// lacks (the writer commits an iteration after the other files), saying where
+/// the record ends (`record_ends`). The summary is replaced atomically, the CSV
+/// files are appended to, so a logger stopped mid-write can leave a row or a part
+/// of one beyond it. Returns the last completed iteration, described.
 fn trim_to_completed(out: &Path) -> Option<String> {
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).ok()?).ok()?;
+    let summary_path = out.join("summary.json");
+    let mut summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary_path).ok()?).ok()?;
+    let record = out.join(deltacell_record::FILE_NAME);
+    let in_record: Option<Vec<(String, u64)>> = record
+        .exists()
+        .then(|| deltacell_record::recover(&record).ok())
+        .flatten()
+        .filter(|r| !r.was_complete)
+        .map(|r| {
+            r.iterations
+                .into_iter()
+                .map(|(_, c, k)| (c, u64::from(k)))
+                .collect()
+        });
     let mut done: Vec<(String, u64)> = Vec::new();
-    for c in summary["controllers"].as_array()? {
-        let name = c["name"].as_str().unwrap_or_default();
-        for it in c["iterations"].as_array().into_iter().flatten() {
-            done.push((name.to_string(), it["k"].as_u64().unwrap_or(0)));
+    for c in summary["controllers"].as_array_mut()? {
+        let name = c["name"].as_str().unwrap_or_default().to_string();
+        if let Some(its) = c["iterations"].as_array_mut() {
+            if let Some(kept) = &in_record {
+                its.retain(|it| kept.contains(&(name.clone(), it["k"].as_u64().unwrap_or(0))));
+            }
+            for it in its.iter() {
+                done.push((name.clone(), it["k"].as_u64().unwrap_or(0)));
+            }
+        }
+    }
+    let ends = match done.last() {
+        Some((name, k)) => format!("iteration {k} of {name}"),
+        None => "none completed".into(),
+    };
+    if in_record.is_some() {
+        summary["record_ends"] = serde_json::Value::String(format!(
+            "{ends}: the logger was lost; run.mcap, iterations.csv and trace.csv hold every sample up to there"
+        ));
+        let tmp = out.join("summary.tmp");
+        if let Ok(text) = serde_json::to_string_pretty(&summary)
+            && std::fs::write(&tmp, text).is_ok()
+        {
+            let _ = std::fs::rename(&tmp, &summary_path);
         }
     }
     // Rows are written in order: keep the header and the rows of completed
@@ -771,10 +869,7 @@ fn trim_to_completed(out: &Path) -> Option<String> {
     for tmp in ["summary.tmp", "latency.json.tmp"] {
         let _ = std::fs::remove_file(out.join(tmp));
     }
-    Some(match done.last() {
-        Some((name, k)) => format!("iteration {k} of {name}"),
-        None => "none completed".into(),
-    })
+    Some(ends)
 }
 
 /// Waits until the logger has closed run `run` (or `limit` passed).

@@ -31,6 +31,7 @@ pub fn run(mut ctx: RoleContext) -> Result<(), RoleError> {
         let run = start.run;
         let total = u64::from(start.iterations) * n_samples;
         ctx.status.run = run;
+        ctx.status.done = 0;
         ctx.report(RoleState::Running);
         let mut seq = 0u64;
         let mut publish = |n: u64| -> Result<(), RoleError> {
@@ -60,6 +61,7 @@ pub fn run(mut ctx: RoleContext) -> Result<(), RoleError> {
         }
         wake(&wake_controller);
         let mut next = lead;
+        ctx.status.done = next;
         let mut waited_from = monotonic_ns();
         let end = 'run: loop {
             while let Some(s) = state_sub.receive()? {
@@ -70,6 +72,7 @@ pub fn run(mut ctx: RoleContext) -> Result<(), RoleError> {
                     wake(&wake_controller);
                     next = ahead + 1;
                     ctx.status.cycle = ahead;
+                    ctx.status.done = next;
                     waited_from = monotonic_ns();
                 }
             }

@@ -88,7 +88,7 @@ fn write_cycles(rec: &mut Recorder<Cursor<Vec<u8>>>, cycles: u64) {
         status.cycle = n;
         rec.status(&status);
         if (n + 1) % N == 0 {
-            rec.end_iteration().unwrap();
+            rec.end_iteration((n / N) as u32 + 1).unwrap();
         }
     }
 }

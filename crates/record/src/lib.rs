@@ -8,8 +8,11 @@
 //! - zstd-compressed chunks, one per iteration (at most [`CHUNK_SIZE`] bytes of
 //!   JSON), with message indexes and the summary (statistics, chunk index) at the
 //!   end.
-//! - The config file as an attachment; the session (`deltacell`) and each
-//!   controller run (`deltacell.run`) as metadata records.
+//! - The config file as an attachment; the session (`deltacell`), each complete
+//!   iteration (`deltacell.iteration`, after its chunk) and each controller run
+//!   (`deltacell.run`) as metadata records.
+//! - A file whose writer was lost (a logger killed mid-run) is completed by
+//!   [`recover`]: cut back to its last complete iteration, summary added.
 //!
 //! The logger of `deltacell run` hands every sample it receives to a writer
 //! thread ([`Session`], which drives a [`Recorder`]); `deltacell sim` feeds a
@@ -19,11 +22,14 @@
 
 pub mod payload;
 pub mod read;
+mod recover;
 mod session;
 mod writer;
 
-pub use session::{Session, granted};
-pub use writer::{CHUNK_SIZE, Header, Recorder, RunEnd, RunStart, Timeline};
+pub use read::Recording;
+pub use recover::{RECOVERED_MARK, Recovered, recover};
+pub use session::{QUEUE_ITEM_BYTES, Session, granted};
+pub use writer::{CHUNK_SIZE, Header, ITERATION_MARK, Recorder, RunEnd, RunStart, Timeline};
 
 /// The file's name in a run's output folder.
 pub const FILE_NAME: &str = "run.mcap";

@@ -139,6 +139,10 @@ pub struct StatusMsg {
     pub run: u32,
     /// Last cycle it handled in that run.
     pub cycle: u64,
+    /// Cycles of the run it has completed (its progress).
+    pub done: u64,
+    /// Plant: states published in the run.
+    pub published: u64,
     /// Logger: samples lost so far.
     pub lost: u64,
     /// Plant: command misses in this run.
@@ -273,6 +277,8 @@ impl StatusMsg {
             state: state_name(s.state).to_string(),
             run: s.run,
             cycle: s.cycle,
+            done: s.done,
+            published: s.published,
             lost: s.lost,
             command_misses: s.command_misses,
             overruns: s.overruns,
@@ -457,6 +463,11 @@ pub fn schemas() -> [(&'static str, Value); 5] {
         ),
         ("run", int("the run it is in, or last was")),
         ("cycle", int("last cycle it handled in that run")),
+        (
+            "done",
+            int("cycles of the run it has completed: its progress"),
+        ),
+        ("published", int("plant: states published in the run")),
         (
             "lost",
             int("logger: samples lost so far, by sequence number"),

@@ -272,7 +272,7 @@ mod tests {
                     ..Applied::default()
                 });
                 if (n + 1) % N == 0 {
-                    rec.end_iteration().unwrap();
+                    rec.end_iteration((n / N) as u32 + 1).unwrap();
                 }
             }
             rec.end_run(&RunEnd {

@@ -1,21 +1,20 @@
 //! The logger's side: `run.mcap` over a session of `deltacell run`, created with the
 //! first run when `[output] mcap` is on, a no-op otherwise.
 //!
-//! The logger's poll loop only copies each sample into a queue; a writer thread of
-//! its own encodes, compresses and writes, at a lower priority (nice
-//! [`WRITER_NICE`]) on the logger's CPU. So the loop's passes (and its
-//! heartbeats) take about what they took without the file: a pass that drains
-//! half a subscriber buffer (8192 cycles, 32 768 samples) would otherwise spend
-//! ~50–80 ms encoding, and the loop would share its CPU evenly with the writer;
-//! either makes the logger miss `case1.toml`'s 80 ms hang timeout. The writer
-//! uses the time the logger leaves; its queue is the slack (the most it held is
-//! in each run's metadata, `writer_backlog_peak`).
+//! The logger's poll loop only copies each sample into a bounded queue
+//! (`[output] record_queue` items of [`QUEUE_ITEM_BYTES`]); a writer thread of
+//! its own encodes, compresses and writes. The queue is the writer's slack (the
+//! most it held is in each run's metadata, `writer_backlog_peak`); full, the
+//! logger waits for the writer, so a slow disk or a starved writer grows the
+//! logger's lag, never its memory. The writer runs at the logger's own priority:
+//! at a lower one (nice 10, as it was) a busy loop beside the cell left it ~5 % of
+//! its CPU, the queue filled and the logger completed no cycle for up to 573 ms.
 
 use std::collections::BTreeMap;
 use std::io;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
@@ -24,6 +23,10 @@ use deltacell_msgs::{Applied, Command, Control, Mode, PlantState, Setpoint, Stat
 use serde_json::{Value, json};
 
 use crate::{Header, Recorder, RunEnd, RunStart, Timeline};
+
+/// Bytes one queued item takes: the queue's memory is `record_queue` times this
+/// (a status, rarer, is boxed: 4 of them per heartbeat period).
+pub const QUEUE_ITEM_BYTES: usize = std::mem::size_of::<Item>();
 
 /// What the logger hands the writer thread.
 enum Item {
@@ -38,7 +41,7 @@ enum Item {
     Command(Command),
     Applied(Applied),
     Status(Box<Status>),
-    EndIteration,
+    EndIteration(u32),
     EndRun {
         cycles_recorded: u64,
         failure: Option<String>,
@@ -52,7 +55,7 @@ type Fault = Arc<Mutex<Option<(io::ErrorKind, String)>>>;
 
 /// The writer thread and the queue to it.
 struct Writer {
-    tx: Sender<Item>,
+    tx: SyncSender<Item>,
     thread: JoinHandle<io::Result<()>>,
     fault: Fault,
     /// Items queued (the thread counts those it has written).
@@ -70,6 +73,8 @@ struct Writer {
 #[derive(Default)]
 pub struct Session {
     enabled: bool,
+    /// `[output] record_queue`: the queue's bound (items).
+    queue: usize,
     writer: Option<Writer>,
     outcome: (u64, Option<String>),
 }
@@ -90,18 +95,6 @@ fn set_fault(fault: &Fault, e: &io::Error) {
     f.get_or_insert((e.kind(), e.to_string()));
 }
 
-/// Nice value of the writer thread: under contention the kernel gives the
-/// logger's own loop (nice 0) about 90 % of the CPU they share.
-pub const WRITER_NICE: i32 = 10;
-
-/// Lowers the calling thread's priority to [`WRITER_NICE`]; false if refused.
-#[allow(unsafe_code)]
-fn lower_priority() -> bool {
-    // SAFETY: setpriority(2) touches no memory of ours; on Linux, PRIO_PROCESS
-    // with who = 0 is the calling thread (the nice value is per thread).
-    unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, WRITER_NICE) == 0 }
-}
-
 /// The writer thread: writes what comes until the queue closes, then finishes
 /// the file.
 fn write_all(
@@ -110,9 +103,6 @@ fn write_all(
     fault: &Fault,
     queued: &AtomicU64,
 ) -> io::Result<()> {
-    // Refused (a seccomp filter): it then competes as an equal, still off the
-    // cell's critical path.
-    let _ = lower_priority();
     let mut done = 0u64;
     // The most items waiting behind the one being written, this run.
     let mut backlog = 0u64;
@@ -155,7 +145,7 @@ fn write_all(
                 rec.status(&s);
                 Ok(())
             }
-            Item::EndIteration => rec.end_iteration(),
+            Item::EndIteration(k) => rec.end_iteration(k),
             Item::EndRun {
                 cycles_recorded,
                 failure,
@@ -186,6 +176,7 @@ impl Session {
     pub fn new(scenario: &Scenario) -> Self {
         Self {
             enabled: scenario.mcap,
+            queue: scenario.record_queue,
             writer: None,
             outcome: (0, None),
         }
@@ -194,14 +185,17 @@ impl Session {
     fn send(&self, item: Item) {
         if let Some(w) = &self.writer {
             w.queued.fetch_add(1, Ordering::Relaxed);
-            // A writer thread that is gone has said why in `fault`.
+            // A full queue waits for the writer: the logger's lag grows, not its
+            // memory (lockstep: the plant waits for the logger; realtime: see
+            // `[timing] on_logger_lag`). A writer thread that is gone has said why
+            // in `fault`.
             let _ = w.tx.send(item);
         }
     }
 
-    /// Run `start.run` of controller `spec` begins; the first one creates
-    /// `<out>/run.mcap` (here: an error creating it is this call's) and starts
-    /// the writer thread.
+    /// Run `start.run` of controller `spec` begins; the first one starts the
+    /// writer thread, which creates `<out>/run.mcap` (an error creating it
+    /// surfaces at the next call that checks).
     ///
     /// # Errors
     /// Creating the file (naming it), or the first error so far.
@@ -220,22 +214,38 @@ impl Session {
                 Mode::Lockstep => Timeline::Lockstep,
                 Mode::Realtime => Timeline::Realtime,
             };
-            let header = Header {
-                timeline,
-                cell: &scenario.name,
-                config: &scenario.file,
-                seed: scenario.seed,
-                period_s: scenario.period,
-                samples_per_iteration: scenario.references.len(),
-            };
-            let rec = Recorder::create(out, &header)?;
-            let (tx, rx) = channel();
+            let (cell, config, dir) = (
+                scenario.name.clone(),
+                scenario.file.clone(),
+                out.to_path_buf(),
+            );
+            let (seed, period_s, samples_per_iteration) =
+                (scenario.seed, scenario.period, scenario.references.len());
+            let (tx, rx) = sync_channel(self.queue);
             let fault = Fault::default();
             let queued = Arc::new(AtomicU64::new(0));
             let (f, q) = (Arc::clone(&fault), Arc::clone(&queued));
+            // The file is created on the writer's thread too: creating a file can
+            // wait for the filesystem's journal (see deltacell-node's run files).
             let thread = std::thread::Builder::new()
                 .name("run.mcap".into())
-                .spawn(move || write_all(rec, &rx, &f, &q))?;
+                .spawn(move || {
+                    let header = Header {
+                        timeline,
+                        cell: &cell,
+                        config: &config,
+                        seed,
+                        period_s,
+                        samples_per_iteration,
+                    };
+                    match Recorder::create(&dir, &header) {
+                        Ok(rec) => write_all(rec, &rx, &f, &q),
+                        Err(e) => {
+                            set_fault(&f, &e);
+                            Err(e)
+                        }
+                    }
+                })?;
             self.writer = Some(Writer {
                 tx,
                 thread,
@@ -303,8 +313,8 @@ impl Session {
     ///
     /// # Errors
     /// The first error writing the file met so far.
-    pub fn end_iteration(&mut self) -> io::Result<()> {
-        self.send(Item::EndIteration);
+    pub fn end_iteration(&mut self, k: u32) -> io::Result<()> {
+        self.send(Item::EndIteration(k));
         self.check()
     }
 

@@ -29,6 +29,9 @@ pub const CHUNK_SIZE: u64 = 4 << 20;
 /// zstd then finds the previous iteration's references, which repeat).
 pub const FLUSH_PER_ITERATION: bool = true;
 
+/// Name of the metadata record that follows each complete iteration's chunk.
+pub const ITERATION_MARK: &str = "deltacell.iteration";
+
 /// Where the times of a message come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Timeline {
@@ -280,6 +283,9 @@ impl<W: Write + Seek> Recorder<W> {
                 metadata: meta,
             })
             .map_err(named)?;
+        // On disk before the first sample: a writer lost in the first iteration
+        // still leaves a file that [`crate::recover`] can complete.
+        writer.flush().map_err(named)?;
         Ok(Self {
             name,
             writer: Some(writer),
@@ -414,19 +420,36 @@ impl<W: Write + Seek> Recorder<W> {
         }
     }
 
-    /// An iteration is complete: with `FLUSH_PER_ITERATION` (on), closes the current
-    /// chunk and flushes the file, so that a complete iteration is on disk in
-    /// `run.mcap` as in the other files.
+    /// Iteration `k` of the run is complete: with `FLUSH_PER_ITERATION` (on),
+    /// closes the current chunk, marks the iteration with a
+    /// [`ITERATION_MARK`] metadata record (`run`, `controller`, `k`) and flushes
+    /// the file, so that a complete iteration is on disk in `run.mcap` as in the
+    /// other files, and a file cut short can be completed up to its last mark
+    /// ([`crate::recover`]).
     ///
     /// # Errors
     /// The first error so far, or the flush's.
-    pub fn end_iteration(&mut self) -> io::Result<()> {
+    pub fn end_iteration(&mut self, k: u32) -> io::Result<()> {
         self.check()?;
-        if FLUSH_PER_ITERATION
-            && let Some(w) = self.writer.as_mut()
-            && let Err(e) = w.flush()
-        {
-            self.fail(e);
+        if !FLUSH_PER_ITERATION {
+            return Ok(());
+        }
+        let (run, controller) = self
+            .run
+            .as_ref()
+            .map_or((0, String::new()), |r| (r.run, r.controller.clone()));
+        if let Some(w) = self.writer.as_mut() {
+            let mark = Metadata {
+                name: ITERATION_MARK.into(),
+                metadata: BTreeMap::from([
+                    ("run".to_string(), run.to_string()),
+                    ("controller".to_string(), controller),
+                    ("k".to_string(), k.to_string()),
+                ]),
+            };
+            if let Err(e) = w.write_metadata(&mark).and_then(|()| w.flush()) {
+                self.fail(e);
+            }
         }
         self.check()
     }

@@ -1,0 +1,494 @@
+//! Completing the `run.mcap` of a logger lost mid-run (killed, or dead), so that
+//! an indexed reader opens it. The writer closes a chunk after every complete
+//! iteration and marks it with an [`ITERATION_MARK`] metadata record, then
+//! flushes: whatever the logger's end, the file holds every complete iteration up
+//! to its last mark, then perhaps a chunk cut short. [`recover`] cuts the file
+//! back to the last mark and appends what the writer's `finish` would have: a
+//! data end, the summary (schemas, channels, chunk indexes, statistics) and the
+//! footer. It reads the chunks' headers only (and the first chunk, for the
+//! schemas and channels): milliseconds for a file of any length.
+
+use std::collections::BTreeMap;
+use std::fs::{File, OpenOptions};
+use std::io::{self, BufReader, Read, Seek, SeekFrom, Write};
+use std::path::Path;
+
+use mcap::records::{self, Record, op};
+
+use crate::writer::ITERATION_MARK;
+
+/// The file's first and last 8 bytes.
+const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+
+/// Name of the metadata record [`recover`] adds: who completed the file, and
+/// where it ends.
+pub const RECOVERED_MARK: &str = "deltacell.recovered";
+
+/// What [`recover`] found and did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Recovered {
+    /// The file was complete already (a footer and the closing magic): untouched.
+    pub was_complete: bool,
+    /// The iterations the file holds whole, in order: (run, controller, k).
+    pub iterations: Vec<(u32, String, u32)>,
+    /// Bytes kept of what the lost writer left.
+    pub kept_bytes: u64,
+    /// Bytes of an unfinished tail cut away.
+    pub cut_bytes: u64,
+}
+
+/// A chunk of the data section, as its index needs it.
+#[derive(Debug, Clone)]
+struct ChunkAt {
+    offset: u64,
+    length: u64,
+    header: records::ChunkHeader,
+    /// (channel, offset of its message index record) after the chunk.
+    indexes: BTreeMap<u16, u64>,
+    indexes_length: u64,
+    /// Messages in it, per channel (from the message indexes).
+    messages: BTreeMap<u16, u64>,
+}
+
+/// Completes the MCAP file at `path` up to its last complete iteration (see the
+/// module); a complete file is left alone.
+///
+/// # Errors
+/// The file cannot be read or written, or does not begin as an MCAP file.
+pub fn recover(path: &Path) -> io::Result<Recovered> {
+    let named = |e: io::Error| io::Error::new(e.kind(), format!("{}: {e}", path.display()));
+    recover_file(path).map_err(named)
+}
+
+fn recover_file(path: &Path) -> io::Result<Recovered> {
+    let mut f = BufReader::new(File::open(path)?);
+    let len = f.get_ref().metadata()?.len();
+    let mut magic = [0u8; 8];
+    f.read_exact(&mut magic)?;
+    if &magic != MAGIC {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidData,
+            "not an MCAP file (no magic)",
+        ));
+    }
+    if len >= 16 {
+        f.seek(SeekFrom::Start(len - 8))?;
+        f.read_exact(&mut magic)?;
+        if &magic == MAGIC {
+            return Ok(Recovered {
+                was_complete: true,
+                iterations: Vec::new(),
+                kept_bytes: len,
+                cut_bytes: 0,
+            });
+        }
+    }
+
+    let mut schemas: BTreeMap<u16, (records::SchemaHeader, Vec<u8>)> = BTreeMap::new();
+    let mut channels: BTreeMap<u16, records::Channel> = BTreeMap::new();
+    let mut chunks: Vec<ChunkAt> = Vec::new();
+    let mut iterations = Vec::new();
+    let mut metadata_count = 0u32;
+    let mut attachment_count = 0u32;
+    // Where the file may be cut: after the last iteration mark, else after the
+    // session's first metadata record (the file's description), else after the
+    // header.
+    let mut cut = 8u64;
+    let mut marks_at = (0usize, 0u32, 0u32);
+    let mut pos = 8u64;
+    f.seek(SeekFrom::Start(pos))?;
+    loop {
+        let mut head = [0u8; 9];
+        if pos + 9 > len || f.read_exact(&mut head).is_err() {
+            break;
+        }
+        let opcode = head[0];
+        let body_len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
+        let end = pos + 9 + body_len;
+        if end > len {
+            break;
+        }
+        match opcode {
+            op::HEADER => cut = end,
+            op::CHUNK => {
+                // The header fields, not the records.
+                let mut fixed = [0u8; 28];
+                f.read_exact(&mut fixed)?;
+                let compression = read_string(&mut f)?;
+                let mut size = [0u8; 8];
+                f.read_exact(&mut size)?;
+                let at = |i: usize| u64::from_le_bytes(fixed[i..i + 8].try_into().expect("8"));
+                let header = records::ChunkHeader {
+                    message_start_time: at(0),
+                    message_end_time: at(8),
+                    uncompressed_size: at(16),
+                    uncompressed_crc: u32::from_le_bytes(fixed[24..28].try_into().expect("4")),
+                    compression,
+                    compressed_size: u64::from_le_bytes(size),
+                };
+                if channels.is_empty() {
+                    let mut data = vec![0u8; header.compressed_size as usize];
+                    f.read_exact(&mut data)?;
+                    let reader = mcap::read::ChunkReader::new(header.clone(), &data)
+                        .map_err(io::Error::other)?;
+                    for r in reader {
+                        match r.map_err(io::Error::other)? {
+                            Record::Schema { header, data } => {
+                                schemas.insert(header.id, (header, data.into_owned()));
+                            }
+                            Record::Channel(c) => {
+                                channels.insert(c.id, c);
+                            }
+                            _ => {}
+                        }
+                    }
+                }
+                chunks.push(ChunkAt {
+                    offset: pos,
+                    length: end - pos,
+                    header,
+                    indexes: BTreeMap::new(),
+                    indexes_length: 0,
+                    messages: BTreeMap::new(),
+                });
+            }
+            op::MESSAGE_INDEX => {
+                let mut id = [0u8; 2];
+                f.read_exact(&mut id)?;
+                let id = u16::from_le_bytes(id);
+                let mut n = [0u8; 4];
+                f.read_exact(&mut n)?;
+                // Entries of (log time, offset): 16 bytes each.
+                let entries = u64::from(u32::from_le_bytes(n)) / 16;
+                if let Some(c) = chunks.last_mut() {
+                    c.indexes.insert(id, pos);
+                    c.indexes_length += end - pos;
+                    c.messages.insert(id, entries);
+                }
+            }
+            op::METADATA => {
+                let mut body = vec![0u8; body_len as usize];
+                f.read_exact(&mut body)?;
+                if let Ok(Record::Metadata(m)) = mcap::parse_record(opcode, &body) {
+                    metadata_count += 1;
+                    if m.name == ITERATION_MARK {
+                        let get = |k: &str| m.metadata.get(k).cloned().unwrap_or_default();
+                        iterations.push((
+                            get("run").parse().unwrap_or(0),
+                            get("controller"),
+                            get("k").parse().unwrap_or(0),
+                        ));
+                        cut = end;
+                        marks_at = (chunks.len(), metadata_count, attachment_count);
+                    } else if iterations.is_empty() {
+                        cut = end;
+                        marks_at = (chunks.len(), metadata_count, attachment_count);
+                    }
+                }
+            }
+            op::ATTACHMENT => attachment_count += 1,
+            op::SCHEMA | op::CHANNEL => {
+                let mut body = vec![0u8; body_len as usize];
+                f.read_exact(&mut body)?;
+                match mcap::parse_record(opcode, &body) {
+                    Ok(Record::Schema { header, data }) => {
+                        schemas.insert(header.id, (header, data.into_owned()));
+                    }
+                    Ok(Record::Channel(c)) => {
+                        channels.insert(c.id, c);
+                    }
+                    _ => {}
+                }
+            }
+            // A data end: the summary after it was cut short; keep the data.
+            op::DATA_END | op::FOOTER => break,
+            _ => {}
+        }
+        pos = end;
+        f.seek(SeekFrom::Start(pos))?;
+    }
+    let (kept_chunks, metadata_count, attachment_count) = marks_at;
+    chunks.truncate(kept_chunks);
+    let ends = iterations.last().map_or_else(
+        || "no iteration complete".to_string(),
+        |(_, c, k)| format!("iteration {k} of {c}"),
+    );
+
+    drop(f);
+    let mut out = OpenOptions::new().write(true).open(path)?;
+    out.set_len(cut)?;
+    out.seek(SeekFrom::Start(cut))?;
+    let mut w = io::BufWriter::new(out);
+    let mut tail = Vec::new();
+    let recovered = records::Metadata {
+        name: RECOVERED_MARK.into(),
+        metadata: BTreeMap::from([
+            ("ends".to_string(), ends),
+            (
+                "by".to_string(),
+                "the supervisor, after the logger was lost: cut back to the last complete iteration, index added".to_string(),
+            ),
+            ("cut_bytes".to_string(), (len - cut).to_string()),
+        ]),
+    };
+    put_metadata(&mut tail, &recovered);
+    put(&mut tail, op::DATA_END, &0u32.to_le_bytes());
+    let summary_start = cut + tail.len() as u64;
+    for (h, data) in schemas.values() {
+        let mut b = Vec::new();
+        b.extend_from_slice(&h.id.to_le_bytes());
+        put_str(&mut b, &h.name);
+        put_str(&mut b, &h.encoding);
+        b.extend_from_slice(&(data.len() as u32).to_le_bytes());
+        b.extend_from_slice(data);
+        put(&mut tail, op::SCHEMA, &b);
+    }
+    for c in channels.values() {
+        let mut b = Vec::new();
+        b.extend_from_slice(&c.id.to_le_bytes());
+        b.extend_from_slice(&c.schema_id.to_le_bytes());
+        put_str(&mut b, &c.topic);
+        put_str(&mut b, &c.message_encoding);
+        let mut map = Vec::new();
+        for (k, v) in &c.metadata {
+            put_str(&mut map, k);
+            put_str(&mut map, v);
+        }
+        b.extend_from_slice(&(map.len() as u32).to_le_bytes());
+        b.extend_from_slice(&map);
+        put(&mut tail, op::CHANNEL, &b);
+    }
+    let mut per_channel: BTreeMap<u16, u64> = BTreeMap::new();
+    let (mut start, mut end) = (u64::MAX, 0u64);
+    for c in &chunks {
+        let h = &c.header;
+        let mut b = Vec::new();
+        for v in [h.message_start_time, h.message_end_time, c.offset, c.length] {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        b.extend_from_slice(&((c.indexes.len() * 10) as u32).to_le_bytes());
+        for (id, at) in &c.indexes {
+            b.extend_from_slice(&id.to_le_bytes());
+            b.extend_from_slice(&at.to_le_bytes());
+        }
+        b.extend_from_slice(&c.indexes_length.to_le_bytes());
+        put_str(&mut b, &h.compression);
+        b.extend_from_slice(&h.compressed_size.to_le_bytes());
+        b.extend_from_slice(&h.uncompressed_size.to_le_bytes());
+        put(&mut tail, op::CHUNK_INDEX, &b);
+        for (id, n) in &c.messages {
+            *per_channel.entry(*id).or_default() += n;
+        }
+        if !c.messages.is_empty() {
+            start = start.min(h.message_start_time);
+            end = end.max(h.message_end_time);
+        }
+    }
+    // Statistics: what an indexed reader shows before reading a message.
+    let mut b = Vec::new();
+    b.extend_from_slice(&per_channel.values().sum::<u64>().to_le_bytes());
+    b.extend_from_slice(&(schemas.len() as u16).to_le_bytes());
+    b.extend_from_slice(&(channels.len() as u32).to_le_bytes());
+    b.extend_from_slice(&attachment_count.to_le_bytes());
+    b.extend_from_slice(&(metadata_count + 1).to_le_bytes());
+    b.extend_from_slice(&(chunks.len() as u32).to_le_bytes());
+    b.extend_from_slice(&(if end == 0 { 0 } else { start }).to_le_bytes());
+    b.extend_from_slice(&end.to_le_bytes());
+    b.extend_from_slice(&((per_channel.len() * 10) as u32).to_le_bytes());
+    for (id, n) in &per_channel {
+        b.extend_from_slice(&id.to_le_bytes());
+        b.extend_from_slice(&n.to_le_bytes());
+    }
+    put(&mut tail, op::STATISTICS, &b);
+    let mut footer = Vec::new();
+    footer.extend_from_slice(&summary_start.to_le_bytes());
+    footer.extend_from_slice(&0u64.to_le_bytes());
+    footer.extend_from_slice(&0u32.to_le_bytes());
+    put(&mut tail, op::FOOTER, &footer);
+    tail.extend_from_slice(MAGIC);
+    w.write_all(&tail)?;
+    w.flush()?;
+    w.get_ref().sync_data()?;
+    Ok(Recovered {
+        was_complete: false,
+        iterations,
+        kept_bytes: cut,
+        cut_bytes: len - cut,
+    })
+}
+
+fn read_string(r: &mut impl Read) -> io::Result<String> {
+    let mut n = [0u8; 4];
+    r.read_exact(&mut n)?;
+    let mut s = vec![0u8; u32::from_le_bytes(n) as usize];
+    r.read_exact(&mut s)?;
+    String::from_utf8(s).map_err(|e| io::Error::new(io::ErrorKind::InvalidData, e))
+}
+
+/// A record: opcode, body length, body.
+fn put(out: &mut Vec<u8>, opcode: u8, body: &[u8]) {
+    out.push(opcode);
+    out.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    out.extend_from_slice(body);
+}
+
+fn put_str(out: &mut Vec<u8>, s: &str) {
+    out.extend_from_slice(&(s.len() as u32).to_le_bytes());
+    out.extend_from_slice(s.as_bytes());
+}
+
+fn put_metadata(out: &mut Vec<u8>, m: &records::Metadata) {
+    let mut b = Vec::new();
+    put_str(&mut b, &m.name);
+    let mut map = Vec::new();
+    for (k, v) in &m.metadata {
+        put_str(&mut map, k);
+        put_str(&mut map, v);
+    }
+    b.extend_from_slice(&(map.len() as u32).to_le_bytes());
+    b.extend_from_slice(&map);
+    put(out, op::METADATA, &b);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Header, Recorder, RunEnd, RunStart, Timeline};
+    use deltacell_msgs::{Applied, Command, PlantState, Setpoint, Stamp};
+
+    const N: u64 = 50;
+
+    /// Writes `iterations` complete iterations of N cycles and `extra` cycles of
+    /// the next, then leaves the file as a killed writer would: flushed at the
+    /// last mark, the rest of the buffer lost or half-written (`garbage` bytes of
+    /// a chunk cut short). Returns the file.
+    fn lost_writer(dir: &Path, iterations: u32, garbage: usize) -> std::path::PathBuf {
+        let config = dir.join("c.toml");
+        std::fs::write(&config, "[cell]\n").unwrap();
+        let header = Header {
+            timeline: Timeline::Sim,
+            cell: "t",
+            config: &config,
+            seed: 1,
+            period_s: 0.001,
+            samples_per_iteration: N as usize,
+        };
+        let out = dir.join("out");
+        std::fs::create_dir_all(&out).unwrap();
+        let mut rec = Recorder::create(&out, &header).unwrap();
+        rec.begin_run(&RunStart {
+            run: 0,
+            controller: "mbilc",
+            kind: "mbilc",
+            iterations: iterations + 1,
+        });
+        for n in 0..u64::from(iterations) * N {
+            let stamp = Stamp {
+                cycle: n,
+                seq: n,
+                iteration: (n / N) as u32 + 1,
+                sample: (n % N) as u32,
+                ..Stamp::default()
+            };
+            rec.state(&PlantState {
+                stamp,
+                ..PlantState::default()
+            });
+            rec.setpoint(&Setpoint {
+                stamp,
+                ..Setpoint::default()
+            });
+            rec.command(&Command {
+                stamp,
+                ..Command::default()
+            });
+            rec.applied(&Applied {
+                stamp,
+                ..Applied::default()
+            });
+            if (n + 1) % N == 0 {
+                rec.end_iteration((n / N) as u32 + 1).unwrap();
+            }
+        }
+        // The writer is killed here: nothing after the last flush reaches the file.
+        let path = out.join(crate::FILE_NAME);
+        std::mem::forget(rec);
+        let mut f = OpenOptions::new().append(true).open(&path).unwrap();
+        // A chunk cut short: its opcode, a length past the end, some bytes.
+        let mut junk = vec![op::CHUNK];
+        junk.extend_from_slice(&(1u64 << 20).to_le_bytes());
+        junk.resize(garbage.max(9), 0xAB);
+        f.write_all(&junk[..garbage.min(junk.len())]).unwrap();
+        path
+    }
+
+    #[test]
+    fn a_file_cut_short_is_completed_to_its_last_iteration_and_reads_indexed() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = lost_writer(dir.path(), 3, 400);
+        let before = std::fs::read(&path).unwrap();
+        assert!(
+            mcap::Summary::read(&before).is_err()
+                || mcap::Summary::read(&before).unwrap().is_none()
+        );
+        let r = recover(&path).unwrap();
+        assert!(!r.was_complete);
+        assert_eq!(
+            r.iterations,
+            (1..=3)
+                .map(|k| (0, "mbilc".to_string(), k))
+                .collect::<Vec<_>>()
+        );
+        assert_eq!(r.cut_bytes, 400);
+        let bytes = std::fs::read(&path).unwrap();
+        // Indexed: the summary names every channel and chunk, and every message
+        // of the three iterations is reached through the chunk indexes.
+        let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+        assert_eq!(summary.channels.len(), 5);
+        let stats = summary.stats.as_ref().unwrap();
+        assert_eq!(stats.message_count, 3 * N * 4);
+        let mut by_index = 0u64;
+        for ci in &summary.chunk_indexes {
+            for m in summary.stream_chunk(&bytes, ci).unwrap() {
+                m.unwrap();
+                by_index += 1;
+            }
+        }
+        assert_eq!(by_index, 3 * N * 4);
+        // Streaming agrees, and the file ends cleanly (no damage).
+        let rec = crate::Recording::from_bytes(&bytes).unwrap();
+        assert_eq!(rec.damaged, None);
+        let states = rec.topic(&crate::topic_name("t", "plant/state"));
+        assert_eq!(states.len() as u64, 3 * N);
+        let meta = rec.metadata_named(RECOVERED_MARK);
+        assert_eq!(meta[0]["ends"], "iteration 3 of mbilc");
+        // A complete file is left alone.
+        assert!(recover(&path).unwrap().was_complete);
+        assert_eq!(std::fs::read(&path).unwrap(), bytes);
+    }
+
+    #[test]
+    fn a_file_lost_in_its_first_iteration_keeps_its_description_and_no_message() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = lost_writer(dir.path(), 0, 30);
+        let r = recover(&path).unwrap();
+        assert!(r.iterations.is_empty());
+        let bytes = std::fs::read(&path).unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+        assert_eq!(summary.stats.as_ref().unwrap().message_count, 0);
+        let rec = crate::Recording::from_bytes(&bytes).unwrap();
+        assert_eq!(rec.damaged, None);
+        assert_eq!(rec.metadata_named("deltacell").len(), 1);
+    }
+
+    #[test]
+    fn a_writer_that_finished_leaves_nothing_to_do() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = lost_writer(dir.path(), 1, 0);
+        // As if it had finished: recover once, then again.
+        recover(&path).unwrap();
+        let r = recover(&path).unwrap();
+        assert!(r.was_complete);
+        let _ = RunEnd::default();
+    }
+}
