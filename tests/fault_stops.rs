@@ -199,6 +199,53 @@ fn a_hung_logger_is_killed_and_its_files_end_at_its_last_completed_iteration() {
         s.error
     );
     assert_files_agree(&s.out);
+    assert_record_holds_the_completed_iterations(&s.out);
+}
+
+/// `run.mcap` of a lost logger opens with an indexed reader (its summary: chunk
+/// indexes, channels) and holds every sample of each iteration the other files
+/// keep; `summary.json` says where the record ends.
+fn assert_record_holds_the_completed_iterations(out: &Path) {
+    let bytes = std::fs::read(out.join("run.mcap")).unwrap();
+    let index = mcap::Summary::read(&bytes)
+        .expect("a readable summary")
+        .expect("run.mcap has a summary section");
+    assert!(!index.chunk_indexes.is_empty());
+    let done = iterations_done(out);
+    let n = 800;
+    // Per topic, the samples of each iteration reached through the index.
+    let mut per: std::collections::BTreeMap<(String, u64), u64> = Default::default();
+    for ci in &index.chunk_indexes {
+        for m in index.stream_chunk(&bytes, ci).unwrap() {
+            let m = m.unwrap();
+            if m.channel.topic.ends_with("/status") {
+                continue;
+            }
+            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            let k = v["iteration"].as_u64().unwrap();
+            *per.entry((m.channel.topic.clone(), k)).or_default() += 1;
+        }
+    }
+    for topic in [
+        "plant/state",
+        "trajectory/setpoint",
+        "controller/command",
+        "plant/applied",
+    ] {
+        for k in 1..=done as u64 {
+            let got = per
+                .iter()
+                .find(|((t, kk), _)| t.ends_with(topic) && *kk == k)
+                .map_or(0, |(_, c)| *c);
+            assert_eq!(got, n, "{topic}, iteration {k}: {got} samples in run.mcap");
+        }
+    }
+    let s = summary(out);
+    let ends = s["record_ends"].as_str().unwrap_or_default();
+    assert!(
+        ends.starts_with(&format!("iteration {done} of mbilc")),
+        "{ends:?}"
+    );
 }
 
 /// `summary.json` parses and `iterations.csv` and `trace.csv` hold exactly its

@@ -4,6 +4,7 @@
 #![allow(dead_code)]
 
 pub mod cell;
+pub mod load;
 pub mod udp;
 
 use std::path::{Path, PathBuf};

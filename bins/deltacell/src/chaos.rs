@@ -50,6 +50,10 @@ pub(crate) struct ChaosArgs {
     /// Invariant: the supervisor exits at most this long after it detects the fault.
     #[arg(long, default_value_t = 1000.0)]
     max_exit_ms: f64,
+    /// Busy loops (nice 0, not pinned) running beside every trial: the campaign
+    /// on a loaded machine, where no detector may fire on a healthy cell.
+    #[arg(long, default_value_t = 0)]
+    load: u32,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -93,9 +97,9 @@ pub(crate) struct SoakArgs {
 /// Flags of the hidden `deltacell soak-hog` (a busy loop started by `soak`).
 #[derive(Debug, Args)]
 pub(crate) struct HogArgs {
-    /// Core to pin to.
+    /// Core to pin to [default: not pinned].
     #[arg(long)]
-    cpu: usize,
+    cpu: Option<usize>,
     /// The soak's pid (the hog dies with it).
     #[arg(long)]
     parent: u32,
@@ -133,6 +137,7 @@ pub(crate) fn chaos(args: &ChaosArgs) -> Result<(), Failure> {
         },
         role: Some(args.role.clone()),
         iterations: args.iterations,
+        load: args.load,
         out: args.out.clone(),
         cell: args.cell.clone(),
         max_exit_ms: args.max_exit_ms,

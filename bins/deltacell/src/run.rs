@@ -213,7 +213,8 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), Failure> {
 
 /// Makes sure `summary.json` says why the run stopped, even when the fault took the
 /// logger (which would have written it) down: the last controller without a
-/// `failure` gets the supervisor's account.
+/// `failure`, or with one the supervisor's account contains (the safe stop's text,
+/// before its root cause was found), gets the account.
 fn note_failure(out: &std::path::Path, why: &str) {
     let path = out.join("summary.json");
     let Some(mut s) = std::fs::read_to_string(&path)
@@ -225,7 +226,12 @@ fn note_failure(out: &std::path::Path, why: &str) {
     let Some(last) = s["controllers"].as_array_mut().and_then(|c| c.last_mut()) else {
         return;
     };
-    if last.get("failure").is_some_and(|f| !f.is_null()) {
+    // The logger wrote what the safe stop said; the supervisor's final account
+    // may have found the root cause since (a silent role it blamed): it then
+    // contains that text and takes its place.
+    if let Some(f) = last.get("failure").and_then(|f| f.as_str())
+        && !why.contains(f)
+    {
         return;
     }
     last["failure"] = why.into();

@@ -209,6 +209,8 @@ pub struct CampaignOptions {
     pub max_exit_ms: f64,
     /// Write the records here as JSON.
     pub json: Option<PathBuf>,
+    /// Busy loops (not pinned) beside every trial, for the whole campaign.
+    pub load: u32,
 }
 
 /// One invariant of one trial.
@@ -350,6 +352,8 @@ pub struct CampaignReport {
     pub max_exit_ms: f64,
     /// Trials asked for.
     pub trials: u32,
+    /// Busy loops that ran beside every trial (`--load`).
+    pub load: u32,
     /// One per trial run.
     pub records: Vec<TrialRecord>,
     /// Per fault kind and overall.
@@ -525,6 +529,14 @@ pub fn campaign(
         ctx.iterations(Mode::Realtime),
         ctx.out.display()
     ));
+    // The load beside every trial (killed on every way out: `Hogs::drop`).
+    let load = crate::soak::Hogs::start(&opts.exe, &vec![None; opts.load as usize])?;
+    if opts.load > 0 {
+        print(&format!(
+            "chaos: {} busy loop(s) beside every trial (nice 0, not pinned)",
+            opts.load
+        ));
+    }
     let mut records = Vec::new();
     for d in &draws {
         if ctx.interrupted() {
@@ -534,6 +546,7 @@ pub fn campaign(
         print(&trial_line(&r, opts.trials));
         records.push(r);
     }
+    drop(load);
     for id in ids {
         signal_hook::low_level::unregister(id);
     }
@@ -549,6 +562,7 @@ pub fn campaign(
         seed: opts.seed,
         max_exit_ms: opts.max_exit_ms,
         trials: opts.trials,
+        load: opts.load,
         records,
         table,
         interrupted: was_interrupted,

@@ -40,8 +40,8 @@ pub struct SoakOptions {
 /// One CPU hog.
 #[derive(Debug, Clone, Serialize)]
 pub struct HogRecord {
-    /// The core it is pinned to.
-    pub cpu: usize,
+    /// The core it is pinned to (`None`: not pinned).
+    pub cpu: Option<usize>,
     /// Its pid.
     pub pid: u32,
     /// `sched_setaffinity` succeeded and reads back as this core alone.
@@ -117,27 +117,27 @@ pub struct SoakReport {
     pub reasons: Vec<String>,
 }
 
-/// The hogs, killed (and reaped) when dropped: on every way out of [`soak`].
-struct Hogs(Vec<(Child, HogRecord)>);
+/// The hogs, killed (and reaped) when dropped: on every way out of [`soak`] or
+/// a campaign.
+pub(crate) struct Hogs(Vec<(Child, HogRecord)>);
 
 impl Hogs {
-    fn start(exe: &std::path::Path, cpus: &[usize]) -> Result<Self, ChaosError> {
+    /// One hog per entry of `cpus`: pinned there, or (`None`) free to move.
+    pub(crate) fn start(exe: &std::path::Path, cpus: &[Option<usize>]) -> Result<Self, ChaosError> {
         let mut hogs = Self(Vec::new());
         for &cpu in cpus {
-            let child = Command::new(exe)
-                .args([
-                    "soak-hog",
-                    "--cpu",
-                    &cpu.to_string(),
-                    "--parent",
-                    &std::process::id().to_string(),
-                ])
+            let mut cmd = Command::new(exe);
+            cmd.args(["soak-hog", "--parent", &std::process::id().to_string()]);
+            if let Some(c) = cpu {
+                cmd.args(["--cpu", &c.to_string()]);
+            }
+            let child = cmd
                 .stdin(Stdio::null())
                 .stdout(Stdio::null())
                 .spawn()
                 .map_err(|e| ChaosError::Run(format!("cannot start a CPU hog: {e}")))?;
             let pid = child.id();
-            let pinned = pin(Pid::from_raw(pid as i32), cpu);
+            let pinned = cpu.is_some_and(|c| pin(Pid::from_raw(pid as i32), c));
             hogs.0.push((child, HogRecord { cpu, pid, pinned }));
         }
         Ok(hogs)
@@ -189,15 +189,17 @@ fn my_cpus() -> Vec<usize> {
         .unwrap_or_default()
 }
 
-/// A CPU hog (`deltacell soak-hog`): pinned to `cpu`, dies with the soak that
-/// started it (`parent`), busy-loops until killed.
-pub fn hog(cpu: usize, parent: u32) -> ! {
+/// A CPU hog (`deltacell soak-hog`): pinned to `cpu` (if given), dies with the
+/// soak or campaign that started it (`parent`), busy-loops until killed.
+pub fn hog(cpu: Option<usize>, parent: u32) -> ! {
     let _ = nix::sys::prctl::set_pdeathsig(Signal::SIGKILL);
     if getppid().as_raw() as u32 != parent {
         // The soak died before the death signal was armed.
         std::process::exit(1);
     }
-    let _ = pin(Pid::from_raw(0), cpu);
+    if let Some(c) = cpu {
+        let _ = pin(Pid::from_raw(0), c);
+    }
     let mut x: u64 = 1;
     loop {
         x = std::hint::black_box(
@@ -267,7 +269,10 @@ pub fn soak(opts: &SoakOptions, print: &mut dyn FnMut(&str)) -> Result<SoakRepor
         .collect();
     let cpus = my_cpus();
     let mut hogs = if opts.hog {
-        Hogs::start(&opts.exe, &cpus)?
+        Hogs::start(
+            &opts.exe,
+            &cpus.iter().map(|c| Some(*c)).collect::<Vec<_>>(),
+        )?
     } else {
         Hogs(Vec::new())
     };
@@ -287,7 +292,7 @@ pub fn soak(opts: &SoakOptions, print: &mut dyn FnMut(&str)) -> Result<SoakRepor
                     .iter()
                     .map(|h| format!(
                         "cpu {} (pid {}{})",
-                        h.cpu,
+                        h.cpu.map_or_else(|| "any".to_string(), |c| c.to_string()),
                         h.pid,
                         if h.pinned { "" } else { ", NOT pinned" }
                     ))

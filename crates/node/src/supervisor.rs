@@ -532,7 +532,7 @@ fn describe_health(name: &str, health: &Health, timing: &TimingSpec, mode: Mode)
         })
         .collect();
     format!(
-        "{name}: longest stall (work waiting, nothing completed): {}; hung past {} ms",
+        "{name}: longest stall (work waiting, nothing completed): {}; progress bound {} ms",
         roles.join(", "),
         timing.progress_timeout_ns(mode == Mode::Realtime) / 1_000_000
     )

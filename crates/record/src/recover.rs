@@ -104,7 +104,8 @@ fn recover_file(path: &Path) -> io::Result<Recovered> {
         }
         let opcode = head[0];
         let body_len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
-        let end = pos + 9 + body_len;
+        // A length past the end (or garbage of a record cut short): the end.
+        let end = (pos + 9).saturating_add(body_len);
         if end > len {
             break;
         }
@@ -414,9 +415,10 @@ mod tests {
         let path = out.join(crate::FILE_NAME);
         std::mem::forget(rec);
         let mut f = OpenOptions::new().append(true).open(&path).unwrap();
-        // A chunk cut short: its opcode, a length past the end, some bytes.
+        // A chunk cut short: its opcode, a length past the end (garbage: near
+        // u64::MAX), some bytes.
         let mut junk = vec![op::CHUNK];
-        junk.extend_from_slice(&(1u64 << 20).to_le_bytes());
+        junk.extend_from_slice(&(u64::MAX - 3).to_le_bytes());
         junk.resize(garbage.max(9), 0xAB);
         f.write_all(&junk[..garbage.min(junk.len())]).unwrap();
         path
