@@ -166,6 +166,19 @@ fn assert_fast_stop_naming(s: &Stopped, role: &str) {
     assert!(failure.starts_with(&format!("{role} (pid ")), "{failure}");
 }
 
+/// Stops stay fast under load: the finding and the stop beside a busy loop per
+/// core (nice 0, not pinned), in both modes.
+#[test]
+fn a_hung_role_beside_a_busy_loop_per_core_is_found_and_the_cell_stops_within_a_second() {
+    let _turn = one_at_a_time();
+    let _load = common::load::Load::per_core();
+    let s = hang(lockstep, false, "controller");
+    assert_fast_stop_naming(&s, "controller");
+    let s = hang(shipped_realtime, true, "logger");
+    assert_fast_stop_naming(&s, "logger");
+    assert_record_holds_the_completed_iterations(&s.out);
+}
+
 #[test]
 fn a_hung_plant_is_killed_and_the_cell_stops_within_a_second() {
     let _turn = one_at_a_time();

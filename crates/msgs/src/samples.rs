@@ -318,6 +318,9 @@ pub struct Status {
     /// Plant: states published in the run (`done`, or `done` + 1 while it waits
     /// for the command of the last one); 0 for the other roles.
     pub published: u64,
+    /// Logger: items its `run.mcap` writer has written in the session: its
+    /// progress while it waits for a slow disk (it then takes no samples).
+    pub written: u64,
     /// Logger: samples lost so far in this session, by sequence number.
     pub lost: u64,
     /// Plant: command misses in this run (no `Command n` within the deadline).
@@ -356,6 +359,7 @@ impl Default for Status {
             cycle: 0,
             done: 0,
             published: 0,
+            written: 0,
             lost: 0,
             command_misses: 0,
             overruns: 0,

@@ -187,8 +187,11 @@ impl Health {
         ended: &[bool; 4],
     ) -> Vec<Stall> {
         let counts = self.counts(status);
+        // The logger's progress also counts what its record writer wrote: while
+        // a slow disk fills its queue it takes no samples, and is busy, not hung.
+        let written = status[index(Role::Logger)].map_or(0, |s| s.written);
         let done = [
-            counts.recorded,
+            counts.recorded + written,
             counts.applied,
             counts.setpoints,
             counts.answered,
@@ -404,6 +407,39 @@ mod tests {
         };
         assert!(h.look(0, &of_run_1(0, 6, 5, 16, 5), &RUNNING).is_empty());
         let hung = h.look(501 * MS, &of_run_1(0, 106, 105, 116, 105), &RUNNING);
+        assert_eq!(
+            hung.iter().map(|s| s.role).collect::<Vec<_>>(),
+            [Role::Logger]
+        );
+    }
+
+    #[test]
+    fn a_logger_waiting_for_its_disk_is_busy_while_its_writer_writes() {
+        let mut h = Health::new(shape(Mode::Realtime));
+        let mut st = seen(40, 101, 100, 111, 100);
+        h.look(0, &st, &RUNNING);
+        // Nothing recorded for 2 s, but its writer went on writing.
+        for n in 1..=20u64 {
+            let (s, a, t, c) = (101 + 10 * n, 100 + 10 * n, 111 + 10 * n, 100 + 10 * n);
+            st = seen(40, s, a, t, c);
+            if let Some(l) = st[0].as_mut() {
+                l.written = 1000 * n;
+            }
+            assert!(h.look(n * 100 * MS, &st, &RUNNING).is_empty(), "{n}");
+        }
+        // The writer stops too (the cell goes on): hung once the bound has passed.
+        let later = |s, a, t, c| {
+            let mut st = seen(40, s, a, t, c);
+            if let Some(l) = st[0].as_mut() {
+                l.written = 20_000;
+            }
+            st
+        };
+        assert!(
+            h.look(2500 * MS, &later(361, 360, 371, 360), &RUNNING)
+                .is_empty()
+        );
+        let hung = h.look(2601 * MS, &later(461, 460, 471, 460), &RUNNING);
         assert_eq!(
             hung.iter().map(|s| s.role).collect::<Vec<_>>(),
             [Role::Logger]

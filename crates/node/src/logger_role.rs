@@ -207,10 +207,21 @@ pub fn run(
         let mut end = 'run: loop {
             let mut got = 0usize;
             // A pass takes at most PASS_LIMIT samples of each topic: it stays short
-            // (its progress is published between passes) whatever the backlog.
+            // (its progress is published between passes) whatever the backlog; and
+            // no more than the record's queue has room for (a slow disk leaves the
+            // samples in the subscriptions; the writer's progress is reported).
+            let take = PASS_LIMIT.min(mcap.room().saturating_sub(STATUS_ROOM) / 4);
+            // A full queue: the writer is slow, or gone with an error (which then
+            // ends the run as any write error does).
+            if take == 0
+                && let Err(why) = written(&mut write_error, mcap.check())
+            {
+                failure = Some(why);
+                break 'run RoleState::SafeStop;
+            }
             let (mut got_state, mut got_setpoint, mut got_command, mut got_applied) =
                 (0usize, 0usize, 0usize, 0usize);
-            while got_state < PASS_LIMIT
+            while got_state < take
                 && let Some(s) = state_sub.receive()?
             {
                 got_state += 1;
@@ -221,7 +232,7 @@ pub fn run(
                     got += 1;
                 }
             }
-            while got_setpoint < PASS_LIMIT
+            while got_setpoint < take
                 && let Some(s) = setpoint_sub.receive()?
             {
                 got_setpoint += 1;
@@ -232,7 +243,7 @@ pub fn run(
                     got += 1;
                 }
             }
-            while got_command < PASS_LIMIT
+            while got_command < take
                 && let Some(s) = command_sub.receive()?
             {
                 got_command += 1;
@@ -243,7 +254,7 @@ pub fn run(
                     got += 1;
                 }
             }
-            while got_applied < PASS_LIMIT
+            while got_applied < take
                 && let Some(s) = applied_sub.receive()?
             {
                 got_applied += 1;
@@ -414,6 +425,7 @@ pub fn run(
             }
             ctx.status.cycle = recorded;
             ctx.status.done = recorded;
+            ctx.status.written = mcap.written();
             ctx.status.lost = total_lost + seq.iter().map(|s| s.lost).sum::<u64>();
             if recorded == total {
                 break 'run RoleState::Finished;
@@ -516,6 +528,10 @@ pub fn run(
 /// Samples of each topic one pass of the logger takes at most (the rest waits in
 /// the subscriber's buffer): a pass over a full backlog stays a few ms long.
 const PASS_LIMIT: usize = 256;
+
+/// Room in the record's queue kept for the statuses a pass may take (their
+/// subscription holds 256).
+const STATUS_ROOM: usize = 512;
 
 /// Closes iteration `k` in the recorder and commits it to the files (its rows of
 /// `trace.csv`, its row of `iterations.csv`, `summary.json`, its chunk of

@@ -20,8 +20,9 @@ use std::thread::JoinHandle;
 
 use deltacell_report::{IterationMetrics, RunHeader, RunWriter, TraceRow};
 
-/// Operations queued at most: a commit per iteration, so a few seconds of them.
-const QUEUE: usize = 64;
+/// Operations queued at most: a commit per iteration (a traced one holds its 800
+/// rows, ~100 KB), more than a session has.
+const QUEUE: usize = 1024;
 
 enum Op {
     Begin {

@@ -154,13 +154,7 @@ impl Drop for Procs {
 type SendControl<'a> = dyn FnMut(ControlKind, u32, u32, &str) -> Result<(), RoleError> + 'a;
 
 /// Drains the status topic into the last status seen per role.
-type PollStatus<'a> = dyn Fn(&mut BTreeMap<&'static str, Seen>) -> Result<(), RoleError> + 'a;
-
-/// Observed state of a role.
-#[derive(Debug, Clone, Copy, Default)]
-struct Seen {
-    status: Option<Status>,
-}
+type PollStatus<'a> = dyn Fn(&mut BTreeMap<&'static str, Status>) -> Result<(), RoleError> + 'a;
 
 /// Runs the session.
 ///
@@ -244,7 +238,7 @@ fn session(
             procs.push(p);
         }
     }
-    let mut seen: BTreeMap<&'static str, Seen> = BTreeMap::new();
+    let mut seen: BTreeMap<&'static str, Status> = BTreeMap::new();
     let mut seq = 0u64;
     let mut send =
         |kind: ControlKind, run: u32, controller: u32, detail: &str| -> Result<(), RoleError> {
@@ -274,9 +268,9 @@ fn session(
         };
 
     let timing = scenario.timing;
-    let poll = |seen: &mut BTreeMap<&'static str, Seen>| -> Result<(), RoleError> {
+    let poll = |seen: &mut BTreeMap<&'static str, Status>| -> Result<(), RoleError> {
         while let Some(s) = status_sub.receive()? {
-            seen.insert(s.role.name(), Seen { status: Some(*s) });
+            seen.insert(s.role.name(), *s);
         }
         Ok(())
     };
@@ -291,7 +285,7 @@ fn session(
         }
         let ready = Role::ALL.iter().all(|r| {
             seen.get(r.name())
-                .and_then(|s| s.status)
+                .copied()
                 .is_some_and(|s| s.state == RoleState::Ready)
         });
         if ready {
@@ -308,7 +302,7 @@ fn session(
                 .iter()
                 .filter(|r| {
                     seen.get(r.name())
-                        .and_then(|s| s.status)
+                        .copied()
                         .is_none_or(|s| s.state != RoleState::Ready)
                 })
                 .map(|r| r.name())
@@ -324,7 +318,7 @@ fn session(
         std::thread::sleep(Duration::from_millis(2));
     }
     for r in Role::ALL {
-        if let Some(s) = seen.get(r.name()).and_then(|s| s.status) {
+        if let Some(s) = seen.get(r.name()).copied() {
             progress(Progress::Note(format!(
                 "{} ready: {}",
                 r.name(),
@@ -357,11 +351,10 @@ fn session(
             let mut found = exits(&mut procs);
             // A hung role: work waited for it and it completed nothing for longer
             // than the mode's bound (`health`).
-            let status: [Option<Status>; 4] =
-                Role::ALL.map(|r| seen.get(r.name()).and_then(|s| s.status));
-            let ended = Role::ALL.map(|r| {
-                found.iter().any(|f| f.names(r))
-                    || seen.get(r.name()).and_then(|s| s.status).is_some_and(|s| {
+            let status: [Option<Status>; 4] = Role::ALL.map(|r| seen.get(r.name()).copied());
+            let ended: [bool; 4] = std::array::from_fn(|i| {
+                found.iter().any(|f| f.names(Role::ALL[i]))
+                    || status[i].is_some_and(|s| {
                         s.run == run
                             && matches!(
                                 s.state,
@@ -402,7 +395,7 @@ fn session(
             // A role reporting a fault.
             for s in Role::ALL
                 .iter()
-                .filter_map(|r| seen.get(r.name()).and_then(|s| s.status))
+                .filter_map(|r| seen.get(r.name()).copied())
                 .filter(|s| s.run == run && s.state == RoleState::SafeStop)
             {
                 found.push(Finding::safe_stop(&s));
@@ -418,13 +411,13 @@ fn session(
                 };
                 return Ok(stop.run(found, &mut send, progress));
             }
-            let logger = seen.get("logger").and_then(|s| s.status);
+            let logger = seen.get("logger").copied();
             if let Some(l) = logger
                 && l.run == run
             {
                 if l.last_iteration != last_iteration {
                     last_iteration = l.last_iteration;
-                    let plant = seen.get("plant").and_then(|s| s.status).unwrap_or_default();
+                    let plant = seen.get("plant").copied().unwrap_or_default();
                     progress(Progress::Iteration {
                         controller: name.clone(),
                         k: l.last_iteration,
@@ -559,12 +552,12 @@ fn blamed(reporter: Role, detail: &str) -> Option<Role> {
 }
 
 /// The pid of `role`: its child's, or the one its status gives.
-fn pid_of(procs: &[Proc], seen: &BTreeMap<&'static str, Seen>, role: Role) -> u32 {
+fn pid_of(procs: &[Proc], seen: &BTreeMap<&'static str, Status>, role: Role) -> u32 {
     procs
         .iter()
         .find(|p| !p.auxiliary && p.name == role.name())
         .map(|p| p.pid)
-        .or_else(|| seen.get(role.name()).and_then(|s| s.status).map(|s| s.pid))
+        .or_else(|| seen.get(role.name()).copied().map(|s| s.pid))
         .unwrap_or(0)
 }
 
@@ -610,11 +603,11 @@ impl Account {
     /// shutdown) or exited is not hung. Only the suspect: any other role is left
     /// to the shutdown and its grace (a plant taking the torque off, say, is busy,
     /// not hung).
-    fn check_suspect(&mut self, procs: &mut [Proc], seen: &BTreeMap<&'static str, Seen>) {
+    fn check_suspect(&mut self, procs: &mut [Proc], seen: &BTreeMap<&'static str, Status>) {
         let Some((role, at)) = self.suspect else {
             return;
         };
-        let status = seen.get(role.name()).and_then(|s| s.status);
+        let status = seen.get(role.name()).copied();
         let exited = procs
             .iter_mut()
             .find(|p| !p.auxiliary && p.name == role.name())
@@ -645,7 +638,7 @@ impl Account {
 /// A fault stop under way: what it needs of the session.
 struct FaultStop<'a, 'p> {
     procs: &'a mut Procs,
-    seen: &'a mut BTreeMap<&'static str, Seen>,
+    seen: &'a mut BTreeMap<&'static str, Status>,
     poll: &'a PollStatus<'p>,
     cell: &'a Cell,
     run: u32,
@@ -777,8 +770,8 @@ impl FaultStop<'_, '_> {
 }
 
 /// True once the logger has closed run `run`.
-fn closed_run(seen: &BTreeMap<&'static str, Seen>, run: u32) -> bool {
-    seen.get("logger").and_then(|s| s.status).is_some_and(|s| {
+fn closed_run(seen: &BTreeMap<&'static str, Status>, run: u32) -> bool {
+    seen.get("logger").copied().is_some_and(|s| {
         s.run == run
             && matches!(
                 s.state,
@@ -874,7 +867,7 @@ fn trim_to_completed(out: &Path) -> Option<String> {
 
 /// Waits until the logger has closed run `run` (or `limit` passed).
 fn wait_logger(
-    seen: &mut BTreeMap<&'static str, Seen>,
+    seen: &mut BTreeMap<&'static str, Status>,
     poll: &PollStatus<'_>,
     run: u32,
     limit: Duration,

@@ -143,6 +143,8 @@ pub struct StatusMsg {
     pub done: u64,
     /// Plant: states published in the run.
     pub published: u64,
+    /// Logger: items its record writer has written.
+    pub written: u64,
     /// Logger: samples lost so far.
     pub lost: u64,
     /// Plant: command misses in this run.
@@ -279,6 +281,7 @@ impl StatusMsg {
             cycle: s.cycle,
             done: s.done,
             published: s.published,
+            written: s.written,
             lost: s.lost,
             command_misses: s.command_misses,
             overruns: s.overruns,
@@ -468,6 +471,10 @@ pub fn schemas() -> [(&'static str, Value); 5] {
             int("cycles of the run it has completed: its progress"),
         ),
         ("published", int("plant: states published in the run")),
+        (
+            "written",
+            int("logger: items its record writer has written"),
+        ),
         (
             "lost",
             int("logger: samples lost so far, by sequence number"),

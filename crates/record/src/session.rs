@@ -28,6 +28,13 @@ use crate::{Header, Recorder, RunEnd, RunStart, Timeline};
 /// (a status, rarer, is boxed: 4 of them per heartbeat period).
 pub const QUEUE_ITEM_BYTES: usize = std::mem::size_of::<Item>();
 
+/// Items queued by the logger and written by the thread, so far.
+#[derive(Debug, Default)]
+struct Counts {
+    queued: AtomicU64,
+    written: AtomicU64,
+}
+
 /// What the logger hands the writer thread.
 enum Item {
     Begin {
@@ -58,8 +65,8 @@ struct Writer {
     tx: SyncSender<Item>,
     thread: JoinHandle<io::Result<()>>,
     fault: Fault,
-    /// Items queued (the thread counts those it has written).
-    queued: Arc<AtomicU64>,
+    /// Items queued, and written by the thread.
+    counts: Arc<Counts>,
 }
 
 /// `run.mcap` of a logger's session: every sample it receives goes in, in the
@@ -101,14 +108,14 @@ fn write_all(
     mut rec: Recorder,
     rx: &Receiver<Item>,
     fault: &Fault,
-    queued: &AtomicU64,
+    counts: &Counts,
 ) -> io::Result<()> {
     let mut done = 0u64;
     // The most items waiting behind the one being written, this run.
     let mut backlog = 0u64;
     for item in rx {
         done += 1;
-        backlog = backlog.max(queued.load(Ordering::Relaxed).saturating_sub(done));
+        backlog = backlog.max(counts.queued.load(Ordering::Relaxed).saturating_sub(done));
         let r = match item {
             Item::Begin {
                 run,
@@ -162,6 +169,7 @@ fn write_all(
         if let Err(e) = r {
             set_fault(fault, &e);
         }
+        counts.written.store(done, Ordering::Relaxed);
     }
     let r = rec.finish();
     if let Err(e) = &r {
@@ -184,13 +192,40 @@ impl Session {
 
     fn send(&self, item: Item) {
         if let Some(w) = &self.writer {
-            w.queued.fetch_add(1, Ordering::Relaxed);
-            // A full queue waits for the writer: the logger's lag grows, not its
-            // memory (lockstep: the plant waits for the logger; realtime: see
-            // `[timing] on_logger_lag`). A writer thread that is gone has said why
-            // in `fault`.
+            w.counts.queued.fetch_add(1, Ordering::Relaxed);
+            // A full queue waits for the writer; the logger asks for
+            // [`Session::room`] first and takes no more samples than fit, so it
+            // does not get here. A writer thread that is gone has said why in
+            // `fault`.
             let _ = w.tx.send(item);
         }
+    }
+
+    /// Items the queue can take now without waiting (`usize::MAX` without a
+    /// file). The logger takes samples from its subscriptions only as far as this
+    /// goes: a slow disk leaves them in the subscriptions' buffers (lockstep: the
+    /// plant waits for the logger; realtime: `[timing] on_logger_lag`), and the
+    /// logger's loop goes on, publishing its status.
+    #[must_use]
+    pub fn room(&self) -> usize {
+        match &self.writer {
+            None => usize::MAX,
+            Some(w) => {
+                let queued = w.counts.queued.load(Ordering::Relaxed);
+                let written = w.counts.written.load(Ordering::Relaxed);
+                self.queue
+                    .saturating_sub(queued.saturating_sub(written) as usize)
+            }
+        }
+    }
+
+    /// Items the writer thread has written so far: the logger's progress while
+    /// it waits for its disk.
+    #[must_use]
+    pub fn written(&self) -> u64 {
+        self.writer
+            .as_ref()
+            .map_or(0, |w| w.counts.written.load(Ordering::Relaxed))
     }
 
     /// Run `start.run` of controller `spec` begins; the first one starts the
@@ -223,8 +258,8 @@ impl Session {
                 (scenario.seed, scenario.period, scenario.references.len());
             let (tx, rx) = sync_channel(self.queue);
             let fault = Fault::default();
-            let queued = Arc::new(AtomicU64::new(0));
-            let (f, q) = (Arc::clone(&fault), Arc::clone(&queued));
+            let counts = Arc::new(Counts::default());
+            let (f, q) = (Arc::clone(&fault), Arc::clone(&counts));
             // The file is created on the writer's thread too: creating a file can
             // wait for the filesystem's journal (see deltacell-node's run files).
             let thread = std::thread::Builder::new()
@@ -250,7 +285,7 @@ impl Session {
                 tx,
                 thread,
                 fault,
-                queued,
+                counts,
             });
         }
         self.check()?;
@@ -382,3 +417,8 @@ pub fn granted(s: &Status) -> Value {
         "timer_slack_ns": v(s.granted_slack_ns),
     })
 }
+
+// The README and the configs state the queue's memory from this: a slot of the
+// channel (the item and an 8-byte stamp) is at most 160 B, so the shipped 65536
+// items take at most 10.5 MB. Checked when the crate builds.
+const _: () = assert!(QUEUE_ITEM_BYTES + 8 <= 160);
