@@ -13,7 +13,7 @@
 //!
 //! A role waiting on another is not due: the role it waits on is. The logger's lag
 //! is judged apart ([`Health::logger_lag`]): it is a matter of its buffer, not of
-//! its health.
+//! its health; and so is its bound ([`RunShape::logger_timeout_ns`]).
 //!
 //! Pure: the supervisor feeds it the latest status of each role and the time.
 
@@ -56,6 +56,11 @@ pub struct RunShape {
     pub t0_ns: u64,
     /// The bound: due and nothing completed for longer than this is a hang (ns).
     pub timeout_ns: u64,
+    /// The logger's bound (ns): off the cycle, its slack is its buffer, so in
+    /// realtime the time the buffer takes to fill if that is longer (a disk that
+    /// stalls its writer, measured up to 468 ms beside a busy loop per core, is
+    /// busy, not hung).
+    pub logger_timeout_ns: u64,
 }
 
 /// The progress judge of one run.
@@ -216,7 +221,12 @@ impl Health {
             let since = *t.since.get_or_insert(now_ns);
             let stalled = now_ns.saturating_sub(since);
             self.longest[i] = self.longest[i].max(stalled);
-            if stalled > self.shape.timeout_ns {
+            let bound = if role == Role::Logger {
+                self.shape.logger_timeout_ns
+            } else {
+                self.shape.timeout_ns
+            };
+            if stalled > bound {
                 hung.push(Stall {
                     role,
                     for_ns: stalled,
@@ -243,6 +253,7 @@ mod tests {
             buffer: 1024,
             t0_ns: 50 * MS,
             timeout_ns: 500 * MS,
+            logger_timeout_ns: 500 * MS,
         }
     }
 

@@ -436,7 +436,8 @@ pub fn run(
             let plant_done = roles
                 .get(Role::Plant.name())
                 .is_some_and(|p| p.run == run && p.state == RoleState::Finished && p.done == total);
-            if plant_done && got == 0 && recorded < total {
+            // (Only a pass that could take samples and found none says so.)
+            if plant_done && take > 0 && got == 0 && recorded < total {
                 if let Some(o) = open.take() {
                     let committed = commit(o, &mut recorder, w, &mut mcap, &mut trace_written);
                     if let Err(why) = committed_as(&mut write_error, &mut ctx, committed, o) {

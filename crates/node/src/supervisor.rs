@@ -37,7 +37,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use deltacell_config::{AuxiliarySpec, LoggerLagPolicy, Scenario, TimingSpec};
+use deltacell_config::{AuxiliarySpec, LoggerLagPolicy, Scenario};
 use deltacell_msgs::{Cell, Control, ControlKind, Mode, Role, RoleState, Status, Topic};
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
@@ -332,6 +332,7 @@ fn session(
         let name = &scenario.controllers[*controller as usize].name;
         send(ControlKind::Start, run, *controller, "")?;
         let total = u64::from(plan.iterations) * scenario.references.len() as u64;
+        let realtime = plan.mode == Mode::Realtime;
         let mut health = Health::new(RunShape {
             mode: plan.mode,
             run,
@@ -339,7 +340,8 @@ fn session(
             lead: u64::from(timing.setpoint_lead).min(total),
             buffer: timing.logger_buffer as u64,
             t0_ns: monotonic_ns() + START_LEAD_NS,
-            timeout_ns: timing.progress_timeout_ns(plan.mode == Mode::Realtime),
+            timeout_ns: timing.progress_timeout_ns(realtime),
+            logger_timeout_ns: logger_timeout_ns(scenario, realtime),
         });
         let mut lag_named = false;
         let mut last_iteration = 0;
@@ -430,9 +432,11 @@ fn session(
                     });
                 }
                 if l.state == RoleState::Finished {
-                    progress(Progress::Note(describe_health(
-                        name, &health, &timing, plan.mode,
-                    )));
+                    let bounds = (
+                        timing.progress_timeout_ns(realtime),
+                        logger_timeout_ns(scenario, realtime),
+                    );
+                    progress(Progress::Note(describe_health(name, &health, bounds)));
                     break;
                 }
             }
@@ -511,9 +515,22 @@ impl Finding {
 /// shared machine does not keep one from running this long (measured: README).
 const SUSPECT_SILENCE_NS: u64 = 300_000_000;
 
+/// The logger's progress bound: the mode's, or in realtime the time its buffer
+/// takes to fill if longer (its slack: 16.4 s at 1 kHz, 1.6 s at 10 kHz with the
+/// shipped 16384).
+fn logger_timeout_ns(scenario: &Scenario, realtime: bool) -> u64 {
+    let timeout = scenario.timing.progress_timeout_ns(realtime);
+    if realtime {
+        let h_ns = (scenario.period * 1e9).round() as u64;
+        timeout.max(scenario.timing.logger_buffer as u64 * h_ns)
+    } else {
+        timeout
+    }
+}
+
 /// How a run's health went, for its closing note: the longest wait with work
 /// waiting and nothing completed, per role, against the bound.
-fn describe_health(name: &str, health: &Health, timing: &TimingSpec, mode: Mode) -> String {
+fn describe_health(name: &str, health: &Health, bounds: (u64, u64)) -> String {
     let roles: Vec<String> = Role::ALL
         .iter()
         .map(|r| {
@@ -525,9 +542,10 @@ fn describe_health(name: &str, health: &Health, timing: &TimingSpec, mode: Mode)
         })
         .collect();
     format!(
-        "{name}: longest stall (work waiting, nothing completed): {}; progress bound {} ms",
+        "{name}: longest stall (work waiting, nothing completed): {}; progress bound {} ms, the logger's {} ms",
         roles.join(", "),
-        timing.progress_timeout_ns(mode == Mode::Realtime) / 1_000_000
+        bounds.0 / 1_000_000,
+        bounds.1 / 1_000_000
     )
 }
 
