@@ -16,7 +16,7 @@ use std::sync::Mutex;
 use std::time::Duration;
 
 use common::cell::{shipped_config, start_run, unique, wait_first_iteration};
-use common::load::Load;
+use common::load::{Load, Probe};
 use common::udp::{free_port, udp_config};
 use common::{assert_same_as_sim, latency, run_config, stderr};
 use nix::sys::signal::{Signal, kill};
@@ -74,23 +74,73 @@ fn the_shipped_lockstep_cell_beside_a_busy_loop_per_core_completes_equal_to_sim(
     assert_same_as_sim(dir.path(), &cfg, 10, &out);
 }
 
+/// A vCPU the host did not run this long (µs) makes a realtime stop true: the
+/// smallest limit of the plant's deadline detectors is the drive's 20 ms.
+const HOST_STALL_US: u64 = 15_000;
+
+/// A realtime run of `cfg` beside a busy loop per core, up to three times. The
+/// supervisor's detectors (progress, the logger's lag) and the record (nothing
+/// lost) are judged in every attempt. The plant's own deadline detectors (hold,
+/// watchdog, a drive's losses) must stay silent too, unless a probe thread on
+/// each core saw the host leave a vCPU unrun for more than [`HOST_STALL_US`]
+/// during that attempt: then the stop was true (no command for 50 ms), the
+/// attempt is void and said so. On this VM the host sometimes deschedules one
+/// vCPU for 50–100 ms: the code before issue #14 safe-stopped 2 of 3 such runs
+/// in the same hour. A stop without such a stall fails the test; three void
+/// attempts skip it, saying so.
+fn realtime_beside_load(cfg: &Path, dir: &Path, iterations: u32) {
+    for attempt in 1..=3 {
+        let (code, text, out, stall_us) = {
+            let _load = Load::per_core();
+            let probe = Probe::start();
+            let (mut sup, out) = start_run(dir, cfg, true, iterations);
+            let code = sup.wait();
+            (code, sup.text(), out, probe.stop())
+        };
+        for word in ["hung", "fell behind", "samples lost"] {
+            assert!(!text.contains(word), "{word:?} on a healthy cell:\n{text}");
+        }
+        if lost_in(&out) != 0 {
+            panic!("samples lost:\n{text}");
+        }
+        if code == Some(0) {
+            assert_no_finding(&text);
+            assert_eq!(latency(&out)["safe_stops"], 0);
+            return;
+        }
+        let error = text
+            .lines()
+            .find(|l| l.starts_with("deltacell: error: plant (pid "))
+            .unwrap_or_else(|| panic!("stopped, and not by the plant's deadline:\n{text}"));
+        assert!(
+            stall_us > HOST_STALL_US,
+            "a deadline detector fired on a healthy cell (the longest vCPU stall seen was {stall_us} µs): {error}"
+        );
+        eprintln!("attempt {attempt} void: the host left a vCPU unrun for {stall_us} µs: {error}");
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    eprintln!(
+        "SKIPPED: the host stalled a vCPU past the deadline detectors in three attempts in a row"
+    );
+}
+
+/// Samples lost by sequence number (0 if the run left no `latency.json`).
+fn lost_in(out: &Path) -> u64 {
+    if out.join("latency.json").exists() {
+        lost(out)
+    } else {
+        0
+    }
+}
+
 #[test]
 fn the_shipped_realtime_cell_beside_a_busy_loop_per_core_meets_every_deadline_detector() {
     let _turn = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let cfg = shipped_config("case1-realtime.toml", dir.path(), &unique("busy_rt"), "");
-    let (code, text, out) = {
-        let _load = Load::per_core();
-        let (mut sup, out) = start_run(dir.path(), &cfg, true, 5);
-        (sup.wait(), sup.text(), out)
-    };
     // Command deadline (hold_cycles), watchdog, overrun policy, progress, the
     // logger's lag: none stops the run.
-    assert_eq!(code, Some(0), "{text}");
-    assert_no_finding(&text);
-    let l = latency(&out);
-    assert_eq!(l["safe_stops"], 0, "{l}");
-    assert_eq!(lost(&out), 0);
+    realtime_beside_load(&cfg, dir.path(), 5);
 }
 
 #[test]
@@ -99,15 +149,8 @@ fn the_shipped_udp_bridge_in_realtime_beside_a_busy_loop_per_core_loses_no_drive
     let dir = tempfile::tempdir().unwrap();
     let port = free_port();
     let cfg = udp_config(dir.path(), &unique("busy_udp"), port, Some((port, &[])), "");
-    let (code, text, out) = {
-        let _load = Load::per_core();
-        let (mut sup, out) = start_run(dir.path(), &cfg, true, 3);
-        (sup.wait(), sup.text(), out)
-    };
     // The drive's loss detector (answers lost in a row), beside the others.
-    assert_eq!(code, Some(0), "{text}");
-    assert_no_finding(&text);
-    assert_eq!(latency(&out)["safe_stops"], 0);
+    realtime_beside_load(&cfg, dir.path(), 3);
 }
 
 /// The shipped realtime cell with a small logger buffer (256 cycles: 3/4 of it

@@ -167,14 +167,15 @@ fn assert_fast_stop_naming(s: &Stopped, role: &str) {
 }
 
 /// Stops stay fast under load: the finding and the stop beside a busy loop per
-/// core (nice 0, not pinned), in both modes.
+/// core (nice 0, not pinned). (Lockstep: a realtime cell beside this load can be
+/// safe-stopped first by a vCPU the host silences; see `busy_is_not_hung.rs`.)
 #[test]
 fn a_hung_role_beside_a_busy_loop_per_core_is_found_and_the_cell_stops_within_a_second() {
     let _turn = one_at_a_time();
     let _load = common::load::Load::per_core();
     let s = hang(lockstep, false, "controller");
     assert_fast_stop_naming(&s, "controller");
-    let s = hang(shipped_realtime, true, "logger");
+    let s = hang(lockstep, false, "logger");
     assert_fast_stop_naming(&s, "logger");
     assert_record_holds_the_completed_iterations(&s.out);
 }

@@ -458,6 +458,25 @@ mod tests {
     }
 
     #[test]
+    fn the_logger_has_a_bound_of_its_own() {
+        let mut h = Health::new(RunShape {
+            logger_timeout_ns: 1500 * MS,
+            ..shape(Mode::Realtime)
+        });
+        // The cell goes on, the logger records nothing: hung only past its bound.
+        h.look(0, &seen(40, 101, 100, 111, 100), &RUNNING);
+        assert!(
+            h.look(1400 * MS, &seen(40, 201, 200, 211, 200), &RUNNING)
+                .is_empty()
+        );
+        let hung = h.look(1501 * MS, &seen(40, 301, 300, 311, 300), &RUNNING);
+        assert_eq!(
+            hung.iter().map(|s| s.role).collect::<Vec<_>>(),
+            [Role::Logger]
+        );
+    }
+
+    #[test]
     fn the_logger_s_lag_is_named_near_its_buffer_only() {
         let h = Health::new(shape(Mode::Realtime));
         assert_eq!(h.logger_lag(&seen(0, 700, 700, 710, 700)), None);

@@ -1186,6 +1186,31 @@ mod tests {
     }
 
     #[test]
+    fn the_logger_s_bound_is_its_buffer_s_duration_in_realtime() {
+        let shipped = |f: &str| {
+            Scenario::load(
+                &Path::new(env!("CARGO_MANIFEST_DIR"))
+                    .join("../../configs")
+                    .join(f),
+            )
+            .unwrap()
+        };
+        // 16384 cycles at 1 kHz and 10 kHz; lockstep keeps the mode's 2 s.
+        assert_eq!(
+            logger_timeout_ns(&shipped("case1-realtime.toml"), true),
+            16_384_000_000
+        );
+        assert_eq!(
+            logger_timeout_ns(&shipped("case1-10khz.toml"), true),
+            1_638_400_000
+        );
+        assert_eq!(
+            logger_timeout_ns(&shipped("case1.toml"), false),
+            2_000_000_000
+        );
+    }
+
+    #[test]
     fn a_lost_logger_s_files_are_cut_back_to_the_completed_iterations() {
         let dir = std::env::temp_dir().join(format!("deltacell-trim-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
