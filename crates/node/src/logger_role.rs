@@ -430,14 +430,19 @@ pub fn run(
             if recorded == total {
                 break 'run RoleState::Finished;
             }
-            // The plant finished and nothing more comes: the cycles not recorded
-            // were lost (counted by sequence number); the open iteration is
-            // committed with what it has.
-            let plant_done = roles
-                .get(Role::Plant.name())
-                .is_some_and(|p| p.run == run && p.state == RoleState::Finished && p.done == total);
+            // The plant and the trajectory finished (every state, applied and
+            // setpoint is published: a starved trajectory may still owe some
+            // after the plant's end) and nothing more comes: the cycles not
+            // recorded were lost (counted by sequence number); the open
+            // iteration is committed with what it has.
+            let finished = |role: Role| {
+                roles
+                    .get(role.name())
+                    .is_some_and(|s| s.run == run && s.state == RoleState::Finished)
+            };
+            let producers_done = finished(Role::Plant) && finished(Role::Trajectory);
             // (Only a pass that could take samples and found none says so.)
-            if plant_done && take > 0 && got == 0 && recorded < total {
+            if producers_done && take > 0 && got == 0 && recorded < total {
                 if let Some(o) = open.take() {
                     let committed = commit(o, &mut recorder, w, &mut mcap, &mut trace_written);
                     if let Err(why) = committed_as(&mut write_error, &mut ctx, committed, o) {
