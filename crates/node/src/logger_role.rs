@@ -553,7 +553,9 @@ fn commit(
         return Ok(None);
     };
     let rows = &recorder.trace()[*trace_written..];
-    w.iteration(&m, rows).and_then(|()| mcap.end_iteration(k))?;
+    // The record's end of the iteration first; the files commit it after.
+    let mark = mcap.end_iteration(k)?;
+    w.iteration(&m, rows, mark)?;
     *trace_written = recorder.trace().len();
     Ok(Some(m))
 }

@@ -8,6 +8,9 @@
 //! logger, its loop blocked there, completed no cycle for up to 1.1 s. On this
 //! thread the same waits only delay the files; the loop goes on recording.
 //!
+//! An iteration is written once `run.mcap` holds it (its [`RecordMark`]): a
+//! logger lost at any moment leaves a record with every iteration the CSVs keep.
+//!
 //! Each [`RunFiles`] call queues one operation (a bounded queue: full, the call
 //! waits); errors surface at the next [`RunFiles::check`] or at
 //! [`RunFiles::end_controller`], which waits until everything queued is written.
@@ -18,6 +21,7 @@ use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
+use deltacell_record::RecordMark;
 use deltacell_report::{IterationMetrics, RunHeader, RunWriter, TraceRow};
 
 /// Operations queued at most: a commit per iteration (a traced one holds its 800
@@ -30,7 +34,8 @@ enum Op {
         name: String,
         kind: String,
     },
-    Iteration(IterationMetrics, Vec<TraceRow>),
+    /// An iteration, written once the record holds it (its mark, if recording).
+    Iteration(IterationMetrics, Vec<TraceRow>, Option<RecordMark>),
     /// The controller's end; answers once it (and all before it) is written.
     End(Option<String>, SyncSender<()>),
 }
@@ -71,10 +76,16 @@ fn serve(dir: &Path, rx: &Receiver<Op>, fault: &Fault) {
                 };
                 created.and_then(|w| w.begin_controller(&name, &kind))
             }
-            Op::Iteration(m, rows) => match writer.as_mut() {
-                Some(w) => w.iteration(&m, &rows),
-                None => Ok(()),
-            },
+            Op::Iteration(m, rows, mark) => {
+                // run.mcap first: the CSVs never hold an iteration it lacks.
+                if let Some(mark) = mark {
+                    mark.wait();
+                }
+                match writer.as_mut() {
+                    Some(w) => w.iteration(&m, &rows),
+                    None => Ok(()),
+                }
+            }
             Op::End(failure, done) => {
                 let r = writer
                     .as_mut()
@@ -153,13 +164,19 @@ impl RunFiles {
         Ok(())
     }
 
-    /// An iteration is complete: its metrics and traced rows.
+    /// An iteration is complete: its metrics and traced rows, committed once
+    /// the record reaches `mark` (the record's end of that iteration).
     ///
     /// # Errors
     /// The first error so far.
-    pub fn iteration(&self, m: &IterationMetrics, rows: &[TraceRow]) -> io::Result<()> {
+    pub fn iteration(
+        &self,
+        m: &IterationMetrics,
+        rows: &[TraceRow],
+        mark: Option<RecordMark>,
+    ) -> io::Result<()> {
         self.check()?;
-        self.send(Op::Iteration(*m, rows.to_vec()));
+        self.send(Op::Iteration(*m, rows.to_vec(), mark));
         Ok(())
     }
 

@@ -33,6 +33,30 @@ pub const QUEUE_ITEM_BYTES: usize = std::mem::size_of::<Item>();
 struct Counts {
     queued: AtomicU64,
     written: AtomicU64,
+    /// The thread has ended: `written` will not grow.
+    closed: std::sync::atomic::AtomicBool,
+}
+
+/// A point in the record: the items queued up to an iteration's end. Another
+/// thread waits on it ([`RecordMark::wait`]) to commit that iteration to other
+/// files only once `run.mcap` holds it, so that a logger lost at any moment
+/// leaves a record with every iteration the CSVs keep.
+#[derive(Debug, Clone)]
+pub struct RecordMark {
+    counts: Arc<Counts>,
+    at: u64,
+}
+
+impl RecordMark {
+    /// Waits until the writer has written (and flushed) every item up to the
+    /// mark, or has ended.
+    pub fn wait(&self) {
+        while self.counts.written.load(Ordering::Acquire) < self.at
+            && !self.counts.closed.load(Ordering::Acquire)
+        {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+    }
 }
 
 /// What the logger hands the writer thread.
@@ -169,7 +193,7 @@ fn write_all(
         if let Err(e) = r {
             set_fault(fault, &e);
         }
-        counts.written.store(done, Ordering::Relaxed);
+        counts.written.store(done, Ordering::Release);
     }
     let r = rec.finish();
     if let Err(e) = &r {
@@ -273,13 +297,15 @@ impl Session {
                         period_s,
                         samples_per_iteration,
                     };
-                    match Recorder::create(&dir, &header) {
+                    let r = match Recorder::create(&dir, &header) {
                         Ok(rec) => write_all(rec, &rx, &f, &q),
                         Err(e) => {
                             set_fault(&f, &e);
                             Err(e)
                         }
-                    }
+                    };
+                    q.closed.store(true, Ordering::Release);
+                    r
                 })?;
             self.writer = Some(Writer {
                 tx,
@@ -348,9 +374,13 @@ impl Session {
     ///
     /// # Errors
     /// The first error writing the file met so far.
-    pub fn end_iteration(&mut self, k: u32) -> io::Result<()> {
+    pub fn end_iteration(&mut self, k: u32) -> io::Result<Option<RecordMark>> {
         self.send(Item::EndIteration(k));
-        self.check()
+        self.check()?;
+        Ok(self.writer.as_ref().map(|w| RecordMark {
+            counts: Arc::clone(&w.counts),
+            at: w.counts.queued.load(Ordering::Relaxed),
+        }))
     }
 
     /// What the run came to: cycles recorded and why it stopped early (kept for
