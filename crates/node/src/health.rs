@@ -102,6 +102,12 @@ impl Health {
         }
     }
 
+    /// The run's shape, its bounds included.
+    #[must_use]
+    pub fn shape(&self) -> &RunShape {
+        &self.shape
+    }
+
     /// The longest time `role` was due without completing a cycle, so far (ns).
     #[must_use]
     pub fn longest_stall_ns(&self, role: Role) -> u64 {

@@ -10,9 +10,11 @@ use std::time::Duration;
 use deltacell_model::Delta;
 use deltacell_msgs::{
     Applied, Command, Mode, PlantState, Role, RoleState, SKIPPED_FIRST, SKIPPED_MORE, Setpoint,
-    Status, Topic,
+    Stamp, Status, Topic,
 };
 use deltacell_report::{Recorder, RunHeader, SampleRecord};
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::{ZeroCopySend, ipc};
 use serde_json::{Value, json};
 
 use crate::Latency;
@@ -169,7 +171,6 @@ pub fn run(
         let began = files
             .begin_controller(header, &spec.name, spec.kind())
             .and_then(|()| mcap.begin_run(&out, &scenario, &start, spec));
-        let w = &files;
         match written(&mut write_error, began) {
             Ok(()) => {}
             Err(why) => {
@@ -219,52 +220,50 @@ pub fn run(
                 failure = Some(why);
                 break 'run RoleState::SafeStop;
             }
-            let (mut got_state, mut got_setpoint, mut got_command, mut got_applied) =
-                (0usize, 0usize, 0usize, 0usize);
-            while got_state < take
-                && let Some(s) = state_sub.receive()?
-            {
-                got_state += 1;
-                if s.stamp.run == run {
-                    seq[0].see(s.stamp.seq);
-                    mcap.state(&s);
+            got += take_of_run(
+                &state_sub,
+                take,
+                run,
+                |s| s.stamp,
+                &mut seq[0],
+                |s| {
+                    mcap.state(s);
                     states.push_back(*s);
-                    got += 1;
-                }
-            }
-            while got_setpoint < take
-                && let Some(s) = setpoint_sub.receive()?
-            {
-                got_setpoint += 1;
-                if s.stamp.run == run {
-                    seq[1].see(s.stamp.seq);
-                    mcap.setpoint(&s);
+                },
+            )?;
+            got += take_of_run(
+                &setpoint_sub,
+                take,
+                run,
+                |s| s.stamp,
+                &mut seq[1],
+                |s| {
+                    mcap.setpoint(s);
                     setpoints.push_back(*s);
-                    got += 1;
-                }
-            }
-            while got_command < take
-                && let Some(s) = command_sub.receive()?
-            {
-                got_command += 1;
-                if s.stamp.run == run {
-                    seq[2].see(s.stamp.seq);
-                    mcap.command(&s);
+                },
+            )?;
+            got += take_of_run(
+                &command_sub,
+                take,
+                run,
+                |s| s.stamp,
+                &mut seq[2],
+                |s| {
+                    mcap.command(s);
                     timing.compute.record(s.compute_ns);
-                    got += 1;
-                }
-            }
-            while got_applied < take
-                && let Some(s) = applied_sub.receive()?
-            {
-                got_applied += 1;
-                if s.stamp.run == run {
-                    seq[3].see(s.stamp.seq);
-                    mcap.applied(&s);
+                },
+            )?;
+            got += take_of_run(
+                &applied_sub,
+                take,
+                run,
+                |s| s.stamp,
+                &mut seq[3],
+                |s| {
+                    mcap.applied(s);
                     applied.push_back(*s);
-                    got += 1;
-                }
-            }
+                },
+            )?;
             while let Some(s) = status_sub.receive()? {
                 mcap.status(&s);
                 let name = s.role.name();
@@ -300,7 +299,7 @@ pub fn run(
                 // Samples of the open iteration's end were lost (the logger fell
                 // behind in realtime): it is committed with the samples it has.
                 if let Some(o) = open.filter(|o| *o != k) {
-                    let committed = commit(o, &mut recorder, w, &mut mcap, &mut trace_written);
+                    let committed = commit(o, &mut recorder, &files, &mut mcap, &mut trace_written);
                     if let Err(why) = committed_as(&mut write_error, &mut ctx, committed, o) {
                         failure = Some(why);
                         break 'run RoleState::SafeStop;
@@ -408,7 +407,7 @@ pub fn run(
                 recorded = c + 1;
                 if i + 1 == n_samples {
                     open = None;
-                    let committed = commit(k, &mut recorder, w, &mut mcap, &mut trace_written);
+                    let committed = commit(k, &mut recorder, &files, &mut mcap, &mut trace_written);
                     match committed_as(&mut write_error, &mut ctx, committed, k) {
                         Err(why) => {
                             failure = Some(why);
@@ -444,7 +443,7 @@ pub fn run(
             // (Only a pass that could take samples and found none says so.)
             if producers_done && take > 0 && got == 0 && recorded < total {
                 if let Some(o) = open.take() {
-                    let committed = commit(o, &mut recorder, w, &mut mcap, &mut trace_written);
+                    let committed = commit(o, &mut recorder, &files, &mut mcap, &mut trace_written);
                     if let Err(why) = committed_as(&mut write_error, &mut ctx, committed, o) {
                         failure = Some(why);
                         break 'run RoleState::SafeStop;
@@ -471,7 +470,7 @@ pub fn run(
         // Why a safe stop, for the supervisor: the first reason.
         let mut why = failure.clone().filter(|_| end == RoleState::SafeStop);
         mcap.outcome(recorded, failure.as_deref());
-        if let Err(e) = written(&mut write_error, w.end_controller(failure)) {
+        if let Err(e) = written(&mut write_error, files.end_controller(failure)) {
             end = RoleState::SafeStop;
             why.get_or_insert(e);
         }
@@ -529,6 +528,32 @@ pub fn run(
         Some(why) => Err(why.into()),
         None => Ok(()),
     }
+}
+
+/// Takes at most `limit` samples from `sub`, in order; those of run `run` are
+/// counted in `seq` and handed to `f` (others, of an earlier run, are dropped).
+/// Returns how many of run `run` it took.
+fn take_of_run<T: std::fmt::Debug + ZeroCopySend>(
+    sub: &Subscriber<ipc::Service, T, ()>,
+    limit: usize,
+    run: u32,
+    stamp: impl Fn(&T) -> Stamp,
+    seq: &mut Sequence,
+    mut f: impl FnMut(&T),
+) -> Result<usize, RoleError> {
+    let (mut taken, mut of_run) = (0, 0);
+    while taken < limit
+        && let Some(s) = sub.receive()?
+    {
+        taken += 1;
+        let st = stamp(&s);
+        if st.run == run {
+            seq.see(st.seq);
+            f(&s);
+            of_run += 1;
+        }
+    }
+    Ok(of_run)
 }
 
 /// Samples of each topic one pass of the logger takes at most (the rest waits in

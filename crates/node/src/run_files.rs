@@ -18,10 +18,9 @@
 use std::io;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
-use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
-use deltacell_record::RecordMark;
+use deltacell_record::{FirstError, RecordMark};
 use deltacell_report::{IterationMetrics, RunHeader, RunWriter, TraceRow};
 
 /// Operations queued at most: a commit per iteration (a traced one holds its 800
@@ -40,14 +39,11 @@ enum Op {
     End(Option<String>, SyncSender<()>),
 }
 
-/// The first error, as (kind, text).
-type Fault = Arc<Mutex<Option<(io::ErrorKind, String)>>>;
-
 /// The run files of a logger's session, written off its loop.
 pub struct RunFiles {
     tx: Option<SyncSender<Op>>,
     thread: Option<JoinHandle<()>>,
-    fault: Fault,
+    fault: FirstError,
 }
 
 impl std::fmt::Debug for RunFiles {
@@ -58,14 +54,7 @@ impl std::fmt::Debug for RunFiles {
     }
 }
 
-fn keep(fault: &Fault, e: &io::Error) {
-    let mut f = fault
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner);
-    f.get_or_insert((e.kind(), e.to_string()));
-}
-
-fn serve(dir: &Path, rx: &Receiver<Op>, fault: &Fault) {
+fn serve(dir: &Path, rx: &Receiver<Op>, fault: &FirstError) {
     let mut writer: Option<RunWriter> = None;
     for op in rx {
         let r = match op {
@@ -91,20 +80,20 @@ fn serve(dir: &Path, rx: &Receiver<Op>, fault: &Fault) {
                     .as_mut()
                     .map_or(Ok(()), |w| w.end_controller(failure));
                 if let Err(e) = &r {
-                    keep(fault, e);
+                    fault.keep(e);
                 }
                 let _ = done.send(());
                 continue;
             }
         };
         if let Err(e) = r {
-            keep(fault, &e);
+            fault.keep(&e);
         }
     }
     if let Some(w) = writer
         && let Err(e) = w.finish()
     {
-        keep(fault, &e);
+        fault.keep(&e);
     }
 }
 
@@ -116,8 +105,8 @@ impl RunFiles {
     /// The thread cannot be started.
     pub fn start(dir: PathBuf) -> io::Result<Self> {
         let (tx, rx) = sync_channel(QUEUE);
-        let fault = Fault::default();
-        let f = Arc::clone(&fault);
+        let fault = FirstError::default();
+        let f = fault.clone();
         let thread = std::thread::Builder::new()
             .name("run files".into())
             .spawn(move || serve(&dir, &rx, &f))?;
@@ -140,14 +129,7 @@ impl RunFiles {
     /// # Errors
     /// That error (it names the file).
     pub fn check(&self) -> io::Result<()> {
-        let f = self
-            .fault
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        match &*f {
-            Some((kind, text)) => Err(io::Error::new(*kind, text.clone())),
-            None => Ok(()),
-        }
+        self.fault.check()
     }
 
     /// A controller's run begins (the first creates the files, with `header`).

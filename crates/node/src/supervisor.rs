@@ -355,14 +355,7 @@ fn session(
             // than the mode's bound (`health`).
             let status: [Option<Status>; 4] = Role::ALL.map(|r| seen.get(r.name()).copied());
             let ended: [bool; 4] = std::array::from_fn(|i| {
-                found.iter().any(|f| f.names(Role::ALL[i]))
-                    || status[i].is_some_and(|s| {
-                        s.run == run
-                            && matches!(
-                                s.state,
-                                RoleState::Finished | RoleState::SafeStop | RoleState::Stopped
-                            )
-                    })
+                found.iter().any(|f| f.names(Role::ALL[i])) || left_run(status[i], run)
             });
             for stall in health.look(now, &status, &ended) {
                 let pid = pid_of(&procs, &seen, stall.role);
@@ -397,10 +390,10 @@ fn session(
             // A role reporting a fault.
             for s in Role::ALL
                 .iter()
-                .filter_map(|r| seen.get(r.name()).copied())
+                .filter_map(|r| seen.get(r.name()))
                 .filter(|s| s.run == run && s.state == RoleState::SafeStop)
             {
-                found.push(Finding::safe_stop(&s));
+                found.push(Finding::safe_stop(s));
             }
             if !found.is_empty() {
                 let mut stop = FaultStop {
@@ -432,11 +425,7 @@ fn session(
                     });
                 }
                 if l.state == RoleState::Finished {
-                    let bounds = (
-                        timing.progress_timeout_ns(realtime),
-                        logger_timeout_ns(scenario, realtime),
-                    );
-                    progress(Progress::Note(describe_health(name, &health, bounds)));
+                    progress(Progress::Note(describe_health(name, &health)));
                     break;
                 }
             }
@@ -530,7 +519,7 @@ fn logger_timeout_ns(scenario: &Scenario, realtime: bool) -> u64 {
 
 /// How a run's health went, for its closing note: the longest wait with work
 /// waiting and nothing completed, per role, against the bound.
-fn describe_health(name: &str, health: &Health, bounds: (u64, u64)) -> String {
+fn describe_health(name: &str, health: &Health) -> String {
     let roles: Vec<String> = Role::ALL
         .iter()
         .map(|r| {
@@ -544,8 +533,8 @@ fn describe_health(name: &str, health: &Health, bounds: (u64, u64)) -> String {
     format!(
         "{name}: longest stall (work waiting, nothing completed): {}; progress bound {} ms, the logger's {} ms",
         roles.join(", "),
-        bounds.0 / 1_000_000,
-        bounds.1 / 1_000_000
+        health.shape().timeout_ns / 1_000_000,
+        health.shape().logger_timeout_ns / 1_000_000
     )
 }
 
@@ -575,7 +564,7 @@ fn pid_of(procs: &[Proc], seen: &BTreeMap<&'static str, Status>, role: Role) -> 
         .iter()
         .find(|p| !p.auxiliary && p.name == role.name())
         .map(|p| p.pid)
-        .or_else(|| seen.get(role.name()).copied().map(|s| s.pid))
+        .or_else(|| seen.get(role.name()).map(|s| s.pid))
         .unwrap_or(0)
 }
 
@@ -789,7 +778,13 @@ impl FaultStop<'_, '_> {
 
 /// True once the logger has closed run `run`.
 fn closed_run(seen: &BTreeMap<&'static str, Status>, run: u32) -> bool {
-    seen.get("logger").copied().is_some_and(|s| {
+    left_run(seen.get("logger").copied(), run)
+}
+
+/// True if `status` says its role has left run `run`: finished, safe-stopped
+/// or exiting.
+fn left_run(status: Option<Status>, run: u32) -> bool {
+    status.is_some_and(|s| {
         s.run == run
             && matches!(
                 s.state,

@@ -28,7 +28,7 @@ mod writer;
 
 pub use read::Recording;
 pub use recover::{RECOVERED_MARK, Recovered, recover};
-pub use session::{QUEUE_ITEM_BYTES, RecordMark, Session, granted};
+pub use session::{FirstError, QUEUE_ITEM_BYTES, RecordMark, Session, granted};
 pub use writer::{CHUNK_SIZE, Header, ITERATION_MARK, Recorder, RunEnd, RunStart, Timeline};
 
 /// The file's name in a run's output folder.

@@ -81,14 +81,43 @@ enum Item {
     },
 }
 
-/// The first error of the writer thread, as (kind, text).
-type Fault = Arc<Mutex<Option<(io::ErrorKind, String)>>>;
+/// The first error a writer thread met, shared with its owner, who reads it
+/// without waiting for the thread (this crate's `run.mcap` writer, the logger's
+/// run files).
+#[derive(Debug, Clone, Default)]
+pub struct FirstError(Arc<Mutex<Option<(io::ErrorKind, String)>>>);
+
+impl FirstError {
+    /// Keeps `e` unless an error was kept before.
+    pub fn keep(&self, e: &io::Error) {
+        let mut f = self
+            .0
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        f.get_or_insert((e.kind(), e.to_string()));
+    }
+
+    /// The error kept, if any.
+    ///
+    /// # Errors
+    /// That error (its kind and text).
+    pub fn check(&self) -> io::Result<()> {
+        let f = self
+            .0
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        match &*f {
+            Some((kind, text)) => Err(io::Error::new(*kind, text.clone())),
+            None => Ok(()),
+        }
+    }
+}
 
 /// The writer thread and the queue to it.
 struct Writer {
     tx: SyncSender<Item>,
     thread: JoinHandle<io::Result<()>>,
-    fault: Fault,
+    fault: FirstError,
     /// Items queued, and written by the thread.
     counts: Arc<Counts>,
 }
@@ -119,19 +148,12 @@ impl std::fmt::Debug for Session {
     }
 }
 
-fn set_fault(fault: &Fault, e: &io::Error) {
-    let mut f = fault
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner);
-    f.get_or_insert((e.kind(), e.to_string()));
-}
-
 /// The writer thread: writes what comes until the queue closes, then finishes
 /// the file.
 fn write_all(
     mut rec: Recorder,
     rx: &Receiver<Item>,
-    fault: &Fault,
+    fault: &FirstError,
     counts: &Counts,
 ) -> io::Result<()> {
     let mut done = 0u64;
@@ -191,13 +213,13 @@ fn write_all(
             }),
         };
         if let Err(e) = r {
-            set_fault(fault, &e);
+            fault.keep(&e);
         }
         counts.written.store(done, Ordering::Release);
     }
     let r = rec.finish();
     if let Err(e) = &r {
-        set_fault(fault, e);
+        fault.keep(e);
     }
     r
 }
@@ -281,9 +303,9 @@ impl Session {
             let (seed, period_s, samples_per_iteration) =
                 (scenario.seed, scenario.period, scenario.references.len());
             let (tx, rx) = sync_channel(self.queue);
-            let fault = Fault::default();
+            let fault = FirstError::default();
             let counts = Arc::new(Counts::default());
-            let (f, q) = (Arc::clone(&fault), Arc::clone(&counts));
+            let (f, q) = (fault.clone(), Arc::clone(&counts));
             // The file is created on the writer's thread too: creating a file can
             // wait for the filesystem's journal (see deltacell-node's run files).
             let thread = std::thread::Builder::new()
@@ -300,7 +322,7 @@ impl Session {
                     let r = match Recorder::create(&dir, &header) {
                         Ok(rec) => write_all(rec, &rx, &f, &q),
                         Err(e) => {
-                            set_fault(&f, &e);
+                            f.keep(&e);
                             Err(e)
                         }
                     };
@@ -355,17 +377,7 @@ impl Session {
     /// # Errors
     /// That error, naming the file.
     pub fn check(&self) -> io::Result<()> {
-        let Some(w) = &self.writer else {
-            return Ok(());
-        };
-        let f = w
-            .fault
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        match &*f {
-            Some((kind, text)) => Err(io::Error::new(*kind, text.clone())),
-            None => Ok(()),
-        }
+        self.writer.as_ref().map_or(Ok(()), |w| w.fault.check())
     }
 
     /// An iteration is complete (the logger committed it to the other files):
