@@ -13,10 +13,11 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::cell::{
-    Supervisor, assert_all_gone, assert_cell_runs_again, cell_config, iterations_done,
-    shm_files_of, start_long_run, unique, wait_first_iteration,
+    Supervisor, assert_all_gone, assert_cell_runs_again, cell_config, events, fault_and_end,
+    iterations_done, shm_files_of, start_long_run, start_run, unique, wait_first_iteration,
 };
 use common::{assert_same_as_sim, exe, latency, run, run_config, stderr, summary};
+use deltacell_supervisor::{CauseKind, Progress};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
@@ -55,6 +56,47 @@ fn lockstep_run_is_bit_identical_to_sim() {
     }
 }
 
+/// `--events`: every line a typed event, in time order: each role started and
+/// ready, every iteration, the run's health, and `stopped` last with exit 0.
+#[test]
+fn a_healthy_run_s_events_are_typed_in_order_and_end_with_stopped() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = cell_config(dir.path(), &unique("events"), "");
+    let (mut sup, _out) = start_run(dir.path(), &cfg, false, 2);
+    assert_eq!(sup.wait(), Some(0), "{}", sup.text());
+    let ev = events(dir.path());
+    assert!(ev.windows(2).all(|w| w[0].time_ns <= w[1].time_ns));
+    let count = |f: fn(&Progress) -> bool| ev.iter().filter(|e| f(&e.event)).count();
+    assert_eq!(
+        count(|e| matches!(
+            e,
+            Progress::Started {
+                auxiliary: false,
+                ..
+            }
+        )),
+        4
+    );
+    assert_eq!(count(|e| matches!(e, Progress::Ready { .. })), 4);
+    let ks: Vec<u32> = ev
+        .iter()
+        .filter_map(|e| match &e.event {
+            Progress::Iteration { k, of: 2, .. } => Some(*k),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(ks, [1, 2]);
+    assert_eq!(count(|e| matches!(e, Progress::RunHealth { .. })), 1);
+    assert_eq!(count(|e| matches!(e, Progress::Fault { .. })), 0);
+    assert!(
+        matches!(&ev.last().unwrap().event, Progress::Stopped { outcome, exit_code: 0, .. } if outcome == "completed"),
+        "{ev:?}"
+    );
+    // The terminal said the same things in words.
+    let text = sup.text();
+    assert!(text.contains("deltacell: plant ready: pid "), "{text}");
+}
+
 fn kill_role_mid_run(role: &str) {
     let dir = tempfile::tempdir().unwrap();
     let name = unique(&format!("kill_{role}"));
@@ -73,6 +115,10 @@ fn kill_role_mid_run(role: &str) {
         "{text}"
     );
     assert_all_gone(&pids);
+    // The events say it as data: who, what, and how the session ended.
+    let (root, end) = fault_and_end(dir.path());
+    assert_eq!((root.who.as_str(), root.kind), (role, CauseKind::Died));
+    assert_eq!(end, ("fault".to_string(), 1));
     // Everything up to the fault is on disk.
     let done = iterations_done(&out);
     assert!((1..60).contains(&done), "{done} iterations");

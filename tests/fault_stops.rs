@@ -20,10 +20,11 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use common::cell::{
-    Supervisor, alive, assert_all_gone, cell_config, iterations_done, shipped_config, start_run,
-    unique, wait_first_iteration,
+    Supervisor, alive, assert_all_gone, cell_config, fault_and_end, iterations_done,
+    shipped_config, start_run, unique, wait_first_iteration,
 };
 use common::summary;
+use deltacell_supervisor::CauseKind;
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
@@ -143,6 +144,15 @@ fn reported_stop(error: &str) -> Duration {
 /// Exit 1, the line leads with `role` hung, the stop within the requirement, no
 /// process left, the completed iterations on disk.
 fn assert_fast_stop_naming(s: &Stopped, role: &str) {
+    // The events name the root cause as data: the role, hung.
+    let (root, end) = fault_and_end(s._dir.path());
+    assert_eq!(
+        (root.who.as_str(), root.kind),
+        (role, CauseKind::Hung),
+        "{}",
+        s.text
+    );
+    assert_eq!(end, ("fault".to_string(), 1));
     assert_eq!(s.code, Some(1), "{}", s.text);
     let lead = format!("deltacell: error: {role} (pid {}) hung: ", s.victim);
     assert!(

@@ -235,9 +235,50 @@ pub fn start_run(dir: &Path, cfg: &Path, realtime: bool, iterations: u32) -> (Su
     }
     args.extend(["--controller", "mbilc", "--iterations", &iterations]);
     args.extend(["--out", out.to_str().unwrap()]);
+    let events = events_file(dir);
+    args.extend(["--events", events.to_str().unwrap()]);
     args.insert(0, "run");
     let sup = Supervisor::start(dir, &args);
     (sup, out)
+}
+
+/// Where [`start_run`] has `deltacell run --events` write.
+pub fn events_file(dir: &Path) -> PathBuf {
+    dir.join("events.jsonl")
+}
+
+/// The events of the run [`start_run`] started in `dir`, each line parsed as the
+/// supervisor's typed event (a line that is not one fails the test).
+pub fn events(dir: &Path) -> Vec<deltacell_supervisor::EventLine> {
+    std::fs::read_to_string(events_file(dir))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect()
+}
+
+/// The root cause of the fault the events report (the last `fault` event's),
+/// and the session's end
+/// (outcome, exit code).
+pub fn fault_and_end(dir: &Path) -> (deltacell_supervisor::Cause, (String, u8)) {
+    use deltacell_supervisor::Progress;
+    let ev = events(dir);
+    // The last `fault` event names the root cause (an earlier one may be revised).
+    let root = ev
+        .iter()
+        .rev()
+        .find_map(|e| match &e.event {
+            Progress::Fault { root, .. } => Some(root.clone()),
+            _ => None,
+        })
+        .unwrap_or_else(|| panic!("no fault event in {ev:?}"));
+    let end = match &ev.last().expect("events").event {
+        Progress::Stopped {
+            outcome, exit_code, ..
+        } => (outcome.clone(), *exit_code),
+        other => panic!("the last event is not `stopped`: {other:?}"),
+    };
+    (root, end)
 }
 
 /// Starts a lockstep run of 60 iterations (long enough to be interrupted).

@@ -1,14 +1,16 @@
 //! `deltacell plant|controller|trajectory|logger`: one process role each, a thin
-//! shell around `deltacell_node`.
+//! shell around `deltacell_runtime`.
 
 use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 use deltacell_bridge::{Device, IdealDevice, ServeError, SimDevice};
 use deltacell_config::Scenario;
-use deltacell_msgs::{AccessError, Role};
-use deltacell_node::context::RoleContext;
-use deltacell_node::controller_role::Fault;
+use deltacell_msgs::Role;
+use deltacell_roles::controller_role::Fault;
+use deltacell_roles::logger_role::LoggerError;
+use deltacell_runtime::RoleError;
+use deltacell_runtime::context::RoleContext;
 
 use crate::{Failure, default_out_dir};
 
@@ -85,29 +87,29 @@ fn context(args: &RoleArgs, role: Role) -> Result<RoleContext, Failure> {
         scenario.name.clone_from(c);
     }
     check_access(&scenario)?;
-    RoleContext::new(scenario, role).map_err(|e| role_failure(role, &*e))
+    RoleContext::new(scenario, role).map_err(|e| role_failure(role, &e))
 }
 
 /// The cell's place from `[cell] ipc_dir` of the config (every process of the cell
 /// reads the same file), checked before the role joins: a place this user may
 /// not use is bad input (exit 2), with the line `deltacell run` gives.
 fn check_access(scenario: &Scenario) -> Result<(), Failure> {
-    deltacell_node::cell_of(scenario)
+    deltacell_runtime::cell_of(scenario)
         .check_access()
         .map_err(|e| Failure::Input(e.to_string()))
 }
 
-/// A role's setup or run error: an [`AccessError`] is bad input (exit 2), the rest
-/// a failed run (exit 1).
-fn role_failure(role: Role, e: &(dyn std::error::Error + Send + Sync + 'static)) -> Failure {
-    match e.downcast_ref::<AccessError>() {
+/// A role's setup or run error: a place the user may not use is bad input (exit
+/// 2), the rest a failed run (exit 1).
+fn role_failure(role: Role, e: &RoleError) -> Failure {
+    match e.access() {
         Some(a) => Failure::Input(a.to_string()),
         None => Failure::Run(anyhow::anyhow!("{}: {e}", role.name())),
     }
 }
 
-fn finish(role: Role, r: Result<(), deltacell_node::context::RoleError>) -> Result<(), Failure> {
-    r.map_err(|e| role_failure(role, &*e))
+fn finish(role: Role, r: Result<(), deltacell_runtime::RoleError>) -> Result<(), Failure> {
+    r.map_err(|e| role_failure(role, &e))
 }
 
 pub(crate) fn plant(a: &PlantRoleArgs) -> Result<(), Failure> {
@@ -121,7 +123,7 @@ pub(crate) fn plant(a: &PlantRoleArgs) -> Result<(), Failure> {
 /// cannot be opened exit 2, a failed run 1.
 pub(crate) fn serve_plant<D: Device>(
     args: &deltacell_bridge::PlantArgs,
-    open: impl FnOnce(&Scenario) -> Result<D, String>,
+    open: impl FnOnce(&Scenario) -> Result<D, deltacell_bridge::OpenError>,
 ) -> Result<(), Failure> {
     // The plant loads the config itself; its place is checked here first.
     let mut scenario = Scenario::load(&args.config)?;
@@ -130,7 +132,7 @@ pub(crate) fn serve_plant<D: Device>(
     }
     check_access(&scenario)?;
     deltacell_bridge::run_plant(args, open).map_err(|e| match e {
-        ServeError::Run(r) => match r.downcast_ref::<AccessError>() {
+        ServeError::Run(r) => match r.access() {
             Some(a) => Failure::Input(a.to_string()),
             None => Failure::Run(anyhow::anyhow!("{}", ServeError::Run(r))),
         },
@@ -143,13 +145,13 @@ pub(crate) fn controller(a: &ControllerArgs) -> Result<(), Failure> {
     let fault = a.inject.map_or(Fault::None, |f| f.0);
     finish(
         Role::Controller,
-        deltacell_node::controller_role::run(ctx, fault),
+        deltacell_roles::controller_role::run(ctx, fault),
     )
 }
 
 pub(crate) fn trajectory(a: &RoleArgs) -> Result<(), Failure> {
     let ctx = context(a, Role::Trajectory)?;
-    finish(Role::Trajectory, deltacell_node::trajectory_role::run(ctx))
+    finish(Role::Trajectory, deltacell_roles::trajectory_role::run(ctx))
 }
 
 pub(crate) fn logger(a: &LoggerArgs) -> Result<(), Failure> {
@@ -158,12 +160,14 @@ pub(crate) fn logger(a: &LoggerArgs) -> Result<(), Failure> {
         .out
         .clone()
         .unwrap_or_else(|| default_out_dir(&ctx.scenario.name));
-    let ran = deltacell_node::logger_role::run(ctx, out, a.live);
-    // A live address that cannot be listened on is bad input (exit 2), one line.
-    if let Err(e) = &ran
-        && let Some(l) = e.downcast_ref::<deltacell_live::LiveError>()
-    {
-        return Err(Failure::Input(format!("{}: {l}", Role::Logger.name())));
+    match deltacell_roles::logger_role::run(ctx, out, a.live) {
+        Ok(()) => Ok(()),
+        // A live address that cannot be listened on is bad input (exit 2), one line.
+        Err(LoggerError::Live(l)) => Err(Failure::Input(format!("{}: {l}", Role::Logger.name()))),
+        Err(LoggerError::Role(e)) => Err(role_failure(Role::Logger, &e)),
+        Err(e) => Err(Failure::Run(anyhow::anyhow!(
+            "{}: {e}",
+            Role::Logger.name()
+        ))),
     }
-    finish(Role::Logger, ran)
 }

@@ -5,9 +5,9 @@ use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 use deltacell_config::Scenario;
-use deltacell_msgs::{AccessError, Mode};
-use deltacell_node::supervisor::{Ended, Plan, Progress, supervise_live};
-use deltacell_report::{ControllerResult, check_output_dir, iteration_table, side_by_side};
+use deltacell_msgs::Mode;
+use deltacell_report::{check_output_dir, iteration_table, run_folder, side_by_side};
+use deltacell_supervisor::{Ended, EventLine, Plan, Progress, supervise_live};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::sim::{apply_overrides, select};
@@ -45,6 +45,12 @@ pub(crate) struct RunArgs {
         default_missing_value = deltacell_live::DEFAULT_ADDR
     )]
     live: Option<SocketAddr>,
+    /// Write the session's events to FILE as JSON lines, one per event (started,
+    /// ready, iteration, run_health, logger_lag, fault, stopped, note; each with
+    /// its CLOCK_MONOTONIC `time_ns`): for programs that watch a run
+    /// (docs/outputs.md). The last line is always `stopped`.
+    #[arg(long, value_name = "FILE")]
+    events: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -54,6 +60,83 @@ pub(crate) enum ModeArg {
 }
 
 pub(crate) fn run(args: &RunArgs) -> Result<(), Failure> {
+    let mut events = Events::create(args.events.as_deref())?;
+    let result = session(args, &mut events);
+    events.stopped(&result);
+    result
+}
+
+/// The `--events` file: one [`EventLine`] per line, flushed as it happens.
+struct Events {
+    file: Option<std::io::LineWriter<std::fs::File>>,
+    path: PathBuf,
+    /// Set once a write failed (said once on stderr; the run goes on).
+    failed: bool,
+    /// What the session's end was, as the supervisor said it.
+    ended: Option<(String, String)>,
+}
+
+impl Events {
+    fn create(path: Option<&std::path::Path>) -> Result<Self, Failure> {
+        let file = path
+            .map(|p| {
+                std::fs::File::create(p)
+                    .map(std::io::LineWriter::new)
+                    .map_err(|e| Failure::Input(format!("--events {}: {e}", p.display())))
+            })
+            .transpose()?;
+        Ok(Self {
+            file,
+            path: path.map(PathBuf::from).unwrap_or_default(),
+            failed: false,
+            ended: None,
+        })
+    }
+
+    fn write(&mut self, event: &Progress) {
+        use std::io::Write as _;
+        let Some(f) = self.file.as_mut().filter(|_| !self.failed) else {
+            return;
+        };
+        let line = EventLine {
+            time_ns: deltacell_runtime::monotonic_ns(),
+            event: event.clone(),
+        };
+        let text = serde_json::to_string(&line).expect("events serialize");
+        if let Err(e) = writeln!(f, "{text}") {
+            self.failed = true;
+            eprintln!(
+                "deltacell: --events {}: {e}; no more events are written",
+                self.path.display()
+            );
+        }
+    }
+
+    /// The last line: how the session ended and `deltacell run`'s exit status.
+    fn stopped(&mut self, result: &Result<(), Failure>) {
+        let (outcome, text) = self
+            .ended
+            .take()
+            .unwrap_or_else(|| ("error".into(), String::new()));
+        let (exit_code, text) = match result {
+            Ok(()) => (0, text),
+            Err(Failure::Input(e)) => (2, e.clone()),
+            Err(Failure::Run(e)) => (1, format!("{e:#}")),
+        };
+        let outcome = if result.is_err() && outcome == "completed" {
+            "error".to_string()
+        } else {
+            outcome
+        };
+        self.write(&Progress::Stopped {
+            outcome,
+            exit_code,
+            text,
+        });
+    }
+}
+
+fn session(args: &RunArgs, events: &mut Events) -> Result<(), Failure> {
     let mut scenario = Scenario::load(&args.config)?;
     apply_overrides(&mut scenario, args.iterations, None)?;
     let indices: Vec<u32> = select(&scenario, &args.controller)?
@@ -68,7 +151,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), Failure> {
         .collect();
     // Every process of the cell reads `[cell] ipc_dir` from this same file; a
     // place this user may not use is bad input (exit 2), before anything starts.
-    deltacell_node::cell_of(&scenario)
+    deltacell_runtime::cell_of(&scenario)
         .check_access()
         .map_err(|e| Failure::Input(e.to_string()))?;
     let out = args
@@ -110,23 +193,26 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), Failure> {
             .expect("static template")
             .progress_chars("=> "),
     );
-    let mut report = |p: Progress| match p {
-        Progress::Note(line) => bar.suspend(|| eprintln!("deltacell: {line}")),
-        Progress::Iteration {
-            controller,
-            k,
-            rmse_x_mm,
-            rmse_z_mm,
-            command_misses,
-            overruns,
-            skipped_cycles,
-            ..
-        } => {
-            bar.set_prefix(controller);
-            bar.set_position(u64::from(k));
-            bar.set_message(format!(
-                "RMSE x {rmse_x_mm:.3} mm, z {rmse_z_mm:.3} mm, overruns {overruns} ({skipped_cycles} cycles skipped), command misses {command_misses}"
-            ));
+    let mut report = |p: Progress| {
+        events.write(&p);
+        match p {
+            Progress::Iteration {
+                controller,
+                k,
+                rmse_x_mm,
+                rmse_z_mm,
+                command_misses,
+                overruns,
+                skipped_cycles,
+                ..
+            } => {
+                bar.set_prefix(controller);
+                bar.set_position(u64::from(k));
+                bar.set_message(format!(
+                    "RMSE x {rmse_x_mm:.3} mm, z {rmse_z_mm:.3} mm, overruns {overruns} ({skipped_cycles} cycles skipped), command misses {command_misses}"
+                ));
+            }
+            other => bar.suspend(|| eprintln!("deltacell: {}", other.line())),
         }
     };
     // An address the live view cannot listen on is bad input, found before
@@ -140,50 +226,33 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), Failure> {
         )));
     }
     let supervised = supervise_live(&scenario, &plan, args.live, &mut report);
-    let ended = supervised.map_err(|e| match e.downcast_ref::<AccessError>() {
+    let ended = supervised.map_err(|e| match e.access() {
         Some(a) => Failure::Input(a.to_string()),
         None => Failure::Run(anyhow::anyhow!("{e}")),
     })?;
     bar.finish_and_clear();
     let elapsed = started.elapsed();
+    events.ended = Some(match &ended {
+        Ended::Completed => ("completed".into(), String::new()),
+        Ended::Interrupted(why) => ("interrupted".into(), why.clone()),
+        Ended::Fault(why) => ("fault".into(), why.clone()),
+    });
 
     if let Ended::Fault(why) = &ended {
         note_failure(&out, why);
     }
-    let summary = std::fs::read_to_string(out.join("summary.json")).ok();
-    let latency = std::fs::read_to_string(out.join("latency.json")).ok();
     let mut text = String::new();
     let mut lost = 0u64;
-    if let Some(s) = summary
-        .as_deref()
-        .and_then(|s| serde_json::from_str::<serde_json::Value>(s).ok())
-    {
-        let results = results_of(&s);
-        for r in &results {
+    if let Ok(s) = run_folder::read_summary(&out) {
+        for r in &s.controllers {
             text.push_str(&iteration_table(r, &[1, 10, 30, 50]));
             text.push('\n');
         }
-        text.push_str(&side_by_side(&results));
+        text.push_str(&side_by_side(&s.controllers));
     }
-    if let Some(l) = latency
-        .as_deref()
-        .and_then(|s| serde_json::from_str::<serde_json::Value>(s).ok())
-    {
+    if let Ok(Some(l)) = run_folder::read_latency(&out) {
         text.push_str(&latency_text(&l));
-        lost = l["runs"]
-            .as_array()
-            .map(|runs| {
-                runs.iter()
-                    .map(|r| {
-                        let s = &r["samples_lost"];
-                        ["state", "setpoint", "command", "applied"]
-                            .iter()
-                            .map(|k| s[k].as_u64().unwrap_or(0))
-                            .sum::<u64>()
-                    })
-                    .sum()
-            })
-            .unwrap_or(0);
+        lost = l.samples_lost();
     }
     text.push_str(&format!(
         "\n{} mode, {:.2} s; wrote {}/{{summary.json, iterations.csv, trace.csv, latency.json{}}}\n",
@@ -216,104 +285,79 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), Failure> {
 /// `failure`, or with one the supervisor's account contains (the safe stop's text,
 /// before its root cause was found), gets the account.
 fn note_failure(out: &std::path::Path, why: &str) {
-    let path = out.join("summary.json");
-    let Some(mut s) = std::fs::read_to_string(&path)
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-    else {
+    let Ok(mut s) = run_folder::read_summary(out) else {
         return;
     };
-    let Some(last) = s["controllers"].as_array_mut().and_then(|c| c.last_mut()) else {
+    let Some(last) = s.controllers.last_mut() else {
         return;
     };
     // The logger wrote what the safe stop said; the supervisor's final account
     // may have found the root cause since (a silent role it blamed): it then
     // contains that text and takes its place.
-    if let Some(f) = last.get("failure").and_then(|f| f.as_str())
-        && !why.contains(f)
+    if let Some(f) = &last.failure
+        && !why.contains(f.as_str())
     {
         return;
     }
-    last["failure"] = why.into();
-    if let Ok(text) = serde_json::to_string_pretty(&s) {
-        let tmp = path.with_extension("tmp");
-        if std::fs::write(&tmp, text).is_ok() {
-            let _ = std::fs::rename(tmp, &path);
-        }
-    }
+    last.failure = Some(why.to_string());
+    let _ = run_folder::replace_summary(out, &s);
 }
 
-/// The summary's controllers back as results, for the tables.
-fn results_of(s: &serde_json::Value) -> Vec<ControllerResult> {
-    s["controllers"]
-        .as_array()
-        .map(|cs| {
-            cs.iter()
-                .filter_map(|c| {
-                    Some(ControllerResult {
-                        name: c["name"].as_str()?.to_string(),
-                        kind: c["kind"].as_str()?.to_string(),
-                        iterations: serde_json::from_value(c["iterations"].clone()).ok()?,
-                        failure: c["failure"].as_str().map(str::to_string),
-                        trace: Vec::new(),
-                    })
-                })
-                .collect()
-        })
-        .unwrap_or_default()
-}
-
-fn latency_text(l: &serde_json::Value) -> String {
+fn latency_text(l: &run_folder::LatencyFile) -> String {
     let mut s = String::from("\ntiming (µs: p50 / p99 / p99.9 / max, count)\n");
-    let us = |v: &serde_json::Value| {
-        if v.is_null() {
-            return "-".to_string();
-        }
-        let f = |k: &str| v[k].as_f64().unwrap_or(0.0) / 1e3;
-        format!(
-            "{:.1} / {:.1} / {:.1} / {:.1}, {}",
-            f("p50_ns"),
-            f("p99_ns"),
-            f("p999_ns"),
-            f("max_ns"),
-            v["count"]
-        )
+    let us = |q: Option<run_folder::Quantiles>| {
+        q.map_or("-".to_string(), |q| {
+            let f = |ns: u64| ns as f64 / 1e3;
+            format!(
+                "{:.1} / {:.1} / {:.1} / {:.1}, {}",
+                f(q.p50_ns),
+                f(q.p99_ns),
+                f(q.p999_ns),
+                f(q.max_ns),
+                q.count
+            )
+        })
     };
-    for r in l["runs"].as_array().into_iter().flatten() {
+    for r in &l.runs {
+        let lost = &r.samples_lost;
         s.push_str(&format!(
-            "{:<10} round trip {}\n{:<10}  of which state → command {}, command → plant {}\n{:<10} compute    {}\n{:<10} jitter     {}\n{:<10} overruns {} ({} cycles skipped, longest {}), command misses {}, lost {}\n",
-            r["controller"].as_str().unwrap_or("?"),
-            us(&r["round_trip"]),
+            "{:<10} round trip {}\n{:<10}  of which state → command {}, command → plant {}\n{:<10} compute    {}\n{:<10} jitter     {}\n{:<10} overruns {} ({} cycles skipped, longest {}), command misses {}, lost {} (state {}, setpoint {}, command {}, applied {}; unjoined cycles {})\n",
+            r.controller,
+            us(r.round_trip),
             "",
-            us(&r["round_trip_controller_side"]),
-            us(&r["round_trip_plant_side"]),
+            us(r.round_trip_controller_side),
+            us(r.round_trip_plant_side),
             "",
-            us(&r["controller_compute"]),
+            us(r.controller_compute),
             "",
-            us(&r["period_jitter"]),
+            us(r.period_jitter),
             "",
-            r["overruns"],
-            r["skipped_cycles"],
-            r["overrun_length"]["max_ns"]
-                .as_f64()
-                .filter(|_| r["overruns"].as_u64().unwrap_or(0) > 0)
-                .map_or("-".to_string(), |v| format!("{:.1} ms", v / 1e6)),
-            r["command_misses"],
-            r["samples_lost"]
+            r.overruns,
+            r.skipped_cycles,
+            r.overrun_length
+                .filter(|_| r.overruns > 0)
+                .map_or("-".to_string(), |q| format!("{:.1} ms", q.max_ns as f64 / 1e6)),
+            r.command_misses,
+            lost.total(),
+            lost.state,
+            lost.setpoint,
+            lost.command,
+            lost.applied,
+            lost.unjoined_cycles,
         ));
         // A plant behind a link (a bridge): the wire's share and its faults.
-        let d = &r["device"];
-        if d["round_trip"]["count"].as_u64().unwrap_or(0) > 0 {
+        let d = &r.device;
+        if d.round_trip.count > 0 {
             s.push_str(&format!(
                 "{:<10} device     {} (torque sent → state back over the link); answers lost {}, CRC failures {}, malformed {}, wrong cycle {}, stale {}, resent {}\n",
                 "",
-                us(&d["round_trip"]),
-                d["answers_lost"],
-                d["crc_failures"],
-                d["malformed"],
-                d["wrong_cycle"],
-                d["stale"],
-                d["retransmits"],
+                us(Some(d.round_trip)),
+                d.answers_lost,
+                d.crc_failures,
+                d.malformed,
+                d.wrong_cycle,
+                d.stale,
+                d.retransmits,
             ));
         }
     }

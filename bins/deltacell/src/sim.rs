@@ -286,6 +286,7 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
     print_out(&text);
 
     let summary = Summary {
+        format: deltacell_report::run_folder::FORMAT,
         mode: "sim".into(),
         config: scenario.file.display().to_string(),
         cell: scenario.name.clone(),
@@ -293,6 +294,7 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
         period_s: scenario.period,
         metrics_over: deltacell_report::METRICS_OVER.to_string(),
         controllers: results,
+        record_ends: None,
     };
     // A write that fails (disk full) is a run fault: the files keep what was
     // complete and summary.json, if it can be written, says which file and why.

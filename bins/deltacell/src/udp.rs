@@ -8,7 +8,7 @@ use std::sync::atomic::AtomicBool;
 use clap::Args;
 use deltacell_bridge::PlantArgs;
 use deltacell_config::Scenario;
-use deltacell_node::RtRequest;
+use deltacell_runtime::RtRequest;
 use deltacell_udp_drive::{EmulatorOptions, LinkLimits, UdpDrive, emulator};
 
 use crate::Failure;
@@ -81,7 +81,11 @@ pub(crate) fn bridge(a: &BridgeArgs) -> Result<(), Failure> {
             connect_timeout_ns: ns(a.connect_timeout_ms),
             ..LinkLimits::default()
         };
-        UdpDrive::open(a.drive, scenario.references.as_slice()[0].q, limits)
+        Ok(UdpDrive::open(
+            a.drive,
+            scenario.references.as_slice()[0].q,
+            limits,
+        )?)
     })
 }
 

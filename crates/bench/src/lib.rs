@@ -9,7 +9,7 @@
 //! - the timer floor: wake-up latency of a 1 kHz loop on absolute deadlines, with and
 //!   without SCHED_FIFO (and `cyclictest`'s when it is installed), and of the
 //!   time-triggered plant's own wake-up (sleep to a margin before the deadline, then
-//!   spin: `deltacell_node::sleep_then_spin_ns`) at 1 and 10 kHz under SCHED_FIFO 80;
+//!   spin: `deltacell_runtime::sleep_then_spin_ns`) at 1 and 10 kHz under SCHED_FIFO 80;
 //! - the realtime cell at 1 and 10 kHz (the shipped `case1-realtime.toml` and
 //!   `case1-10khz.toml` next to the scenario) per wait strategy: `event` with plant
 //!   and controller sharing the scenario's core, `spin_then_event` and

@@ -6,7 +6,7 @@ use std::os::unix::net::UnixStream;
 use std::time::Duration;
 
 use deltacell_msgs::{Cell, PlantState};
-use deltacell_node::{Latency, RtRequest, monotonic_ns, sleep_then_spin_ns, sleep_until_ns};
+use deltacell_runtime::{Latency, RtRequest, monotonic_ns, sleep_then_spin_ns, sleep_until_ns};
 use iceoryx2::prelude::*;
 
 use crate::run::{Wait, wait_until};

@@ -2,7 +2,7 @@
 
 use std::fmt::Write as _;
 
-use deltacell_node::LatencySummary;
+use deltacell_runtime::LatencySummary;
 use serde::Serialize;
 
 /// One measured case.

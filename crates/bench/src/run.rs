@@ -9,8 +9,8 @@ use std::time::Duration;
 
 use deltacell_config::Scenario;
 use deltacell_msgs::{Cell, Mode, PlantState};
-use deltacell_node::supervisor::{Ended, Plan, Progress, supervise};
-use deltacell_node::{Latency, LatencySummary, RtRequest, monotonic_ns};
+use deltacell_runtime::{Latency, LatencySummary, RtRequest, monotonic_ns};
+use deltacell_supervisor::{Ended, Plan, Progress, supervise};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};

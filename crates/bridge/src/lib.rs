@@ -37,8 +37,8 @@ mod devices;
 mod plant_loop;
 mod serve;
 
-pub use deltacell_node::monotonic_ns;
+pub use deltacell_runtime::monotonic_ns;
 pub use device::{CycleCost, Device, DeviceFault, DriveFault, Exchange, Joints, LinkCounters};
 pub use devices::{IdealDevice, ModelDevice, SimDevice};
 pub use plant_loop::run;
-pub use serve::{PlantArgs, ServeError, run_plant, serve};
+pub use serve::{OpenError, PlantArgs, ServeError, run_plant, serve};

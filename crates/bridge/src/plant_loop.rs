@@ -2,13 +2,13 @@
 //! state of cycle n, waits for the command of cycle n (lockstep: as long as it
 //! takes; realtime: until `command_deadline_us` after the state's publication),
 //! checks it and hands it to the device for the period. In realtime it keeps the
-//! kinds of lateness apart ([`deltacell_node::lateness`]): a stall of its own is
+//! kinds of lateness apart ([`deltacell_runtime::lateness`]): a stall of its own is
 //! an overrun (cycles skipped, the run goes on), a late command a miss, a lost
 //! answer of the device a device loss, a long silence the watchdog.
 
 use deltacell_msgs::{
-    Applied, Command, LinkEvents, Mode, PlantState, Role, RoleState, SKIPPED_DEVICE, SKIPPED_FIRST,
-    SKIPPED_MORE, Setpoint, Stamp, Status, Topic,
+    Applied, Blame, Command, LinkEvents, Mode, PlantState, Role, RoleState, SKIPPED_DEVICE,
+    SKIPPED_FIRST, SKIPPED_MORE, Setpoint, Stamp, Status, StopCause, StopKind, Topic,
 };
 use deltacell_sim::check_command;
 use nalgebra::Vector3;
@@ -17,9 +17,10 @@ use iceoryx2::prelude::PortFactory as _;
 
 use deltacell_config::WaitStrategy;
 
-use deltacell_node::context::{Interrupt, RoleContext, RoleError, SPIN_CHECKS, role_index, wake};
-use deltacell_node::lateness::{Lateness, LatenessStop, Schedule, Wake};
-use deltacell_node::{monotonic_ns, sleep_then_spin_ns, sleep_until_ns};
+use deltacell_runtime::RoleError;
+use deltacell_runtime::context::{Interrupt, RoleContext, SPIN_CHECKS, role_index, wake};
+use deltacell_runtime::lateness::{Lateness, LatenessStop, Schedule, Wake};
+use deltacell_runtime::{monotonic_ns, sleep_then_spin_ns, sleep_until_ns};
 
 use crate::device::{Device, DeviceFault, LinkCounters};
 
@@ -27,8 +28,14 @@ use crate::device::{Device, DeviceFault, LinkCounters};
 enum Outcome {
     Finished,
     Stopped,
-    SafeStop(String),
+    SafeStop(StopCause, String),
     Shutdown,
+}
+
+impl Outcome {
+    fn safe_stop((cause, text): (StopCause, String)) -> Self {
+        Self::SafeStop(cause, text)
+    }
 }
 
 /// Runs the plant role with `device` until shutdown: every run of the session,
@@ -79,11 +86,11 @@ pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleErro
         ctx.status.published = 0;
         let mut lateness = Lateness::new(&timing, h_ns);
         show(&mut ctx.status, &lateness);
-        ctx.status.set_detail("");
+        ctx.status.clear_stop();
         // The device's own work must leave half the period for the wake-up and
         // the round trip, or it cannot keep the schedule whatever the controller does.
         if realtime && 2 * cost.ns > h_ns {
-            ctx.status.set_detail(&format!(
+            ctx.status.set_stop(stop_cause(StopKind::DeviceFault, Blame::Nobody, 0), &format!(
                 "`cell.period_s` = {} s is too short for this plant: {}, more than half the {:.0} µs period; lengthen the period{}",
                 ctx.scenario.period,
                 cost.what,
@@ -94,8 +101,10 @@ pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleErro
             continue;
         }
         if let Err(e) = device.enable(realtime) {
-            ctx.status
-                .set_detail(&format!("{}: cannot enable: {e}", device.name()));
+            ctx.status.set_stop(
+                stop_cause(StopKind::DeviceFault, Blame::Nobody, 0),
+                &format!("{}: cannot enable: {e}", device.name()),
+            );
             device.disable();
             ctx.report(RoleState::SafeStop);
             continue;
@@ -125,7 +134,7 @@ pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleErro
             for k in 1..=start.iterations {
                 let mut joints = match device.begin_iteration(k, &first.q, &first.qd) {
                     Ok(j) => j,
-                    Err(e) => break 'run Outcome::SafeStop(fault(device, &e, n, k, 0)),
+                    Err(e) => break 'run Outcome::safe_stop(fault(device, &e, n, k, 0)),
                 };
                 // The device's answer to the previous cycle was lost: this
                 // cycle's state is the last known, its command the held one.
@@ -164,7 +173,7 @@ pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleErro
                                 overrun_here = true;
                             }
                             Err(stop) => {
-                                break 'run Outcome::SafeStop(stop_reason(
+                                break 'run Outcome::safe_stop(stop_reason(
                                     stop, device, n, k, i, None,
                                 ));
                             }
@@ -277,7 +286,7 @@ pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleErro
                         None if skipped || unknown => held,
                         None => {
                             if let Err(stop) = lateness.on_miss() {
-                                break 'run Outcome::SafeStop(stop_reason(
+                                break 'run Outcome::safe_stop(stop_reason(
                                     stop,
                                     device,
                                     n,
@@ -291,7 +300,7 @@ pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleErro
                     };
                     // The contract's own check: no device sees a torque it must refuse.
                     if let Err(e) = check_command(&tau, command_limit) {
-                        break 'run Outcome::SafeStop(fault(device, &e.into(), n, k, i));
+                        break 'run Outcome::safe_stop(fault(device, &e.into(), n, k, i));
                     }
                     // Realtime: the answer must come before the next cycle is due
                     // (a late cycle of an overrun's burst gets one period).
@@ -302,7 +311,7 @@ pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleErro
                     };
                     let exchange = match device.exchange(n, &tau, answer_by) {
                         Ok(x) => x,
-                        Err(e) => break 'run Outcome::SafeStop(fault(device, &e, n, k, i)),
+                        Err(e) => break 'run Outcome::safe_stop(fault(device, &e, n, k, i)),
                     };
                     held = tau;
                     unknown = exchange.is_none();
@@ -314,7 +323,7 @@ pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleErro
                         }
                         None => {
                             if let Err(stop) = lateness.on_device_lost() {
-                                break 'run Outcome::SafeStop(stop_reason(
+                                break 'run Outcome::safe_stop(stop_reason(
                                     stop, device, n, k, i, None,
                                 ));
                             }
@@ -357,8 +366,8 @@ pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleErro
         match outcome {
             Outcome::Finished => ctx.report(RoleState::Finished),
             Outcome::Stopped => ctx.report(RoleState::Finished),
-            Outcome::SafeStop(why) => {
-                ctx.status.set_detail(&why);
+            Outcome::SafeStop(cause, why) => {
+                ctx.status.set_stop(cause, &why);
                 ctx.report(RoleState::SafeStop);
             }
             Outcome::Shutdown => break,
@@ -403,9 +412,20 @@ fn starvation(last_setpoint: Option<(u64, u64)>, n: u64, now: u64) -> String {
     }
 }
 
-/// The detail of a lateness safe stop. One that blames a role begins with its name
-/// (`controller: …`, `trajectory: …`): the supervisor reads it to name the root
-/// cause (a blamed role it finds silent is the one it reports, as hung, first).
+/// A stop's cause as data.
+fn stop_cause(kind: StopKind, blames: Blame, cycle: u64) -> StopCause {
+    StopCause {
+        kind,
+        blames,
+        cycle,
+    }
+}
+
+/// A lateness safe stop: its cause (the role it blames: a command missing is the
+/// controller's fault, or the trajectory's if the controller had no setpoint for
+/// it) and its detail, which begins with that role's name (`controller: …`,
+/// `trajectory: …`). The supervisor reads the blame: a blamed role it finds
+/// silent is the one it reports, as hung, first.
 fn stop_reason(
     stop: LatenessStop,
     device: &dyn Device,
@@ -413,15 +433,17 @@ fn stop_reason(
     k: u32,
     i: usize,
     cause: Option<String>,
-) -> String {
+) -> (StopCause, String) {
     let at = format!("at cycle {n} (iteration {k}, sample {i})");
     let cause = cause.unwrap_or_default();
-    let blame = if cause.is_empty() {
-        "controller"
+    let role = if cause.is_empty() {
+        Role::Controller
     } else {
-        "trajectory"
+        Role::Trajectory
     };
-    match stop {
+    let blame = role.name();
+    let of = |kind, blames| stop_cause(kind, blames, n);
+    let text = match stop {
         LatenessStop::Overrun { late_ns, limit_ns } => format!(
             "overrun {at}: the plant woke {:.1} ms late, beyond `timing.overrun_limit_ms` = {:.1} (on_overrun = \"safe_stop\")",
             late_ns as f64 * 1e-6,
@@ -445,20 +467,106 @@ fn stop_reason(
             stale_ns as f64 * 1e-6,
             limit_ns as f64 * 1e-6
         ),
-    }
+    };
+    let cause = match stop {
+        LatenessStop::Overrun { .. } => of(StopKind::Overrun, Blame::Nobody),
+        LatenessStop::CommandMisses { .. } => of(StopKind::CommandMisses, role.into()),
+        LatenessStop::DeviceLosses { .. } => of(StopKind::DeviceLosses, Blame::Nobody),
+        LatenessStop::Watchdog { .. } => of(StopKind::Watchdog, role.into()),
+    };
+    (cause, text)
 }
 
 fn outcome_of(i: Interrupt) -> Outcome {
     match i {
-        Interrupt::SafeStop(_) => Outcome::SafeStop("safe stop requested by the supervisor".into()),
+        Interrupt::SafeStop(_) => Outcome::SafeStop(
+            stop_cause(StopKind::Requested, Blame::Nobody, 0),
+            "safe stop requested by the supervisor".into(),
+        ),
         Interrupt::Shutdown => Outcome::Shutdown,
         Interrupt::Stop(_) => Outcome::Stopped,
     }
 }
 
-fn fault(device: &dyn Device, e: &DeviceFault, n: u64, k: u32, i: usize) -> String {
-    format!(
+fn fault(device: &dyn Device, e: &DeviceFault, n: u64, k: u32, i: usize) -> (StopCause, String) {
+    let text = format!(
         "safe stop at cycle {n} (iteration {k}, sample {i}): {}: {e}",
         device.name()
-    )
+    );
+    (stop_cause(StopKind::DeviceFault, Blame::Nobody, n), text)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::devices::IdealDevice;
+
+    fn device() -> IdealDevice {
+        let scenario = deltacell_config::Scenario::load(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/case1.toml"),
+        )
+        .unwrap();
+        IdealDevice::of(&scenario)
+    }
+
+    /// The supervisor names the root cause from the data, never the words: a
+    /// missing command blames the controller, or the trajectory when the
+    /// controller had no setpoint; the plant's own stops blame nobody. The words
+    /// still begin with the role blamed.
+    #[test]
+    fn a_lateness_stop_blames_a_role_as_data_and_names_it_first() {
+        let d = device();
+        let misses = LatenessStop::CommandMisses {
+            in_row: 51,
+            hold_cycles: 50,
+        };
+        let (cause, text) = stop_reason(misses, &d, 9, 1, 9, None);
+        assert_eq!(cause.kind, StopKind::CommandMisses);
+        assert_eq!(cause.blames.role(), Some(Role::Controller));
+        assert_eq!(cause.cycle, 9);
+        assert!(text.starts_with("controller: 51 command misses"), "{text}");
+
+        let starved = Some(starvation(Some((8, 0)), 9, 151_000_000));
+        let (cause, text) = stop_reason(misses, &d, 9, 1, 9, starved);
+        assert_eq!(cause.blames.role(), Some(Role::Trajectory));
+        assert!(text.starts_with("trajectory: "), "{text}");
+        assert!(text.contains("trajectory silent for 151 ms"), "{text}");
+
+        let watchdog = LatenessStop::Watchdog {
+            stale_ns: 20_000_000,
+            limit_ns: 20_000_000,
+        };
+        let (cause, _) = stop_reason(watchdog, &d, 9, 1, 9, None);
+        assert_eq!(
+            (cause.kind, cause.blames.role()),
+            (StopKind::Watchdog, Some(Role::Controller))
+        );
+
+        for own in [
+            LatenessStop::Overrun {
+                late_ns: 300_000_000,
+                limit_ns: 100_000_000,
+            },
+            LatenessStop::DeviceLosses {
+                in_row: 6,
+                hold_cycles: 5,
+            },
+        ] {
+            let (cause, text) = stop_reason(own, &d, 3, 1, 3, None);
+            assert_eq!(cause.blames, Blame::Nobody, "{text}");
+        }
+        let lost = DeviceFault::Lost {
+            silent_ns: 20_000_000,
+            limit_ns: 10_000_000,
+        };
+        let (cause, _) = fault(&d, &lost, 2000, 3, 400);
+        assert_eq!(
+            (cause.kind, cause.blames, cause.cycle),
+            (StopKind::DeviceFault, Blame::Nobody, 2000)
+        );
+        let Outcome::SafeStop(cause, _) = outcome_of(Interrupt::SafeStop(String::new())) else {
+            panic!("a safe stop");
+        };
+        assert_eq!(cause.kind, StopKind::Requested);
+    }
 }

@@ -5,7 +5,8 @@ use std::process::ExitCode;
 
 use deltacell_config::{ConfigError, Scenario};
 use deltacell_msgs::Role;
-use deltacell_node::context::{RoleContext, RoleError};
+use deltacell_runtime::RoleError;
+use deltacell_runtime::context::RoleContext;
 use thiserror::Error;
 
 use crate::device::Device;
@@ -22,6 +23,32 @@ pub struct PlantArgs {
     pub cell: Option<String>,
 }
 
+/// Why a device could not be opened: the device's own error, whatever its type
+/// (a drive library has its own; a message will do), as it describes itself.
+/// Any error converts into it, so a bridge's `open` can use `?`.
+#[derive(Debug)]
+pub struct OpenError(Box<dyn std::error::Error + Send + Sync>);
+
+impl<E: Into<Box<dyn std::error::Error + Send + Sync>>> From<E> for OpenError {
+    fn from(e: E) -> Self {
+        Self(e.into())
+    }
+}
+
+impl std::fmt::Display for OpenError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.fmt(f)
+    }
+}
+
+impl OpenError {
+    /// The device's error.
+    #[must_use]
+    pub fn cause(&self) -> &(dyn std::error::Error + Send + Sync + 'static) {
+        &*self.0
+    }
+}
+
 /// Why a plant process ended badly.
 #[derive(Debug, Error)]
 pub enum ServeError {
@@ -30,7 +57,7 @@ pub enum ServeError {
     Config(#[from] ConfigError),
     /// The device could not be opened (unreachable, refused): exit 2.
     #[error("{0}")]
-    Open(String),
+    Open(OpenError),
     /// The cell's wire or the run failed (exit 1).
     #[error("plant: {0}")]
     Run(RoleError),
@@ -55,7 +82,7 @@ impl ServeError {
 /// [`ServeError`].
 pub fn run_plant<D: Device>(
     args: &PlantArgs,
-    open: impl FnOnce(&Scenario) -> Result<D, String>,
+    open: impl FnOnce(&Scenario) -> Result<D, OpenError>,
 ) -> Result<(), ServeError> {
     let mut scenario = Scenario::load(&args.config)?;
     if let Some(c) = &args.cell {
@@ -71,7 +98,7 @@ pub fn run_plant<D: Device>(
 pub fn serve<D: Device>(
     program: &str,
     args: &PlantArgs,
-    open: impl FnOnce(&Scenario) -> Result<D, String>,
+    open: impl FnOnce(&Scenario) -> Result<D, OpenError>,
 ) -> ExitCode {
     match run_plant(args, open) {
         Ok(()) => ExitCode::SUCCESS,

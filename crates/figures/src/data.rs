@@ -10,8 +10,10 @@ use std::collections::{BTreeMap, HashMap};
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use deltacell_report::IterationMetrics;
-use serde::Deserialize;
+pub use deltacell_report::run_folder::{
+    ControllerResult as ControllerRun, LatencyFile as Latency, LatencyRun, Quantiles, SamplesLost,
+    Summary as RunSummary,
+};
 
 /// A run folder that cannot be used: which file, and what is wrong with it.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -37,49 +39,6 @@ fn fail(file: &Path, detail: impl Into<String>) -> InputError {
     }
 }
 
-/// `summary.json`, as far as the figures and tables need it.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-pub struct RunSummary {
-    /// `sim`, `lockstep` or `realtime`.
-    pub mode: String,
-    /// The config file, as given to the run.
-    pub config: String,
-    /// The cell's name.
-    pub cell: String,
-    /// Seed of the disturbance.
-    pub seed: u64,
-    /// Control period (s).
-    pub period_s: f64,
-    /// Results per controller, in the order they ran.
-    pub controllers: Vec<ControllerRun>,
-}
-
-/// One controller's results in `summary.json`.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-pub struct ControllerRun {
-    /// Its name in the config.
-    pub name: String,
-    /// `mbilc`, `pid` or `pdilc`.
-    pub kind: String,
-    /// Every completed iteration.
-    pub iterations: Vec<IterationMetrics>,
-    /// Why it stopped early, if it did.
-    #[serde(default)]
-    pub failure: Option<String>,
-}
-
-impl ControllerRun {
-    /// `name`, with `(stopped at k = N)` when it stopped early.
-    #[must_use]
-    pub fn label(&self) -> String {
-        match (&self.failure, self.iterations.last()) {
-            (None, _) => self.name.clone(),
-            (Some(_), Some(m)) => format!("{} (stopped after k = {})", self.name, m.k),
-            (Some(_), None) => format!("{} (stopped in k = 1)", self.name),
-        }
-    }
-}
-
 /// The samples of one traced iteration of one controller, column by column (SI
 /// units, as in `trace.csv`).
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -102,113 +61,6 @@ pub struct TracedIteration {
     pub tau: [Vec<f64>; 3],
     /// Samples the plant skipped (realtime overruns).
     pub skipped: usize,
-}
-
-/// Percentiles of one latency histogram (ns), as `latency.json` has them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
-#[serde(default)]
-pub struct Quantiles {
-    /// Median.
-    pub p50_ns: u64,
-    /// 99th percentile.
-    pub p99_ns: u64,
-    /// 99.9th percentile.
-    pub p999_ns: u64,
-    /// Largest value.
-    pub max_ns: u64,
-    /// Number of values.
-    pub count: u64,
-}
-
-impl Quantiles {
-    /// The known points of the distribution, `(value ns, share of values at or
-    /// below it)`: p50, p99, p99.9 and the maximum.
-    #[must_use]
-    pub fn points(&self) -> [(u64, f64); 4] {
-        [
-            (self.p50_ns, 0.5),
-            (self.p99_ns, 0.99),
-            (self.p999_ns, 0.999),
-            (self.max_ns, 1.0),
-        ]
-    }
-}
-
-/// Samples lost per topic in one run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
-#[serde(default)]
-pub struct SamplesLost {
-    /// Plant states.
-    pub state: u64,
-    /// Setpoints.
-    pub setpoint: u64,
-    /// Commands.
-    pub command: u64,
-    /// Applied torques.
-    pub applied: u64,
-}
-
-impl SamplesLost {
-    /// All topics together.
-    #[must_use]
-    pub fn total(&self) -> u64 {
-        self.state + self.setpoint + self.command + self.applied
-    }
-}
-
-/// One controller's run in `latency.json`.
-#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
-#[serde(default)]
-pub struct LatencyRun {
-    /// The controller's name.
-    pub controller: String,
-    /// Cycles the logger recorded.
-    pub cycles_recorded: u64,
-    /// Cycles the run was to have.
-    pub cycles_expected: u64,
-    /// State published → command received by the plant.
-    pub round_trip: Option<Quantiles>,
-    /// State published → command published.
-    pub round_trip_controller_side: Option<Quantiles>,
-    /// Command published → received by the plant.
-    pub round_trip_plant_side: Option<Quantiles>,
-    /// Wake-up − deadline of the plant (realtime; `null` in lockstep).
-    pub period_jitter: Option<Quantiles>,
-    /// The controller's law.
-    pub controller_compute: Option<Quantiles>,
-    /// Overruns (the plant woke too late and skipped cycles).
-    pub overruns: u64,
-    /// Cycles skipped by overruns.
-    pub skipped_cycles: u64,
-    /// How late each overrun woke.
-    pub overrun_length: Option<Quantiles>,
-    /// Cycles whose command came too late (held).
-    pub command_misses: u64,
-    /// Most command misses in a row.
-    pub longest_miss_run: u64,
-    /// Whether the run ended in a safe stop.
-    pub safe_stop: bool,
-    /// Samples lost per topic.
-    pub samples_lost: SamplesLost,
-}
-
-/// `latency.json`, as far as the figures and tables need it.
-#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
-#[serde(default)]
-pub struct Latency {
-    /// `lockstep` or `realtime`.
-    pub mode: String,
-    /// One entry per controller run.
-    pub runs: Vec<LatencyRun>,
-}
-
-impl Latency {
-    /// The runs with a period-jitter histogram (realtime runs that recorded any).
-    pub fn realtime_runs(&self) -> impl Iterator<Item = &LatencyRun> {
-        self.runs
-            .iter()
-            .filter(|r| r.period_jitter.is_some_and(|j| j.count > 0))
-    }
 }
 
 /// A run folder, read and checked.

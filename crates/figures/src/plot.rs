@@ -1200,6 +1200,7 @@ mod tests {
             kind: "mbilc".into(),
             iterations: (1..=n).map(metrics).collect(),
             failure: failure.map(str::to_string),
+            trace: Vec::new(),
         };
         let t: Vec<f64> = (0..100).map(|i| f64::from(i) * 0.001).collect();
         let trace = |k: u32| TracedIteration {
@@ -1223,15 +1224,18 @@ mod tests {
         Run {
             dir: "run".into(),
             summary: RunSummary {
+                format: deltacell_report::run_folder::FORMAT,
                 mode: "realtime".into(),
                 config: "c.toml".into(),
                 cell: "c".into(),
                 seed: 1,
                 period_s: 0.001,
+                metrics_over: String::new(),
                 controllers: vec![
                     controller("a", 3, None),
                     controller("b/c", 1, Some("stopped")),
                 ],
+                record_ends: None,
             },
             traces: vec![trace(1), trace(3)],
             latency: Some(Latency {
@@ -1242,6 +1246,7 @@ mod tests {
                     round_trip: Some(q),
                     ..LatencyRun::default()
                 }],
+                ..Latency::default()
             }),
         }
     }

@@ -7,11 +7,16 @@
 //! CLOCK_MONOTONIC timestamp, so a receiver can detect a lost, late or repeated
 //! sample and measure latency.
 
+mod error;
 mod names;
 mod samples;
 
+#[doc(hidden)]
+pub use error::__private;
+pub use error::CellError;
 pub use names::{AccessError, Cell, Qos, Topic};
 pub use samples::{
-    Applied, Command, Control, ControlKind, DETAIL_LEN, LinkEvents, Mode, PlantState, Role,
-    RoleState, SKIPPED_DEVICE, SKIPPED_FIRST, SKIPPED_MORE, Setpoint, Stamp, Status,
+    Applied, Blame, Command, Control, ControlKind, DETAIL_LEN, LinkEvents, Mode, PlantState, Role,
+    RoleState, SKIPPED_DEVICE, SKIPPED_FIRST, SKIPPED_MORE, Setpoint, Stamp, Status, StopCause,
+    StopKind,
 };

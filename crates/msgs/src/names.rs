@@ -1,6 +1,7 @@
 use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 
+use crate::CellError;
 use iceoryx2::node::{NodeCreationFailure, NodeListFailure};
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::publish_subscribe::{
@@ -246,12 +247,9 @@ impl Cell {
     /// `0600`) and, in the user's own place, its folders (`0750` → `0700`).
     ///
     /// # Errors
-    /// [`AccessError`] (boxed) for a place this process may not use, iceoryx2's node
+    /// [`CellError::Access`] for a place this process may not use, iceoryx2's node
     /// creation error otherwise.
-    pub fn node(
-        &self,
-        name: &str,
-    ) -> Result<Node<ipc::Service>, Box<dyn std::error::Error + Send + Sync>> {
+    pub fn node(&self, name: &str) -> Result<Node<ipc::Service>, CellError> {
         self.prepare()?;
         let node = NodeBuilder::new()
             .name(&NodeName::new(name)?)
@@ -261,12 +259,12 @@ impl Cell {
         let node = match node {
             Ok(node) => node,
             Err(NodeCreationFailure::InsufficientPermissions) => {
-                return Err(Box::new(self.diagnose()));
+                return Err(self.diagnose().into());
             }
             // A folder it may read but not write comes back as `InternalError`.
             Err(e) => {
                 return Err(match self.denied() {
-                    Some(a) => Box::new(a),
+                    Some(a) => a.into(),
                     None => e.into(),
                 });
             }
@@ -282,7 +280,7 @@ impl Cell {
     ///
     /// # Errors
     /// iceoryx2's node listing error, or an I/O error reading `/dev/shm`.
-    pub fn remove_leftovers(&self) -> Result<usize, Box<dyn std::error::Error + Send + Sync>> {
+    pub fn remove_leftovers(&self) -> Result<usize, CellError> {
         let mut nodes = 0usize;
         Node::<ipc::Service>::list(&self.config, |_| {
             nodes += 1;
@@ -293,7 +291,7 @@ impl Cell {
         }
         let mut removed = 0;
         for path in self.global_mgmt_segments() {
-            std::fs::remove_file(path)?;
+            std::fs::remove_file(&path).map_err(|source| CellError::Io { path, source })?;
             removed += 1;
         }
         Ok(removed)
@@ -534,7 +532,7 @@ impl Cell {
         topic: Topic,
     ) -> Result<
         iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
-        Box<dyn std::error::Error + Send + Sync>,
+        CellError,
     > {
         let q = self.qos(topic);
         let name = self.service_name(topic)?;
@@ -572,10 +570,7 @@ impl Cell {
         &self,
         node: &Node<ipc::Service>,
         role: crate::Role,
-    ) -> Result<
-        iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
-        Box<dyn std::error::Error + Send + Sync>,
-    > {
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, CellError> {
         Ok(node
             .service_builder(&self.wake_name(role)?)
             .event()

@@ -289,6 +289,103 @@ pub enum RoleState {
     Stopped,
 }
 
+/// What a role's safe stop was, as data: the supervisor reads the root cause from
+/// it (the role it [`blames`](Self::blames)), not from the words of the detail.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+pub struct StopCause {
+    /// What happened.
+    pub kind: StopKind,
+    /// The role that caused it, if another than the reporter.
+    pub blames: Blame,
+    /// The cycle at which it happened (0 outside a run's cycles).
+    pub cycle: u64,
+}
+
+impl StopCause {
+    /// A stop of `kind` at `cycle` that blames nobody else: the reporter's own.
+    #[must_use]
+    pub fn own(kind: StopKind, cycle: u64) -> Self {
+        Self {
+            kind,
+            blames: Blame::Nobody,
+            cycle,
+        }
+    }
+}
+
+/// The kinds of safe stop a role reports.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+pub enum StopKind {
+    /// No safe stop.
+    #[default]
+    None,
+    /// The supervisor asked for it (a fault elsewhere).
+    Requested,
+    /// The start named a controller the config does not have.
+    NoController,
+    /// The plant woke later than `overrun_limit_ms` (`on_overrun = "safe_stop"`).
+    Overrun,
+    /// More than `hold_cycles` command misses in a row.
+    CommandMisses,
+    /// No fresh command for `watchdog_ms` of on-schedule time.
+    Watchdog,
+    /// More than `hold_cycles` answers of the device lost in a row.
+    DeviceLosses,
+    /// The device refused to enable or reported a fault (a non-finite or
+    /// over-limit command among them).
+    DeviceFault,
+    /// The control law could not compute a command (e.g. a singular pose).
+    ControlLaw,
+    /// The measured joints have no pose (the forward kinematics failed).
+    Kinematics,
+    /// Writing the run's files failed (the logger).
+    Writing,
+}
+
+/// The role a safe stop blames: [`Role`], or nobody.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+pub enum Blame {
+    /// The reporter's own fault, or one outside the cell's roles.
+    #[default]
+    Nobody,
+    /// The plant.
+    Plant,
+    /// The controller.
+    Controller,
+    /// The trajectory generator.
+    Trajectory,
+    /// The logger.
+    Logger,
+}
+
+impl Blame {
+    /// The role blamed, if any.
+    #[must_use]
+    pub fn role(self) -> Option<Role> {
+        match self {
+            Self::Nobody => None,
+            Self::Plant => Some(Role::Plant),
+            Self::Controller => Some(Role::Controller),
+            Self::Trajectory => Some(Role::Trajectory),
+            Self::Logger => Some(Role::Logger),
+        }
+    }
+}
+
+impl From<Role> for Blame {
+    fn from(r: Role) -> Self {
+        match r {
+            Role::Plant => Self::Plant,
+            Role::Controller => Self::Controller,
+            Role::Trajectory => Self::Trajectory,
+            Role::Logger => Self::Logger,
+        }
+    }
+}
+
 /// Length of [`Status::detail`].
 pub const DETAIL_LEN: usize = 384;
 
@@ -343,6 +440,8 @@ pub struct Status {
     pub last_rmse_x_mm: f64,
     /// RMSE z of `last_iteration` (mm).
     pub last_rmse_z_mm: f64,
+    /// What its last safe stop was, as data (`StopKind::None` if none).
+    pub cause: StopCause,
     /// Why it stopped, UTF-8, zero-padded.
     pub detail: [u8; DETAIL_LEN],
 }
@@ -371,12 +470,25 @@ impl Default for Status {
             granted_mlock: -1,
             last_rmse_x_mm: 0.0,
             last_rmse_z_mm: 0.0,
+            cause: StopCause::default(),
             detail: [0; DETAIL_LEN],
         }
     }
 }
 
 impl Status {
+    /// Records a safe stop: its cause as data, and in words in `detail`.
+    pub fn set_stop(&mut self, cause: StopCause, text: &str) {
+        self.cause = cause;
+        self.set_detail(text);
+    }
+
+    /// Clears the last safe stop (a new run begins).
+    pub fn clear_stop(&mut self) {
+        self.cause = StopCause::default();
+        self.set_detail("");
+    }
+
     /// Sets `detail` from text, truncated at a character boundary.
     pub fn set_detail(&mut self, text: &str) {
         self.detail = [0; DETAIL_LEN];

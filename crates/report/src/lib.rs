@@ -9,6 +9,7 @@
 
 mod metrics;
 mod output;
+pub mod run_folder;
 mod tables;
 
 pub use metrics::{Axes, IterationMetrics, Recorder, SampleRecord, TraceRow};

@@ -3,12 +3,12 @@ use std::fs::{self, File};
 use std::io::{self, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::{IterationMetrics, TraceRow};
 
 /// One controller's results.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ControllerResult {
     /// The controller's name in the config.
     pub name: String,
@@ -17,16 +17,32 @@ pub struct ControllerResult {
     /// Metrics of every completed iteration.
     pub iterations: Vec<IterationMetrics>,
     /// Why the run stopped early, if it did.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub failure: Option<String>,
     /// The traced samples (written to `trace.csv`, not to the summary).
     #[serde(skip)]
     pub trace: Vec<TraceRow>,
 }
 
+impl ControllerResult {
+    /// `name`, with `(stopped after k = N)` when it stopped early.
+    #[must_use]
+    pub fn label(&self) -> String {
+        match (&self.failure, self.iterations.last()) {
+            (None, _) => self.name.clone(),
+            (Some(_), Some(m)) => format!("{} (stopped after k = {})", self.name, m.k),
+            (Some(_), None) => format!("{} (stopped in k = 1)", self.name),
+        }
+    }
+}
+
 /// Everything `summary.json` holds.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
+    /// The run folder's format ([`crate::run_folder::FORMAT`]); 0 in files
+    /// written before it was stated.
+    #[serde(default)]
+    pub format: u32,
     /// How the cell ran: `sim`, `lockstep` or `realtime`.
     pub mode: String,
     /// The config file, as given.
@@ -38,9 +54,14 @@ pub struct Summary {
     /// Control period (s).
     pub period_s: f64,
     /// Over which samples the per-iteration metrics are computed.
+    #[serde(default)]
     pub metrics_over: String,
     /// Results per controller, in config order.
     pub controllers: Vec<ControllerResult>,
+    /// Where the files end when the logger was lost mid-run (set by the
+    /// supervisor when it cuts them back to the last complete iteration).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub record_ends: Option<String>,
 }
 
 /// What [`Summary::metrics_over`] says.
@@ -51,7 +72,7 @@ const TRACE_HEADER: &str =
     "controller,k,i,t_s,qd_1,qd_2,qd_3,q_1,q_2,q_3,tau_1,tau_2,tau_3,xd,yd,zd,x,y,z,skipped";
 
 /// Header of `iterations.csv`.
-const ITERATIONS_HEADER: &str = "controller,kind,k,rmse_x_mm,rmse_y_mm,rmse_z_mm,maxae_x_mm,maxae_y_mm,maxae_z_mm,\
+pub(crate) const ITERATIONS_HEADER: &str = "controller,kind,k,rmse_x_mm,rmse_y_mm,rmse_z_mm,maxae_x_mm,maxae_y_mm,maxae_z_mm,\
 rmse_q1_rad,rmse_q2_rad,rmse_q3_rad,torque_rms_1_nm,torque_rms_2_nm,torque_rms_3_nm,torque_max_nm,torque_limit_hits,samples,skipped";
 
 /// Makes sure `dir` can take a run's files before anything runs: creates it (and
@@ -272,6 +293,7 @@ impl RunWriter {
             iterations: Csv::create(dir.join("iterations.csv"), ITERATIONS_HEADER)?,
             trace: Csv::create(dir.join("trace.csv"), TRACE_HEADER)?,
             summary: Summary {
+                format: crate::run_folder::FORMAT,
                 mode: header.mode,
                 config: header.config,
                 cell: header.cell,
@@ -279,6 +301,7 @@ impl RunWriter {
                 period_s: header.period_s,
                 metrics_over: METRICS_OVER.to_string(),
                 controllers: Vec::new(),
+                record_ends: None,
             },
             fault: None,
             line: String::with_capacity(512),
@@ -627,6 +650,7 @@ mod tests {
             trace: rows(1),
         };
         let summary = Summary {
+            format: crate::run_folder::FORMAT,
             mode: "sim".into(),
             config: "case.toml".into(),
             cell: "case".into(),
@@ -634,6 +658,7 @@ mod tests {
             period_s: 0.001,
             metrics_over: METRICS_OVER.into(),
             controllers: vec![c],
+            record_ends: None,
         };
         let e = write_run(&d, &summary).unwrap_err();
         assert!(

@@ -1,7 +1,20 @@
+use nix::errno::Errno;
 use nix::sched::{CpuSet, sched_setaffinity};
 use nix::sys::mman::{MlockAllFlags, mlockall};
 use nix::unistd::Pid;
-use serde::Serialize;
+use serde::{Serialize, Serializer};
+
+/// Why the OS refused a real-time request: its errno (in `latency.json` and
+/// on the terminal, as the OS describes it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("{}", .0.desc())]
+pub struct Refused(pub Errno);
+
+impl Serialize for Refused {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
 
 /// What a process asks of the OS for real-time operation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -19,21 +32,21 @@ pub struct RtRequest {
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Default)]
 pub struct Granted {
     /// CPU affinity.
-    pub affinity: Option<Result<usize, String>>,
+    pub affinity: Option<Result<usize, Refused>>,
     /// SCHED_FIFO priority.
-    pub sched_fifo: Option<Result<i32, String>>,
+    pub sched_fifo: Option<Result<i32, Refused>>,
     /// mlockall.
-    pub mlockall: Option<Result<(), String>>,
+    pub mlockall: Option<Result<(), Refused>>,
     /// Timer slack (ns): always asked for, 1 ns, so that absolute sleeps are not
     /// rounded up by the default 50 µs.
-    pub timer_slack_ns: Option<Result<u64, String>>,
+    pub timer_slack_ns: Option<Result<u64, Refused>>,
 }
 
 impl Granted {
     /// One line for the terminal: what was asked and what was granted.
     #[must_use]
     pub fn describe(&self) -> String {
-        let part = |name: &str, r: &Option<Result<String, String>>| match r {
+        let part = |name: &str, r: &Option<Result<String, Refused>>| match r {
             None => format!("{name}: not requested"),
             Some(Ok(v)) => format!("{name}: granted ({v})"),
             Some(Err(e)) => format!("{name}: REFUSED ({e})"),
@@ -81,13 +94,12 @@ impl RtRequest {
                 set.set(cpu)
                     .and_then(|()| sched_setaffinity(Pid::from_raw(0), &set))
                     .map(|()| cpu)
-                    .map_err(|e| e.desc().to_string()),
+                    .map_err(Refused),
             );
         }
         if self.mlockall {
             g.mlockall = Some(
-                mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE)
-                    .map_err(|e| e.desc().to_string()),
+                mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE).map_err(Refused),
             );
         }
         if let Some(prio) = self.fifo_priority {
@@ -103,23 +115,23 @@ pub const TIMER_SLACK_NS: u64 = 1;
 
 /// Sets the calling thread's timer slack and reads back what the kernel holds.
 #[allow(unsafe_code)]
-fn set_timer_slack(ns: u64) -> Result<u64, String> {
+fn set_timer_slack(ns: u64) -> Result<u64, Refused> {
     // SAFETY: PR_SET_TIMERSLACK / PR_GET_TIMERSLACK take plain integers.
     let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns as libc::c_ulong, 0, 0, 0) };
     if rc != 0 {
-        return Err(std::io::Error::last_os_error().to_string());
+        return Err(Refused(Errno::last()));
     }
     // SAFETY: as above; the result is the slack in ns.
     let now = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
     if now < 0 {
-        Err(std::io::Error::last_os_error().to_string())
+        Err(Refused(Errno::last()))
     } else {
         Ok(now as u64)
     }
 }
 
 #[allow(unsafe_code)]
-fn set_fifo(priority: i32) -> Result<(), String> {
+fn set_fifo(priority: i32) -> Result<(), Refused> {
     let param = libc::sched_param {
         sched_priority: priority,
     };
@@ -129,6 +141,6 @@ fn set_fifo(priority: i32) -> Result<(), String> {
     if rc == 0 {
         Ok(())
     } else {
-        Err(std::io::Error::last_os_error().to_string())
+        Err(Refused(Errno::last()))
     }
 }

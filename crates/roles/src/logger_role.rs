@@ -10,16 +10,21 @@ use std::time::Duration;
 use deltacell_model::Delta;
 use deltacell_msgs::{
     Applied, Command, Mode, PlantState, Role, RoleState, SKIPPED_FIRST, SKIPPED_MORE, Setpoint,
-    Stamp, Status, Topic,
+    Stamp, Status, StopCause, StopKind, Topic,
+};
+use deltacell_report::run_folder::{
+    self, DeviceLink, Grant, Granted, LatencyFile, LatencyRun, MissRecord, OverrunRecord,
+    Quantiles, SamplesLost,
 };
 use deltacell_report::{Recorder, RunHeader, SampleRecord};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{ZeroCopySend, ipc};
-use serde_json::{Value, json};
 
-use crate::Latency;
-use crate::context::{Interrupt, RoleContext, RoleError};
 use crate::run_files::RunFiles;
+use deltacell_msgs::CellError;
+use deltacell_runtime::Latency;
+use deltacell_runtime::RoleError;
+use deltacell_runtime::context::{Interrupt, RoleContext};
 
 /// Per-topic bookkeeping: the next sequence number expected and what was lost.
 #[derive(Debug, Default, Clone, Copy)]
@@ -57,7 +62,7 @@ struct RunTiming {
     longest_miss_run: u64,
     /// The first [`MAX_LISTED_OVERRUNS`] command misses: where, and how late the
     /// plant's wake-up before that state was.
-    miss_list: Vec<Value>,
+    miss_list: Vec<MissRecord>,
     overruns: u64,
     skipped_cycles: u64,
     /// The first [`MAX_LISTED_OVERRUNS`] overruns: where and how long.
@@ -69,17 +74,6 @@ struct RunTiming {
     device_losses: u64,
     /// The device link's events, summed over the run.
     link: [u64; 5],
-}
-
-/// One overrun as `latency.json` lists it.
-#[derive(Debug, Clone, Copy, serde::Serialize)]
-struct OverrunRecord {
-    cycle: u64,
-    iteration: u32,
-    sample: usize,
-    late_ns: i64,
-    /// Cycles it skipped.
-    skipped: u64,
 }
 
 /// Overruns (and command misses) listed one by one in `latency.json` (all are
@@ -98,13 +92,14 @@ const MAX_LISTED_OVERRUNS: usize = 1000;
 /// (deltacell-live): the loop only hands each joined cycle off, never waiting.
 ///
 /// # Errors
-/// Setup errors (an output folder that cannot be written, a live address that
-/// cannot be listened on among them), and the first error writing the files.
+/// [`LoggerError`]: setup errors (an output folder that cannot be written, a live
+/// address that cannot be listened on among them), and the first error writing
+/// the files.
 pub fn run(
     mut ctx: RoleContext,
     out: PathBuf,
     live: Option<std::net::SocketAddr>,
-) -> Result<(), RoleError> {
+) -> Result<(), LoggerError> {
     // A folder that cannot take the files is a setup error, before anything runs.
     deltacell_report::check_output_dir(&out)?;
     // So is a live view that cannot listen (a `deltacell_live::LiveError`).
@@ -138,7 +133,7 @@ pub fn run(
     let cap = scenario.timing.logger_buffer;
     // summary.json, iterations.csv, trace.csv: written off this loop.
     let files = RunFiles::start(out.clone())?;
-    let mut runs: Vec<Value> = Vec::new();
+    let mut runs: Vec<LatencyRun> = Vec::new();
     let mut roles: BTreeMap<&'static str, Status> = BTreeMap::new();
     let mut total_lost = 0u64;
     // The first error writing the files: what the logger exits with.
@@ -150,12 +145,14 @@ pub fn run(
         let run = start.run;
         let Some(spec) = scenario.controllers.get(start.controller as usize) else {
             ctx.status.run = run;
-            ctx.status
-                .set_detail(&format!("no controller {} in the config", start.controller));
+            ctx.status.set_stop(
+                StopCause::own(StopKind::NoController, 0),
+                &format!("no controller {} in the config", start.controller),
+            );
             ctx.report(RoleState::SafeStop);
             continue;
         };
-        ctx.status.set_detail("");
+        ctx.status.clear_stop();
         let header = RunHeader {
             mode: match start.mode {
                 Mode::Lockstep => "lockstep",
@@ -177,7 +174,8 @@ pub fn run(
                 // summary.json says why, if it can still be written.
                 let _ = files.end_controller(Some(why.clone()));
                 ctx.status.run = run;
-                ctx.status.set_detail(&why);
+                ctx.status
+                    .set_stop(StopCause::own(StopKind::Writing, 0), &why);
                 ctx.report(RoleState::SafeStop);
                 continue;
             }
@@ -200,6 +198,8 @@ pub fn run(
         // The iteration samples are being recorded for, until committed.
         let mut open: Option<u32> = None;
         let mut failure: Option<String> = None;
+        // What the failure was, as data for the supervisor.
+        let mut stop = StopKind::None;
         ctx.status.run = run;
         ctx.status.cycle = 0;
         ctx.status.done = 0;
@@ -218,6 +218,7 @@ pub fn run(
                 && let Err(why) = written(&mut write_error, mcap.check())
             {
                 failure = Some(why);
+                stop = StopKind::Writing;
                 break 'run RoleState::SafeStop;
             }
             got += take_of_run(
@@ -302,6 +303,7 @@ pub fn run(
                     let committed = commit(o, &mut recorder, &files, &mut mcap, &mut trace_written);
                     if let Err(why) = committed_as(&mut write_error, &mut ctx, committed, o) {
                         failure = Some(why);
+                        stop = StopKind::Writing;
                         break 'run RoleState::SafeStop;
                     }
                 }
@@ -322,6 +324,7 @@ pub fn run(
                     failure = Some(format!(
                         "cycle {c}: the measured joints cannot be assembled: {e}"
                     ));
+                    stop = StopKind::Kinematics;
                     break 'run RoleState::SafeStop;
                 }
                 // For display: a non-blocking hand-off (dropped if the viewer lags).
@@ -359,10 +362,12 @@ pub fn run(
                 // (a skipped cycle neither adds nor resets).
                 if ap.command_missed != 0 {
                     if timing.miss_list.len() < MAX_LISTED_OVERRUNS {
-                        timing.miss_list.push(json!({
-                            "cycle": c, "iteration": k, "sample": i,
-                            "state_late_ns": st.wake_late_ns,
-                        }));
+                        timing.miss_list.push(MissRecord {
+                            cycle: c,
+                            iteration: k,
+                            sample: i,
+                            state_late_ns: st.wake_late_ns,
+                        });
                     }
                     timing.miss_run += 1;
                     timing.longest_miss_run = timing.longest_miss_run.max(timing.miss_run);
@@ -411,6 +416,7 @@ pub fn run(
                     match committed_as(&mut write_error, &mut ctx, committed, k) {
                         Err(why) => {
                             failure = Some(why);
+                            stop = StopKind::Writing;
                             break 'run RoleState::SafeStop;
                         }
                         Ok(Some(m)) => {
@@ -446,6 +452,7 @@ pub fn run(
                     let committed = commit(o, &mut recorder, &files, &mut mcap, &mut trace_written);
                     if let Err(why) = committed_as(&mut write_error, &mut ctx, committed, o) {
                         failure = Some(why);
+                        stop = StopKind::Writing;
                         break 'run RoleState::SafeStop;
                     }
                 }
@@ -453,6 +460,7 @@ pub fn run(
             }
             if let Some(interrupt) = ctx.interruption()? {
                 failure = Some(interrupt.reason());
+                stop = StopKind::Requested;
                 break 'run if matches!(interrupt, Interrupt::Stop(_)) {
                     RoleState::Finished
                 } else {
@@ -472,52 +480,63 @@ pub fn run(
         mcap.outcome(recorded, failure.as_deref());
         if let Err(e) = written(&mut write_error, files.end_controller(failure)) {
             end = RoleState::SafeStop;
+            if why.is_none() {
+                stop = StopKind::Writing;
+            }
             why.get_or_insert(e);
         }
-        runs.push(json!({
-            "controller": spec.name,
-            "kind": spec.kind(),
-            "cycles_recorded": recorded,
-            "cycles_expected": total,
-            "round_trip": timing.round_trip.summary(),
-            "round_trip_controller_side": timing.controller_side.summary(),
-            "round_trip_plant_side": timing.plant_side.summary(),
-            "period_jitter": if start.mode == Mode::Realtime { json!(timing.jitter.summary()) } else { Value::Null },
-            "early_wakeups": timing.early_wakeups,
-            "controller_compute": timing.compute.summary(),
-            "setpoint_lead": timing.setpoint_lead.summary(),
-            "command_misses": timing.command_misses,
-            "longest_miss_run": timing.longest_miss_run,
-            "miss_list": timing.miss_list,
-            "overruns": timing.overruns,
-            "skipped_cycles": timing.skipped_cycles,
-            "overrun_length": if start.mode == Mode::Realtime { json!(timing.overrun_length.summary()) } else { Value::Null },
-            "overrun_list": timing.overrun_list,
-            "device": {
-                "round_trip": timing.device_round_trip.summary(),
-                "answers_lost": timing.device_losses,
-                "crc_failures": timing.link[0],
-                "malformed": timing.link[1],
-                "wrong_cycle": timing.link[2],
-                "stale": timing.link[3],
-                "retransmits": timing.link[4],
+        let realtime = start.mode == Mode::Realtime;
+        runs.push(LatencyRun {
+            controller: spec.name.clone(),
+            kind: spec.kind().to_string(),
+            cycles_recorded: recorded,
+            cycles_expected: total,
+            round_trip: Some(quantiles(&timing.round_trip)),
+            round_trip_controller_side: Some(quantiles(&timing.controller_side)),
+            round_trip_plant_side: Some(quantiles(&timing.plant_side)),
+            period_jitter: realtime.then(|| quantiles(&timing.jitter)),
+            early_wakeups: timing.early_wakeups,
+            controller_compute: Some(quantiles(&timing.compute)),
+            setpoint_lead: Some(quantiles(&timing.setpoint_lead)),
+            command_misses: timing.command_misses,
+            longest_miss_run: timing.longest_miss_run,
+            miss_list: std::mem::take(&mut timing.miss_list),
+            overruns: timing.overruns,
+            skipped_cycles: timing.skipped_cycles,
+            overrun_length: realtime.then(|| quantiles(&timing.overrun_length)),
+            overrun_list: std::mem::take(&mut timing.overrun_list),
+            device: DeviceLink {
+                round_trip: quantiles(&timing.device_round_trip),
+                answers_lost: timing.device_losses,
+                crc_failures: timing.link[0],
+                malformed: timing.link[1],
+                wrong_cycle: timing.link[2],
+                stale: timing.link[3],
+                retransmits: timing.link[4],
             },
-            "safe_stop": end == RoleState::SafeStop,
-            "samples_lost": {
-                "state": seq[0].lost, "setpoint": seq[1].lost, "command": seq[2].lost, "applied": seq[3].lost,
-                "unjoined_cycles": unjoined,
+            safe_stop: end == RoleState::SafeStop,
+            samples_lost: SamplesLost {
+                state: seq[0].lost,
+                setpoint: seq[1].lost,
+                command: seq[2].lost,
+                applied: seq[3].lost,
+                unjoined_cycles: unjoined,
             },
-        }));
+        });
         // The logger's own grant beside the others'.
         roles.insert(Role::Logger.name(), ctx.status);
         let latency = write_latency(&out, &scenario.name, start.mode, &runs, &roles)
             .and_then(|()| mcap.end_run(end == RoleState::SafeStop, &roles));
         if let Err(e) = written(&mut write_error, latency) {
             end = RoleState::SafeStop;
+            if why.is_none() {
+                stop = StopKind::Writing;
+            }
             why.get_or_insert(e);
         }
         if let Some(why) = &why {
-            ctx.status.set_detail(why);
+            let cycle = ctx.status.cycle;
+            ctx.status.set_stop(StopCause::own(stop, cycle), why);
         }
         ctx.report(end);
     }
@@ -525,10 +544,37 @@ pub fn run(
     let _ = written(&mut write_error, mcap.finish());
     ctx.report(RoleState::Stopped);
     match write_error {
-        Some(why) => Err(why.into()),
+        Some(why) => Err(LoggerError::Writing(why)),
         None => Ok(()),
     }
 }
+
+/// Why the logger ended badly.
+#[derive(Debug, thiserror::Error)]
+pub enum LoggerError {
+    /// The cell's wire or the role's setup.
+    #[error(transparent)]
+    Role(#[from] RoleError),
+    /// The output folder cannot take the run's files, or their threads could not
+    /// start: before anything runs.
+    #[error(transparent)]
+    Output(#[from] std::io::Error),
+    /// The live view cannot listen on its address: bad input, before anything runs.
+    #[error(transparent)]
+    Live(#[from] deltacell_live::LiveError),
+    /// The first error writing the run's files (`writing <file>: <OS error>`):
+    /// the run was safe-stopped for it.
+    #[error("{0}")]
+    Writing(String),
+}
+
+impl From<CellError> for LoggerError {
+    fn from(e: CellError) -> Self {
+        Self::Role(e.into())
+    }
+}
+
+deltacell_msgs::from_iceoryx2_errors!(LoggerError);
 
 /// Takes at most `limit` samples from `sub`, in order; those of run `run` are
 /// counted in `seq` and handed to `f` (others, of an earlier run, are dropped).
@@ -616,31 +662,50 @@ fn write_latency(
     out: &std::path::Path,
     cell: &str,
     mode: Mode,
-    runs: &[Value],
+    runs: &[LatencyRun],
     roles: &BTreeMap<&'static str, Status>,
 ) -> std::io::Result<()> {
-    let granted: serde_json::Map<String, Value> = roles
+    let granted = roles
         .iter()
-        .map(|(k, s)| ((*k).to_string(), deltacell_record::granted(s)))
+        .map(|(k, s)| ((*k).to_string(), grant_of(s)))
         .collect();
-    let safe_stops = runs.iter().filter(|r| r["safe_stop"] == true).count();
-    let doc = json!({
-        "cell": cell,
-        "safe_stops": safe_stops,
-        "mode": match mode { Mode::Lockstep => "lockstep", Mode::Realtime => "realtime" },
-        "units": "ns",
-        "granted": granted,
-        "runs": runs,
-    });
-    // Whole or not at all (a temporary file renamed over it); an error names it.
-    let path = out.join("latency.json");
-    let named =
-        |e: std::io::Error| std::io::Error::new(e.kind(), format!("{}: {e}", path.display()));
-    let tmp = out.join("latency.json.tmp");
-    let text = serde_json::to_string_pretty(&doc).map_err(|e| named(std::io::Error::other(e)))?;
-    if let Err(e) = std::fs::write(&tmp, text) {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(named(e));
+    run_folder::write_latency(
+        out,
+        &LatencyFile {
+            format: run_folder::FORMAT,
+            cell: cell.to_string(),
+            safe_stops: runs.iter().filter(|r| r.safe_stop).count() as u64,
+            mode: match mode {
+                Mode::Lockstep => "lockstep",
+                Mode::Realtime => "realtime",
+            }
+            .into(),
+            units: "ns".into(),
+            granted,
+            runs: runs.to_vec(),
+        },
+    )
+}
+
+/// What a role's status says it was granted, as `latency.json` lists it.
+fn grant_of(s: &Status) -> Grant {
+    Grant {
+        pid: s.pid,
+        cpu: Granted::of_code(i64::from(s.granted_cpu)),
+        sched_fifo: Granted::of_code(i64::from(s.granted_fifo)),
+        mlockall: Granted::of_mlock(s.granted_mlock),
+        timer_slack_ns: Granted::of_code(s.granted_slack_ns),
     }
-    std::fs::rename(tmp, &path).map_err(named)
+}
+
+/// A histogram's percentiles in the run folder's form.
+fn quantiles(l: &Latency) -> Quantiles {
+    let s = l.summary();
+    Quantiles {
+        p50_ns: s.p50_ns,
+        p99_ns: s.p99_ns,
+        p999_ns: s.p999_ns,
+        max_ns: s.max_ns,
+        count: s.count,
+    }
 }

@@ -13,14 +13,11 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
-use crate::{Granted, RtRequest, monotonic_ns};
+use crate::{Granted, RoleError, RtRequest, monotonic_ns};
 
 /// While spinning for a sample, control requests and heartbeats are handled every
 /// this many polls (a few µs), not on every poll.
 pub const SPIN_CHECKS: u32 = 64;
-
-/// Errors of a role's setup or run, as text for its status and the supervisor.
-pub type RoleError = Box<dyn std::error::Error + Send + Sync>;
 
 /// The node, control, status and wake-up of one role.
 pub struct RoleContext {
@@ -74,7 +71,7 @@ impl RoleContext {
         let listener = cell.open_wake(&node, role)?.listener_builder().create()?;
         let terminate = Arc::new(AtomicBool::new(false));
         for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-            signal_hook::flag::register(sig, Arc::clone(&terminate))?;
+            signal_hook::flag::register(sig, Arc::clone(&terminate)).map_err(RoleError::Signals)?;
         }
         let mut status = Status {
             role,
@@ -256,15 +253,13 @@ impl RoleContext {
         let start = monotonic_ns();
         while !connected() {
             if self.terminated() {
-                return Err("terminated before the cell was connected".into());
+                return Err(RoleError::TerminatedBeforeConnected);
             }
             if monotonic_ns() - start > self.scenario.timing.ready_timeout_ns {
-                return Err(format!(
-                    "{}: peers not connected within {:.1} s",
-                    self.role.name(),
-                    self.scenario.timing.ready_timeout_ns as f64 * 1e-9
-                )
-                .into());
+                return Err(RoleError::NotConnected {
+                    role: self.role.name(),
+                    within_s: self.scenario.timing.ready_timeout_ns as f64 * 1e-9,
+                });
             }
             self.heartbeat();
             std::thread::sleep(Duration::from_millis(1));
@@ -355,7 +350,7 @@ pub fn role_index(role: Role) -> usize {
     }
 }
 
-fn code<T>(r: &Option<Result<T, String>>, f: impl Fn(&T) -> i32) -> i32 {
+fn code<T>(r: &Option<Result<T, crate::Refused>>, f: impl Fn(&T) -> i32) -> i32 {
     match r {
         None => -1,
         Some(Ok(v)) => f(v),

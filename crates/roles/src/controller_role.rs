@@ -4,15 +4,18 @@
 
 use deltacell_config::WaitStrategy;
 use deltacell_control::{AnyController, Controller, JointState};
-use deltacell_msgs::{Command, Mode, PlantState, Role, RoleState, Setpoint, Stamp, Topic};
+use deltacell_msgs::{
+    Command, Mode, PlantState, Role, RoleState, Setpoint, Stamp, StopCause, StopKind, Topic,
+};
 use deltacell_trajectory::Reference;
 use nalgebra::Vector3;
 
 use iceoryx2::prelude::PortFactory as _;
 
-use crate::context::{Interrupt, RoleContext, RoleError, SPIN_CHECKS, role_index, wake};
-use crate::lateness::Schedule;
-use crate::{monotonic_ns, sleep_until_ns};
+use deltacell_runtime::RoleError;
+use deltacell_runtime::context::{Interrupt, RoleContext, SPIN_CHECKS, role_index, wake};
+use deltacell_runtime::lateness::Schedule;
+use deltacell_runtime::{monotonic_ns, sleep_until_ns};
 
 /// A fault to inject on purpose (tests of the plant contract).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -54,15 +57,17 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
     while let Some(start) = ctx.next_start()? {
         let run = start.run;
         let Some(spec) = ctx.scenario.controllers.get(start.controller as usize) else {
-            ctx.status
-                .set_detail(&format!("no controller {} in the config", start.controller));
+            ctx.status.set_stop(
+                StopCause::own(StopKind::NoController, 0),
+                &format!("no controller {} in the config", start.controller),
+            );
             ctx.report(RoleState::SafeStop);
             continue;
         };
         let mut controller = ctx.scenario.build_controller(spec);
         ctx.status.run = run;
         ctx.status.done = 0;
-        ctx.status.set_detail("");
+        ctx.status.clear_stop();
         ctx.report(RoleState::Running);
         filled.fill(false);
         let mut iteration = 0u32;
@@ -146,8 +151,10 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
                     let mut tau: Vector3<f64> = match result {
                         Ok(t) => t,
                         Err(e) => {
-                            ctx.status
-                                .set_detail(&format!("cycle {}: {e}", st.stamp.cycle));
+                            ctx.status.set_stop(
+                                StopCause::own(StopKind::ControlLaw, st.stamp.cycle),
+                                &format!("cycle {}: {e}", st.stamp.cycle),
+                            );
                             break 'run RoleState::SafeStop;
                         }
                     };

@@ -118,14 +118,14 @@ fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
 
 #[test]
 fn the_lateness_bookkeeping_and_the_time_triggered_wait_allocate_nothing() {
-    use deltacell_node::lateness::{Lateness, Schedule, Wake};
+    use deltacell_runtime::lateness::{Lateness, Schedule, Wake};
     let scenario = deltacell_config::Scenario::load(
         &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/case1.toml"),
     )
     .unwrap();
     let h = 1_000_000;
     let schedule = Schedule {
-        t0_ns: deltacell_node::monotonic_ns(),
+        t0_ns: deltacell_runtime::monotonic_ns(),
         h_ns: h,
     };
     let mut lateness = Lateness::new(&scenario.timing, h);
@@ -144,7 +144,7 @@ fn the_lateness_bookkeeping_and_the_time_triggered_wait_allocate_nothing() {
                 Err(_) => {}
             }
         }
-        deltacell_node::sleep_then_spin_ns(deltacell_node::monotonic_ns() + 200_000, 100_000);
+        deltacell_runtime::sleep_then_spin_ns(deltacell_runtime::monotonic_ns() + 200_000, 100_000);
         resumed
     });
     assert!(resumed > 0 && lateness.command_misses > 0);

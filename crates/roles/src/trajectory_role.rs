@@ -6,8 +6,9 @@ use deltacell_msgs::{PlantState, Role, RoleState, Setpoint, Stamp, Topic};
 
 use iceoryx2::prelude::PortFactory as _;
 
-use crate::context::{Interrupt, RoleContext, RoleError, wake};
-use crate::monotonic_ns;
+use deltacell_runtime::RoleError;
+use deltacell_runtime::context::{Interrupt, RoleContext, wake};
+use deltacell_runtime::monotonic_ns;
 
 /// Runs the trajectory role until shutdown.
 ///

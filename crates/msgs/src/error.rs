@@ -1,0 +1,94 @@
+//! What can fail when a process joins or uses the cell's wire: typed, so a caller
+//! can tell a place it may not use (bad input) from a failed iceoryx2 call.
+
+use std::path::PathBuf;
+
+use crate::AccessError;
+
+/// A failure of the cell's wire.
+#[derive(Debug, thiserror::Error)]
+pub enum CellError {
+    /// A place of the cell's files this user may not use.
+    #[error(transparent)]
+    Access(#[from] AccessError),
+    /// An iceoryx2 call failed: what the cell was doing, and iceoryx2's error
+    /// (one of its many error types, kept as the source).
+    #[error("iceoryx2, {op}: {source}")]
+    Ipc {
+        /// What the cell was doing.
+        op: &'static str,
+        /// iceoryx2's error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// Reading or removing one of the cell's files.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+impl CellError {
+    /// An iceoryx2 failure while doing `op`.
+    pub fn ipc(op: &'static str, e: impl std::error::Error + Send + Sync + 'static) -> Self {
+        Self::Ipc {
+            op,
+            source: Box::new(e),
+        }
+    }
+
+    /// The place refused, if that is what failed.
+    #[must_use]
+    pub fn access(&self) -> Option<&AccessError> {
+        match self {
+            Self::Access(a) => Some(a),
+            _ => None,
+        }
+    }
+}
+
+#[doc(hidden)]
+pub mod __private {
+    pub use iceoryx2;
+}
+
+/// Implements `From` every iceoryx2 error the cell meets for `$target`, through
+/// [`CellError::ipc`] and `$target: From<CellError>`: `?` on an iceoryx2 call
+/// gives a typed error that says what was being done.
+#[macro_export]
+macro_rules! from_iceoryx2_errors {
+    ($target:ty) => {
+        $crate::from_iceoryx2_errors!(@each $target;
+            port::publisher::PublisherCreateError => "creating a publisher",
+            port::subscriber::SubscriberCreateError => "creating a subscriber",
+            port::listener::ListenerCreateError => "creating a listener",
+            port::listener::ListenerWaitError => "waiting for a wake-up",
+            port::notifier::NotifierCreateError => "creating a notifier",
+            port::notifier::NotifierNotifyError => "notifying",
+            port::ReceiveError => "receiving a sample",
+            port::SendError => "sending a sample",
+            port::LoanError => "loaning a sample",
+            node::NodeCreationFailure => "creating a node",
+            node::NodeListFailure => "listing the nodes",
+            service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError => "opening a topic",
+            service::builder::event::EventOpenOrCreateError => "opening a wake-up event",
+            service::service_name::ServiceNameError => "naming a service",
+            prelude::SemanticStringError => "naming a node",
+        );
+    };
+    (@each $target:ty; $($($seg:ident)::+ => $op:literal),* $(,)?) => {
+        $(
+            impl From<$crate::__private::iceoryx2::$($seg)::+> for $target {
+                fn from(e: $crate::__private::iceoryx2::$($seg)::+) -> Self {
+                    <$target>::from($crate::CellError::ipc($op, e))
+                }
+            }
+        )*
+    };
+}
+
+from_iceoryx2_errors!(CellError);

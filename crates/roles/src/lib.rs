@@ -1,0 +1,9 @@
+//! The cell's roles other than the plant (whose loop is the `deltacell-bridge`
+//! crate, so that a hardware bridge links only the runtime): the controller, the
+//! trajectory generator, and the logger with its run files, MCAP record and live
+//! view.
+
+pub mod controller_role;
+pub mod logger_role;
+mod run_files;
+pub mod trajectory_role;
