@@ -111,9 +111,9 @@ fn own_exe() -> Result<PathBuf, Failure> {
 }
 
 fn failure(e: ChaosError) -> Failure {
-    match e {
-        ChaosError::Input(s) => Failure::Input(s),
-        ChaosError::Run(s) => Failure::Run(anyhow::anyhow!(s)),
+    match e.exit_code() {
+        2 => Failure::input(e),
+        _ => Failure::Run(e.into()),
     }
 }
 

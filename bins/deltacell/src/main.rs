@@ -82,6 +82,15 @@ pub(crate) enum Failure {
     Run(anyhow::Error),
 }
 
+impl Failure {
+    /// Bad input from a library error: its message and its causes on one line, as
+    /// a failed run's are printed (`{:#}`): a library error keeps its cause as its
+    /// `source`, not in its own message.
+    pub(crate) fn input(e: impl Into<anyhow::Error>) -> Self {
+        Self::Input(format!("{:#}", e.into()))
+    }
+}
+
 impl From<ConfigError> for Failure {
     fn from(e: ConfigError) -> Self {
         Self::Input(e.to_string())

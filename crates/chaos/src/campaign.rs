@@ -23,7 +23,7 @@ use serde::Serialize;
 use serde_json::Value;
 
 use crate::watch::{Tracked, Watched, ms_between, place, root_leftovers, shm_leftovers, wait_gone};
-use crate::{ChaosError, percentile};
+use crate::{ChaosError, create_dir, percentile, write_json};
 
 /// The roles a fault may hit.
 pub const ROLES: [&str; 4] = ["plant", "controller", "trajectory", "logger"];
@@ -396,49 +396,41 @@ impl Ctx<'_> {
 /// `print`; writes the JSON if asked.
 ///
 /// # Errors
-/// [`ChaosError::Input`] for bad options or a bad config (nothing started);
-/// [`ChaosError::Run`] if the campaign folder or the JSON cannot be written.
+/// [`ChaosError`]: bad options or a bad config (nothing started, exit code 2), or
+/// the campaign folder, the config's copy or the JSON cannot be written (1).
 pub fn campaign(
     opts: &CampaignOptions,
     print: &mut dyn FnMut(&str),
 ) -> Result<CampaignReport, ChaosError> {
-    let input = |s: String| ChaosError::Input(s);
     if opts.trials == 0 {
-        return Err(input("--trials: expected at least 1".into()));
+        return Err(ChaosError::NoTrials);
     }
     if opts.iterations.is_some_and(|k| k < 2) {
-        return Err(input(
-            "--iterations: expected at least 2 (the fault comes after the first iteration is on disk)"
-                .into(),
-        ));
+        return Err(ChaosError::TooFewIterations);
     }
     if !(opts.max_exit_ms.is_finite() && opts.max_exit_ms >= 0.0) {
-        return Err(input(format!(
-            "--max-exit-ms: {} is not a finite number ≥ 0",
-            opts.max_exit_ms
-        )));
+        return Err(ChaosError::MaxExitMs(opts.max_exit_ms));
     }
     let role: Option<&'static str> = match opts.role.as_deref() {
         None | Some("random") => None,
-        Some(r) => Some(*ROLES.iter().find(|x| **x == r).ok_or_else(|| {
-            input(format!(
-                "--role: unknown role {r:?}, expected one of {} or random",
-                ROLES.join(", ")
-            ))
-        })?),
+        Some(r) => {
+            Some(
+                *ROLES
+                    .iter()
+                    .find(|x| **x == r)
+                    .ok_or_else(|| ChaosError::UnknownRole {
+                        role: r.to_string(),
+                    })?,
+            )
+        }
     };
     if opts.fault == FaultChoice::Stall && opts.mode == ModeChoice::Lockstep {
-        return Err(input(
-            "--fault stall: the plant's stall is a realtime fault; use --mode realtime or random"
-                .into(),
-        ));
+        return Err(ChaosError::StallInLockstep);
     }
     if opts.fault == FaultChoice::Stall && role.is_some_and(|r| r != "plant") {
-        return Err(input(
-            "--fault stall stops the plant: --role must be plant".into(),
-        ));
+        return Err(ChaosError::StallOfAnotherRole);
     }
-    let original = Scenario::load(&opts.config).map_err(|e| input(e.to_string()))?;
+    let original = Scenario::load(&opts.config)?;
     let cell = opts.cell.clone().unwrap_or_else(|| original.name.clone());
     let names: Vec<String> = original
         .controllers
@@ -449,11 +441,11 @@ pub fn campaign(
         None | Some("random") => None,
         Some(c) if names.iter().any(|n| n == c) => Some(c),
         Some(c) => {
-            return Err(input(format!(
-                "--controller: {c:?} is not a controller of {} (expected one of {} or random)",
-                opts.config.display(),
-                names.join(", ")
-            )));
+            return Err(ChaosError::UnknownController {
+                controller: c.to_string(),
+                config: opts.config.clone(),
+                expected: format!("{} or random", names.join(", ")),
+            });
         }
     };
     let out = opts
@@ -465,30 +457,40 @@ pub fn campaign(
     let (config, scenario) = match &opts.cell {
         None => (opts.config.clone(), original),
         Some(name) => {
-            let text = std::fs::read_to_string(&opts.config)
-                .map_err(|e| input(format!("{}: {e}", opts.config.display())))?;
-            let mut doc: toml::Table = text
-                .parse()
-                .map_err(|e| input(format!("{}: {e}", opts.config.display())))?;
+            let text =
+                std::fs::read_to_string(&opts.config).map_err(|source| ChaosError::ReadConfig {
+                    path: opts.config.clone(),
+                    source,
+                })?;
+            let mut doc: toml::Table = text.parse().map_err(|source| ChaosError::ParseConfig {
+                path: opts.config.clone(),
+                source,
+            })?;
             let cell_table = doc
                 .entry("cell")
                 .or_insert_with(|| toml::Value::Table(toml::Table::new()));
             if let toml::Value::Table(t) = cell_table {
                 t.insert("name".into(), toml::Value::String(name.clone()));
             }
-            let copy_text = toml::to_string(&doc).map_err(|e| input(e.to_string()))?;
+            let copy_text = toml::to_string(&doc).map_err(|source| ChaosError::SerializeCopy {
+                cell: name.clone(),
+                source,
+            })?;
             let copy = out.join(format!("{name}.toml"));
-            let s = Scenario::from_toml_str(&copy, &copy_text)
-                .map_err(|e| input(format!("--cell {name:?}: {e}")))?;
-            std::fs::create_dir_all(&out)
-                .map_err(|e| ChaosError::Run(format!("{}: {e}", out.display())))?;
-            std::fs::write(&copy, copy_text)
-                .map_err(|e| ChaosError::Run(format!("{}: {e}", copy.display())))?;
+            let s =
+                Scenario::from_toml_str(&copy, &copy_text).map_err(|source| ChaosError::Cell {
+                    cell: name.clone(),
+                    source,
+                })?;
+            create_dir(&out)?;
+            std::fs::write(&copy, copy_text).map_err(|source| ChaosError::Write {
+                path: copy.clone(),
+                source,
+            })?;
             (copy, s)
         }
     };
-    std::fs::create_dir_all(&out)
-        .map_err(|e| ChaosError::Run(format!("{}: {e}", out.display())))?;
+    create_dir(&out)?;
 
     let interrupted = Arc::new(AtomicBool::new(false));
     let ids: Vec<_> = [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM]
@@ -569,10 +571,7 @@ pub fn campaign(
         pass,
     };
     if let Some(path) = &opts.json {
-        let text =
-            serde_json::to_string_pretty(&report).map_err(|e| ChaosError::Run(e.to_string()))?;
-        std::fs::write(path, text)
-            .map_err(|e| ChaosError::Run(format!("{}: {e}", path.display())))?;
+        write_json(path, &report)?;
     }
     Ok(report)
 }

@@ -12,40 +12,24 @@
 //!   cycles, command misses, on-time share, jitter and round trip.
 
 pub mod campaign;
+mod error;
 pub mod soak;
 mod watch;
 
+use std::path::Path;
 use std::time::Duration;
 
 pub use campaign::{
     CampaignOptions, CampaignReport, Draw, Fault, FaultChoice, Mode, ModeChoice, ROLES, plan,
 };
+pub use error::{ChaosError, DurationError};
 pub use soak::{SoakOptions, SoakReport, hog};
-
-/// Why a campaign or a soak could not be carried out.
-#[derive(Debug)]
-pub enum ChaosError {
-    /// Bad input (flags or config): nothing started (exit 2).
-    Input(String),
-    /// Something failed while running (exit 1).
-    Run(String),
-}
-
-impl std::fmt::Display for ChaosError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Self::Input(s) | Self::Run(s) => f.write_str(s),
-        }
-    }
-}
-
-impl std::error::Error for ChaosError {}
 
 /// Parses a duration such as `10m`, `3s`, `1.5s`, `500ms`, `1h` or `90` (seconds).
 ///
 /// # Errors
-/// A message naming the text, if it is not a positive finite duration.
-pub fn parse_duration(text: &str) -> Result<Duration, String> {
+/// [`DurationError`] naming the text, if it is not a positive finite duration.
+pub fn parse_duration(text: &str) -> Result<Duration, DurationError> {
     let t = text.trim();
     let split = t
         .find(|c: char| !(c.is_ascii_digit() || c == '.'))
@@ -63,10 +47,27 @@ pub fn parse_duration(text: &str) -> Result<Duration, String> {
     if seconds.is_finite() && seconds > 0.0 && seconds < 1e7 {
         Ok(Duration::from_secs_f64(seconds))
     } else {
-        Err(format!(
-            "{text:?} is not a duration: expected a positive number with s, ms, m or h (e.g. 10m, 3s)"
-        ))
+        Err(DurationError {
+            text: text.to_string(),
+        })
     }
+}
+
+/// Creates `dir` and its parents.
+fn create_dir(dir: &Path) -> Result<(), ChaosError> {
+    std::fs::create_dir_all(dir).map_err(|source| ChaosError::CreateDir {
+        dir: dir.to_path_buf(),
+        source,
+    })
+}
+
+/// Writes `report` to `path` as pretty JSON.
+fn write_json(path: &Path, report: &impl serde::Serialize) -> Result<(), ChaosError> {
+    let text = serde_json::to_string_pretty(report)?;
+    std::fs::write(path, text).map_err(|source| ChaosError::Write {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// The nearest-rank percentile `p` (0–100) of `values` (unsorted), `None` if empty.

@@ -15,8 +15,8 @@ use nix::unistd::{Pid, getppid};
 use serde::Serialize;
 use serde_json::Value;
 
-use crate::ChaosError;
 use crate::watch::{Tracked, Watched};
+use crate::{ChaosError, create_dir, write_json};
 
 /// What `deltacell soak` was asked to do.
 #[derive(Debug, Clone)]
@@ -135,7 +135,7 @@ impl Hogs {
                 .stdin(Stdio::null())
                 .stdout(Stdio::null())
                 .spawn()
-                .map_err(|e| ChaosError::Run(format!("cannot start a CPU hog: {e}")))?;
+                .map_err(ChaosError::Hog)?;
             let pid = child.id();
             let pinned = cpu.is_some_and(|c| pin(Pid::from_raw(pid as i32), c));
             hogs.0.push((child, HogRecord { cpu, pid, pinned }));
@@ -213,20 +213,24 @@ pub fn hog(cpu: Option<usize>, parent: u32) -> ! {
 /// this process's stderr as it comes).
 ///
 /// # Errors
-/// [`ChaosError::Input`] for a bad config, controller or duration (nothing
-/// started); [`ChaosError::Run`] if the hogs or the run cannot be started or the
-/// JSON cannot be written.
+/// [`ChaosError`]: a bad config, controller or duration (nothing started, exit
+/// code 2), or the folder, the hogs, the run or the JSON fail (1).
 #[allow(clippy::too_many_lines)]
 pub fn soak(opts: &SoakOptions, print: &mut dyn FnMut(&str)) -> Result<SoakReport, ChaosError> {
-    let input = ChaosError::Input;
-    let scenario = Scenario::load(&opts.config).map_err(|e| input(e.to_string()))?;
+    let scenario = Scenario::load(&opts.config)?;
     let controller = match &opts.controller {
         Some(c) if scenario.controllers.iter().any(|s| &s.name == c) => c.clone(),
         Some(c) => {
-            return Err(input(format!(
-                "--controller: {c:?} is not a controller of {}",
-                opts.config.display()
-            )));
+            return Err(ChaosError::UnknownController {
+                controller: c.clone(),
+                config: opts.config.clone(),
+                expected: scenario
+                    .controllers
+                    .iter()
+                    .map(|s| s.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            });
         }
         None => scenario
             .controllers
@@ -241,17 +245,18 @@ pub fn soak(opts: &SoakOptions, print: &mut dyn FnMut(&str)) -> Result<SoakRepor
     let duration_s = opts.duration.as_secs_f64();
     let wanted = (duration_s / iteration_s).ceil().max(1.0);
     if wanted > f64::from(MAX_ITERATIONS) {
-        return Err(input(format!(
-            "--duration: {duration_s:.0} s is {wanted:.0} iterations of {iteration_s:.3} s, more than {MAX_ITERATIONS}"
-        )));
+        return Err(ChaosError::TooLong {
+            duration_s,
+            iterations: wanted,
+            iteration_s,
+        });
     }
     let iterations = wanted as u32;
     let out = opts
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(format!("{}-soak", scenario.name)));
-    std::fs::create_dir_all(&out)
-        .map_err(|e| ChaosError::Run(format!("{}: {e}", out.display())))?;
+    create_dir(&out)?;
     // Stale files of an earlier soak must not be read as this one's.
     for f in [
         "summary.json",
@@ -318,8 +323,11 @@ pub fn soak(opts: &SoakOptions, print: &mut dyn FnMut(&str)) -> Result<SoakRepor
     let stdout =
         File::create(out.join("run-stdout.txt")).map_or_else(|_| Stdio::null(), Stdio::from);
     let started = Instant::now();
-    let mut run = Watched::spawn(&opts.exe, &args, stdout, true)
-        .map_err(|e| ChaosError::Run(format!("cannot start {}: {e}", opts.exe.display())))?;
+    let mut run =
+        Watched::spawn(&opts.exe, &args, stdout, true).map_err(|source| ChaosError::Start {
+            exe: opts.exe.clone(),
+            source,
+        })?;
     let limit = Duration::from_secs_f64(f64::from(iterations) * iteration_s * 1.5)
         + Duration::from_nanos(scenario.timing.ready_timeout_ns)
         + Duration::from_secs(120);
@@ -447,10 +455,7 @@ pub fn soak(opts: &SoakOptions, print: &mut dyn FnMut(&str)) -> Result<SoakRepor
     };
     print(&report_text(&report));
     if let Some(path) = &opts.json {
-        let text =
-            serde_json::to_string_pretty(&report).map_err(|e| ChaosError::Run(e.to_string()))?;
-        std::fs::write(path, text)
-            .map_err(|e| ChaosError::Run(format!("{}: {e}", path.display())))?;
+        write_json(path, &report)?;
     }
     Ok(report)
 }
