@@ -81,13 +81,16 @@ pub(crate) fn bridge(a: &BridgeArgs) -> Result<(), Failure> {
             connect_timeout_ns: ns(a.connect_timeout_ms),
             ..LinkLimits::default()
         };
+        // `run_plant` takes the device's error as one line of text: the message
+        // and its causes, as `{:#}` prints them.
         UdpDrive::open(a.drive, scenario.references.as_slice()[0].q, limits)
+            .map_err(|e| format!("{:#}", anyhow::Error::from(e)))
     })
 }
 
 pub(crate) fn emulator(a: &EmulatorArgs) -> Result<(), Failure> {
     let scenario = Scenario::load(&a.config)?;
-    let socket = emulator::bind(a.listen).map_err(Failure::Input)?;
+    let socket = emulator::bind(a.listen).map_err(Failure::input)?;
     let granted = RtRequest {
         cpu: a.cpu,
         fifo_priority: a.priority,

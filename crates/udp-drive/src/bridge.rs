@@ -19,6 +19,7 @@ use nalgebra::Vector3;
 use nix::poll::{PollFd, PollFlags, ppoll};
 use nix::sys::time::TimeSpec;
 
+use crate::DriveError;
 use crate::frame::{COMMAND_LEN, CommandFrame, STATE_LEN, StateFrame, control, status};
 
 /// Limits of the link, in ns.
@@ -76,8 +77,14 @@ impl UdpDrive {
     /// `home` is where the path starts (the drive's home is checked against it).
     ///
     /// # Errors
-    /// A one-line message: the socket cannot be opened, or no drive answers.
-    pub fn open(addr: SocketAddr, home: Vector3<f64>, limits: LinkLimits) -> Result<Self, String> {
+    /// [`DriveError::Socket`]: the socket cannot be opened; [`DriveError::NoAnswer`]:
+    /// no drive answers; [`DriveError::Probe`]: one stops answering while the link
+    /// is timed.
+    pub fn open(
+        addr: SocketAddr,
+        home: Vector3<f64>,
+        limits: LinkLimits,
+    ) -> Result<Self, DriveError> {
         let local: SocketAddr = if addr.is_ipv4() {
             ([0, 0, 0, 0], 0).into()
         } else {
@@ -86,7 +93,7 @@ impl UdpDrive {
         let socket = UdpSocket::bind(local)
             .and_then(|s| s.connect(addr).map(|()| s))
             .and_then(|s| s.set_nonblocking(true).map(|()| s))
-            .map_err(|e| format!("--drive {addr}: cannot open a socket to it: {e}"))?;
+            .map_err(|source| DriveError::Socket { addr, source })?;
         let mut d = Self {
             name: format!("drive {addr}"),
             socket,
@@ -104,16 +111,16 @@ impl UdpDrive {
         };
         let deadline = monotonic_ns() + limits.connect_timeout_ns;
         if d.request(control::PROBE, 0, deadline).is_err() {
-            return Err(format!(
-                "--drive {addr}: no drive answers within {:.1} s (is `deltacell drive-emulator --listen {addr}` running?)",
-                limits.connect_timeout_ns as f64 * 1e-9
-            ));
+            return Err(DriveError::NoAnswer {
+                addr,
+                timeout_ns: limits.connect_timeout_ns,
+            });
         }
         let mut t: Vec<u64> = Vec::with_capacity(PROBES);
         for _ in 0..PROBES {
             let a = monotonic_ns();
             d.request(control::PROBE, 0, a + limits.connect_timeout_ns)
-                .map_err(|e| format!("--drive {addr}: {e}"))?;
+                .map_err(|source| DriveError::Probe { addr, source })?;
             t.push(monotonic_ns() - a);
         }
         t.sort_unstable();

@@ -17,6 +17,7 @@ use deltacell_config::Scenario;
 use deltacell_sim::{Plant, PlantError, check_command};
 use nalgebra::Vector3;
 
+use crate::DriveError;
 use crate::frame::{COMMAND_LEN, CommandFrame, StateFrame, control, status};
 
 /// What the emulator is told on its command line.
@@ -84,9 +85,9 @@ impl std::fmt::Display for EmulatorReport {
 /// Binds the drive's socket.
 ///
 /// # Errors
-/// One line naming the address (in use, not local, …).
-pub fn bind(addr: SocketAddr) -> Result<UdpSocket, String> {
-    UdpSocket::bind(addr).map_err(|e| format!("--listen {addr}: cannot listen there: {e}"))
+/// [`DriveError::Bind`] naming the address (in use, not local, …).
+pub fn bind(addr: SocketAddr) -> Result<UdpSocket, DriveError> {
+    UdpSocket::bind(addr).map_err(|source| DriveError::Bind { addr, source })
 }
 
 /// The drive: the simulated robot and what it holds between frames.

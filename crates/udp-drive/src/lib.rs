@@ -13,8 +13,10 @@
 
 mod bridge;
 pub mod emulator;
+mod error;
 pub mod frame;
 
 pub use bridge::{LinkLimits, UdpDrive};
 pub use emulator::{EmulatorOptions, EmulatorReport};
+pub use error::DriveError;
 pub use frame::{CommandFrame, FrameError, StateFrame};
