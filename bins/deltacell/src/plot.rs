@@ -66,8 +66,8 @@ pub(crate) fn payload_of(run: &Run) -> Option<Vec<PayloadMark>> {
 /// Draws every figure of `run` in memory, then writes each into `out` atomically;
 /// returns them.
 pub(crate) fn draw(run: &Run, options: &Options, out: &Path) -> Result<Vec<Figure>, Failure> {
-    let figures = render(run, options).map_err(|e| Failure::Run(anyhow::anyhow!(e)))?;
-    write_figures(out, &figures).map_err(|e| Failure::Run(anyhow::anyhow!("writing {e}")))?;
+    let figures = render(run, options).map_err(|e| Failure::Run(e.into()))?;
+    write_figures(out, &figures).map_err(|e| Failure::Run(e.into()))?;
     Ok(figures)
 }
 

@@ -86,8 +86,7 @@ fn report(dir: &Path, markdown: bool) -> Result<(), Failure> {
     }
     let html = deltacell_figures::html::index(&run, &figures, "figures", &notes);
     let index = dir.join("index.html");
-    write_atomic(&index, html.as_bytes())
-        .map_err(|e| Failure::Run(anyhow::anyhow!("writing {e}")))?;
+    write_atomic(&index, html.as_bytes()).map_err(|e| Failure::Run(e.into()))?;
     eprintln!(
         "deltacell: wrote {} and {} figures in {}/",
         index.display(),

@@ -7,28 +7,20 @@
 //! and what is wrong.
 
 use std::collections::{BTreeMap, HashMap};
-use std::fmt;
 use std::path::{Path, PathBuf};
 
 use deltacell_report::IterationMetrics;
 use serde::Deserialize;
 
 /// A run folder that cannot be used: which file, and what is wrong with it.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{}: {detail}", file.display())]
 pub struct InputError {
     /// The file (or the folder).
     pub file: PathBuf,
     /// One line: what is wrong.
     pub detail: String,
 }
-
-impl fmt::Display for InputError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.file.display(), self.detail)
-    }
-}
-
-impl std::error::Error for InputError {}
 
 fn fail(file: &Path, detail: impl Into<String>) -> InputError {
     InputError {

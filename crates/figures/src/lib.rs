@@ -9,48 +9,51 @@
 //! a temporary file beside it and renamed over it.
 
 pub mod data;
+mod error;
 pub mod html;
 pub mod plot;
 pub mod tables;
 
 use std::fs;
-use std::io;
 use std::path::{Path, PathBuf};
 
 pub use data::{InputError, Run, load};
+pub use error::{BitmapError, DrawError, FigureError};
 pub use plot::{Figure, Format, Options, PayloadMark, render};
 
 /// Writes `path` whole or not at all: `bytes` go to a temporary file beside it,
 /// which is then renamed over it.
 ///
 /// # Errors
-/// The I/O error, naming `path`; the temporary file is removed.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
+/// [`FigureError::Write`] naming `path`; the temporary file is removed.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FigureError> {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
-    let ctx = |e: io::Error| io::Error::new(e.kind(), format!("{}: {e}", path.display()));
-    if let Err(e) = fs::write(&tmp, bytes) {
-        let _ = fs::remove_file(&tmp);
-        return Err(ctx(e));
-    }
-    fs::rename(&tmp, path).map_err(|e| {
-        let _ = fs::remove_file(&tmp);
-        ctx(e)
-    })
+    fs::write(&tmp, bytes)
+        .and_then(|()| fs::rename(&tmp, path))
+        .map_err(|source| {
+            let _ = fs::remove_file(&tmp);
+            FigureError::Write {
+                path: path.to_path_buf(),
+                source,
+            }
+        })
 }
 
 /// Writes `figures` into `dir` (created if needed), each atomically; returns the
 /// paths written.
 ///
 /// # Errors
-/// The first I/O error, naming the folder or the file; the figures before it are
-/// complete.
-pub fn write_figures(dir: &Path, figures: &[Figure]) -> io::Result<Vec<PathBuf>> {
-    fs::create_dir_all(dir)
-        .map_err(|e| io::Error::new(e.kind(), format!("{}: {e}", dir.display())))?;
+/// The first failure: [`FigureError::CreateDir`] or [`FigureError::Write`]; the
+/// figures before it are complete.
+pub fn write_figures(dir: &Path, figures: &[Figure]) -> Result<Vec<PathBuf>, FigureError> {
+    fs::create_dir_all(dir).map_err(|source| FigureError::CreateDir {
+        dir: dir.to_path_buf(),
+        source,
+    })?;
     figures
         .iter()
         .map(|f| {

@@ -16,7 +16,9 @@ use std::sync::Once;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use crate::FigureError;
 use crate::data::{ControllerRun, LatencyRun, Quantiles, Run, TracedIteration};
+use crate::error::DrawError;
 use crate::tables::fmt_value;
 
 /// The file format of the figures.
@@ -149,17 +151,17 @@ enum Kind {
     RoundTrip,
 }
 
-type DrawResult = Result<(), String>;
+/// plotters' error on the backend `DB`.
+type PlotError<DB> = DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>;
 
-fn err<E: std::fmt::Display>(e: E) -> String {
-    e.to_string()
-}
+type DrawResult<DB> = Result<(), PlotError<DB>>;
 
 /// Draws every figure of `run` in memory.
 ///
 /// # Errors
-/// A figure that could not be drawn (a plotting or encoding error), as text.
-pub fn render(run: &Run, options: &Options) -> Result<Vec<Figure>, String> {
+/// [`FigureError::Draw`]: the first figure that could not be drawn (a plotting or
+/// encoding error).
+pub fn render(run: &Run, options: &Options) -> Result<Vec<Figure>, FigureError> {
     fonts();
     let ext = options.format.extension();
     let mut todo: Vec<(Kind, String, String, (u32, u32))> = vec![(
@@ -220,10 +222,14 @@ pub fn render(run: &Run, options: &Options) -> Result<Vec<Figure>, String> {
     }
     todo.into_iter()
         .map(|(kind, stem, caption, size)| {
-            let bytes = draw_file(kind, size, run, options)
-                .map_err(|e| format!("drawing {stem}.{ext}: {e}"))?;
+            let file = format!("{stem}.{ext}");
+            let bytes =
+                draw_file(kind, size, run, options).map_err(|source| FigureError::Draw {
+                    figure: file.clone(),
+                    source,
+                })?;
             Ok(Figure {
-                file: format!("{stem}.{ext}"),
+                file,
                 caption,
                 bytes,
             })
@@ -236,14 +242,14 @@ fn draw_file(
     size: (u32, u32),
     run: &Run,
     options: &Options,
-) -> Result<Vec<u8>, String> {
+) -> Result<Vec<u8>, DrawError> {
     match options.format {
         Format::Svg => {
             let mut text = String::new();
             {
                 let root = SVGBackend::with_string(&mut text, size).into_drawing_area();
-                paint(kind, &root, run, options)?;
-                root.present().map_err(err)?;
+                paint(kind, &root, run, options).map_err(DrawError::Svg)?;
+                root.present().map_err(DrawError::Svg)?;
             }
             Ok(text.into_bytes())
         }
@@ -251,23 +257,23 @@ fn draw_file(
             let mut buf = vec![0u8; size.0 as usize * size.1 as usize * 3];
             {
                 let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
-                paint(kind, &root, run, options)?;
-                root.present().map_err(err)?;
+                paint(kind, &root, run, options).map_err(DrawError::Bitmap)?;
+                root.present().map_err(DrawError::Bitmap)?;
             }
-            encode_png(&buf, size)
+            Ok(encode_png(&buf, size)?)
         }
     }
 }
 
-fn encode_png(rgb: &[u8], (w, h): (u32, u32)) -> Result<Vec<u8>, String> {
+fn encode_png(rgb: &[u8], (w, h): (u32, u32)) -> Result<Vec<u8>, png::EncodingError> {
     let mut out = Vec::new();
     {
         let mut enc = png::Encoder::new(&mut out, w, h);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
-        let mut writer = enc.write_header().map_err(err)?;
-        writer.write_image_data(rgb).map_err(err)?;
-        writer.finish().map_err(err)?;
+        let mut writer = enc.write_header()?;
+        writer.write_image_data(rgb)?;
+        writer.finish()?;
     }
     Ok(out)
 }
@@ -277,8 +283,8 @@ fn paint<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     run: &Run,
     options: &Options,
-) -> DrawResult {
-    root.fill(&WHITE).map_err(err)?;
+) -> DrawResult<DB> {
+    root.fill(&WHITE)?;
     let cs = &run.summary.controllers;
     match kind {
         Kind::Errors => errors(root, run, options),
@@ -376,7 +382,7 @@ fn titled<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     title: &str,
     subtitle: &str,
-) -> Result<DrawingArea<DB, Shift>, String> {
+) -> Result<DrawingArea<DB, Shift>, PlotError<DB>> {
     let (top, body) = root.split_vertically(if subtitle.is_empty() { 40 } else { 62 });
     let (w, _) = top.dim_in_pixel();
     let center = i32::try_from(w / 2).unwrap_or(0);
@@ -384,8 +390,7 @@ fn titled<DB: DrawingBackend>(
         plotters::style::text_anchor::HPos::Center,
         plotters::style::text_anchor::VPos::Top,
     ));
-    top.draw(&Text::new(title.to_string(), (center, 8), style))
-        .map_err(err)?;
+    top.draw(&Text::new(title.to_string(), (center, 8), style))?;
     if !subtitle.is_empty() {
         let style = title_font(14)
             .color(&GREY)
@@ -393,8 +398,7 @@ fn titled<DB: DrawingBackend>(
                 plotters::style::text_anchor::HPos::Center,
                 plotters::style::text_anchor::VPos::Top,
             ));
-        top.draw(&Text::new(subtitle.to_string(), (center, 38), style))
-            .map_err(err)?;
+        top.draw(&Text::new(subtitle.to_string(), (center, 38), style))?;
     }
     Ok(body)
 }
@@ -404,7 +408,7 @@ fn titled<DB: DrawingBackend>(
 fn legend_row<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     entries: &[(String, Rgb, bool)],
-) -> DrawResult {
+) -> DrawResult<DB> {
     let font = title_font(14);
     let widths: Vec<i32> = entries
         .iter()
@@ -431,29 +435,26 @@ fn legend_row<DB: DrawingBackend>(
                 area.draw(&PathElement::new(
                     vec![(x + d, y), (x + d + 6, y)],
                     color.stroke_width(2),
-                ))
-                .map_err(err)?;
+                ))?;
             }
         } else {
             area.draw(&PathElement::new(
                 vec![(x, y), (x + line, y)],
                 color.stroke_width(3),
-            ))
-            .map_err(err)?;
+            ))?;
         }
         area.draw(&Text::new(
             label.clone(),
             (x + line + gap, y),
             style.clone(),
-        ))
-        .map_err(err)?;
+        ))?;
         x += line + gap + tw + space;
     }
     Ok(())
 }
 
 /// A note in the middle of an area (a panel with nothing to draw).
-fn note<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, text: &str) -> DrawResult {
+fn note<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, text: &str) -> DrawResult<DB> {
     let (w, h) = area.dim_in_pixel();
     let style = title_font(18)
         .color(&GREY)
@@ -469,7 +470,6 @@ fn note<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, text: &str) -> DrawRe
         ),
         style,
     ))
-    .map_err(err)
 }
 
 fn run_line(run: &Run) -> String {
@@ -494,7 +494,7 @@ fn errors<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     run: &Run,
     options: &Options,
-) -> DrawResult {
+) -> DrawResult<DB> {
     let cs = &run.summary.controllers;
     let payload_note = match &options.payload {
         None => " · payload schedule unknown (config not readable): no mark".to_string(),
@@ -552,8 +552,7 @@ fn errors<DB: DrawingBackend>(
             .margin(10)
             .x_label_area_size(42)
             .y_label_area_size(64)
-            .build_cartesian_2d(x0..x1, (ylo..yhi).log_scale())
-            .map_err(err)?;
+            .build_cartesian_2d(x0..x1, (ylo..yhi).log_scale())?;
         chart
             .configure_mesh()
             .max_light_lines(3)
@@ -572,8 +571,7 @@ fn errors<DB: DrawingBackend>(
             .y_label_formatter(&tick)
             .label_style((FONT, 13))
             .axis_desc_style((FONT, 15))
-            .draw()
-            .map_err(err)?;
+            .draw()?;
         for (ci, c) in cs.iter().enumerate() {
             let color = controller_color(ci);
             let points: Vec<(f64, f64)> = c
@@ -582,20 +580,14 @@ fn errors<DB: DrawingBackend>(
                 .map(|m| (f64::from(m.k), f(m)))
                 .filter(|(_, v)| v.is_finite() && *v > 0.0)
                 .collect();
-            chart
-                .draw_series(LineSeries::new(points.clone(), color.stroke_width(2)))
-                .map_err(err)?;
+            chart.draw_series(LineSeries::new(points.clone(), color.stroke_width(2)))?;
             if points.len() == 1 {
-                chart
-                    .draw_series(points.iter().map(|p| Circle::new(*p, 3, color.filled())))
-                    .map_err(err)?;
+                chart.draw_series(points.iter().map(|p| Circle::new(*p, 3, color.filled())))?;
             }
             if c.failure.is_some()
                 && let Some(p) = points.last()
             {
-                chart
-                    .draw_series(std::iter::once(Cross::new(*p, 6, color.stroke_width(2))))
-                    .map_err(err)?;
+                chart.draw_series(std::iter::once(Cross::new(*p, 6, color.stroke_width(2))))?;
             }
         }
         for m in options.payload.iter().flatten() {
@@ -614,21 +606,17 @@ fn errors<DB: DrawingBackend>(
                 if !(x0..=x1).contains(&x) || m.from_iteration <= 1 && label.starts_with('+') {
                     continue;
                 }
-                chart
-                    .draw_series(DashedLineSeries::new(
-                        vec![(x, ylo), (x, yhi)],
-                        6,
-                        4,
-                        GREY.stroke_width(1),
-                    ))
-                    .map_err(err)?;
-                chart
-                    .draw_series(std::iter::once(Text::new(
-                        format!("{label} (k = {})", (x + 0.5) as u32),
-                        (x + 0.012 * (x1 - x0), yhi / 1.25),
-                        (FONT, 13).into_font().color(&GREY),
-                    )))
-                    .map_err(err)?;
+                chart.draw_series(DashedLineSeries::new(
+                    vec![(x, ylo), (x, yhi)],
+                    6,
+                    4,
+                    GREY.stroke_width(1),
+                ))?;
+                chart.draw_series(std::iter::once(Text::new(
+                    format!("{label} (k = {})", (x + 0.5) as u32),
+                    (x + 0.012 * (x1 - x0), yhi / 1.25),
+                    (FONT, 13).into_font().color(&GREY),
+                )))?;
             }
         }
     }
@@ -665,7 +653,7 @@ fn time_panels<DB: DrawingBackend>(
     traces: &[&TracedIteration],
     series: &[Series<'_>],
     legend_in: usize,
-) -> DrawResult {
+) -> DrawResult<DB> {
     let t_max = traces
         .iter()
         .filter_map(|t| t.t.last().copied())
@@ -679,8 +667,7 @@ fn time_panels<DB: DrawingBackend>(
             .margin(8)
             .x_label_area_size(40)
             .y_label_area_size(64)
-            .build_cartesian_2d(0.0..t_max, lo..hi)
-            .map_err(err)?;
+            .build_cartesian_2d(0.0..t_max, lo..hi)?;
         chart
             .configure_mesh()
             .max_light_lines(3)
@@ -690,8 +677,7 @@ fn time_panels<DB: DrawingBackend>(
             .y_label_formatter(&tick)
             .label_style((FONT, 13))
             .axis_desc_style((FONT, 15))
-            .draw()
-            .map_err(err)?;
+            .draw()?;
         for (j, (trace, v)) in traces.iter().zip(&values).enumerate() {
             let color = iteration_color(j, traces.len());
             let skipped = if trace.skipped > 0 {
@@ -700,8 +686,7 @@ fn time_panels<DB: DrawingBackend>(
                 String::new()
             };
             chart
-                .draw_series(LineSeries::new(thin(&trace.t, v), color.stroke_width(1)))
-                .map_err(err)?
+                .draw_series(LineSeries::new(thin(&trace.t, v), color.stroke_width(1)))?
                 .label(format!("k = {}{skipped}", trace.k))
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(2))
@@ -714,8 +699,7 @@ fn time_panels<DB: DrawingBackend>(
                 .background_style(WHITE.mix(0.85))
                 .border_style(GREY)
                 .label_font((FONT, 13))
-                .draw()
-                .map_err(err)?;
+                .draw()?;
         }
     }
     Ok(())
@@ -726,7 +710,7 @@ fn tracking<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     run: &Run,
     c: &ControllerRun,
-) -> DrawResult {
+) -> DrawResult<DB> {
     let body = titled(
         root,
         &format!("Tracking error against time — {}", c.name),
@@ -755,7 +739,7 @@ fn torques<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     run: &Run,
     c: &ControllerRun,
-) -> DrawResult {
+) -> DrawResult<DB> {
     let body = titled(
         root,
         &format!("Joint torques against time — {}", c.name),
@@ -790,7 +774,7 @@ fn path<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     run: &Run,
     c: &ControllerRun,
-) -> DrawResult {
+) -> DrawResult<DB> {
     let body = titled(
         root,
         &format!("Path in the x–z plane — {}", c.name),
@@ -817,8 +801,7 @@ fn path<DB: DrawingBackend>(
         .margin(12)
         .x_label_area_size(42)
         .y_label_area_size(64)
-        .build_cartesian_2d(x0..x1, z0..z1)
-        .map_err(err)?;
+        .build_cartesian_2d(x0..x1, z0..z1)?;
     chart
         .configure_mesh()
         .max_light_lines(3)
@@ -828,16 +811,14 @@ fn path<DB: DrawingBackend>(
         .y_label_formatter(&tick)
         .label_style((FONT, 13))
         .axis_desc_style((FONT, 15))
-        .draw()
-        .map_err(err)?;
+        .draw()?;
     for (j, t) in traces.iter().enumerate() {
         let color = iteration_color(j, traces.len());
         chart
             .draw_series(LineSeries::new(
                 thin(&mm(&t.x), &mm(&t.z)),
                 color.stroke_width(1),
-            ))
-            .map_err(err)?
+            ))?
             .label(format!("actual, k = {}", t.k))
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(2))
@@ -850,8 +831,7 @@ fn path<DB: DrawingBackend>(
             8,
             4,
             BLACK.stroke_width(2),
-        ))
-        .map_err(err)?
+        ))?
         .label("desired x_d, z_d")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], BLACK.stroke_width(2)));
     chart
@@ -861,7 +841,6 @@ fn path<DB: DrawingBackend>(
         .border_style(GREY)
         .label_font((FONT, 13))
         .draw()
-        .map_err(err)
 }
 
 fn us(ns: u64) -> f64 {
@@ -881,7 +860,7 @@ fn color_of(run: &Run, r: &LatencyRun) -> Rgb {
 /// (e1): the period-jitter distribution as a histogram whose bins are the
 /// intervals between the known quantiles: 1 ns (the histogram's floor) – p50 –
 /// p99 – p99.9 – max, each bar the share of wake-ups in it.
-fn jitter<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &Run) -> DrawResult {
+fn jitter<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &Run) -> DrawResult<DB> {
     let body = titled(
         root,
         "Period jitter of the plant (wake-up − deadline)",
@@ -919,8 +898,7 @@ fn jitter<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &Run) -> DrawR
             .margin(8)
             .x_label_area_size(42)
             .y_label_area_size(64)
-            .build_cartesian_2d((0.001f64..x_hi).log_scale(), (0.01f64..300.0).log_scale())
-            .map_err(err)?;
+            .build_cartesian_2d((0.001f64..x_hi).log_scale(), (0.01f64..300.0).log_scale())?;
         chart
             .configure_mesh()
             .max_light_lines(3)
@@ -930,8 +908,7 @@ fn jitter<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &Run) -> DrawR
             .y_label_formatter(&tick)
             .label_style((FONT, 13))
             .axis_desc_style((FONT, 15))
-            .draw()
-            .map_err(err)?;
+            .draw()?;
         let edges = [
             0.001,
             us(q.p50_ns),
@@ -942,25 +919,19 @@ fn jitter<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &Run) -> DrawR
         let shares = [50.0, 49.0, 0.9, 0.1];
         for (j, share) in shares.iter().enumerate() {
             let (a, b) = (edges[j], edges[j + 1].max(edges[j]));
-            chart
-                .draw_series(std::iter::once(Rectangle::new(
-                    [(a, 0.01), (b, *share)],
-                    color.mix(0.55).filled(),
-                )))
-                .map_err(err)?;
-            chart
-                .draw_series(std::iter::once(Rectangle::new(
-                    [(a, 0.01), (b, *share)],
-                    color.stroke_width(1),
-                )))
-                .map_err(err)?;
-            chart
-                .draw_series(std::iter::once(Text::new(
-                    format!("{share} %"),
-                    ((a * b).sqrt(), share * 1.8),
-                    (FONT, 12).into_font().color(&BLACK),
-                )))
-                .map_err(err)?;
+            chart.draw_series(std::iter::once(Rectangle::new(
+                [(a, 0.01), (b, *share)],
+                color.mix(0.55).filled(),
+            )))?;
+            chart.draw_series(std::iter::once(Rectangle::new(
+                [(a, 0.01), (b, *share)],
+                color.stroke_width(1),
+            )))?;
+            chart.draw_series(std::iter::once(Text::new(
+                format!("{share} %"),
+                ((a * b).sqrt(), share * 1.8),
+                (FONT, 12).into_font().color(&BLACK),
+            )))?;
         }
     }
     if runs.is_empty() {
@@ -988,7 +959,7 @@ fn cdf_steps(q: &Quantiles, x_lo: f64) -> Vec<(f64, f64)> {
 
 /// (e2): the round trip's CDF, stepped through p50, p99, p99.9 and max, linear
 /// and as the tail 1 − F on a log scale.
-fn round_trip<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &Run) -> DrawResult {
+fn round_trip<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &Run) -> DrawResult<DB> {
     let body = titled(
         root,
         "Round trip state → command at the plant: CDF",
@@ -1025,8 +996,7 @@ fn round_trip<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &Run) -> D
             .margin(10)
             .x_label_area_size(42)
             .y_label_area_size(56)
-            .build_cartesian_2d((x_lo..x_hi).log_scale(), 0.0f64..1.02)
-            .map_err(err)?;
+            .build_cartesian_2d((x_lo..x_hi).log_scale(), 0.0f64..1.02)?;
         chart
             .configure_mesh()
             .max_light_lines(3)
@@ -1035,23 +1005,19 @@ fn round_trip<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &Run) -> D
             .x_label_formatter(&tick)
             .label_style((FONT, 13))
             .axis_desc_style((FONT, 15))
-            .draw()
-            .map_err(err)?;
+            .draw()?;
         for (r, q) in &runs {
             let color = color_of(run, r);
             chart
-                .draw_series(LineSeries::new(cdf_steps(q, x_lo), color.stroke_width(2)))
-                .map_err(err)?
+                .draw_series(LineSeries::new(cdf_steps(q, x_lo), color.stroke_width(2)))?
                 .label(format!("{} ({} cycles)", r.controller, q.count))
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(2))
                 });
-            chart
-                .draw_series(
-                    q.points()
-                        .map(|(ns, s)| Circle::new((us(ns), s), 3, color.filled())),
-                )
-                .map_err(err)?;
+            chart.draw_series(
+                q.points()
+                    .map(|(ns, s)| Circle::new((us(ns), s), 3, color.filled())),
+            )?;
         }
         chart
             .configure_series_labels()
@@ -1059,8 +1025,7 @@ fn round_trip<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &Run) -> D
             .background_style(WHITE.mix(0.85))
             .border_style(GREY)
             .label_font((FONT, 13))
-            .draw()
-            .map_err(err)?;
+            .draw()?;
     }
     // Right: the tail 1 − F(x), log: 0.5 past p50, 0.01 past p99, 0.001 past p99.9.
     {
@@ -1069,8 +1034,7 @@ fn round_trip<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &Run) -> D
             .margin(10)
             .x_label_area_size(42)
             .y_label_area_size(64)
-            .build_cartesian_2d((x_lo..x_hi).log_scale(), (0.0003f64..1.5).log_scale())
-            .map_err(err)?;
+            .build_cartesian_2d((x_lo..x_hi).log_scale(), (0.0003f64..1.5).log_scale())?;
         chart
             .configure_mesh()
             .max_light_lines(3)
@@ -1080,8 +1044,7 @@ fn round_trip<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &Run) -> D
             .y_label_formatter(&tick)
             .label_style((FONT, 13))
             .axis_desc_style((FONT, 15))
-            .draw()
-            .map_err(err)?;
+            .draw()?;
         for (r, q) in &runs {
             let color = color_of(run, r);
             // Up to the maximum (beyond it the share is 0, off a log scale).
@@ -1091,32 +1054,26 @@ fn round_trip<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &Run) -> D
                 .filter(|(_, t)| *t > 1e-9)
                 .chain(std::iter::once((us(q.max_ns), 0.001)))
                 .collect();
-            chart
-                .draw_series(LineSeries::new(pts, color.stroke_width(2)))
-                .map_err(err)?;
+            chart.draw_series(LineSeries::new(pts, color.stroke_width(2)))?;
             let known = [
                 (us(q.p50_ns), 0.5, "p50"),
                 (us(q.p99_ns), 0.01, "p99"),
                 (us(q.p999_ns), 0.001, "p99.9"),
                 (us(q.max_ns), 0.001, "max"),
             ];
-            chart
-                .draw_series(
-                    known
-                        .iter()
-                        .map(|(x, y, _)| Circle::new((*x, *y), 3, color.filled())),
-                )
-                .map_err(err)?;
+            chart.draw_series(
+                known
+                    .iter()
+                    .map(|(x, y, _)| Circle::new((*x, *y), 3, color.filled())),
+            )?;
             if runs.len() == 1 {
-                chart
-                    .draw_series(known.iter().map(|(x, y, label)| {
-                        Text::new(
-                            format!("{label} {} µs", fmt_value(*x)),
-                            (*x * 1.08, *y * 1.25),
-                            (FONT, 12).into_font().color(&BLACK),
-                        )
-                    }))
-                    .map_err(err)?;
+                chart.draw_series(known.iter().map(|(x, y, label)| {
+                    Text::new(
+                        format!("{label} {} µs", fmt_value(*x)),
+                        (*x * 1.08, *y * 1.25),
+                        (FONT, 12).into_font().color(&BLACK),
+                    )
+                }))?;
             }
         }
     }
