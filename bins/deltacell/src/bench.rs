@@ -84,7 +84,7 @@ pub(crate) fn run(a: &BenchArgs) -> Result<(), Failure> {
     };
     let result = run_bench(&options, &mut |line| eprintln!("deltacell bench: {line}"));
     let _ = std::fs::remove_dir_all(&scratch);
-    let report = result.map_err(|e| Failure::Run(anyhow::anyhow!("{e}")))?;
+    let report = result.map_err(|e| Failure::Run(e.into()))?;
     let md = report.markdown();
     if let Some(p) = &a.json {
         let json = serde_json::to_string_pretty(&report).map_err(anyhow::Error::from)?;
@@ -122,5 +122,5 @@ pub(crate) fn peer(a: &PeerCliArgs) -> Result<(), Failure> {
         period_ns: a.period_ns,
         margin_ns: a.margin_ns,
     })
-    .map_err(|e| Failure::Run(anyhow::anyhow!("bench-peer: {e}")))
+    .map_err(|e| Failure::Run(anyhow::Error::from(e).context("bench-peer")))
 }

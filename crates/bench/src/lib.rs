@@ -26,10 +26,12 @@
 //! CPU load on the other core. The goals are checked against the rows of the same
 //! run.
 
+mod error;
 mod peer;
 mod report;
 mod run;
 
+pub use error::BenchError;
 pub use peer::{PeerArgs, PeerKind, run_peer};
 pub use report::{Report, Row};
 pub use run::{BenchOptions, Wait, run_bench};

@@ -9,7 +9,8 @@ use deltacell_msgs::{Cell, PlantState};
 use deltacell_node::{Latency, RtRequest, monotonic_ns, sleep_then_spin_ns, sleep_until_ns};
 use iceoryx2::prelude::*;
 
-use crate::run::{Wait, wait_until};
+use crate::error::BenchError;
+use crate::run::{Wait, iox_node, iox_services, wait_until};
 
 /// Which helper process to be.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -55,8 +56,9 @@ pub(crate) const PAYLOAD: usize = size_of::<PlantState>();
 /// Runs the helper.
 ///
 /// # Errors
-/// Any setup or I/O error.
-pub fn run_peer(a: &PeerArgs) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+/// Socket: [`BenchError::Connect`], [`BenchError::Socket`]; iceoryx2: the node,
+/// service and port variants, [`BenchError::Send`], [`BenchError::PingGone`].
+pub fn run_peer(a: &PeerArgs) -> Result<(), BenchError> {
     let granted = RtRequest {
         cpu: a.cpu,
         fifo_priority: a.fifo,
@@ -77,11 +79,15 @@ pub fn run_peer(a: &PeerArgs) -> Result<(), Box<dyn std::error::Error + Send + S
         }
         PeerKind::Iceoryx2 => iox_pong(a),
         PeerKind::Socket => {
-            let mut s = SocketWaiter::new(UnixStream::connect(&a.name)?, a.wait)?;
+            let stream = UnixStream::connect(&a.name).map_err(|source| BenchError::Connect {
+                path: a.name.clone().into(),
+                source,
+            })?;
+            let mut s = SocketWaiter::new(stream, a.wait).map_err(BenchError::Socket)?;
             let mut buf = [0u8; PAYLOAD];
             for _ in 0..a.count {
-                s.read_exact(&mut buf)?;
-                s.stream.write_all(&buf)?;
+                s.read_exact(&mut buf).map_err(BenchError::Socket)?;
+                s.stream.write_all(&buf).map_err(BenchError::Socket)?;
             }
             Ok(())
         }
@@ -124,10 +130,10 @@ fn timer_probe(count: u64, period_ns: u64, margin_ns: Option<u64>) -> serde_json
     })
 }
 
-fn iox_pong(a: &PeerArgs) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+fn iox_pong(a: &PeerArgs) -> Result<(), BenchError> {
     let cell = Cell::new(&a.name, 16);
-    let node = cell.node("bench-pong")?;
-    let (ping, pong, ping_ev, pong_ev) = crate::run::iox_services(&node, &a.name)?;
+    let node = iox_node(&cell, "bench-pong")?;
+    let (ping, pong, ping_ev, pong_ev) = iox_services(&node, &a.name)?;
     let sub = ping.subscriber_builder().create()?;
     let publisher = pong.publisher_builder().create()?;
     let listener = ping_ev.listener_builder().create()?;
@@ -140,7 +146,7 @@ fn iox_pong(a: &PeerArgs) -> Result<(), Box<dyn std::error::Error + Send + Sync>
             sub.receive().ok().flatten().map(|s| *s.payload())
         });
         let Some(v) = got else {
-            return Err("ping side went away".into());
+            return Err(BenchError::PingGone);
         };
         publisher.send_copy(v)?;
         let _ = notifier.notify();

@@ -15,6 +15,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
+use crate::error::{BenchError, chain};
 use crate::peer::{PAYLOAD, SocketWaiter};
 use crate::report::{Machine, REALTIME, Report, Row, UDP_PLACEMENT, rate_name};
 
@@ -99,32 +100,52 @@ pub fn wait_until<T>(
 type PubSub = publish_subscribe::PortFactory<ipc::Service, PlantState, ()>;
 type Event = event::PortFactory<ipc::Service>;
 
+/// The iceoryx2 service name of direction `dir` of the raw ping-pong `name`.
+fn service_name(name: &str, dir: &str) -> Result<(String, ServiceName), BenchError> {
+    let text = format!("deltacell-bench/{name}/{dir}");
+    match ServiceName::new(&text) {
+        Ok(s) => Ok((text, s)),
+        Err(source) => Err(BenchError::ServiceName { name: text, source }),
+    }
+}
+
 /// The four services of a raw ping-pong named `name`.
 ///
 /// # Errors
-/// iceoryx2 errors.
-pub fn iox_services(
+/// [`BenchError::ServiceName`], [`BenchError::PubSubService`] or
+/// [`BenchError::EventService`].
+pub(crate) fn iox_services(
     node: &Node<ipc::Service>,
     name: &str,
-) -> Result<(PubSub, PubSub, Event, Event), Box<dyn std::error::Error + Send + Sync>> {
-    let ps = |dir: &str| -> Result<PubSub, Box<dyn std::error::Error + Send + Sync>> {
-        Ok(node
-            .service_builder(&ServiceName::new(&format!("deltacell-bench/{name}/{dir}"))?)
+) -> Result<(PubSub, PubSub, Event, Event), BenchError> {
+    let ps = |dir: &str| -> Result<PubSub, BenchError> {
+        let (text, service) = service_name(name, dir)?;
+        node.service_builder(&service)
             .publish_subscribe::<PlantState>()
             .max_publishers(1)
             .max_subscribers(1)
             .subscriber_max_buffer_size(4)
             .history_size(0)
             .enable_safe_overflow(true)
-            .open_or_create()?)
+            .open_or_create()
+            .map_err(|source| BenchError::PubSubService { name: text, source })
     };
-    let ev = |dir: &str| -> Result<Event, Box<dyn std::error::Error + Send + Sync>> {
-        Ok(node
-            .service_builder(&ServiceName::new(&format!("deltacell-bench/{name}/{dir}"))?)
+    let ev = |dir: &str| -> Result<Event, BenchError> {
+        let (text, service) = service_name(name, dir)?;
+        node.service_builder(&service)
             .event()
-            .open_or_create()?)
+            .open_or_create()
+            .map_err(|source| BenchError::EventService { name: text, source })
     };
     Ok((ps("ping")?, ps("pong")?, ev("ping")?, ev("pong")?))
+}
+
+/// The cell `cell`'s iceoryx2 node `name`.
+pub(crate) fn iox_node(cell: &Cell, name: &str) -> Result<Node<ipc::Service>, BenchError> {
+    cell.node(name).map_err(|source| BenchError::Node {
+        name: name.to_string(),
+        source,
+    })
 }
 
 /// What to run.
@@ -161,13 +182,19 @@ impl Drop for Burner {
     }
 }
 
-fn peer(exe: &Path, args: &[String]) -> std::io::Result<Child> {
+/// Starts `exe bench-peer <args>` (`args[0]` is the helper's kind).
+fn peer(exe: &Path, args: &[String]) -> Result<Child, BenchError> {
     Command::new(exe)
         .arg("bench-peer")
         .args(args)
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
+        .map_err(|source| BenchError::Spawn {
+            exe: exe.to_path_buf(),
+            kind: args.first().cloned().unwrap_or_default(),
+            source,
+        })
 }
 
 fn peer_args(kind: &str, name: &str, wait: Wait, cpu: usize, count: u64) -> Vec<String> {
@@ -187,12 +214,13 @@ fn peer_args(kind: &str, name: &str, wait: Wait, cpu: usize, count: u64) -> Vec<
 /// Runs the benchmark.
 ///
 /// # Errors
-/// Setup errors; a case that fails is reported in its row instead.
-pub fn run_bench(
-    o: &BenchOptions,
-    progress: &mut dyn FnMut(&str),
-) -> Result<Report, Box<dyn std::error::Error + Send + Sync>> {
-    std::fs::create_dir_all(&o.scratch)?;
+/// [`BenchError::Scratch`] or [`BenchError::Spawn`] (of the CPU load); a case that
+/// fails is reported in its row instead.
+pub fn run_bench(o: &BenchOptions, progress: &mut dyn FnMut(&str)) -> Result<Report, BenchError> {
+    std::fs::create_dir_all(&o.scratch).map_err(|source| BenchError::Scratch {
+        dir: o.scratch.clone(),
+        source,
+    })?;
     // Read before this process pins itself to one CPU per case.
     let machine = Machine::read();
     // Whole cell iterations of 200 samples, and the same count for every case.
@@ -288,14 +316,17 @@ pub fn run_bench(
 }
 
 /// A histogram summary from `latency.json` or a probe; an error, never zeros.
-fn summary_of(v: &serde_json::Value) -> Result<LatencySummary, String> {
-    serde_json::from_value(v.clone()).map_err(|e| format!("no histogram ({e}): {v}"))
+fn summary_of(v: &serde_json::Value) -> Result<LatencySummary, BenchError> {
+    serde_json::from_value(v.clone()).map_err(|source| BenchError::NoHistogram {
+        value: v.to_string(),
+        source,
+    })
 }
 
-fn fill(mut row: Row, r: Result<LatencySummary, Box<dyn std::error::Error + Send + Sync>>) -> Row {
+fn fill(mut row: Row, r: Result<LatencySummary, BenchError>) -> Row {
     match r {
         Ok(s) => row.set(&s),
-        Err(e) => row.error = Some(e.to_string()),
+        Err(e) => row.error = Some(chain(&e)),
     }
     row
 }
@@ -336,10 +367,10 @@ fn iox_ping(
     ping_cpu: usize,
     pong_cpu: usize,
     n: u64,
-) -> Result<LatencySummary, Box<dyn std::error::Error + Send + Sync>> {
+) -> Result<LatencySummary, BenchError> {
     pin(ping_cpu);
     let cell = Cell::new(name, 16);
-    let node = cell.node("bench-ping")?;
+    let node = iox_node(&cell, "bench-ping")?;
     let (ping, pong, ping_ev, pong_ev) = iox_services(&node, name)?;
     let publisher = ping.publisher_builder().create()?;
     let sub = pong.subscriber_builder().create()?;
@@ -352,7 +383,9 @@ fn iox_ping(
     {
         if monotonic_ns() - start > 10_000_000_000 {
             let _ = child.kill();
-            return Err("iceoryx2 peer did not connect".into());
+            return Err(BenchError::NotConnected {
+                transport: "iceoryx2",
+            });
         }
         std::thread::sleep(Duration::from_millis(1));
     }
@@ -368,7 +401,7 @@ fn iox_ping(
         });
         if got != Some(k) {
             let _ = child.kill();
-            return Err(format!("round trip {k} lost").into());
+            return Err(BenchError::Lost(k));
         }
         hist.record(monotonic_ns() - t0);
     }
@@ -388,27 +421,30 @@ fn socket_ping(
     ping_cpu: usize,
     pong_cpu: usize,
     n: u64,
-) -> Result<LatencySummary, Box<dyn std::error::Error + Send + Sync>> {
+) -> Result<LatencySummary, BenchError> {
     pin(ping_cpu);
     let _ = std::fs::remove_file(path);
-    let listener = UnixListener::bind(path)?;
+    let listener = UnixListener::bind(path).map_err(|source| BenchError::Listen {
+        path: path.to_path_buf(),
+        source,
+    })?;
     let mut child = peer(
         exe,
         &peer_args("socket", &path.display().to_string(), wait, pong_cpu, n),
     )?;
-    let (stream, _) = listener.accept()?;
-    let mut s = SocketWaiter::new(stream, wait)?;
+    let (stream, _) = listener.accept().map_err(BenchError::Socket)?;
+    let mut s = SocketWaiter::new(stream, wait).map_err(BenchError::Socket)?;
     let mut hist = Latency::new();
     let mut buf = [0u8; PAYLOAD];
     for k in 0..n {
         buf[..8].copy_from_slice(&k.to_le_bytes());
         let t0 = monotonic_ns();
-        s.stream.write_all(&buf)?;
-        s.read_exact(&mut buf)?;
+        s.stream.write_all(&buf).map_err(BenchError::Socket)?;
+        s.read_exact(&mut buf).map_err(BenchError::Socket)?;
         hist.record(monotonic_ns() - t0);
         if buf[..8] != k.to_le_bytes() {
             let _ = child.kill();
-            return Err(format!("round trip {k} out of order").into());
+            return Err(BenchError::OutOfOrder(k));
         }
     }
     let _ = child.wait();
@@ -443,12 +479,34 @@ fn merge(into: &mut toml::Table, from: toml::Table) {
 }
 
 /// The table `key` of `doc` (empty if absent).
-fn table_of(doc: &toml::Table, key: &str, file: &Path) -> Result<toml::Table, String> {
+fn table_of(doc: &toml::Table, key: &str, file: &Path) -> Result<toml::Table, BenchError> {
     match doc.get(key) {
         None => Ok(toml::Table::new()),
         Some(toml::Value::Table(t)) => Ok(t.clone()),
-        Some(_) => Err(format!("{}: `{key}` is not a table", file.display())),
+        Some(_) => Err(BenchError::NotATable {
+            file: file.to_path_buf(),
+            key: key.to_string(),
+        }),
     }
+}
+
+/// The config file `path` as a TOML table.
+fn read_table(path: &Path) -> Result<toml::Table, BenchError> {
+    std::fs::read_to_string(path)
+        .map_err(|source| BenchError::ReadConfig {
+            path: path.to_path_buf(),
+            source,
+        })?
+        .parse()
+        .map_err(|source| BenchError::ParseConfig {
+            path: path.to_path_buf(),
+            source,
+        })
+}
+
+/// One of the benchmark's own TOML fragments.
+fn built_in(text: &str) -> Result<toml::Table, BenchError> {
+    text.parse().map_err(BenchError::BuiltIn)
 }
 
 /// A scenario file for a benchmark cell named `name`: `base` laid out as `layout`
@@ -459,10 +517,8 @@ fn cell_config(
     name: &str,
     layout: Layout,
     overlay: toml::Table,
-) -> Result<PathBuf, Box<dyn std::error::Error + Send + Sync>> {
-    let mut doc: toml::Table = std::fs::read_to_string(base)
-        .map_err(|e| format!("{}: {e}", base.display()))?
-        .parse()?;
+) -> Result<PathBuf, BenchError> {
+    let mut doc = read_table(base)?;
     table_of(&doc, "cell", base)?;
     match layout {
         Layout::Lockstep => {
@@ -470,7 +526,7 @@ fn cell_config(
             doc.remove("process");
             merge(
                 &mut doc,
-                "[cell]\nperiod_s = 0.004\nsubsteps = 40\n".parse()?,
+                built_in("[cell]\nperiod_s = 0.004\nsubsteps = 40\n")?,
             );
         }
         Layout::Realtime(processes) => {
@@ -485,7 +541,14 @@ fn cell_config(
         [("cell".to_string(), cell.into())].into_iter().collect(),
     );
     let path = o.scratch.join(format!("{name}.toml"));
-    std::fs::write(&path, toml::to_string(&doc)?)?;
+    let text = toml::to_string(&doc).map_err(|source| BenchError::SerializeConfig {
+        path: path.clone(),
+        source,
+    })?;
+    std::fs::write(&path, text).map_err(|source| BenchError::WriteConfig {
+        path: path.clone(),
+        source,
+    })?;
     Ok(path)
 }
 
@@ -497,8 +560,8 @@ fn run_cell(
     cfg: &Path,
     mode: Mode,
     iterations: u32,
-) -> Result<(serde_json::Value, Option<String>), Box<dyn std::error::Error + Send + Sync>> {
-    let scenario = Scenario::load(cfg).map_err(|e| e.to_string())?;
+) -> Result<(serde_json::Value, Option<String>), BenchError> {
+    let scenario = Scenario::load(cfg)?;
     let out = cfg.with_extension("out");
     let mbilc = scenario
         .controllers
@@ -518,13 +581,22 @@ fn run_cell(
         Ended::Completed => None,
         Ended::Interrupted(w) | Ended::Fault(w) => Some(w),
     };
-    let latency = std::fs::read_to_string(out.join("latency.json"))
-        .map_err(|e| e.to_string())
-        .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()));
+    let path = out.join("latency.json");
+    let latency = std::fs::read_to_string(&path)
+        .map_err(|source| BenchError::ReadLatency {
+            path: path.clone(),
+            source,
+        })
+        .and_then(|t| {
+            serde_json::from_str(&t).map_err(|source| BenchError::ParseLatency {
+                path: path.clone(),
+                source,
+            })
+        });
     match (latency, fault) {
         (Ok(l), fault) => Ok((l, fault)),
-        (Err(_), Some(fault)) => Err(fault.into()),
-        (Err(e), None) => Err(format!("latency.json: {e}").into()),
+        (Err(_), Some(fault)) => Err(BenchError::CellFault(fault)),
+        (Err(e), None) => Err(e),
     }
 }
 
@@ -546,9 +618,7 @@ fn cell_row(
         wait.toml()
     );
     unpin();
-    let result = extra
-        .parse::<toml::Table>()
-        .map_err(Into::into)
+    let result = built_in(&extra)
         .and_then(|extra| cell_config(o, &o.config, name, Layout::Lockstep, extra))
         .and_then(|cfg| run_cell(o, &cfg, Mode::Lockstep, (n / LOCKSTEP_SAMPLES) as u32));
     match result {
@@ -559,7 +629,7 @@ fn cell_row(
                 row.error = fault;
             }
         }
-        Err(e) => row.error = Some(e.to_string()),
+        Err(e) => row.error = Some(chain(&e)),
     }
     row
 }
@@ -571,7 +641,7 @@ fn fill_from_run(row: &mut Row, latency: &serde_json::Value, key: &str) {
     match summary_of(&r[key]) {
         Ok(s) if s.count > 0 => row.set(&s),
         Ok(_) => row.error = Some(format!("no `{key}` values recorded")),
-        Err(e) => row.error = Some(e),
+        Err(e) => row.error = Some(chain(&e)),
     }
     row.compute_p99_ns = r["controller_compute"]["p99_ns"].as_u64();
     row.command_misses = r["command_misses"].as_u64();
@@ -689,17 +759,14 @@ struct RateSource {
     from: String,
 }
 
-fn rate_source(o: &BenchOptions, rate: &Rate) -> Result<RateSource, String> {
+fn rate_source(o: &BenchOptions, rate: &Rate) -> Result<RateSource, BenchError> {
     let shipped = o
         .config
         .parent()
         .unwrap_or_else(|| Path::new("."))
         .join(rate.file);
     if shipped.is_file() {
-        let doc: toml::Table = std::fs::read_to_string(&shipped)
-            .map_err(|e| e.to_string())?
-            .parse()
-            .map_err(|e| format!("{}: {e}", shipped.display()))?;
+        let doc = read_table(&shipped)?;
         return Ok(RateSource {
             realtime_processes: table_of(&doc, "process", &shipped)?,
             base: shipped,
@@ -707,10 +774,10 @@ fn rate_source(o: &BenchOptions, rate: &Rate) -> Result<RateSource, String> {
             from: rate.file.to_string(),
         });
     }
-    let processes: toml::Table = REALTIME_PROCESSES.parse().map_err(|e| format!("{e}"))?;
+    let processes = built_in(REALTIME_PROCESSES)?;
     Ok(RateSource {
         base: o.config.clone(),
-        overlay: rate.fallback.parse().map_err(|e| format!("{e}"))?,
+        overlay: built_in(rate.fallback)?,
         realtime_processes: table_of(&processes, "process", Path::new("built-in"))?,
         from: format!(
             "built-in {} values (no {} next to {})",
@@ -741,17 +808,13 @@ fn placement_label(processes: &toml::Table) -> String {
 /// Sets the wait of plant and controller, and SCHED_FIFO 80/79 + mlockall on them
 /// when `fifo` (none otherwise), in `processes`; their other keys (cpu, command)
 /// stay.
-fn tune_roles(
-    processes: &mut toml::Table,
-    wait: RtWait,
-    fifo: bool,
-) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+fn tune_roles(processes: &mut toml::Table, wait: RtWait, fifo: bool) -> Result<(), BenchError> {
     for (role, priority) in [("plant", 80), ("controller", 79)] {
         let t = processes
             .entry(role)
             .or_insert_with(|| toml::Table::new().into())
             .as_table_mut()
-            .ok_or_else(|| format!("`process.{role}` is not a table"))?;
+            .ok_or(BenchError::RoleNotATable { role })?;
         for key in ["wait", "spin_budget_us", "priority", "mlockall"] {
             t.remove(key);
         }
@@ -759,7 +822,7 @@ fn tune_roles(
         if !wait.toml().contains("time_triggered") {
             t.remove("spin_margin_us");
         }
-        merge(t, wait.toml().parse()?);
+        merge(t, built_in(&wait.toml())?);
         if fifo {
             t.insert("priority".into(), priority.into());
             t.insert("mlockall".into(), true.into());
@@ -770,9 +833,10 @@ fn tune_roles(
 
 /// Liveness lenient: a VM stall is counted, not a reason to stop (no hold or
 /// watchdog safe stop, overruns skipped).
-fn lenient_timing() -> Result<toml::Table, toml::de::Error> {
-    "[timing]\nprogress_timeout_realtime_ms = 5000.0\nhold_cycles = 1000000\nwatchdog_ms = 60000.0\non_overrun = \"skip\"\n"
-        .parse()
+fn lenient_timing() -> Result<toml::Table, BenchError> {
+    built_in(
+        "[timing]\nprogress_timeout_realtime_ms = 5000.0\nhold_cycles = 1000000\nwatchdog_ms = 60000.0\non_overrun = \"skip\"\n",
+    )
 }
 
 /// The config of one realtime row: the rate's base, the placement, the wait on plant
@@ -784,12 +848,9 @@ fn realtime_config(
     src: &RateSource,
     name: &str,
     (wait, placement, fifo): (RtWait, Placement, bool),
-) -> Result<(PathBuf, String), Box<dyn std::error::Error + Send + Sync>> {
+) -> Result<(PathBuf, String), BenchError> {
     let mut processes = match placement {
-        Placement::Config => {
-            let doc: toml::Table = std::fs::read_to_string(&o.config)?.parse()?;
-            table_of(&doc, "process", &o.config)?
-        }
+        Placement::Config => table_of(&read_table(&o.config)?, "process", &o.config)?,
         Placement::Realtime => src.realtime_processes.clone(),
         Placement::Udp => return udp_config(o, name, wait, fifo),
     };
@@ -803,8 +864,11 @@ fn realtime_config(
 
 /// A loopback address with a UDP port free right now (the kernel's pick; the socket
 /// is closed again for the drive emulator to bind).
-fn free_udp_addr() -> std::io::Result<String> {
-    let port = UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port();
+fn free_udp_addr() -> Result<String, BenchError> {
+    let port = UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .map_err(BenchError::FreePort)?
+        .port();
     Ok(format!("127.0.0.1:{port}"))
 }
 
@@ -842,39 +906,34 @@ fn udp_config(
     name: &str,
     wait: RtWait,
     fifo: bool,
-) -> Result<(PathBuf, String), Box<dyn std::error::Error + Send + Sync>> {
+) -> Result<(PathBuf, String), BenchError> {
     let base = o
         .config
         .parent()
         .unwrap_or_else(|| Path::new("."))
         .join(UDP_FILE);
     if !base.is_file() {
-        return Err(format!("no {UDP_FILE} next to {}", o.config.display()).into());
+        return Err(BenchError::NoUdpConfig {
+            file: UDP_FILE,
+            config: o.config.clone(),
+        });
     }
-    let doc: toml::Table = std::fs::read_to_string(&base)?
-        .parse()
-        .map_err(|e| format!("{}: {e}", base.display()))?;
+    let doc = read_table(&base)?;
     let mut processes = table_of(&doc, "process", &base)?;
     let mut auxiliary = table_of(&doc, "auxiliary", &base)?;
     let shipped = auxiliary
         .values()
         .find_map(|a| command_arg(a, "--listen"))
-        .ok_or_else(|| {
-            format!(
-                "{}: no `[auxiliary]` command with `--listen <address>`",
-                base.display()
-            )
-        })?
+        .ok_or_else(|| BenchError::NoDriveListen { file: base.clone() })?
         .to_string();
     let addr = free_udp_addr()?;
     let in_auxiliary = replace_in_commands(&mut auxiliary, &shipped, &addr);
     let in_processes = replace_in_commands(&mut processes, &shipped, &addr);
     if in_auxiliary == 0 || in_processes == 0 {
-        return Err(format!(
-            "{}: the drive's address {shipped} is not in a `[process]` command",
-            base.display()
-        )
-        .into());
+        return Err(BenchError::DriveNotInProcess {
+            file: base.clone(),
+            addr: shipped,
+        });
     }
     tune_roles(&mut processes, wait, fifo)?;
     let drive_cpu = auxiliary
@@ -926,14 +985,13 @@ fn timer_row(
         args.extend(["--fifo".into(), "80".into()]);
     }
     let parsed = peer(&o.exe, &args)
-        .and_then(Child::wait_with_output)
-        .map_err(|e| e.to_string())
+        .and_then(|child| child.wait_with_output().map_err(BenchError::ProbeOutput))
         .and_then(|out| {
-            serde_json::from_slice::<serde_json::Value>(&out.stdout).map_err(|e| {
-                format!(
-                    "timer probe ({}): {e}",
-                    String::from_utf8_lossy(&out.stderr).trim()
-                )
+            serde_json::from_slice::<serde_json::Value>(&out.stdout).map_err(|source| {
+                BenchError::TimerProbe {
+                    stderr: String::from_utf8_lossy(&out.stderr).trim().to_string(),
+                    source,
+                }
             })
         })
         .and_then(|v| Ok((summary_of(&v["summary"])?, v)));
@@ -959,7 +1017,7 @@ fn timer_row(
             row.note = (!notes.is_empty()).then(|| notes.join("; "));
             row.granted = Some(g.to_string());
         }
-        Err(e) => row.error = Some(e),
+        Err(e) => row.error = Some(chain(&e)),
     }
     row
 }
@@ -991,21 +1049,16 @@ fn realtime_rows(
             if case.1 == Placement::Udp {
                 name.push_str("_udp");
             }
-            match (&src, case.1) {
-                (_, Placement::Udp) => udp_config(o, &name, case.0, case.2)
-                    .and_then(|(cfg, label)| {
-                        let scenario = Scenario::load(&cfg).map_err(|e| e.to_string())?;
-                        Ok((cfg, label, scenario))
-                    })
-                    .map_err(|e| e.to_string()),
-                (Ok(src), _) => realtime_config(o, src, &name, case)
-                    .and_then(|(cfg, label)| {
-                        let scenario = Scenario::load(&cfg).map_err(|e| e.to_string())?;
-                        Ok((cfg, label, scenario))
-                    })
-                    .map_err(|e| e.to_string()),
-                (Err(e), _) => Err(e.clone()),
-            }
+            let made = match (&src, case.1) {
+                (_, Placement::Udp) => udp_config(o, &name, case.0, case.2),
+                (Ok(src), _) => realtime_config(o, src, &name, case),
+                (Err(e), _) => return Err(chain(e)),
+            };
+            made.and_then(|(cfg, label)| {
+                let scenario = Scenario::load(&cfg)?;
+                Ok((cfg, label, scenario))
+            })
+            .map_err(|e| chain(&e))
         })
         .collect();
     let nominal_ns = 1_000_000_000 / u64::from(rate.hz);
@@ -1075,7 +1128,7 @@ fn realtime_rows(
                     row.error = fault;
                 }
             }
-            Err(e) => row.error = Some(e.to_string()),
+            Err(e) => row.error = Some(chain(&e)),
         }
         row.note = Some(note.join("; "));
         rows.push(row);

@@ -1,0 +1,276 @@
+//! What can fail in the benchmark, named for what failed. [`run_bench`] fails only
+//! on its own setup; a case that fails puts this error's text in its row instead
+//! (with its causes: [`chain`]).
+//!
+//! A variant's message says what failed; the cause is its `source`, not repeated
+//! in the message (print with `{:#}` or [`chain`]).
+//!
+//! [`run_bench`]: crate::run_bench
+
+use std::io;
+use std::path::PathBuf;
+
+use deltacell_config::ConfigError;
+use iceoryx2::port::SendError;
+use iceoryx2::port::listener::ListenerCreateError;
+use iceoryx2::port::notifier::NotifierCreateError;
+use iceoryx2::port::publisher::PublisherCreateError;
+use iceoryx2::port::subscriber::SubscriberCreateError;
+use iceoryx2::service::builder::event::EventOpenOrCreateError;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
+use iceoryx2::service::service_name::ServiceNameError;
+use thiserror::Error;
+
+/// Why the benchmark, one of its cases or its helper process failed.
+#[derive(Debug, Error)]
+pub enum BenchError {
+    /// The scratch folder (cell runs, sockets) cannot be made: nothing ran.
+    #[error("cannot create the scratch folder {}", dir.display())]
+    Scratch {
+        /// The folder.
+        dir: PathBuf,
+        /// Why.
+        #[source]
+        source: io::Error,
+    },
+    /// A helper process (`deltacell bench-peer <kind>`) cannot be started.
+    #[error("cannot start `{} bench-peer {kind}`", exe.display())]
+    Spawn {
+        /// The executable.
+        exe: PathBuf,
+        /// The helper: `burn`, `iceoryx2`, `socket` or `timer`.
+        kind: String,
+        /// Why.
+        #[source]
+        source: io::Error,
+    },
+    /// The cell's iceoryx2 node cannot be created (`deltacell_msgs::Cell::node`:
+    /// a place this user may not use, or iceoryx2's own error).
+    #[error("cannot create the iceoryx2 node {name:?}")]
+    Node {
+        /// The node's name.
+        name: String,
+        /// Why (boxed by `deltacell_msgs`).
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// A ping-pong service's name is not a valid iceoryx2 service name.
+    #[error("{name:?} is not an iceoryx2 service name")]
+    ServiceName {
+        /// The name.
+        name: String,
+        /// Why.
+        #[source]
+        source: ServiceNameError,
+    },
+    /// A ping-pong's publish-subscribe service cannot be opened or created.
+    #[error("cannot open the iceoryx2 service {name:?}")]
+    PubSubService {
+        /// The service's name.
+        name: String,
+        /// Why.
+        #[source]
+        source: PublishSubscribeOpenOrCreateError,
+    },
+    /// A ping-pong's event service cannot be opened or created.
+    #[error("cannot open the iceoryx2 event service {name:?}")]
+    EventService {
+        /// The service's name.
+        name: String,
+        /// Why.
+        #[source]
+        source: EventOpenOrCreateError,
+    },
+    /// A ping-pong's publisher cannot be created.
+    #[error("cannot create the iceoryx2 publisher")]
+    Publisher(#[from] PublisherCreateError),
+    /// A ping-pong's subscriber cannot be created.
+    #[error("cannot create the iceoryx2 subscriber")]
+    Subscriber(#[from] SubscriberCreateError),
+    /// A ping-pong's event listener cannot be created.
+    #[error("cannot create the iceoryx2 listener")]
+    Listener(#[from] ListenerCreateError),
+    /// A ping-pong's event notifier cannot be created.
+    #[error("cannot create the iceoryx2 notifier")]
+    Notifier(#[from] NotifierCreateError),
+    /// A ping or pong sample cannot be sent.
+    #[error("cannot send an iceoryx2 sample")]
+    Send(#[from] SendError),
+    /// The other side of a ping-pong did not connect within 10 s.
+    #[error("{transport} peer did not connect")]
+    NotConnected {
+        /// `iceoryx2`.
+        transport: &'static str,
+    },
+    /// The pong side saw the ping side go away before the last round trip.
+    #[error("ping side went away")]
+    PingGone,
+    /// A round trip's answer did not come within 5 s.
+    #[error("round trip {0} lost")]
+    Lost(u64),
+    /// A round trip's answer was another round trip's.
+    #[error("round trip {0} out of order")]
+    OutOfOrder(u64),
+    /// The ping-pong's Unix socket cannot be bound.
+    #[error("cannot listen on the socket {}", path.display())]
+    Listen {
+        /// The socket's path.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: io::Error,
+    },
+    /// The pong side cannot connect to the ping side's Unix socket.
+    #[error("cannot connect to the socket {}", path.display())]
+    Connect {
+        /// The socket's path.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: io::Error,
+    },
+    /// Accepting, reading or writing the ping-pong's Unix socket failed.
+    #[error("the ping-pong socket failed")]
+    Socket(#[source] io::Error),
+    /// The timer probe's output cannot be read.
+    #[error("cannot read the timer probe's output")]
+    ProbeOutput(#[source] io::Error),
+    /// The timer probe's output is not its JSON summary.
+    #[error("timer probe ({stderr})")]
+    TimerProbe {
+        /// What the probe said on stderr.
+        stderr: String,
+        /// Why its stdout is not the summary.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// A histogram (of `latency.json` or a probe) is missing or malformed: an
+    /// error, never zeros.
+    #[error("no histogram in {value}")]
+    NoHistogram {
+        /// What was there instead.
+        value: String,
+        /// Why it is not a histogram summary.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// A config file a cell is made from cannot be read.
+    #[error("cannot read {}", path.display())]
+    ReadConfig {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: io::Error,
+    },
+    /// A config file a cell is made from is not TOML.
+    #[error("{}", path.display())]
+    ParseConfig {
+        /// The file.
+        path: PathBuf,
+        /// Where and why.
+        #[source]
+        source: toml::de::Error,
+    },
+    /// A key of a config file that must be a table is something else.
+    #[error("{}: `{key}` is not a table", file.display())]
+    NotATable {
+        /// The file (or `built-in`).
+        file: PathBuf,
+        /// The key.
+        key: String,
+    },
+    /// A role's table in a row's `[process]` is something else.
+    #[error("`process.{role}` is not a table")]
+    RoleNotATable {
+        /// The role.
+        role: &'static str,
+    },
+    /// One of the benchmark's own TOML fragments does not parse (a bug here).
+    #[error("a built-in config fragment")]
+    BuiltIn(#[source] toml::de::Error),
+    /// A benchmark cell's config cannot be serialized.
+    #[error("cannot serialize {}", path.display())]
+    SerializeConfig {
+        /// The file it was for.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: toml::ser::Error,
+    },
+    /// A benchmark cell's config cannot be written.
+    #[error("cannot write {}", path.display())]
+    WriteConfig {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: io::Error,
+    },
+    /// The row behind the wire has no `case1-udp.toml` next to `--config`.
+    #[error("no {file} next to {}", config.display())]
+    NoUdpConfig {
+        /// The file looked for.
+        file: &'static str,
+        /// `--config`.
+        config: PathBuf,
+    },
+    /// The UDP config has no drive emulator to move to a free port.
+    #[error("{}: no `[auxiliary]` command with `--listen <address>`", file.display())]
+    NoDriveListen {
+        /// The UDP config.
+        file: PathBuf,
+    },
+    /// The UDP config's plant does not talk to the drive it starts.
+    #[error("{}: the drive's address {addr} is not in a `[process]` command", file.display())]
+    DriveNotInProcess {
+        /// The UDP config.
+        file: PathBuf,
+        /// The drive's `--listen` address.
+        addr: String,
+    },
+    /// No free loopback UDP port for the drive emulator.
+    #[error("cannot find a free UDP port")]
+    FreePort(#[source] io::Error),
+    /// A benchmark cell's scenario is not valid.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The supervisor of a benchmark cell failed (`deltacell_node`'s error).
+    #[error(transparent)]
+    Cell(#[from] deltacell_node::context::RoleError),
+    /// A benchmark cell ended early and left no `latency.json`: the supervisor's
+    /// account of the fault.
+    #[error("{0}")]
+    CellFault(String),
+    /// A benchmark cell's `latency.json` cannot be read.
+    #[error("cannot read {}", path.display())]
+    ReadLatency {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: io::Error,
+    },
+    /// A benchmark cell's `latency.json` is not JSON.
+    #[error("{}", path.display())]
+    ParseLatency {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: serde_json::Error,
+    },
+}
+
+/// `e` and its causes on one line (`a: b: c`), as `{:#}` prints an anyhow error:
+/// the text a failed case leaves in its row.
+pub(crate) fn chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        text.push_str(": ");
+        text.push_str(&c.to_string());
+        cause = c.source();
+    }
+    text
+}
