@@ -81,6 +81,7 @@ pub(crate) fn bridge(a: &BridgeArgs) -> Result<(), Failure> {
             connect_timeout_ns: ns(a.connect_timeout_ms),
             ..LinkLimits::default()
         };
+        // The device's error and its causes reach the user as one line (OpenError).
         Ok(UdpDrive::open(
             a.drive,
             scenario.references.as_slice()[0].q,
@@ -91,7 +92,7 @@ pub(crate) fn bridge(a: &BridgeArgs) -> Result<(), Failure> {
 
 pub(crate) fn emulator(a: &EmulatorArgs) -> Result<(), Failure> {
     let scenario = Scenario::load(&a.config)?;
-    let socket = emulator::bind(a.listen).map_err(Failure::Input)?;
+    let socket = emulator::bind(a.listen).map_err(Failure::input)?;
     let granted = RtRequest {
         cpu: a.cpu,
         fifo_priority: a.priority,

@@ -35,9 +35,17 @@ impl<E: Into<Box<dyn std::error::Error + Send + Sync>>> From<E> for OpenError {
     }
 }
 
+/// The error and its causes, `error: cause: cause` (a typed drive error names what
+/// failed; its source, the OS's reason).
 impl std::fmt::Display for OpenError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        self.0.fmt(f)
+        self.0.fmt(f)?;
+        let mut cause = self.0.source();
+        while let Some(c) = cause {
+            write!(f, ": {c}")?;
+            cause = c.source();
+        }
+        Ok(())
     }
 }
 
