@@ -399,10 +399,88 @@ fn one_line(s: &str) -> String {
     s.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
+/// Checks every section of the file, in file order, and builds the scenario;
+/// the first value out of range is the error, naming its key.
 fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
     let c = Check { file: path };
+    let CellPart {
+        name,
+        ipc_dir,
+        period,
+    } = cell(&c, path, &f.cell)?;
+    let (robot, torque_limit, command_limit) = robot(&c, &f.robot)?;
+    let model_error = c.range(
+        "model_error.fraction",
+        f.model_error.fraction,
+        0.0,
+        false,
+        0.99,
+        "share of the model",
+    )?;
+    let disturbance = disturbance(&c, &f.disturbance, period)?;
+    let payload = payload(&c, &f.payload)?;
+    let (path_spec, references) = trajectory(&c, &f.trajectory, robot, period)?;
+    let controllers = controllers(&c, &f.controller)?;
+    let theorem = theorem(&c, &f.theorem)?;
+    output(&c, &f.output)?;
+    let processes = [
+        (ROLES[0], &f.process.plant),
+        (ROLES[1], &f.process.controller),
+        (ROLES[2], &f.process.trajectory),
+        (ROLES[3], &f.process.logger),
+    ]
+    .map(|(role, p)| process(&c, role, p, period * 1e6));
+    let [plant_p, controller_p, trajectory_p, logger_p] = processes;
+    let processes = [plant_p?, controller_p?, trajectory_p?, logger_p?];
+    let auxiliary = f
+        .auxiliary
+        .iter()
+        .map(|(name, a)| auxiliary(&c, name, a))
+        .collect::<Result<Vec<_>, _>>()?;
+    let timing = timing(&c, &f.timing, period)?;
 
-    let name = match f.cell.name {
+    Ok(Scenario {
+        processes,
+        auxiliary,
+        timing,
+        file: path.to_path_buf(),
+        name,
+        ipc_dir,
+        period,
+        iterations: f.cell.iterations,
+        seed: f.cell.seed,
+        robot,
+        model_error,
+        plant: PlantConfig {
+            period,
+            substeps: f.cell.substeps,
+            torque_limit,
+            command_limit,
+            disturbance,
+            payload,
+            seed: f.cell.seed,
+        },
+        path: path_spec,
+        references,
+        controllers,
+        theorem,
+        trace_iterations: f.output.trace_iterations,
+        mcap: f.output.mcap,
+        record_queue: f.output.record_queue,
+    })
+}
+
+/// What `[cell]` gives the scenario besides its plain values.
+struct CellPart {
+    name: String,
+    ipc_dir: Option<PathBuf>,
+    period: f64,
+}
+
+/// `[cell]`: the name (from the file's if not given), the place, the period, the
+/// substeps and the iterations.
+fn cell(c: &Check<'_>, path: &Path, cell: &raw::Cell) -> Result<CellPart, ConfigError> {
+    let name = match cell.name.clone() {
         Some(n) => n,
         None => path
             .file_stem()
@@ -421,30 +499,34 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
             format!("{name:?}: expected 1 to 64 characters of a-z, A-Z, 0-9, '-', '_' (it names services and files)"),
         ));
     }
-    let ipc_dir = f
-        .cell
-        .ipc_dir
-        .as_deref()
-        .map(|d| ipc_dir(&c, d))
-        .transpose()?;
-    let period = c.range("cell.period_s", f.cell.period_s, 1e-5, false, 0.1, "s")?;
-    if !(1..=1000).contains(&f.cell.substeps) {
+    let ipc_dir = cell.ipc_dir.as_deref().map(|d| ipc_dir(c, d)).transpose()?;
+    let period = c.range("cell.period_s", cell.period_s, 1e-5, false, 0.1, "s")?;
+    if !(1..=1000).contains(&cell.substeps) {
         return Err(c.fail(
             "cell.substeps",
-            format!("{}: expected an integer 1 ≤ value ≤ 1000", f.cell.substeps),
+            format!("{}: expected an integer 1 ≤ value ≤ 1000", cell.substeps),
         ));
     }
-    if !(1..=MAX_ITERATIONS).contains(&f.cell.iterations) {
+    if !(1..=MAX_ITERATIONS).contains(&cell.iterations) {
         return Err(c.fail(
             "cell.iterations",
             format!(
                 "{}: expected an integer 1 ≤ value ≤ {MAX_ITERATIONS}",
-                f.cell.iterations
+                cell.iterations
             ),
         ));
     }
 
-    let r = &f.robot;
+    Ok(CellPart {
+        name,
+        ipc_dir,
+        period,
+    })
+}
+
+/// `[robot]`: geometry, masses, the plant's torque limit and the contract's
+/// command limit.
+fn robot(c: &Check<'_>, r: &raw::Robot) -> Result<(DeltaParams, f64, f64), ConfigError> {
     let robot = DeltaParams {
         geometry: Geometry {
             upper_arm: c.positive("robot.upper_arm_m", r.upper_arm_m, 10.0, "m")?,
@@ -480,31 +562,30 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
         1e9,
         "N·m, at least robot.torque_limit_nm",
     )?;
-    let model_error = c.range(
-        "model_error.fraction",
-        f.model_error.fraction,
-        0.0,
-        false,
-        0.99,
-        "share of the model",
-    )?;
-    let disturbance = Disturbance {
-        amplitude: c.non_negative(
-            "disturbance.amplitude_nm",
-            f.disturbance.amplitude_nm,
-            1e6,
-            "N·m",
-        )?,
+    Ok((robot, torque_limit, command_limit))
+}
+
+/// `[disturbance]`: a sinusoid below Nyquist.
+fn disturbance(
+    c: &Check<'_>,
+    d: &raw::Disturbance,
+    period: f64,
+) -> Result<Disturbance, ConfigError> {
+    Ok(Disturbance {
+        amplitude: c.non_negative("disturbance.amplitude_nm", d.amplitude_nm, 1e6, "N·m")?,
         frequency: c.non_negative(
             "disturbance.frequency_hz",
-            f.disturbance.frequency_hz,
+            d.frequency_hz,
             0.5 / period,
             "Hz, below Nyquist",
         )?,
-    };
+    })
+}
 
-    let mut payload = Vec::with_capacity(f.payload.len());
-    for (n, p) in f.payload.iter().enumerate() {
+/// `[[payload]]`: payload steps over iterations.
+fn payload(c: &Check<'_>, steps: &[raw::Payload]) -> Result<Vec<PayloadStep>, ConfigError> {
+    let mut payload = Vec::with_capacity(steps.len());
+    for (n, p) in steps.iter().enumerate() {
         let key = |k: &str| format!("payload[{n}].{k}");
         if p.from_iteration < 1 {
             return Err(c.fail(
@@ -528,7 +609,17 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
         });
     }
 
-    let t = &f.trajectory;
+    Ok(payload)
+}
+
+/// `[trajectory]`: the pick-and-place path, sampled into the joint references
+/// (every sample inside the workspace, cond(J) bounded).
+fn trajectory(
+    c: &Check<'_>,
+    t: &raw::Trajectory,
+    robot: DeltaParams,
+    period: f64,
+) -> Result<(PickPlacePath, ReferenceTable), ConfigError> {
     let start = c.vector(
         "trajectory.start_m",
         Vector3::from(t.start_m),
@@ -567,15 +658,20 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
     let references = ReferenceTable::sample(&Delta::new(robot), &path_spec, period, max_condition)
         .map_err(|e| c.fail("trajectory", format!("{e}; expected a path inside the workspace of [robot], cond(J) ≤ trajectory.max_condition")))?;
 
-    if f.controller.is_empty() {
+    Ok((path_spec, references))
+}
+
+/// `[[controller]]`: at least one, names unique.
+fn controllers(c: &Check<'_>, all: &[raw::Controller]) -> Result<Vec<ControllerSpec>, ConfigError> {
+    if all.is_empty() {
         return Err(c.fail(
             "controller",
             "no controller configured: expected at least one [[controller]] table with `name` and `kind` (mbilc, pid, pdilc)".into(),
         ));
     }
-    let mut controllers: Vec<ControllerSpec> = Vec::with_capacity(f.controller.len());
-    for (n, rc) in f.controller.iter().enumerate() {
-        let spec = controller(&c, n, rc)?;
+    let mut controllers: Vec<ControllerSpec> = Vec::with_capacity(all.len());
+    for (n, rc) in all.iter().enumerate() {
+        let spec = controller(c, n, rc)?;
         if controllers.iter().any(|s| s.name == spec.name) {
             return Err(c.fail(
                 &format!("controller[{n}].name"),
@@ -585,9 +681,13 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
         controllers.push(spec);
     }
 
-    let th = &f.theorem;
+    Ok(controllers)
+}
+
+/// `[theorem]`: the constants of the convergence conditions.
+fn theorem(c: &Check<'_>, th: &raw::Theorem) -> Result<TheoremConstants, ConfigError> {
     let big = 1e9;
-    let theorem = TheoremConstants {
+    Ok(TheoremConstants {
         k_c1: c.positive("theorem.k_c1", th.k_c1, big, "kg·m²")?,
         k_c2: c.positive("theorem.k_c2", th.k_c2, big, "kg·m²")?,
         k_g: c.positive("theorem.k_g", th.k_g, big, "kg·m²/s²")?,
@@ -597,9 +697,12 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
         k_m: c.positive("theorem.k_m", th.k_m, big, "kg·m²/rad")?,
         l_d: c.non_negative("theorem.l_d", th.l_d, big, "N·m")?,
         gamma_margin: c.positive("theorem.gamma_margin", th.gamma_margin, big, "rad/s²")?,
-    };
+    })
+}
 
-    for (n, k) in f.output.trace_iterations.iter().enumerate() {
+/// `[output]`: traced iterations and the record's queue.
+fn output(c: &Check<'_>, o: &raw::Output) -> Result<(), ConfigError> {
+    for (n, k) in o.trace_iterations.iter().enumerate() {
         if *k < 1 || *k > MAX_ITERATIONS {
             return Err(c.fail(
                 &format!("output.trace_iterations[{n}]"),
@@ -608,21 +711,21 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
         }
     }
 
-    let processes = [
-        (ROLES[0], &f.process.plant),
-        (ROLES[1], &f.process.controller),
-        (ROLES[2], &f.process.trajectory),
-        (ROLES[3], &f.process.logger),
-    ]
-    .map(|(role, p)| process(&c, role, p, period * 1e6));
-    let [plant_p, controller_p, trajectory_p, logger_p] = processes;
-    let processes = [plant_p?, controller_p?, trajectory_p?, logger_p?];
-    let auxiliary = f
-        .auxiliary
-        .iter()
-        .map(|(name, a)| auxiliary(&c, name, a))
-        .collect::<Result<Vec<_>, _>>()?;
-    let t = &f.timing;
+    if !(1024..=1 << 24).contains(&o.record_queue) {
+        return Err(c.fail(
+            "output.record_queue",
+            format!(
+                "{}: expected an integer 1024 ≤ value ≤ 16777216 (items)",
+                o.record_queue
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// `[timing]`: the mode, deadlines, lateness policies, heartbeat and progress
+/// bounds, the logger's buffer.
+fn timing(c: &Check<'_>, t: &raw::Timing, period: f64) -> Result<TimingSpec, ConfigError> {
     let us = |key: &str, v: f64, lo: f64, hi: f64| -> Result<u64, ConfigError> {
         Ok((c.range(key, v, lo, false, hi, "µs")? * 1e3) as u64)
     };
@@ -747,15 +850,6 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
             ));
         }
     }
-    if !(1024..=1 << 24).contains(&f.output.record_queue) {
-        return Err(c.fail(
-            "output.record_queue",
-            format!(
-                "{}: expected an integer 1024 ≤ value ≤ 16777216 (items)",
-                f.output.record_queue
-            ),
-        ));
-    }
     if !(16..=1 << 20).contains(&t.logger_buffer) {
         return Err(c.fail(
             "timing.logger_buffer",
@@ -766,35 +860,7 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
         ));
     }
 
-    Ok(Scenario {
-        processes,
-        auxiliary,
-        timing,
-        file: path.to_path_buf(),
-        name,
-        ipc_dir,
-        period,
-        iterations: f.cell.iterations,
-        seed: f.cell.seed,
-        robot,
-        model_error,
-        plant: PlantConfig {
-            period,
-            substeps: f.cell.substeps,
-            torque_limit,
-            command_limit,
-            disturbance,
-            payload,
-            seed: f.cell.seed,
-        },
-        path: path_spec,
-        references,
-        controllers,
-        theorem,
-        trace_iterations: f.output.trace_iterations,
-        mcap: f.output.mcap,
-        record_queue: f.output.record_queue,
-    })
+    Ok(timing)
 }
 
 fn process(

@@ -4,6 +4,7 @@
 //! view.
 
 pub mod controller_role;
+mod join;
 pub mod logger_role;
 mod run_files;
 pub mod trajectory_role;

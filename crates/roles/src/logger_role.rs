@@ -3,7 +3,7 @@
 //! `deltacell sim`, and writes the run's files as it goes. It polls (never
 //! notified) and no publisher waits for it: it is off the critical path.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -20,29 +20,12 @@ use deltacell_report::{Recorder, RunHeader, SampleRecord};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{ZeroCopySend, ipc};
 
+use crate::join::{Join, Sequence};
 use crate::run_files::RunFiles;
 use deltacell_msgs::CellError;
 use deltacell_runtime::Latency;
 use deltacell_runtime::RoleError;
 use deltacell_runtime::context::{Interrupt, RoleContext};
-
-/// Per-topic bookkeeping: the next sequence number expected and what was lost.
-#[derive(Debug, Default, Clone, Copy)]
-struct Sequence {
-    next: u64,
-    lost: u64,
-    received: u64,
-}
-
-impl Sequence {
-    fn see(&mut self, seq: u64) {
-        if seq > self.next {
-            self.lost += seq - self.next;
-        }
-        self.next = self.next.max(seq + 1);
-        self.received += 1;
-    }
-}
 
 /// Timing of one controller run, from what the samples carry.
 #[derive(Debug, Default)]
@@ -74,6 +57,91 @@ struct RunTiming {
     device_losses: u64,
     /// The device link's events, summed over the run.
     link: [u64; 5],
+}
+
+impl RunTiming {
+    /// Accounts for one joined cycle: round trips of a live cycle, command misses
+    /// and their runs, the device's link, overruns (each once, on its first
+    /// skipped state) and the plant's wake-up lateness (realtime). Pure: no IPC,
+    /// no I/O; allocates only while the first [`MAX_LISTED_OVERRUNS`] misses and
+    /// overruns are listed.
+    fn account(&mut self, st: &PlantState, sp: &Setpoint, ap: &Applied, realtime: bool) {
+        let live = ap.skipped == 0 && ap.command_missed == 0;
+        if live {
+            self.round_trip.record(ap.round_trip_ns);
+            if ap.command_sent_ns > 0 {
+                self.controller_side
+                    .record(ap.command_sent_ns.saturating_sub(st.stamp.time_ns));
+                self.plant_side
+                    .record(ap.stamp.time_ns.saturating_sub(ap.command_sent_ns));
+            }
+        }
+        self.command_misses += u64::from(ap.command_missed);
+        if ap.device_round_trip_ns > 0 {
+            self.device_round_trip.record(ap.device_round_trip_ns);
+        }
+        self.device_losses += u64::from(ap.device_lost);
+        let l = &ap.link;
+        for (sum, v) in self.link.iter_mut().zip([
+            l.crc_failures,
+            l.malformed,
+            l.wrong_cycle,
+            l.stale,
+            l.retransmits,
+        ]) {
+            *sum += u64::from(v);
+        }
+        // Misses in a row, as the plant counts them against hold_cycles
+        // (a skipped cycle neither adds nor resets).
+        if ap.command_missed != 0 {
+            if self.miss_list.len() < MAX_LISTED_OVERRUNS {
+                self.miss_list.push(MissRecord {
+                    cycle: st.stamp.cycle,
+                    iteration: st.stamp.iteration,
+                    sample: st.stamp.sample as usize,
+                    state_late_ns: st.wake_late_ns,
+                });
+            }
+            self.miss_run += 1;
+            self.longest_miss_run = self.longest_miss_run.max(self.miss_run);
+        } else if ap.skipped == 0 {
+            self.miss_run = 0;
+        }
+        // The overrun under way is the last listed, unless the list was full.
+        if st.skipped == SKIPPED_MORE
+            && self.overruns as usize <= MAX_LISTED_OVERRUNS
+            && let Some(last) = self.overrun_list.last_mut()
+        {
+            last.skipped += 1;
+        }
+        self.skipped_cycles += u64::from(st.skipped != 0);
+        if realtime {
+            // Every wake-up of the plant once: each live cycle's, and the one
+            // that found an overrun (on the first state it skipped).
+            if st.skipped == SKIPPED_FIRST {
+                self.overruns += 1;
+                self.overrun_length.record(st.wake_late_ns.max(0) as u64);
+                if self.overrun_list.len() < MAX_LISTED_OVERRUNS {
+                    self.overrun_list.push(OverrunRecord {
+                        cycle: st.stamp.cycle,
+                        iteration: st.stamp.iteration,
+                        sample: st.stamp.sample as usize,
+                        late_ns: st.wake_late_ns,
+                        skipped: 1,
+                    });
+                }
+            }
+            if st.skipped != SKIPPED_MORE {
+                if st.wake_late_ns >= 0 {
+                    self.jitter.record(st.wake_late_ns as u64);
+                } else {
+                    self.early_wakeups += 1;
+                }
+            }
+        }
+        self.setpoint_lead
+            .record(st.stamp.time_ns.saturating_sub(sp.stamp.time_ns));
+    }
 }
 
 /// Overruns (and command misses) listed one by one in `latency.json` (all are
@@ -188,13 +256,10 @@ pub fn run(
         );
         let total = u64::from(start.iterations) * n_samples as u64;
         let mut seq = [Sequence::default(); 4];
-        let mut states: VecDeque<PlantState> = VecDeque::with_capacity(cap);
-        let mut setpoints: VecDeque<Setpoint> = VecDeque::with_capacity(cap);
-        let mut applied: VecDeque<Applied> = VecDeque::with_capacity(cap);
+        let mut join = Join::with_capacity(cap);
         let mut timing = RunTiming::default();
         let mut recorded = 0u64;
         let mut trace_written = 0usize;
-        let mut unjoined = 0u64;
         // The iteration samples are being recorded for, until committed.
         let mut open: Option<u32> = None;
         let mut failure: Option<String> = None;
@@ -221,26 +286,19 @@ pub fn run(
                 stop = StopKind::Writing;
                 break 'run RoleState::SafeStop;
             }
+            // Applied torques first: whatever a taken Applied n says happened was
+            // published before it (setpoint n, state n, command n), so this pass
+            // takes it too and an iteration the join closes has all its samples
+            // in the record before its mark.
             got += take_of_run(
-                &state_sub,
+                &applied_sub,
                 take,
                 run,
                 |s| s.stamp,
-                &mut seq[0],
+                &mut seq[3],
                 |s| {
-                    mcap.state(s);
-                    states.push_back(*s);
-                },
-            )?;
-            got += take_of_run(
-                &setpoint_sub,
-                take,
-                run,
-                |s| s.stamp,
-                &mut seq[1],
-                |s| {
-                    mcap.setpoint(s);
-                    setpoints.push_back(*s);
+                    mcap.applied(s);
+                    join.applied(*s);
                 },
             )?;
             got += take_of_run(
@@ -255,14 +313,25 @@ pub fn run(
                 },
             )?;
             got += take_of_run(
-                &applied_sub,
+                &state_sub,
                 take,
                 run,
                 |s| s.stamp,
-                &mut seq[3],
+                &mut seq[0],
                 |s| {
-                    mcap.applied(s);
-                    applied.push_back(*s);
+                    mcap.state(s);
+                    join.state(*s);
+                },
+            )?;
+            got += take_of_run(
+                &setpoint_sub,
+                take,
+                run,
+                |s| s.stamp,
+                &mut seq[1],
+                |s| {
+                    mcap.setpoint(s);
+                    join.setpoint(*s);
                 },
             )?;
             while let Some(s) = status_sub.receive()? {
@@ -273,28 +342,8 @@ pub fn run(
                 }
             }
             // Join state n, setpoint n and applied n on the cycle number.
-            while let (Some(st), Some(sp), Some(ap)) =
-                (states.front(), setpoints.front(), applied.front())
-            {
-                let c = st.stamp.cycle.min(sp.stamp.cycle).min(ap.stamp.cycle);
-                if st.stamp.cycle != c || sp.stamp.cycle != c || ap.stamp.cycle != c {
-                    // A sample of cycle c is missing on some topic: counted as lost there.
-                    unjoined += 1;
-                    if st.stamp.cycle == c {
-                        states.pop_front();
-                    }
-                    if sp.stamp.cycle == c {
-                        setpoints.pop_front();
-                    }
-                    if ap.stamp.cycle == c {
-                        applied.pop_front();
-                    }
-                    continue;
-                }
-                let (st, sp, ap) = (*st, *sp, *ap);
-                states.pop_front();
-                setpoints.pop_front();
-                applied.pop_front();
+            while let Some((st, sp, ap)) = join.next() {
+                let c = st.stamp.cycle;
                 let k = st.stamp.iteration;
                 let i = st.stamp.sample as usize;
                 // Samples of the open iteration's end were lost (the logger fell
@@ -331,84 +380,7 @@ pub fn run(
                 if let Some(l) = &live_view {
                     l.cycle(&st, &sp, &ap);
                 }
-                let live = ap.skipped == 0 && ap.command_missed == 0;
-                if live {
-                    timing.round_trip.record(ap.round_trip_ns);
-                    if ap.command_sent_ns > 0 {
-                        timing
-                            .controller_side
-                            .record(ap.command_sent_ns.saturating_sub(st.stamp.time_ns));
-                        timing
-                            .plant_side
-                            .record(ap.stamp.time_ns.saturating_sub(ap.command_sent_ns));
-                    }
-                }
-                timing.command_misses += u64::from(ap.command_missed);
-                if ap.device_round_trip_ns > 0 {
-                    timing.device_round_trip.record(ap.device_round_trip_ns);
-                }
-                timing.device_losses += u64::from(ap.device_lost);
-                let l = &ap.link;
-                for (sum, v) in timing.link.iter_mut().zip([
-                    l.crc_failures,
-                    l.malformed,
-                    l.wrong_cycle,
-                    l.stale,
-                    l.retransmits,
-                ]) {
-                    *sum += u64::from(v);
-                }
-                // Misses in a row, as the plant counts them against hold_cycles
-                // (a skipped cycle neither adds nor resets).
-                if ap.command_missed != 0 {
-                    if timing.miss_list.len() < MAX_LISTED_OVERRUNS {
-                        timing.miss_list.push(MissRecord {
-                            cycle: c,
-                            iteration: k,
-                            sample: i,
-                            state_late_ns: st.wake_late_ns,
-                        });
-                    }
-                    timing.miss_run += 1;
-                    timing.longest_miss_run = timing.longest_miss_run.max(timing.miss_run);
-                } else if ap.skipped == 0 {
-                    timing.miss_run = 0;
-                }
-                // The overrun under way is the last listed, unless the list was full.
-                if st.skipped == SKIPPED_MORE
-                    && timing.overruns as usize <= MAX_LISTED_OVERRUNS
-                    && let Some(last) = timing.overrun_list.last_mut()
-                {
-                    last.skipped += 1;
-                }
-                timing.skipped_cycles += u64::from(st.skipped != 0);
-                if start.mode == Mode::Realtime {
-                    // Every wake-up of the plant once: each live cycle's, and the one
-                    // that found an overrun (on the first state it skipped).
-                    if st.skipped == SKIPPED_FIRST {
-                        timing.overruns += 1;
-                        timing.overrun_length.record(st.wake_late_ns.max(0) as u64);
-                        if timing.overrun_list.len() < MAX_LISTED_OVERRUNS {
-                            timing.overrun_list.push(OverrunRecord {
-                                cycle: c,
-                                iteration: k,
-                                sample: i,
-                                late_ns: st.wake_late_ns,
-                                skipped: 1,
-                            });
-                        }
-                    }
-                    if st.skipped != SKIPPED_MORE {
-                        if st.wake_late_ns >= 0 {
-                            timing.jitter.record(st.wake_late_ns as u64);
-                        } else {
-                            timing.early_wakeups += 1;
-                        }
-                    }
-                }
-                timing
-                    .setpoint_lead
-                    .record(st.stamp.time_ns.saturating_sub(sp.stamp.time_ns));
+                timing.account(&st, &sp, &ap, start.mode == Mode::Realtime);
                 recorded = c + 1;
                 if i + 1 == n_samples {
                     open = None;
@@ -520,7 +492,7 @@ pub fn run(
                 setpoint: seq[1].lost,
                 command: seq[2].lost,
                 applied: seq[3].lost,
-                unjoined_cycles: unjoined,
+                unjoined_cycles: join.unjoined(),
             },
         });
         // The logger's own grant beside the others'.
@@ -707,5 +679,117 @@ fn quantiles(l: &Latency) -> Quantiles {
         p999_ns: s.p999_ns,
         max_ns: s.max_ns,
         count: s.count,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use deltacell_msgs::Stamp;
+
+    use super::*;
+
+    /// Cycle `c` as the plant reports it: its skip code and wake-up lateness, and
+    /// whether its command came.
+    fn cycle(
+        c: u64,
+        skipped: u32,
+        wake_late_ns: i64,
+        missed: bool,
+    ) -> (PlantState, Setpoint, Applied) {
+        let stamp = Stamp {
+            cycle: c,
+            time_ns: 1_000_000 + c * 1_000_000,
+            ..Stamp::default()
+        };
+        let st = PlantState {
+            stamp,
+            skipped,
+            wake_late_ns,
+            ..PlantState::default()
+        };
+        let sp = Setpoint {
+            stamp: Stamp {
+                time_ns: stamp.time_ns - 300_000,
+                ..stamp
+            },
+            ..Setpoint::default()
+        };
+        let ap = Applied {
+            stamp: Stamp {
+                time_ns: stamp.time_ns + 20_000,
+                ..stamp
+            },
+            command_missed: u32::from(missed),
+            skipped: u32::from(skipped != 0),
+            round_trip_ns: if missed { 0 } else { 20_000 },
+            command_sent_ns: if missed { 0 } else { stamp.time_ns + 15_000 },
+            ..Applied::default()
+        };
+        (st, sp, ap)
+    }
+
+    fn account(cycles: &[(PlantState, Setpoint, Applied)], realtime: bool) -> RunTiming {
+        let mut t = RunTiming::default();
+        for (st, sp, ap) in cycles {
+            t.account(st, sp, ap, realtime);
+        }
+        t
+    }
+
+    /// An overrun counts once, on its first skipped state, with every state it
+    /// skipped; the plant's lateness is one value per wake-up (not for the states
+    /// an overrun skipped); an early wake-up is counted apart.
+    #[test]
+    fn an_overrun_counts_once_with_its_skipped_cycles_and_each_wake_up_once() {
+        let t = account(
+            &[
+                cycle(0, 0, 4_000, false),
+                cycle(1, SKIPPED_FIRST, 3_000_000, false),
+                cycle(2, SKIPPED_MORE, 3_000_000, false),
+                cycle(3, SKIPPED_MORE, 3_000_000, false),
+                cycle(4, 0, -2_000, false),
+                cycle(5, 0, 6_000, false),
+            ],
+            true,
+        );
+        assert_eq!((t.overruns, t.skipped_cycles), (1, 3));
+        assert_eq!(t.overrun_length.count(), 1);
+        assert_eq!(t.overrun_list.len(), 1);
+        assert_eq!((t.overrun_list[0].cycle, t.overrun_list[0].skipped), (1, 3));
+        // Cycles 0, 1 (the overrun's wake-up) and 5; cycle 4 woke early.
+        assert_eq!((t.jitter.count(), t.early_wakeups), (3, 1));
+        // Round trips of live cycles only (a skipped cycle's command is the held one).
+        assert_eq!(t.round_trip.count(), 3);
+        // (The histogram keeps 3 significant digits.)
+        let lead = t.setpoint_lead.summary().max_ns;
+        assert!((299_700..=300_300).contains(&lead), "{lead}");
+    }
+
+    /// Misses in a row as the plant counts them against `hold_cycles`: a skipped
+    /// cycle neither adds nor resets, a live command resets.
+    #[test]
+    fn command_misses_in_a_row_skip_over_skipped_cycles_and_reset_on_a_command() {
+        let t = account(
+            &[
+                cycle(0, 0, 0, true),
+                cycle(1, 0, 0, true),
+                cycle(2, SKIPPED_FIRST, 2_000_000, false),
+                cycle(3, 0, 0, true),
+                cycle(4, 0, 0, false),
+                cycle(5, 0, 0, true),
+            ],
+            true,
+        );
+        assert_eq!((t.command_misses, t.longest_miss_run), (4, 3));
+        assert_eq!(t.miss_list.len(), 4);
+        assert_eq!(t.miss_list[2].cycle, 3);
+    }
+
+    /// Lockstep has no clock: no lateness, no overruns, whatever the samples say.
+    #[test]
+    fn lockstep_accounts_no_lateness() {
+        let t = account(&[cycle(0, 0, 5_000, false), cycle(1, 0, -5, false)], false);
+        assert_eq!((t.jitter.count(), t.early_wakeups, t.overruns), (0, 0, 0));
+        assert_eq!(t.round_trip.count(), 2);
     }
 }
