@@ -2,7 +2,7 @@
 //! iteration): samples per second into the [`Recorder`], against the 10 kHz cell's
 //! sample rate (5 topics × 10 000 cycles/s = 50 000 samples/s).
 //!
-//! `cargo bench -p deltacell-record --bench write`. One element is one sample;
+//! `cargo bench -p deltacell-benches --bench record_write`. One element is one sample;
 //! each cycle writes five (state, setpoint, command, applied and a status, as if
 //! every role reported every cycle: heartbeats really come every 10 ms). The
 //! payloads are of a realtime run (timing fields included: the larger kind), with
