@@ -54,28 +54,19 @@ impl Granted {
         [
             part(
                 "affinity",
-                &self.affinity.clone().map(|r| r.map(|c| format!("cpu {c}"))),
+                &self.affinity.map(|r| r.map(|c| format!("cpu {c}"))),
             ),
             part(
                 "SCHED_FIFO",
-                &self
-                    .sched_fifo
-                    .clone()
-                    .map(|r| r.map(|p| format!("priority {p}"))),
+                &self.sched_fifo.map(|r| r.map(|p| format!("priority {p}"))),
             ),
             part(
                 "mlockall",
-                &self
-                    .mlockall
-                    .clone()
-                    .map(|r| r.map(|()| "locked".to_string())),
+                &self.mlockall.map(|r| r.map(|()| "locked".to_string())),
             ),
             part(
                 "timer slack",
-                &self
-                    .timer_slack_ns
-                    .clone()
-                    .map(|r| r.map(|ns| format!("{ns} ns"))),
+                &self.timer_slack_ns.map(|r| r.map(|ns| format!("{ns} ns"))),
             ),
         ]
         .join(", ")
