@@ -242,24 +242,15 @@ pub enum BenchError {
     /// account of the fault.
     #[error("{0}")]
     CellFault(String),
-    /// A benchmark cell's `latency.json` cannot be read.
-    #[error("cannot read {}", path.display())]
-    ReadLatency {
-        /// The file.
-        path: PathBuf,
-        /// Why.
-        #[source]
-        source: io::Error,
+    /// A benchmark cell left no `latency.json`.
+    #[error("no latency.json in {}", dir.display())]
+    NoLatency {
+        /// The cell's run folder.
+        dir: PathBuf,
     },
-    /// A benchmark cell's `latency.json` is not JSON.
-    #[error("{}", path.display())]
-    ParseLatency {
-        /// The file.
-        path: PathBuf,
-        /// Why.
-        #[source]
-        source: serde_json::Error,
-    },
+    /// A benchmark cell's `latency.json` cannot be read or is not one.
+    #[error(transparent)]
+    Latency(#[from] deltacell_report::run_folder::RunFolderError),
 }
 
 /// `e` and its causes on one line (`a: b: c`), as `{:#}` prints an anyhow error:

@@ -9,6 +9,7 @@ use std::time::Duration;
 
 use deltacell_config::Scenario;
 use deltacell_msgs::{Cell, Mode, PlantState};
+use deltacell_report::run_folder::{self, Granted, LatencyFile, LatencyRun, Quantiles};
 use deltacell_runtime::{Latency, LatencySummary, RtRequest, monotonic_ns};
 use deltacell_supervisor::{Ended, Plan, Progress, supervise};
 use iceoryx2::port::listener::Listener;
@@ -315,7 +316,7 @@ pub fn run_bench(o: &BenchOptions, progress: &mut dyn FnMut(&str)) -> Result<Rep
     Ok(report)
 }
 
-/// A histogram summary from `latency.json` or a probe; an error, never zeros.
+/// A histogram summary from a timer probe's report; an error, never zeros.
 fn summary_of(v: &serde_json::Value) -> Result<LatencySummary, BenchError> {
     serde_json::from_value(v.clone()).map_err(|source| BenchError::NoHistogram {
         value: v.to_string(),
@@ -560,7 +561,7 @@ fn run_cell(
     cfg: &Path,
     mode: Mode,
     iterations: u32,
-) -> Result<(serde_json::Value, Option<String>), BenchError> {
+) -> Result<(LatencyFile, Option<String>), BenchError> {
     let scenario = Scenario::load(cfg)?;
     let out = cfg.with_extension("out");
     let mbilc = scenario
@@ -581,18 +582,11 @@ fn run_cell(
         Ended::Completed => None,
         Ended::Interrupted(w) | Ended::Fault(w) => Some(w),
     };
-    let path = out.join("latency.json");
-    let latency = std::fs::read_to_string(&path)
-        .map_err(|source| BenchError::ReadLatency {
-            path: path.clone(),
-            source,
-        })
-        .and_then(|t| {
-            serde_json::from_str(&t).map_err(|source| BenchError::ParseLatency {
-                path: path.clone(),
-                source,
-            })
-        });
+    let latency = match run_folder::read_latency(&out) {
+        Ok(Some(l)) => Ok(l),
+        Ok(None) => Err(BenchError::NoLatency { dir: out.clone() }),
+        Err(e) => Err(BenchError::Latency(e)),
+    };
     match (latency, fault) {
         (Ok(l), fault) => Ok((l, fault)),
         (Err(_), Some(fault)) => Err(BenchError::CellFault(fault)),
@@ -623,7 +617,10 @@ fn cell_row(
         .and_then(|cfg| run_cell(o, &cfg, Mode::Lockstep, (n / LOCKSTEP_SAMPLES) as u32));
     match result {
         Ok((l, fault)) => {
-            fill_from_run(&mut row, &l, "round_trip");
+            match l.runs.first() {
+                Some(run) => fill_from_run(&mut row, run, "round_trip", run.round_trip),
+                None => row.error = Some(NO_RUN.into()),
+            }
             row.command_misses = row.command_misses.filter(|m| *m > 0);
             if fault.is_some() {
                 row.error = fault;
@@ -634,23 +631,36 @@ fn cell_row(
     row
 }
 
-/// A row from the first run of a cell's `latency.json`: the histogram `key`, the
-/// controller's compute p99, command misses and samples lost.
-fn fill_from_run(row: &mut Row, latency: &serde_json::Value, key: &str) {
-    let r = &latency["runs"][0];
-    match summary_of(&r[key]) {
-        Ok(s) if s.count > 0 => row.set(&s),
-        Ok(_) => row.error = Some(format!("no `{key}` values recorded")),
-        Err(e) => row.error = Some(chain(&e)),
+/// What a row says when its cell's `latency.json` holds no run.
+const NO_RUN: &str = "latency.json: no run recorded";
+
+/// A row from the first run of a cell's `latency.json`: its `histogram` (named
+/// `key`), the controller's compute p99, command misses and samples lost.
+fn fill_from_run(row: &mut Row, run: &LatencyRun, key: &str, histogram: Option<Quantiles>) {
+    match histogram {
+        Some(q) if q.count > 0 => row.set(&summary_from(q)),
+        Some(_) => row.error = Some(format!("no `{key}` values recorded")),
+        None => row.error = Some(format!("latency.json: no `{key}` histogram")),
     }
-    row.compute_p99_ns = r["controller_compute"]["p99_ns"].as_u64();
-    row.command_misses = r["command_misses"].as_u64();
-    row.lost = Some(
-        ["state", "setpoint", "command", "applied"]
-            .iter()
-            .map(|k| r["samples_lost"][k].as_u64().unwrap_or(0))
-            .sum(),
-    );
+    row.compute_p99_ns = run.controller_compute.map(|q| q.p99_ns);
+    row.command_misses = Some(run.command_misses);
+    row.lost = Some(run.samples_lost.total());
+}
+
+/// A histogram of `latency.json` as a row holds it.
+fn summary_from(q: Quantiles) -> LatencySummary {
+    LatencySummary {
+        p50_ns: q.p50_ns,
+        p99_ns: q.p99_ns,
+        p999_ns: q.p999_ns,
+        max_ns: q.max_ns,
+        count: q.count,
+    }
+}
+
+/// A histogram with values in it, as a row holds it.
+fn recorded(q: Option<Quantiles>) -> Option<LatencySummary> {
+    q.filter(|q| q.count > 0).map(summary_from)
 }
 
 /// A control rate of the realtime rows and the shipped config that runs the cell at
@@ -1149,56 +1159,48 @@ fn file_name(p: &Path) -> String {
 /// were granted; with `device` (a plant behind a wire) the wire's round trip and
 /// answers lost. Returns remarks: SCHED_FIFO or mlockall refused where asked, the
 /// wire's faults other than lost answers.
-fn fill_realtime(
-    row: &mut Row,
-    latency: &serde_json::Value,
-    fifo: bool,
-    device: bool,
-) -> Vec<String> {
-    fill_from_run(row, latency, "period_jitter");
-    let r = &latency["runs"][0];
-    row.round_trip = summary_of(&r["round_trip"]).ok().filter(|s| s.count > 0);
-    row.controller_compute = summary_of(&r["controller_compute"])
-        .ok()
-        .filter(|s| s.count > 0);
-    row.overruns = r["overruns"].as_u64();
-    row.skipped_cycles = r["skipped_cycles"].as_u64();
-    row.cycles_expected = r["cycles_expected"].as_u64();
-    row.cycles_recorded = r["cycles_recorded"].as_u64();
-    if let (Some(expected), Some(recorded), Some(skipped), Some(misses)) = (
-        row.cycles_expected,
-        row.cycles_recorded,
-        row.skipped_cycles,
-        row.command_misses,
-    ) && expected > 0
-    {
-        row.on_time_share =
-            Some(recorded.saturating_sub(skipped + misses) as f64 / expected as f64);
+fn fill_realtime(row: &mut Row, latency: &LatencyFile, fifo: bool, device: bool) -> Vec<String> {
+    let Some(r) = latency.runs.first() else {
+        row.error = Some(NO_RUN.into());
+        return Vec::new();
+    };
+    fill_from_run(row, r, "period_jitter", r.period_jitter);
+    row.round_trip = recorded(r.round_trip);
+    row.controller_compute = recorded(r.controller_compute);
+    row.overruns = Some(r.overruns);
+    row.skipped_cycles = Some(r.skipped_cycles);
+    row.cycles_expected = Some(r.cycles_expected);
+    row.cycles_recorded = Some(r.cycles_recorded);
+    if r.cycles_expected > 0 {
+        row.on_time_share = Some(
+            r.cycles_recorded
+                .saturating_sub(r.skipped_cycles + r.command_misses) as f64
+                / r.cycles_expected as f64,
+        );
     }
-    let g = &latency["granted"];
-    row.granted =
-        Some(serde_json::json!({ "plant": g["plant"], "controller": g["controller"] }).to_string());
+    let g = &latency.granted;
+    row.granted = Some(
+        serde_json::json!({ "plant": g.get("plant"), "controller": g.get("controller") })
+            .to_string(),
+    );
     let mut notes = Vec::new();
     if device {
-        let d = &r["device"];
-        row.device_round_trip = summary_of(&d["round_trip"]).ok().filter(|s| s.count > 0);
-        row.device_answers_lost = d["answers_lost"].as_u64();
+        let d = &r.device;
+        row.device_round_trip = recorded(Some(d.round_trip));
+        row.device_answers_lost = Some(d.answers_lost);
         if row.device_round_trip.is_none() {
             notes.push("no wire round trip recorded".into());
         }
         let faults: Vec<String> = [
-            ("crc_failures", "CRC failures"),
-            ("malformed", "malformed"),
-            ("wrong_cycle", "wrong cycle"),
-            ("stale", "stale"),
-            ("retransmits", "resent"),
+            (d.crc_failures, "CRC failures"),
+            (d.malformed, "malformed"),
+            (d.wrong_cycle, "wrong cycle"),
+            (d.stale, "stale"),
+            (d.retransmits, "resent"),
         ]
         .into_iter()
-        .filter_map(|(k, what)| {
-            d[k].as_u64()
-                .filter(|n| *n > 0)
-                .map(|n| format!("{what} {n}"))
-        })
+        .filter(|(n, _)| *n > 0)
+        .map(|(n, what)| format!("{what} {n}"))
         .collect();
         if !faults.is_empty() {
             notes.push(format!("wire: {}", faults.join(", ")));
@@ -1206,21 +1208,30 @@ fn fill_realtime(
     }
     if fifo {
         for role in ["plant", "controller"] {
-            if !g[role]["sched_fifo"].is_u64() {
-                notes.push(format!(
+            let grant = g.get(role);
+            match grant.map(|g| &g.sched_fifo) {
+                Some(Granted::Value(p)) if *p >= 0 => {}
+                other => notes.push(format!(
                     "SCHED_FIFO {} for the {role}: it ran under SCHED_OTHER",
-                    g[role]["sched_fifo"].as_str().unwrap_or("not reported")
-                ));
+                    refusal(other)
+                )),
             }
-            if g[role]["mlockall"] != true {
-                notes.push(format!(
-                    "mlockall {} for the {role}",
-                    g[role]["mlockall"].as_str().unwrap_or("not reported")
-                ));
+            match grant.map(|g| &g.mlockall) {
+                Some(Granted::Yes(true)) => {}
+                other => notes.push(format!("mlockall {} for the {role}", refusal(other))),
             }
         }
     }
     notes
+}
+
+/// Why a grant is missing, in `latency.json`'s words (`not reported` if it says
+/// nothing).
+fn refusal(grant: Option<&Granted>) -> &str {
+    match grant {
+        Some(Granted::Not(words)) => words,
+        _ => "not reported",
+    }
 }
 
 /// `cyclictest`'s own figures (min/avg/max only), when it is installed.
@@ -1321,5 +1332,82 @@ mod tests {
         assert!(e.to_string().contains("no case1-udp.toml next to"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
         let _ = std::fs::remove_dir_all(&o.scratch);
+    }
+
+    #[test]
+    fn a_realtime_row_is_read_from_the_typed_latency_file() {
+        use deltacell_report::run_folder::{DeviceLink, Grant, SamplesLost};
+        let q = |p50_ns, count| Quantiles {
+            p50_ns,
+            p99_ns: 2 * p50_ns,
+            p999_ns: 3 * p50_ns,
+            max_ns: 4 * p50_ns,
+            count,
+        };
+        let plant = Grant {
+            pid: 7,
+            cpu: Granted::Value(1),
+            sched_fifo: Granted::Value(80),
+            mlockall: Granted::Yes(true),
+            timer_slack_ns: Granted::Value(1),
+        };
+        let controller = Grant {
+            sched_fifo: Granted::Not("refused".into()),
+            ..Grant::default()
+        };
+        let latency = LatencyFile {
+            granted: [("plant".into(), plant), ("controller".into(), controller)].into(),
+            runs: vec![LatencyRun {
+                period_jitter: Some(q(100, 1000)),
+                round_trip: Some(q(5000, 1000)),
+                controller_compute: Some(q(0, 0)),
+                cycles_expected: 1000,
+                cycles_recorded: 1000,
+                overruns: 2,
+                skipped_cycles: 6,
+                command_misses: 4,
+                samples_lost: SamplesLost {
+                    state: 1,
+                    applied: 2,
+                    ..SamplesLost::default()
+                },
+                device: DeviceLink {
+                    round_trip: q(900, 1000),
+                    stale: 3,
+                    ..DeviceLink::default()
+                },
+                ..LatencyRun::default()
+            }],
+            ..LatencyFile::default()
+        };
+        let mut row = Row::new("cell", "time_triggered", "p", "idle");
+        let notes = fill_realtime(&mut row, &latency, true, true);
+        assert_eq!((row.p50_ns, row.count), (Some(100), Some(1000)));
+        assert_eq!(row.round_trip.map(|s| s.p99_ns), Some(10_000));
+        assert!(row.controller_compute.is_none(), "no values: none");
+        assert_eq!(row.device_round_trip.map(|s| s.p50_ns), Some(900));
+        assert_eq!(
+            (row.overruns, row.command_misses, row.lost),
+            (Some(2), Some(4), Some(3))
+        );
+        assert_eq!(row.on_time_share, Some(0.99));
+        assert!(row.error.is_none(), "{:?}", row.error);
+        assert!(
+            row.granted
+                .as_deref()
+                .unwrap()
+                .contains("\"sched_fifo\":80")
+        );
+        assert_eq!(
+            notes,
+            [
+                "wire: stale 3",
+                "SCHED_FIFO refused for the controller: it ran under SCHED_OTHER",
+                "mlockall not requested for the controller",
+            ]
+        );
+        let mut empty = Row::new("cell", "time_triggered", "p", "idle");
+        assert!(fill_realtime(&mut empty, &LatencyFile::default(), true, false).is_empty());
+        assert_eq!(empty.error.as_deref(), Some(NO_RUN));
     }
 }
