@@ -89,8 +89,11 @@ fn a_short_campaign_of_mixed_faults_breaks_no_invariant() {
             "files_consistent",
             "rerun_ok",
         ]);
+        assert_eq!(rec["unreadable_events"], serde_json::json!([]), "{rec:#}");
         if fault == "stall" {
             assert_eq!(rec["expected_exit"], 0);
+            assert_eq!(rec["end"]["outcome"], "completed", "{rec:#}");
+            assert!(rec["root"].is_null(), "{rec:#}");
             assert_eq!(
                 (rec["mode"].as_str(), rec["role"].as_str()),
                 (Some("realtime"), Some("plant"))
@@ -115,12 +118,18 @@ fn a_short_campaign_of_mixed_faults_breaks_no_invariant() {
                 rec["detection_ms"].as_f64() <= rec["exit_ms"].as_f64(),
                 "{rec:#}"
             );
-            let pid = rec["pid"].as_u64().unwrap();
-            let line = rec["error_line"].as_str().unwrap();
-            let role = rec["role"].as_str().unwrap();
-            assert!(
-                line.contains(&format!("{role} (pid {pid})"))
-                    || line.contains(&format!("safe stop: {role}:")),
+            // The root cause, as the last `fault` event names it, is the role hit;
+            // the account at detection and the end are the events'.
+            assert!(rec["pid"].as_u64().is_some(), "{rec:#}");
+            assert_eq!(rec["root"]["who"], rec["role"], "{rec:#}");
+            assert!(rec["fault_text"].as_str().is_some(), "{rec:#}");
+            assert_eq!(rec["detection_to_exit_from"], "event", "{rec:#}");
+            assert_eq!(
+                (
+                    rec["end"]["outcome"].as_str(),
+                    rec["end"]["exit_code"].as_u64()
+                ),
+                (Some("fault"), Some(1)),
                 "{rec:#}"
             );
             assert!(rec["iterations_on_disk"].as_u64().unwrap() >= 1, "{rec:#}");
@@ -135,6 +144,7 @@ fn a_short_campaign_of_mixed_faults_breaks_no_invariant() {
         // The trial's files are kept for a post mortem.
         let trial = Path::new(rec["dir"].as_str().unwrap());
         assert!(trial.join("stderr.txt").is_file() && trial.join("run/summary.json").is_file());
+        assert!(trial.join("events.jsonl").is_file());
     }
     let all = v["table"].as_array().unwrap().last().unwrap().clone();
     assert_eq!(
@@ -223,6 +233,9 @@ fn a_short_soak_under_a_hog_per_core_reports_every_field() {
         );
     }
     assert_eq!(v["hogs_gone"], true);
+    // The end is the run's `stopped` event.
+    assert_eq!(v["end"]["exit_code"], v["exit"], "{v:#}");
+    assert!(out.join("run-events.jsonl").is_file());
     for key in [
         "samples_lost",
         "overruns",

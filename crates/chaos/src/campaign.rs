@@ -3,9 +3,16 @@
 //! Trials run one after the other on the same cell (the same iceoryx2 prefix), so
 //! that "the same cell runs again at once" is tested on the very cell the fault hit.
 //! Each trial starts `deltacell run <config> --out <trial>/run --iterations K --mode
-//! M --controller C` (the same executable), waits until the first iteration is on
-//! disk, waits a drawn share of the rest of the run, injects the trial's fault and
-//! checks the invariants (see [`Fault`] and the `invariants` of each record).
+//! M --controller C --events <trial>/events.jsonl` (the same executable), waits
+//! until the first iteration is on disk, waits a drawn share of the rest of the
+//! run, injects the trial's fault and checks the invariants (see [`Fault`] and the
+//! `invariants` of each record).
+//!
+//! What the supervisor did is read from its events, typed, not from its stderr
+//! (kept in the trial folder for humans): the pids from `started`, readiness from
+//! `ready`, the detection time from the first `fault` event (CLOCK_MONOTONIC, the
+//! clock the injection is timed with), the root cause from the last one, the end
+//! from `stopped`. The run's files are read through `deltacell_report::run_folder`.
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -15,14 +22,19 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use deltacell_config::Scenario;
+use deltacell_report::run_folder;
+use deltacell_runtime::monotonic_ns;
+use deltacell_supervisor::{Cause, CauseKind};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use rand_chacha::ChaCha8Rng;
 use rand_core::{Rng, SeedableRng};
 use serde::Serialize;
-use serde_json::Value;
 
-use crate::watch::{Tracked, Watched, ms_between, place, root_leftovers, shm_leftovers, wait_gone};
+use crate::watch::{
+    RunEnd, Tracked, Watched, first_fault, last_ready_ns, ms_between, place, root_cause,
+    root_leftovers, run_end, shm_leftovers, wait_gone,
+};
 use crate::{ChaosError, create_dir, percentile, write_json};
 
 /// The roles a fault may hit.
@@ -251,25 +263,28 @@ pub struct TrialRecord {
     pub expected_exit: i32,
     /// The supervisor's exit code (`None`: killed by a signal or never exited).
     pub exit: Option<i32>,
-    /// First line on the supervisor's stderr after the injection that names a
-    /// process and its fault.
-    pub fault_line: Option<String>,
-    /// The supervisor's last `deltacell: error:` line.
-    pub error_line: Option<String>,
-    /// Injection → `fault_line`, ms.
+    /// The supervisor's account when it found the fault: the text of its first
+    /// `fault` event after the injection.
+    pub fault_text: Option<String>,
+    /// The root cause, as the supervisor's last `fault` event names it.
+    pub root: Option<Cause>,
+    /// The root cause was revised while the cell stopped (a later `fault` event).
+    pub root_revised: bool,
+    /// How the session ended: its `stopped` event.
+    pub end: Option<RunEnd>,
+    /// Lines of the events file that are not events.
+    pub unreadable_events: Vec<String>,
+    /// Injection → the first `fault` event (its CLOCK_MONOTONIC `time_ns`), ms.
     pub detection_ms: Option<f64>,
-    /// `fault_line` is the exit's error line: the supervisor printed nothing when it
-    /// detected the fault.
-    pub detection_line_at_exit: Option<bool>,
     /// Upper bound of the supervisor's detection after the injection from its own
     /// rules (waitpid poll; the mode's progress timeout for a hang) plus slack, ms.
     pub detection_bound_ms: Option<f64>,
     /// Injection → supervisor exit, ms.
     pub exit_ms: Option<f64>,
-    /// Detection → exit, ms: from `fault_line` when the supervisor printed one at
-    /// detection, else exit − `detection_bound_ms` (a lower bound).
+    /// Detection → exit, ms: from the first `fault` event, else (no such event)
+    /// exit − `detection_bound_ms` (a lower bound).
     pub detection_to_exit_ms: Option<f64>,
-    /// `"stderr"` or `"bound"`: where `detection_to_exit_ms` comes from.
+    /// `"event"` or `"bound"`: where `detection_to_exit_ms` comes from.
     pub detection_to_exit_from: Option<&'static str>,
     /// Iterations in `summary.json` after the run.
     pub iterations_on_disk: Option<usize>,
@@ -327,7 +342,7 @@ pub struct Row {
     pub failed: usize,
     /// Void.
     pub void: usize,
-    /// Injection → fault line (kills and stops).
+    /// Injection → the first `fault` event (kills and stops).
     pub detection_ms: Spread,
     /// Injection → exit (kills and stops).
     pub exit_ms: Spread,
@@ -579,150 +594,187 @@ pub fn campaign(
 /// Iterations of the first controller in `<dir>/summary.json` (`None`: no
 /// readable summary yet).
 fn iterations_on_disk(dir: &Path) -> Option<usize> {
-    let text = std::fs::read_to_string(dir.join("summary.json")).ok()?;
-    let v: Value = serde_json::from_str(&text).ok()?;
-    v["controllers"][0]["iterations"].as_array().map(Vec::len)
+    let summary = run_folder::read_summary(dir).ok()?;
+    summary.controllers.first().map(|c| c.iterations.len())
 }
 
-/// A line of the supervisor that names a process and what happened to it (not a
-/// start or readiness note).
-fn is_fault_line(line: &str) -> bool {
-    line.contains(" (pid ") && !line.contains("started ") && !line.contains(" ready: ")
+/// One trial under way: what its phases share.
+struct Trial<'a> {
+    ctx: &'a Ctx<'a>,
+    draw: &'a Draw,
+    dir: PathBuf,
+    /// The run's `--out`.
+    run_out: PathBuf,
+    /// Iterations of the run.
+    k: u32,
+    /// How long the run may take, from its start and again from the injection.
+    run_limit: Duration,
+    sup: Watched,
+    /// The campaign's own moments, marked in the saved stderr.
+    marks: Vec<(u64, String)>,
+    /// Every process the run started (its `started` events).
+    procs: Vec<Tracked>,
+    /// The process the fault hits.
+    victim: Option<Tracked>,
+    /// When the fault was injected (or found void), CLOCK_MONOTONIC ns.
+    injected_ns: u64,
+    r: TrialRecord,
 }
 
-#[allow(clippy::too_many_lines)]
+/// One trial: start the run and wait for its first iteration, inject the fault,
+/// watch the run to its end, check the invariants, rerun the cell.
 fn run_trial(ctx: &Ctx<'_>, d: &Draw) -> TrialRecord {
-    let dir = ctx.out.join(format!("trial-{:02}", d.trial));
-    let _ = std::fs::remove_dir_all(&dir);
-    let _ = std::fs::create_dir_all(&dir);
-    let run_out = dir.join("run");
-    let k = ctx.iterations(d.mode);
-    let mut r = TrialRecord {
-        trial: d.trial,
-        mode: d.mode,
-        controller: d.controller.clone(),
-        fault: d.fault,
-        role: d.role.to_string(),
-        pid: None,
-        iterations: k,
-        delay_ms: 0.0,
-        injected: false,
-        expected_exit: if d.fault == Fault::Stall { 0 } else { 1 },
-        exit: None,
-        fault_line: None,
-        error_line: None,
-        detection_ms: None,
-        detection_line_at_exit: None,
-        detection_bound_ms: None,
-        exit_ms: None,
-        detection_to_exit_ms: None,
-        detection_to_exit_from: None,
-        iterations_on_disk: None,
-        overruns: None,
-        skipped_cycles: None,
-        command_misses: None,
-        rerun_ms: None,
-        zombies: Vec::new(),
-        invariants: Vec::new(),
-        verdict: "FAIL",
-        reasons: Vec::new(),
-        dir: dir.clone(),
+    let mut t = match Trial::start(ctx, d) {
+        Ok(t) => t,
+        Err(r) => return *r,
     };
-    let args: Vec<String> = [
-        "run",
-        &ctx.config.display().to_string(),
-        "--out",
-        &run_out.display().to_string(),
-        "--iterations",
-        &k.to_string(),
-        "--mode",
-        d.mode.name(),
-        "--controller",
-        &d.controller,
-    ]
-    .map(str::to_string)
-    .to_vec();
-    let stdout = File::create(dir.join("stdout.txt")).map_or_else(|_| Stdio::null(), Stdio::from);
-    let mut sup = match Watched::spawn(&ctx.opts.exe, &args, stdout, false) {
-        Ok(s) => s,
-        Err(e) => {
-            r.reasons
-                .push(format!("cannot start {}: {e}", ctx.opts.exe.display()));
-            return r;
-        }
+    let Some(first_ns) = t.wait_first_iteration() else {
+        return t.unrun();
     };
-    let mut marks: Vec<(Instant, String)> = Vec::new();
-    let run_limit = ctx.ready_timeout
-        + Duration::from_secs_f64(f64::from(k) * ctx.iteration_s * 4.0)
-        + Duration::from_secs(60);
+    t.inject(first_ns);
+    t.watch_to_end();
+    let checks = t.check_invariants();
+    t.rerun_and_judge(checks)
+}
 
-    // 1. Every role started, and the first iteration on disk.
-    let first = loop {
-        let roles_known = ROLES
-            .iter()
-            .all(|role| sup.started().iter().any(|(n, _)| n == role));
-        if roles_known && iterations_on_disk(&run_out).is_some_and(|n| n >= 1) {
-            break Some(Instant::now());
-        }
-        if sup.poll().is_some() || ctx.interrupted() || sup.spawned.elapsed() > run_limit {
-            break None;
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    };
-    let procs: Vec<Tracked> = sup
-        .started()
-        .iter()
-        .map(|(n, p)| Tracked::new(n, *p))
-        .collect();
-    let victim = procs.iter().find(|p| p.name == d.role).cloned();
-    r.pid = victim.as_ref().map(|v| v.pid);
-    let Some(first) = first else {
-        sup.stop();
-        sup.drain(Duration::from_millis(200));
-        r.exit = sup.poll().and_then(|(s, _)| s.code());
-        r.error_line = last_error(&sup);
-        if ctx.interrupted() {
-            r.verdict = "interrupted";
-        } else {
-            r.reasons.push(format!(
-                "the run ended or stalled before its first iteration was on disk (exit {:?}): {}",
-                r.exit,
-                r.error_line.clone().unwrap_or_default()
-            ));
-        }
-        finish_unrun(&sup, &procs, &dir, &marks);
-        return r;
-    };
-    let victim = victim.expect("every role started");
-
-    // 2. A drawn time within the first half of what is left of the run, estimated
-    // from how long the first iteration took after the cell was ready.
-    let ready_at = sup
-        .lines()
-        .iter()
-        .rev()
-        .find(|(_, l)| l.contains(" ready: "))
-        .map_or(sup.spawned, |(t, _)| *t);
-    let per_iteration = first
-        .saturating_duration_since(ready_at)
-        .max(Duration::from_millis(1));
-    let window = per_iteration.mul_f64(f64::from(k - 1) * 0.5);
-    let delay = window.mul_f64(d.delay_fraction);
-    r.delay_ms = delay.as_secs_f64() * 1e3;
-    let inject_at = first + delay;
-    while Instant::now() < inject_at && sup.poll().is_none() {
-        std::thread::sleep(Duration::from_millis(1));
+impl<'a> Trial<'a> {
+    /// A fresh trial folder and the run started (`--events` into the folder);
+    /// the record alone if it cannot start.
+    fn start(ctx: &'a Ctx<'a>, d: &'a Draw) -> Result<Self, Box<TrialRecord>> {
+        let dir = ctx.out.join(format!("trial-{:02}", d.trial));
+        let _ = std::fs::remove_dir_all(&dir);
+        let _ = std::fs::create_dir_all(&dir);
+        let run_out = dir.join("run");
+        let k = ctx.iterations(d.mode);
+        let mut r = TrialRecord::new(d, k, &dir);
+        let args: Vec<String> = [
+            "run",
+            &ctx.config.display().to_string(),
+            "--out",
+            &run_out.display().to_string(),
+            "--iterations",
+            &k.to_string(),
+            "--mode",
+            d.mode.name(),
+            "--controller",
+            &d.controller,
+        ]
+        .map(str::to_string)
+        .to_vec();
+        let stdout =
+            File::create(dir.join("stdout.txt")).map_or_else(|_| Stdio::null(), Stdio::from);
+        let events = dir.join("events.jsonl");
+        let sup = match Watched::spawn(&ctx.opts.exe, &args, &events, stdout, false) {
+            Ok(s) => s,
+            Err(e) => {
+                r.reasons
+                    .push(format!("cannot start {}: {e}", ctx.opts.exe.display()));
+                return Err(Box::new(r));
+            }
+        };
+        Ok(Self {
+            ctx,
+            draw: d,
+            dir,
+            run_out,
+            k,
+            run_limit: ctx.ready_timeout
+                + Duration::from_secs_f64(f64::from(k) * ctx.iteration_s * 4.0)
+                + Duration::from_secs(60),
+            sup,
+            marks: Vec::new(),
+            procs: Vec::new(),
+            victim: None,
+            injected_ns: 0,
+            r,
+        })
     }
 
-    // 3. The fault.
-    let before = iterations_on_disk(&run_out).unwrap_or(0);
-    let t_inject = Instant::now();
-    if sup.poll().is_some() || before >= k as usize {
-        r.verdict = "void";
-        r.reasons.push(format!(
-            "the run ended before the fault ({before} of {k} iterations done)"
-        ));
-    } else {
+    /// Waits until every role was `started` and the first iteration is on disk;
+    /// when that was (`None`: the run ended, stalled or was interrupted first).
+    /// Knows the run's processes and the victim's pid either way.
+    fn wait_first_iteration(&mut self) -> Option<u64> {
+        let first = loop {
+            let started = self.sup.started();
+            let roles_known = ROLES
+                .iter()
+                .all(|role| started.iter().any(|(n, _)| n == role));
+            if roles_known && iterations_on_disk(&self.run_out).is_some_and(|n| n >= 1) {
+                break Some(monotonic_ns());
+            }
+            if self.sup.poll().is_some()
+                || self.ctx.interrupted()
+                || self.sup.spawned.elapsed() > self.run_limit
+            {
+                break None;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        };
+        self.procs = self
+            .sup
+            .started()
+            .iter()
+            .map(|(n, p)| Tracked::new(n, *p))
+            .collect();
+        self.victim = self
+            .procs
+            .iter()
+            .find(|p| p.name == self.draw.role)
+            .cloned();
+        self.r.pid = self.victim.as_ref().map(|v| v.pid);
+        first
+    }
+
+    /// A trial that never reached its fault: the run stopped, its stderr saved,
+    /// nothing left running.
+    fn unrun(mut self) -> TrialRecord {
+        self.sup.stop();
+        self.sup.drain(Duration::from_millis(200));
+        self.r.exit = self.sup.poll().and_then(|(s, _)| s.code());
+        self.read_events();
+        if self.ctx.interrupted() {
+            self.r.verdict = "interrupted";
+        } else {
+            self.r.reasons.push(format!(
+                "the run ended or stalled before its first iteration was on disk (exit {:?}): {}",
+                self.r.exit,
+                self.r.end.as_ref().map_or("", |e| e.text.as_str())
+            ));
+        }
+        self.sup.save(&self.dir.join("stderr.txt"), &self.marks);
+        let (survivors, _) = wait_gone(&self.procs, Duration::from_secs(3));
+        for p in survivors {
+            p.kill();
+        }
+        self.r
+    }
+
+    /// At a drawn time within the first half of what is left of the run
+    /// (estimated from how long the first iteration took after the last role was
+    /// `ready`), the fault; void if the run had ended.
+    fn inject(&mut self, first_ns: u64) {
+        let d = self.draw;
+        let ready_ns = last_ready_ns(self.sup.events()).unwrap_or(self.sup.spawned_ns);
+        let per_iteration =
+            Duration::from_nanos(first_ns.saturating_sub(ready_ns)).max(Duration::from_millis(1));
+        let window = per_iteration.mul_f64(f64::from(self.k - 1) * 0.5);
+        let delay = window.mul_f64(d.delay_fraction);
+        self.r.delay_ms = delay.as_secs_f64() * 1e3;
+        let inject_at = first_ns + delay.as_nanos() as u64;
+        while monotonic_ns() < inject_at && self.sup.poll().is_none() {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let before = iterations_on_disk(&self.run_out).unwrap_or(0);
+        self.injected_ns = monotonic_ns();
+        let victim = self.victim.clone().expect("every role started");
+        if self.sup.poll().is_some() || before >= self.k as usize {
+            self.r.verdict = "void";
+            self.r.reasons.push(format!(
+                "the run ended before the fault ({before} of {} iterations done)",
+                self.k
+            ));
+            return;
+        }
         let pid = Pid::from_raw(victim.pid as i32);
         let sent = match d.fault {
             Fault::Kill => kill(pid, Signal::SIGKILL),
@@ -732,9 +784,9 @@ fn run_trial(ctx: &Ctx<'_>, d: &Draw) -> TrialRecord {
                 kill(pid, Signal::SIGCONT)
             }),
         };
-        r.injected = sent.is_ok();
-        marks.push((
-            t_inject,
+        self.r.injected = sent.is_ok();
+        self.marks.push((
+            self.injected_ns,
             format!(
                 "injected {} of {} (pid {}): {sent:?}",
                 d.fault.name(),
@@ -743,276 +795,385 @@ fn run_trial(ctx: &Ctx<'_>, d: &Draw) -> TrialRecord {
             ),
         ));
         if let Err(e) = sent {
-            r.reasons.push(format!(
+            self.r.reasons.push(format!(
                 "cannot signal {} (pid {}): {e}",
                 d.role, victim.pid
             ));
         }
     }
 
-    // 4. The end of the run (SIGINT/SIGTERM to the campaign: passed on).
-    let deadline = t_inject + run_limit;
-    let mut passed_on = false;
-    let ended = loop {
-        let step = (Instant::now() + Duration::from_millis(20)).min(deadline);
-        if let Some(e) = sup.wait_until(step) {
-            break Some(e);
+    /// The end of the run (SIGINT/SIGTERM to the campaign: passed on), and what
+    /// its events say: when the fault was found, its root cause, the end.
+    fn watch_to_end(&mut self) {
+        let deadline = Instant::now() + self.run_limit;
+        let mut passed_on = false;
+        let ended = loop {
+            let step = (Instant::now() + Duration::from_millis(20)).min(deadline);
+            if let Some(e) = self.sup.wait_until(step) {
+                break Some(e);
+            }
+            if Instant::now() >= deadline {
+                break None;
+            }
+            if self.ctx.interrupted() && !passed_on {
+                self.sup.signal(Signal::SIGTERM);
+                passed_on = true;
+            }
+        };
+        if ended.is_none() {
+            self.r.reasons.push(format!(
+                "the supervisor did not exit within {:.0} s of the fault: stopped",
+                self.run_limit.as_secs_f64()
+            ));
+            self.sup.stop();
         }
-        if Instant::now() >= deadline {
-            break None;
+        self.sup.drain(Duration::from_millis(300));
+        if let Some((status, exit_ns)) = ended {
+            self.r.exit = status.code();
+            self.r.exit_ms = Some(ms_between(self.injected_ns, exit_ns));
+            if self.r.exit.is_none() {
+                self.r
+                    .reasons
+                    .push(format!("the supervisor ended by a signal: {status}"));
+            }
         }
-        if ctx.interrupted() && !passed_on {
-            sup.signal(Signal::SIGTERM);
-            passed_on = true;
+        self.read_events();
+        if self.ctx.interrupted() {
+            self.r.verdict = "interrupted";
         }
-    };
-    if ended.is_none() {
-        r.reasons.push(format!(
-            "the supervisor did not exit within {:.0} s of the fault: stopped",
-            run_limit.as_secs_f64()
-        ));
-        sup.stop();
-    }
-    sup.drain(Duration::from_millis(300));
-    let lines = sup.lines();
-    r.error_line = last_error(&sup);
-    if let Some((status, t_exit)) = ended {
-        r.exit = status.code();
-        r.exit_ms = Some(ms_between(t_inject, t_exit));
-        if r.exit.is_none() {
-            r.reasons
-                .push(format!("the supervisor ended by a signal: {status}"));
-        }
-    }
-    if let Some((t, line)) = lines
-        .iter()
-        .find(|(t, l)| *t >= t_inject && is_fault_line(l))
-    {
-        r.fault_line = Some(line.clone());
-        r.detection_ms = Some(ms_between(t_inject, *t));
-        r.detection_line_at_exit = Some(line.contains("deltacell: error:"));
-    }
-    if ctx.interrupted() {
-        r.verdict = "interrupted";
     }
 
-    // 5. The invariants.
-    let mut checks = Vec::new();
-    let expected = r.expected_exit;
-    checks.push(Check {
-        name: "exit_status",
-        ok: r.exit == Some(expected),
-        detail: format!("exit {:?}, expected {expected}", r.exit),
-    });
-    if d.fault != Fault::Stall {
-        let error = r.error_line.clone().unwrap_or_default();
-        let by_pid = format!("{} (pid {})", d.role, victim.pid);
-        let blamed = format!("safe stop: {}:", d.role);
-        checks.push(Check {
+    /// The record's view of the events: the first fault found after the
+    /// injection, the root cause, the end, lines that were not events.
+    fn read_events(&mut self) {
+        let events = self.sup.events();
+        let after = events.partition_point(|e| e.time_ns < self.injected_ns);
+        if self.injected_ns > 0
+            && let Some((found_ns, text)) = first_fault(&events[after..])
+        {
+            self.r.fault_text = Some(text.to_string());
+            self.r.detection_ms = Some(ms_between(self.injected_ns, found_ns));
+        }
+        if let Some((root, revised)) = root_cause(events) {
+            self.r.root = Some(root.clone());
+            self.r.root_revised = revised;
+        }
+        self.r.end = run_end(events);
+        self.r.unreadable_events = self.sup.unreadable_events().to_vec();
+    }
+
+    /// Every invariant that applies to the trial (its stderr saved).
+    fn check_invariants(&mut self) -> Vec<Check> {
+        let mut checks = vec![self.exit_status()];
+        if self.draw.fault != Fault::Stall {
+            checks.push(self.role_named());
+            checks.extend(self.exit_after_detection());
+        }
+        checks.extend(self.cell_gone());
+        checks.extend(self.files_checked());
+        self.sup.save(&self.dir.join("stderr.txt"), &self.marks);
+        checks
+    }
+
+    /// The exit code expected, and the `stopped` event agreeing with it.
+    fn exit_status(&self) -> Check {
+        let expected = self.r.expected_exit;
+        let outcome = if self.draw.fault == Fault::Stall {
+            "completed"
+        } else {
+            "fault"
+        };
+        let end = self.r.end.as_ref();
+        let said = end.map_or_else(
+            || "no stopped event".to_string(),
+            |e| format!("stopped: {}, exit_code {}", e.outcome, e.exit_code),
+        );
+        Check {
+            name: "exit_status",
+            ok: self.r.exit == Some(expected)
+                && end.is_some_and(|e| i32::from(e.exit_code) == expected && e.outcome == outcome),
+            detail: format!(
+                "exit {:?} ({said}), expected {expected} ({outcome})",
+                self.r.exit
+            ),
+        }
+    }
+
+    /// The root cause (the last `fault` event) is the role the fault hit.
+    fn role_named(&self) -> Check {
+        let role = self.draw.role;
+        let pid = self.r.pid.unwrap_or(0);
+        let (ok, detail) = match &self.r.root {
+            Some(root) if root.who == role => (
+                true,
+                format!("root cause {role} (pid {pid}) {}", kind_name(root.kind)),
+            ),
+            Some(root) => (
+                false,
+                format!(
+                    "root cause {} {}, not {role} (pid {pid})",
+                    root.who,
+                    kind_name(root.kind)
+                ),
+            ),
+            None => (false, "no fault event".to_string()),
+        };
+        Check {
             name: "role_named",
-            ok: error.contains(&by_pid) || error.contains(&blamed),
-            detail: if error.contains(&by_pid) {
-                format!("names {by_pid}")
-            } else if error.contains(&blamed) {
-                format!("blamed by a safe stop: {blamed}")
-            } else {
-                format!("neither {by_pid:?} nor {blamed:?} in {error:?}")
-            },
-        });
-        // Detection → exit: measured when the supervisor prints the fault when it
-        // finds it; else from the bound of its own detection rules (a lower bound).
+            ok,
+            detail,
+        }
+    }
+
+    /// Detection → exit within `--max-exit-ms`: measured from the first `fault`
+    /// event; without one, from the bound of the supervisor's own detection rules
+    /// (a lower bound).
+    fn exit_after_detection(&mut self) -> Option<Check> {
+        let d = self.draw;
         let bound = DETECTION_SLACK_MS
             + match d.fault {
                 Fault::Stop => {
-                    ctx.timing.progress_timeout_ns(d.mode == Mode::Realtime) as f64 * 1e-6
+                    self.ctx
+                        .timing
+                        .progress_timeout_ns(d.mode == Mode::Realtime) as f64
+                        * 1e-6
                 }
                 _ => 0.0,
             };
-        r.detection_bound_ms = Some(bound);
-        if let Some(exit_ms) = r.exit_ms {
-            let (since, from) = match (r.detection_ms, r.detection_line_at_exit) {
-                (Some(det), Some(false)) => (exit_ms - det, "stderr"),
-                _ => ((exit_ms - bound).max(0.0), "bound"),
-            };
-            r.detection_to_exit_ms = Some(since);
-            r.detection_to_exit_from = Some(from);
+        self.r.detection_bound_ms = Some(bound);
+        let exit_ms = self.r.exit_ms?;
+        let (since, from) = match self.r.detection_ms {
+            Some(found) => (exit_ms - found, "event"),
+            None => ((exit_ms - bound).max(0.0), "bound"),
+        };
+        self.r.detection_to_exit_ms = Some(since);
+        self.r.detection_to_exit_from = Some(from);
+        let limit = self.ctx.opts.max_exit_ms;
+        Some(Check {
+            name: "exit_after_detection",
+            ok: since <= limit,
+            detail: format!("{since:.1} ms from detection ({from}) to exit, limit {limit:.0} ms"),
+        })
+    }
+
+    /// No process of the run alive 3 s after the supervisor, nothing of the cell
+    /// left in `/dev/shm` or in its iceoryx2 root. Survivors are killed.
+    fn cell_gone(&mut self) -> [Check; 3] {
+        let ctx = self.ctx;
+        let (survivors, zombies) = wait_gone(&self.procs, Duration::from_secs(3));
+        self.r.zombies = zombies
+            .iter()
+            .map(|p| format!("{} (pid {})", p.name, p.pid))
+            .collect();
+        let survivor = Check {
+            name: "no_survivor",
+            ok: survivors.is_empty(),
+            detail: if survivors.is_empty() {
+                format!("{} processes gone", self.procs.len())
+            } else {
+                format!(
+                    "alive 3 s after the supervisor: {}",
+                    survivors
+                        .iter()
+                        .map(|p| format!("{} (pid {})", p.name, p.pid))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            },
+        };
+        for p in &survivors {
+            p.kill();
+        }
+        let shm = shm_leftovers(&ctx.prefix);
+        let shm = Check {
+            name: "shm_clean",
+            ok: shm.is_empty(),
+            detail: if shm.is_empty() {
+                format!("no /dev/shm/{}*", ctx.prefix)
+            } else {
+                format!("left in /dev/shm: {}", shm.join(", "))
+            },
+        };
+        let root = root_leftovers(&ctx.root, &ctx.prefix);
+        let root = Check {
+            name: "iceoryx2_root_clean",
+            ok: root.as_ref().is_none_or(Vec::is_empty),
+            detail: match &root {
+                None => format!("{} absent", ctx.root.display()),
+                Some(v) if v.is_empty() => {
+                    format!("no {}* under {}", ctx.prefix, ctx.root.display())
+                }
+                Some(v) => format!("left: {}", v.join(", ")),
+            },
+        };
+        [survivor, shm, root]
+    }
+
+    /// The run's files consistent up to the fault (all of them for a stall), and
+    /// for a stall its overruns counted in `latency.json`.
+    fn files_checked(&mut self) -> Vec<Check> {
+        let complete = self.draw.fault == Fault::Stall;
+        let (on_disk, files) = check_files(&self.run_out, complete, self.k);
+        self.r.iterations_on_disk = on_disk;
+        let mut checks = vec![Check {
+            name: "files_consistent",
+            ok: files.is_ok(),
+            detail: files.unwrap_or_else(|e| e),
+        }];
+        if let Some(run0) = run_folder::read_latency(&self.run_out)
+            .ok()
+            .flatten()
+            .and_then(|l| l.runs.into_iter().next())
+        {
+            self.r.overruns = Some(run0.overruns);
+            self.r.skipped_cycles = Some(run0.skipped_cycles);
+            self.r.command_misses = Some(run0.command_misses);
+        }
+        if complete {
             checks.push(Check {
-                name: "exit_after_detection",
-                ok: since <= ctx.opts.max_exit_ms,
+                name: "overruns_counted",
+                ok: self.r.overruns.is_some_and(|o| o >= 1),
                 detail: format!(
-                    "{since:.1} ms from detection ({from}) to exit, limit {:.0} ms",
-                    ctx.opts.max_exit_ms
+                    "latency.json: overruns {:?}, skipped cycles {:?}, command misses {:?}",
+                    self.r.overruns, self.r.skipped_cycles, self.r.command_misses
                 ),
             });
         }
+        checks
     }
-    let (survivors, zombies) = wait_gone(&procs, Duration::from_secs(3));
-    r.zombies = zombies
-        .iter()
-        .map(|p| format!("{} (pid {})", p.name, p.pid))
-        .collect();
-    checks.push(Check {
-        name: "no_survivor",
-        ok: survivors.is_empty(),
-        detail: if survivors.is_empty() {
-            format!("{} processes gone", procs.len())
-        } else {
-            format!(
-                "alive 3 s after the supervisor: {}",
-                survivors
+
+    /// The same cell run again at once (unless interrupted), then the verdict: a
+    /// void trial (the run had ended before the fault) must still leave the cell
+    /// as it should be and run again.
+    fn rerun_and_judge(mut self, mut checks: Vec<Check>) -> TrialRecord {
+        let (d, k) = (self.draw, self.k);
+        let r = &mut self.r;
+        let void = r.verdict == "void"
+            || (d.fault != Fault::Stall
+                && r.exit == Some(0)
+                && r.iterations_on_disk == Some(k as usize));
+        if void && r.verdict != "void" {
+            r.verdict = "void";
+            r.reasons.push(format!(
+                "the fault came after the run's last iteration ({k} of {k} on disk, exit 0)"
+            ));
+        }
+        if !self.ctx.interrupted() {
+            let (ok, ms, detail) = rerun(self.ctx, &d.controller, &self.dir);
+            r.rerun_ms = Some(ms);
+            checks.push(Check {
+                name: "rerun_ok",
+                ok,
+                detail,
+            });
+        }
+        if !r.unreadable_events.is_empty() && r.verdict != "interrupted" {
+            r.reasons.push(format!(
+                "events.jsonl: {} lines that are not events, the first: {}",
+                r.unreadable_events.len(),
+                r.unreadable_events[0]
+            ));
+        }
+        if r.verdict != "void" && r.verdict != "interrupted" {
+            r.reasons.extend(
+                checks
                     .iter()
-                    .map(|p| format!("{} (pid {})", p.name, p.pid))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            )
-        },
-    });
-    for p in &survivors {
-        p.kill();
-    }
-    let shm = shm_leftovers(&ctx.prefix);
-    checks.push(Check {
-        name: "shm_clean",
-        ok: shm.is_empty(),
-        detail: if shm.is_empty() {
-            format!("no /dev/shm/{}*", ctx.prefix)
-        } else {
-            format!("left in /dev/shm: {}", shm.join(", "))
-        },
-    });
-    let root = root_leftovers(&ctx.root, &ctx.prefix);
-    checks.push(Check {
-        name: "iceoryx2_root_clean",
-        ok: root.as_ref().is_none_or(Vec::is_empty),
-        detail: match &root {
-            None => format!("{} absent", ctx.root.display()),
-            Some(v) if v.is_empty() => format!("no {}* under {}", ctx.prefix, ctx.root.display()),
-            Some(v) => format!("left: {}", v.join(", ")),
-        },
-    });
-    let complete = d.fault == Fault::Stall;
-    let files = check_files(&run_out, complete, k);
-    r.iterations_on_disk = files.0;
-    checks.push(Check {
-        name: "files_consistent",
-        ok: files.1.is_ok(),
-        detail: files.1.unwrap_or_else(|e| e),
-    });
-    if let Some(run0) = latency_run0(&run_out) {
-        r.overruns = run0["overruns"].as_u64();
-        r.skipped_cycles = run0["skipped_cycles"].as_u64();
-        r.command_misses = run0["command_misses"].as_u64();
-    }
-    if d.fault == Fault::Stall {
-        checks.push(Check {
-            name: "overruns_counted",
-            ok: r.overruns.is_some_and(|o| o >= 1),
-            detail: format!(
-                "latency.json: overruns {:?}, skipped cycles {:?}, command misses {:?}",
-                r.overruns, r.skipped_cycles, r.command_misses
-            ),
-        });
-    }
-    sup.save(&dir.join("stderr.txt"), &marks);
-    // A void trial (the run had ended) still leaves the cell as it should be.
-    let void = r.verdict == "void"
-        || (d.fault != Fault::Stall
-            && r.exit == Some(0)
-            && r.iterations_on_disk == Some(k as usize));
-    if void && r.verdict != "void" {
-        r.verdict = "void";
-        r.reasons.push(format!(
-            "the fault came after the run's last iteration ({k} of {k} on disk, exit 0)"
-        ));
-    }
-    if !ctx.interrupted() {
-        let (ok, ms, detail) = rerun(ctx, &d.controller, &dir);
-        r.rerun_ms = Some(ms);
-        checks.push(Check {
-            name: "rerun_ok",
-            ok,
-            detail,
-        });
-    }
-    if r.verdict != "void" && r.verdict != "interrupted" {
-        r.reasons.extend(
-            checks
+                    .filter(|c| !c.ok)
+                    .map(|c| format!("{}: {}", c.name, c.detail)),
+            );
+            r.verdict = if r.reasons.is_empty() { "pass" } else { "FAIL" };
+        } else if void {
+            // What a void trial still must hold: no survivor, nothing left, rerun.
+            let bad: Vec<String> = checks
                 .iter()
-                .filter(|c| !c.ok)
-                .map(|c| format!("{}: {}", c.name, c.detail)),
-        );
-        r.verdict = if r.reasons.is_empty() { "pass" } else { "FAIL" };
-    } else if void {
-        // What a void trial still must hold: no survivor, nothing left, rerun.
-        let bad: Vec<String> = checks
-            .iter()
-            .filter(|c| {
-                !c.ok
-                    && matches!(
-                        c.name,
-                        "no_survivor" | "shm_clean" | "iceoryx2_root_clean" | "rerun_ok"
-                    )
-            })
-            .map(|c| format!("{}: {}", c.name, c.detail))
-            .collect();
-        if !bad.is_empty() {
-            r.reasons.extend(bad);
-            r.verdict = "FAIL";
+                .filter(|c| {
+                    !c.ok
+                        && matches!(
+                            c.name,
+                            "no_survivor" | "shm_clean" | "iceoryx2_root_clean" | "rerun_ok"
+                        )
+                })
+                .map(|c| format!("{}: {}", c.name, c.detail))
+                .collect();
+            if !bad.is_empty() {
+                r.reasons.extend(bad);
+                r.verdict = "FAIL";
+            }
+        }
+        r.invariants = checks;
+        self.r
+    }
+}
+
+impl TrialRecord {
+    /// The record of draw `d` before anything ran.
+    fn new(d: &Draw, k: u32, dir: &Path) -> Self {
+        Self {
+            trial: d.trial,
+            mode: d.mode,
+            controller: d.controller.clone(),
+            fault: d.fault,
+            role: d.role.to_string(),
+            pid: None,
+            iterations: k,
+            delay_ms: 0.0,
+            injected: false,
+            expected_exit: if d.fault == Fault::Stall { 0 } else { 1 },
+            exit: None,
+            fault_text: None,
+            root: None,
+            root_revised: false,
+            end: None,
+            unreadable_events: Vec::new(),
+            detection_ms: None,
+            detection_bound_ms: None,
+            exit_ms: None,
+            detection_to_exit_ms: None,
+            detection_to_exit_from: None,
+            iterations_on_disk: None,
+            overruns: None,
+            skipped_cycles: None,
+            command_misses: None,
+            rerun_ms: None,
+            zombies: Vec::new(),
+            invariants: Vec::new(),
+            verdict: "FAIL",
+            reasons: Vec::new(),
+            dir: dir.to_path_buf(),
         }
     }
-    r.invariants = checks;
-    r
 }
 
-/// A trial that never reached its fault: its stderr saved, nothing left running.
-fn finish_unrun(sup: &Watched, procs: &[Tracked], dir: &Path, marks: &[(Instant, String)]) {
-    sup.save(&dir.join("stderr.txt"), marks);
-    let (survivors, _) = wait_gone(procs, Duration::from_secs(3));
-    for p in survivors {
-        p.kill();
+/// A root cause's kind as the `fault` event names it.
+fn kind_name(kind: CauseKind) -> &'static str {
+    match kind {
+        CauseKind::Died => "died",
+        CauseKind::Hung => "hung",
+        CauseKind::LoggerLag => "logger_lag",
+        CauseKind::SafeStop => "safe_stop",
     }
 }
 
-fn last_error(sup: &Watched) -> Option<String> {
-    sup.lines()
-        .iter()
-        .rev()
-        .find(|(_, l)| l.contains("deltacell: error:"))
-        .map(|(_, l)| l.clone())
-}
-
-/// The first run of `<dir>/latency.json`.
-fn latency_run0(dir: &Path) -> Option<Value> {
-    let text = std::fs::read_to_string(dir.join("latency.json")).ok()?;
-    let v: Value = serde_json::from_str(&text).ok()?;
-    v["runs"].get(0).cloned()
-}
-
-/// `summary.json` parses and agrees with `iterations.csv` row by row (controller,
+/// `summary.json` reads and agrees with `iterations.csv` row by row (controller,
 /// k, RMSE x/y/z to the CSV's printed precision); the iteration count is `k` for a
 /// complete run, else between 1 and `k`; a stopped run records why (`failure`), a
 /// complete one does not. Returns the iterations in `summary.json` and what was seen.
 fn check_files(dir: &Path, complete: bool, k: u32) -> (Option<usize>, Result<String, String>) {
-    let summary: Value = match std::fs::read_to_string(dir.join("summary.json"))
-        .map_err(|e| e.to_string())
-        .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()))
-    {
-        Ok(v) => v,
-        Err(e) => return (None, Err(format!("summary.json: {e}"))),
+    let summary = match run_folder::read_summary(dir) {
+        Ok(s) => s,
+        Err(e) => return (None, Err(e.to_string())),
     };
-    let mut from_summary: Vec<(String, u64, [f64; 3])> = Vec::new();
-    for c in summary["controllers"].as_array().into_iter().flatten() {
-        let name = c["name"].as_str().unwrap_or("?").to_string();
-        for it in c["iterations"].as_array().into_iter().flatten() {
-            let axis = |a: &str| it["rmse_mm"][a].as_f64().unwrap_or(f64::NAN);
-            from_summary.push((
-                name.clone(),
-                it["k"].as_u64().unwrap_or(0),
-                [axis("x"), axis("y"), axis("z")],
-            ));
-        }
-    }
-    let done = iterations_on_disk(dir);
+    let from_summary: Vec<(&str, u32, [f64; 3])> = summary
+        .controllers
+        .iter()
+        .flat_map(|c| {
+            c.iterations.iter().map(|it| {
+                let m = it.rmse_mm;
+                (c.name.as_str(), it.k, [m.x, m.y, m.z])
+            })
+        })
+        .collect();
+    let done = summary.controllers.first().map(|c| c.iterations.len());
     let check = || -> Result<String, String> {
         let n = from_summary.len();
         if complete && n != k as usize {
@@ -1022,14 +1183,14 @@ fn check_files(dir: &Path, complete: bool, k: u32) -> (Option<usize>, Result<Str
             return Err(format!("summary.json: {n} iterations, expected 1 to {k}"));
         }
         for (i, (_, kk, _)) in from_summary.iter().enumerate() {
-            if *kk != i as u64 + 1 {
+            if *kk as usize != i + 1 {
                 return Err(format!("summary.json: iteration {} has k = {kk}", i + 1));
             }
         }
-        let failure = summary["controllers"]
-            .as_array()
-            .and_then(|c| c.last())
-            .map(|c| c["failure"].as_str().unwrap_or("").to_string())
+        let failure = summary
+            .controllers
+            .last()
+            .and_then(|c| c.failure.clone())
             .unwrap_or_default();
         if complete && !failure.is_empty() {
             return Err(format!(
@@ -1067,7 +1228,7 @@ fn check_files(dir: &Path, complete: bool, k: u32) -> (Option<usize>, Result<Str
         }
         for (row, (name, kk, rmse)) in rows.iter().zip(&from_summary) {
             let field = |i: usize| row.get(cols[i]).copied().unwrap_or("");
-            if field(0) != name || field(1) != kk.to_string() {
+            if field(0) != *name || field(1) != kk.to_string() {
                 return Err(format!(
                     "iterations.csv row {} is {}/k={}, summary.json {name}/k={kk}",
                     kk,
@@ -1131,7 +1292,8 @@ fn rerun(ctx: &Ctx<'_>, controller: &str, dir: &Path) -> (bool, f64, String) {
     let started = Instant::now();
     let stdout =
         File::create(dir.join("rerun-stdout.txt")).map_or_else(|_| Stdio::null(), Stdio::from);
-    let mut w = match Watched::spawn(&ctx.opts.exe, &args, stdout, false) {
+    let events = dir.join("rerun-events.jsonl");
+    let mut w = match Watched::spawn(&ctx.opts.exe, &args, &events, stdout, false) {
         Ok(w) => w,
         Err(e) => return (false, 0.0, format!("cannot start the rerun: {e}")),
     };
@@ -1159,7 +1321,7 @@ fn rerun(ctx: &Ctx<'_>, controller: &str, dir: &Path) -> (bool, f64, String) {
             ms,
             format!(
                 "exit {code:?}: {}",
-                last_error(&w).unwrap_or_else(|| "no error line".into())
+                run_end(w.events()).map_or_else(|| "no stopped event".into(), |e| e.text)
             ),
         ),
         None => (
@@ -1178,10 +1340,9 @@ fn trial_line(r: &TrialRecord, of: u32) -> String {
     let who = r
         .pid
         .map_or_else(|| r.role.clone(), |p| format!("{} (pid {p})", r.role));
-    let detection = match (r.fault, r.detection_ms, r.detection_line_at_exit) {
-        (Fault::Stall, _, _) => "-".to_string(),
-        (_, Some(ms), Some(true)) => format!("{ms:.1} ms (at exit)"),
-        (_, ms, _) => format!("{} ms", fmt_ms(ms)),
+    let detection = match r.fault {
+        Fault::Stall => "-".to_string(),
+        _ => format!("{} ms", fmt_ms(r.detection_ms)),
     };
     let verdict = match r.verdict {
         "pass" => "pass".to_string(),
@@ -1264,7 +1425,7 @@ fn table_text(rows: &[Row], max_exit_ms: f64) -> String {
         ));
     }
     t.push_str(&format!(
-        "(detection: injection → the supervisor's first line naming the fault; exit: injection → its exit; detect→exit limit {max_exit_ms:.0} ms)"
+        "(detection: injection → the supervisor's first fault event; exit: injection → its exit; detect→exit limit {max_exit_ms:.0} ms)"
     ));
     t
 }
@@ -1403,14 +1564,5 @@ mod tests {
             "185.45614631666078",
             185.4561463166
         ));
-    }
-
-    #[test]
-    fn fault_lines_are_told_from_notes() {
-        assert!(is_fault_line(
-            "deltacell: error: plant (pid 12) was killed by signal 9 (SIGKILL); the others were brought to safe stop"
-        ));
-        assert!(!is_fault_line("deltacell: started plant (pid 12)"));
-        assert!(!is_fault_line("deltacell: plant ready: pid 12, cpu 1"));
     }
 }

@@ -24,6 +24,7 @@ pub use campaign::{
 };
 pub use error::{ChaosError, DurationError};
 pub use soak::{SoakOptions, SoakReport, hog};
+pub use watch::RunEnd;
 
 /// Parses a duration such as `10m`, `3s`, `1.5s`, `500ms`, `1h` or `90` (seconds).
 ///

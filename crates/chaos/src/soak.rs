@@ -1,5 +1,9 @@
 //! `deltacell soak`: one long realtime run of a config with a busy-loop process
 //! pinned to every core the soak may use, and what that cost the cell.
+//!
+//! The run's end is read from its events (`--events <out>/run-events.jsonl`, the
+//! `stopped` event), its costs from `latency.json` through
+//! `deltacell_report::run_folder`; its stderr is echoed and kept for humans.
 
 use std::fs::File;
 use std::path::PathBuf;
@@ -9,13 +13,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use deltacell_config::{MAX_ITERATIONS, Scenario};
+use deltacell_report::run_folder::{self, LatencyRun, Quantiles, SamplesLost};
 use nix::sched::{CpuSet, sched_getaffinity, sched_setaffinity};
 use nix::sys::signal::Signal;
 use nix::unistd::{Pid, getppid};
 use serde::Serialize;
-use serde_json::Value;
 
-use crate::watch::{Tracked, Watched};
+use crate::watch::{RunEnd, Tracked, Watched, run_end};
 use crate::{ChaosError, create_dir, write_json};
 
 /// What `deltacell soak` was asked to do.
@@ -79,14 +83,14 @@ pub struct SoakReport {
     pub wall_s: f64,
     /// Exit code of `deltacell run` (`None`: a signal, or it never ended).
     pub exit: Option<i32>,
-    /// Its `deltacell: error:` line, if any.
-    pub error_line: Option<String>,
+    /// How the run ended: its `stopped` event (`None`: it wrote none).
+    pub end: Option<RunEnd>,
     /// Stopped by SIGINT/SIGTERM before the end.
     pub interrupted: bool,
     /// Samples lost by the logger (every topic, by sequence number, and unjoined cycles).
     pub samples_lost: Option<u64>,
-    /// `samples_lost` of `latency.json` as written.
-    pub samples_lost_by_topic: Value,
+    /// `samples_lost` of `latency.json`, per topic.
+    pub samples_lost_by_topic: Option<SamplesLost>,
     /// Cycles the logger recorded.
     pub cycles_recorded: Option<u64>,
     /// Cycles of the run.
@@ -323,11 +327,13 @@ pub fn soak(opts: &SoakOptions, print: &mut dyn FnMut(&str)) -> Result<SoakRepor
     let stdout =
         File::create(out.join("run-stdout.txt")).map_or_else(|_| Stdio::null(), Stdio::from);
     let started = Instant::now();
-    let mut run =
-        Watched::spawn(&opts.exe, &args, stdout, true).map_err(|source| ChaosError::Start {
+    let events = out.join("run-events.jsonl");
+    let mut run = Watched::spawn(&opts.exe, &args, &events, stdout, true).map_err(|source| {
+        ChaosError::Start {
             exe: opts.exe.clone(),
             source,
-        })?;
+        }
+    })?;
     let limit = Duration::from_secs_f64(f64::from(iterations) * iteration_s * 1.5)
         + Duration::from_nanos(scenario.timing.ready_timeout_ns)
         + Duration::from_secs(120);
@@ -363,32 +369,27 @@ pub fn soak(opts: &SoakOptions, print: &mut dyn FnMut(&str)) -> Result<SoakRepor
     }
     run.drain(Duration::from_millis(300));
     run.save(&out.join("run-stderr.txt"), &[]);
-    let error_line = run
-        .lines()
-        .iter()
-        .rev()
-        .find(|(_, l)| l.contains("deltacell: error:"))
-        .map(|(_, l)| l.clone());
+    let end = run_end(run.events());
     let exit = ended.and_then(|(s, _)| s.code());
     let was_interrupted = interrupted.load(Ordering::Relaxed);
 
-    let run0: Option<Value> = std::fs::read_to_string(out.join("latency.json"))
+    let run0: Option<LatencyRun> = run_folder::read_latency(&out)
         .ok()
-        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
-        .and_then(|v| v["runs"].get(0).cloned());
-    let r0 = run0.clone().unwrap_or(Value::Null);
-    let u = |k: &str| r0[k].as_u64();
-    let us = |k: &str, p: &str| r0[k][p].as_f64().map(|v| v / 1e3);
-    let lost_by_topic = r0["samples_lost"].clone();
-    let samples_lost = lost_by_topic
-        .as_object()
-        .map(|m| m.values().filter_map(Value::as_u64).sum::<u64>());
-    // Over the cycles that ran (all of them unless the run stopped early).
-    let cycles = u("cycles_recorded").or(u("cycles_expected"));
-    let on_time_share = match (cycles, u("skipped_cycles"), u("command_misses")) {
-        (Some(c), Some(s), Some(m)) if c > 0 => Some(c.saturating_sub(s + m) as f64 / c as f64),
-        _ => None,
+        .flatten()
+        .and_then(|l| l.runs.into_iter().next());
+    let lost_by_topic = run0.as_ref().map(|r| r.samples_lost);
+    let samples_lost = lost_by_topic.map(|l| l.total() + l.unjoined_cycles);
+    let us = |q: Option<Quantiles>, p99: bool| {
+        q.map(|q| {
+            let ns = if p99 { q.p99_ns } else { q.p50_ns };
+            ns as f64 / 1e3
+        })
     };
+    // Over the cycles that ran (all of them unless the run stopped early).
+    let on_time_share = run0.as_ref().and_then(|r| {
+        let c = r.cycles_recorded;
+        (c > 0).then(|| c.saturating_sub(r.skipped_cycles + r.command_misses) as f64 / c as f64)
+    });
     let mut reasons = Vec::new();
     if timed_out {
         reasons.push(format!(
@@ -402,16 +403,15 @@ pub fn soak(opts: &SoakOptions, print: &mut dyn FnMut(&str)) -> Result<SoakRepor
     if exit != Some(0) {
         reasons.push(format!(
             "the run failed (exit {exit:?}){}",
-            error_line
-                .as_deref()
-                .map(|l| format!(": {l}"))
+            end.as_ref()
+                .map(|e| format!(": {}", e.text))
                 .unwrap_or_default()
         ));
     }
     match samples_lost {
         None => reasons.push("no latency.json with samples_lost for the run".into()),
         Some(0) => {}
-        Some(n) => reasons.push(format!("{n} samples lost ({lost_by_topic})")),
+        Some(n) => reasons.push(format!("{n} samples lost ({})", lost_text(lost_by_topic))),
     }
     if !hogs_gone {
         reasons.push("a CPU hog survived".into());
@@ -431,25 +431,26 @@ pub fn soak(opts: &SoakOptions, print: &mut dyn FnMut(&str)) -> Result<SoakRepor
         hogs_gone,
         wall_s,
         exit,
-        error_line,
+        end,
         interrupted: was_interrupted,
         samples_lost,
         samples_lost_by_topic: lost_by_topic,
-        cycles_recorded: u("cycles_recorded"),
-        cycles_expected: u("cycles_expected"),
-        overruns: u("overruns"),
-        skipped_cycles: u("skipped_cycles"),
-        longest_overrun_ms: r0["overrun_length"]["max_ns"]
-            .as_f64()
-            .filter(|_| u("overruns").unwrap_or(0) > 0)
-            .map(|v| v / 1e6),
-        command_misses: u("command_misses"),
-        longest_miss_run: u("longest_miss_run"),
+        cycles_recorded: run0.as_ref().map(|r| r.cycles_recorded),
+        cycles_expected: run0.as_ref().map(|r| r.cycles_expected),
+        overruns: run0.as_ref().map(|r| r.overruns),
+        skipped_cycles: run0.as_ref().map(|r| r.skipped_cycles),
+        longest_overrun_ms: run0
+            .as_ref()
+            .filter(|r| r.overruns > 0)
+            .and_then(|r| r.overrun_length)
+            .map(|q| q.max_ns as f64 / 1e6),
+        command_misses: run0.as_ref().map(|r| r.command_misses),
+        longest_miss_run: run0.as_ref().map(|r| r.longest_miss_run),
         on_time_share,
-        jitter_p50_us: us("period_jitter", "p50_ns"),
-        jitter_p99_us: us("period_jitter", "p99_ns"),
-        round_trip_p50_us: us("round_trip", "p50_ns"),
-        round_trip_p99_us: us("round_trip", "p99_ns"),
+        jitter_p50_us: us(run0.as_ref().and_then(|r| r.period_jitter), false),
+        jitter_p99_us: us(run0.as_ref().and_then(|r| r.period_jitter), true),
+        round_trip_p50_us: us(run0.as_ref().and_then(|r| r.round_trip), false),
+        round_trip_p99_us: us(run0.as_ref().and_then(|r| r.round_trip), true),
         pass: reasons.is_empty(),
         reasons,
     };
@@ -458,6 +459,19 @@ pub fn soak(opts: &SoakOptions, print: &mut dyn FnMut(&str)) -> Result<SoakRepor
         write_json(path, &report)?;
     }
     Ok(report)
+}
+
+/// Samples lost per topic, in words (`-`: no `latency.json`).
+fn lost_text(lost: Option<SamplesLost>) -> String {
+    lost.map_or_else(
+        || "-".into(),
+        |l| {
+            format!(
+                "state {}, setpoint {}, command {}, applied {}, unjoined cycles {}",
+                l.state, l.setpoint, l.command, l.applied, l.unjoined_cycles
+            )
+        },
+    )
 }
 
 fn report_text(r: &SoakReport) -> String {
@@ -475,18 +489,18 @@ fn report_text(r: &SoakReport) -> String {
         "  exit            {}{}\n",
         r.exit
             .map_or_else(|| "none (signal)".into(), |c| c.to_string()),
-        match (&r.exit, &r.error_line) {
+        match (&r.exit, &r.end) {
             (Some(0), _) if r.interrupted =>
                 " (interrupted: stopped in order, no crash)".to_string(),
             (Some(0), _) => " (completed, no crash)".to_string(),
-            (_, Some(l)) => format!(" (FAILED: {l})"),
+            (_, Some(e)) => format!(" (FAILED: {})", e.text),
             _ => " (FAILED)".to_string(),
         }
     ));
     s.push_str(&format!(
         "  samples lost    {} ({}); cycles recorded {} of {}\n",
         n(r.samples_lost),
-        r.samples_lost_by_topic,
+        lost_text(r.samples_lost_by_topic),
         n(r.cycles_recorded),
         n(r.cycles_expected)
     ));

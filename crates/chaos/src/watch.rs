@@ -1,44 +1,71 @@
-//! A `deltacell` child whose stderr lines are collected (and time-stamped) as they
-//! come, the processes it reports, and what a cell leaves behind on the machine.
+//! A `deltacell run` child watched from outside: its events (`--events FILE`,
+//! typed JSON lines) tailed as they come, its stderr kept for humans, the
+//! processes it reports, and what a cell leaves behind on the machine.
+//!
+//! Every time here is CLOCK_MONOTONIC in ns ([`monotonic_ns`]): the clock the
+//! events carry, so that an injection and the supervisor's finding compare.
 
-use std::io::{BufRead, BufReader, Write};
+use std::fs::File;
+use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use deltacell_runtime::monotonic_ns;
+use deltacell_supervisor::{Cause, EventLine, Progress};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
+use serde::Serialize;
 
-/// One stderr line and when it was read.
-pub(crate) type Line = (Instant, String);
+/// One stderr line and when it was read (CLOCK_MONOTONIC, ns).
+pub(crate) type Line = (u64, String);
 
-/// A running `deltacell` whose stderr is read by a thread of its own.
+/// How a session ended, from its `stopped` event.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct RunEnd {
+    /// `completed`, `interrupted`, `fault` or `error`.
+    pub outcome: String,
+    /// The exit status `deltacell run` says it exits with.
+    pub exit_code: u8,
+    /// What happened, in words (for a fault: the whole account).
+    pub text: String,
+}
+
+/// A running `deltacell` whose stderr is read by a thread of its own and whose
+/// `--events` file is read on every [`Watched::poll`].
 pub(crate) struct Watched {
     pub(crate) child: Child,
     pub(crate) spawned: Instant,
+    pub(crate) spawned_ns: u64,
     lines: Arc<Mutex<Vec<Line>>>,
     eof: Arc<AtomicBool>,
-    ended: Option<(ExitStatus, Instant)>,
+    events: EventTail,
+    ended: Option<(ExitStatus, u64)>,
 }
 
 impl Watched {
-    /// Starts `exe args…` with stdout to `stdout` and stderr read line by line
-    /// (echoed to this process's stderr if `echo`).
+    /// Starts `exe args… --events <events>` with stdout to `stdout` and stderr
+    /// read line by line (echoed to this process's stderr if `echo`).
     pub(crate) fn spawn(
         exe: &Path,
         args: &[String],
+        events: &Path,
         stdout: Stdio,
         echo: bool,
     ) -> std::io::Result<Self> {
+        // A file of an earlier run must not be read as this one's.
+        let _ = std::fs::remove_file(events);
         let mut child = Command::new(exe)
             .args(args)
+            .arg("--events")
+            .arg(events)
             .stdin(Stdio::null())
             .stdout(stdout)
             .stderr(Stdio::piped())
             .spawn()?;
-        let spawned = Instant::now();
+        let (spawned, spawned_ns) = (Instant::now(), monotonic_ns());
         let lines = Arc::new(Mutex::new(Vec::new()));
         let eof = Arc::new(AtomicBool::new(false));
         let err = child.stderr.take().expect("stderr is piped");
@@ -52,48 +79,50 @@ impl Watched {
                 }
                 sink.lock()
                     .unwrap_or_else(std::sync::PoisonError::into_inner)
-                    .push((Instant::now(), line));
+                    .push((monotonic_ns(), line));
             }
             done.store(true, Ordering::Release);
         });
         Ok(Self {
             child,
             spawned,
+            spawned_ns,
             lines,
             eof,
+            events: EventTail::new(events),
             ended: None,
         })
     }
 
-    /// Every line so far.
-    pub(crate) fn lines(&self) -> Vec<Line> {
-        self.lines
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .clone()
+    /// Every event read so far.
+    pub(crate) fn events(&self) -> &[EventLine] {
+        &self.events.events
     }
 
-    /// The processes the supervisor reported starting (`started <name> (pid N)`),
-    /// in order.
+    /// Lines of the events file that are not events (a broken contract).
+    pub(crate) fn unreadable_events(&self) -> &[String] {
+        &self.events.unreadable
+    }
+
+    /// The processes the supervisor reported starting, in order.
     pub(crate) fn started(&self) -> Vec<(String, u32)> {
-        self.lines()
-            .iter()
-            .filter_map(|(_, l)| started_in(l))
-            .collect()
+        started(self.events())
     }
 
-    /// The exit status and when it was seen, if the child has exited.
-    pub(crate) fn poll(&mut self) -> Option<(ExitStatus, Instant)> {
+    /// The exit status and when it was seen, if the child has exited; reads the
+    /// events written since the last call.
+    pub(crate) fn poll(&mut self) -> Option<(ExitStatus, u64)> {
+        self.events.read();
         if self.ended.is_none()
             && let Ok(Some(status)) = self.child.try_wait()
         {
-            self.ended = Some((status, Instant::now()));
+            self.ended = Some((status, monotonic_ns()));
         }
         self.ended
     }
 
     /// Waits (polling every millisecond) for the exit until `deadline`.
-    pub(crate) fn wait_until(&mut self, deadline: Instant) -> Option<(ExitStatus, Instant)> {
+    pub(crate) fn wait_until(&mut self, deadline: Instant) -> Option<(ExitStatus, u64)> {
         loop {
             if let Some(e) = self.poll() {
                 return Some(e);
@@ -105,9 +134,11 @@ impl Watched {
         }
     }
 
-    /// After the exit: waits up to `limit` for the reader to reach the end of the
-    /// pipe (immediate when no child of the run holds it any more).
-    pub(crate) fn drain(&self, limit: Duration) {
+    /// After the exit: reads the rest of the events, and waits up to `limit` for
+    /// the stderr reader to reach the end of the pipe (immediate when no child of
+    /// the run holds it any more).
+    pub(crate) fn drain(&mut self, limit: Duration) {
+        self.events.read();
         let end = Instant::now() + limit;
         while !self.eof.load(Ordering::Acquire) && Instant::now() < end {
             std::thread::sleep(Duration::from_millis(2));
@@ -130,46 +161,136 @@ impl Watched {
         {
             let _ = self.child.kill();
             if let Ok(status) = self.child.wait() {
-                self.ended = Some((status, Instant::now()));
+                self.ended = Some((status, monotonic_ns()));
             }
         }
     }
 
-    /// Writes every line with its time (ms since the start) to `path`, with
-    /// `marks` (time, text) interleaved.
-    pub(crate) fn save(&self, path: &Path, marks: &[(Instant, String)]) {
-        let mut all: Vec<(Instant, String)> = self.lines();
+    /// Writes every stderr line with its time (ms since the start) to `path`,
+    /// with `marks` (time, text) interleaved.
+    pub(crate) fn save(&self, path: &Path, marks: &[(u64, String)]) {
+        let mut all: Vec<Line> = self
+            .lines
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .clone();
         all.extend(marks.iter().map(|(t, m)| (*t, format!("### {m}"))));
         all.sort_by_key(|(t, _)| *t);
         let text: String = all
             .iter()
-            .map(|(t, l)| format!("{:>10.1} ms  {l}\n", ms_between(self.spawned, *t)))
+            .map(|(t, l)| format!("{:>10.1} ms  {l}\n", ms_between(self.spawned_ns, *t)))
             .collect();
         let _ = std::fs::write(path, text);
     }
 }
 
-/// `started <name> (pid N)` → (name, N).
-pub(crate) fn started_in(line: &str) -> Option<(String, u32)> {
-    let at = line.find("started ")? + "started ".len();
-    let rest = &line[at..];
-    let open = rest.find(" (pid ")?;
-    let name = rest[..open].to_string();
-    let pid = rest[open + " (pid ".len()..]
-        .split(')')
-        .next()?
-        .parse()
-        .ok()?;
-    Some((name, pid))
+/// An events file read as it grows: complete lines only (one being written is
+/// left for the next read).
+struct EventTail {
+    path: PathBuf,
+    /// Opened once the run has created it.
+    file: Option<File>,
+    partial: Vec<u8>,
+    events: Vec<EventLine>,
+    unreadable: Vec<String>,
 }
 
-/// Milliseconds from `a` to `b` (negative if `b` is earlier).
-pub(crate) fn ms_between(a: Instant, b: Instant) -> f64 {
-    if b >= a {
-        b.duration_since(a).as_secs_f64() * 1e3
-    } else {
-        -(a.duration_since(b).as_secs_f64() * 1e3)
+impl EventTail {
+    fn new(path: &Path) -> Self {
+        Self {
+            path: path.to_path_buf(),
+            file: None,
+            partial: Vec::new(),
+            events: Vec::new(),
+            unreadable: Vec::new(),
+        }
     }
+
+    /// Reads what was appended since the last call.
+    fn read(&mut self) {
+        if self.file.is_none() {
+            self.file = File::open(&self.path).ok();
+        }
+        let Some(file) = self.file.as_mut() else {
+            return;
+        };
+        if file.read_to_end(&mut self.partial).is_err() {
+            return;
+        }
+        while let Some(newline) = self.partial.iter().position(|b| *b == b'\n') {
+            let line: Vec<u8> = self.partial.drain(..=newline).collect();
+            self.push(&String::from_utf8_lossy(&line[..newline]));
+        }
+    }
+
+    fn push(&mut self, line: &str) {
+        if line.trim().is_empty() {
+            return;
+        }
+        match serde_json::from_str::<EventLine>(line) {
+            Ok(e) => self.events.push(e),
+            Err(e) => self.unreadable.push(format!("{line}: {e}")),
+        }
+    }
+}
+
+/// The processes `started`, in order: (name, pid).
+pub(crate) fn started(events: &[EventLine]) -> Vec<(String, u32)> {
+    events
+        .iter()
+        .filter_map(|e| match &e.event {
+            Progress::Started { name, pid, .. } => Some((name.clone(), *pid)),
+            _ => None,
+        })
+        .collect()
+}
+
+/// When the last role reported `ready`.
+pub(crate) fn last_ready_ns(events: &[EventLine]) -> Option<u64> {
+    events
+        .iter()
+        .rev()
+        .find(|e| matches!(e.event, Progress::Ready { .. }))
+        .map(|e| e.time_ns)
+}
+
+/// The first `fault` event: when the supervisor found the fault, and its account
+/// then.
+pub(crate) fn first_fault(events: &[EventLine]) -> Option<(u64, &str)> {
+    events.iter().find_map(|e| match &e.event {
+        Progress::Fault { text, .. } => Some((e.time_ns, text.as_str())),
+        _ => None,
+    })
+}
+
+/// The root cause: the last `fault` event's (a revision replaces the first), and
+/// whether it was revised.
+pub(crate) fn root_cause(events: &[EventLine]) -> Option<(&Cause, bool)> {
+    events.iter().rev().find_map(|e| match &e.event {
+        Progress::Fault { root, revised, .. } => Some((root, *revised)),
+        _ => None,
+    })
+}
+
+/// How the session ended (its `stopped` event).
+pub(crate) fn run_end(events: &[EventLine]) -> Option<RunEnd> {
+    events.iter().rev().find_map(|e| match &e.event {
+        Progress::Stopped {
+            outcome,
+            exit_code,
+            text,
+        } => Some(RunEnd {
+            outcome: outcome.clone(),
+            exit_code: *exit_code,
+            text: text.clone(),
+        }),
+        _ => None,
+    })
+}
+
+/// Milliseconds from `a` to `b` (CLOCK_MONOTONIC ns; negative if `b` is earlier).
+pub(crate) fn ms_between(a: u64, b: u64) -> f64 {
+    (b as f64 - a as f64) * 1e-6
 }
 
 /// A process known by pid and start time (so that a reused pid is not taken for
@@ -303,17 +424,63 @@ pub(crate) fn place(name: &str, scenario: &deltacell_config::Scenario) -> (Strin
 mod tests {
     use super::*;
 
+    fn event(time_ns: u64, json: &str) -> String {
+        format!("{{\"time_ns\":{time_ns},{}\n", &json[1..])
+    }
+
     #[test]
-    fn started_lines_give_name_and_pid() {
+    fn events_are_read_as_they_come_and_typed() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("events.jsonl");
+        let mut tail = EventTail::new(&path);
+        tail.read();
+        assert!(tail.events.is_empty(), "no file yet: nothing");
+        let mut f = File::create(&path).unwrap();
+        let lines = [
+            event(
+                10,
+                r#"{"event":"started","name":"plant","pid":12,"auxiliary":false}"#,
+            ),
+            event(
+                20,
+                r#"{"event":"ready","role":"plant","pid":12,"granted":"cpu 1"}"#,
+            ),
+            event(
+                30,
+                r#"{"event":"fault","root":{"who":"plant","kind":"safe_stop","stop":"command_misses","cycle":7},"text":"plant (pid 12) safe stop: controller: 51 command misses"}"#,
+            ),
+            event(
+                40,
+                r#"{"event":"fault","root":{"who":"controller","kind":"hung"},"text":"controller (pid 13) hung","revised":true}"#,
+            ),
+            event(
+                50,
+                r#"{"event":"stopped","outcome":"fault","exit_code":1,"text":"controller (pid 13) hung"}"#,
+            ),
+        ];
+        // A line cut in the middle is read once it is whole.
+        let (head, rest) = lines[0].split_at(20);
+        f.write_all(head.as_bytes()).unwrap();
+        tail.read();
+        assert!(tail.events.is_empty());
+        f.write_all(rest.as_bytes()).unwrap();
+        for l in &lines[1..] {
+            f.write_all(l.as_bytes()).unwrap();
+        }
+        f.write_all(b"not an event\n").unwrap();
+        tail.read();
+        let ev = &tail.events;
+        assert_eq!(started(ev), vec![("plant".to_string(), 12)]);
+        assert_eq!(last_ready_ns(ev), Some(20));
+        assert_eq!(first_fault(ev).map(|(t, _)| t), Some(30));
+        let (root, revised) = root_cause(ev).unwrap();
         assert_eq!(
-            started_in("deltacell: started plant (pid 1234)"),
-            Some(("plant".to_string(), 1234))
+            (root.who.as_str(), root.kind, revised),
+            ("controller", deltacell_supervisor::CauseKind::Hung, true)
         );
-        assert_eq!(
-            started_in("deltacell: started drive (pid 7)"),
-            Some(("drive".to_string(), 7))
-        );
-        assert_eq!(started_in("deltacell: plant ready: pid 12, cpu 1"), None);
+        let end = run_end(ev).unwrap();
+        assert_eq!((end.outcome.as_str(), end.exit_code), ("fault", 1));
+        assert_eq!(tail.unreadable.len(), 1, "{:?}", tail.unreadable);
     }
 
     #[test]
