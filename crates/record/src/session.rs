@@ -20,7 +20,8 @@ use std::thread::JoinHandle;
 
 use deltacell_config::{ControllerSpec, Scenario};
 use deltacell_msgs::{Applied, Command, Control, Mode, PlantState, Setpoint, Status};
-use serde_json::{Value, json};
+use deltacell_report::run_folder::{Grant, Granted};
+use serde_json::Value;
 
 use crate::{Header, Recorder, RunEnd, RunStart, Timeline};
 
@@ -415,7 +416,10 @@ impl Session {
         }
         let granted: serde_json::Map<String, Value> = roles
             .iter()
-            .map(|(k, s)| ((*k).to_string(), granted(s)))
+            .map(|(k, s)| {
+                let g = serde_json::to_value(granted(s)).expect("a grant serializes");
+                ((*k).to_string(), g)
+            })
             .collect();
         let (cycles_recorded, failure) = std::mem::take(&mut self.outcome);
         self.send(Item::EndRun {
@@ -445,19 +449,14 @@ impl Session {
 
 /// A role's grants as `latency.json` and the MCAP metadata have them.
 #[must_use]
-pub fn granted(s: &Status) -> Value {
-    let v = |code: i64| match code {
-        -1 => json!("not requested"),
-        -2 => json!("refused"),
-        c => json!(c),
-    };
-    json!({
-        "pid": s.pid,
-        "cpu": v(i64::from(s.granted_cpu)),
-        "sched_fifo": v(i64::from(s.granted_fifo)),
-        "mlockall": match s.granted_mlock { -1 => json!("not requested"), 0 => json!("refused"), _ => json!(true) },
-        "timer_slack_ns": v(s.granted_slack_ns),
-    })
+pub fn granted(s: &Status) -> Grant {
+    Grant {
+        pid: s.pid,
+        cpu: Granted::of_code(i64::from(s.granted_cpu)),
+        sched_fifo: Granted::of_code(i64::from(s.granted_fifo)),
+        mlockall: Granted::of_mlock(s.granted_mlock),
+        timer_slack_ns: Granted::of_code(s.granted_slack_ns),
+    }
 }
 
 // The README and the configs state the queue's memory from this: a slot of the

@@ -13,8 +13,7 @@ use deltacell_msgs::{
     Stamp, Status, StopCause, StopKind, Topic,
 };
 use deltacell_report::run_folder::{
-    self, DeviceLink, Grant, Granted, LatencyFile, LatencyRun, MissRecord, OverrunRecord,
-    Quantiles, SamplesLost,
+    self, DeviceLink, LatencyFile, LatencyRun, MissRecord, OverrunRecord, Quantiles, SamplesLost,
 };
 use deltacell_report::{Recorder, RunHeader, SampleRecord};
 use iceoryx2::port::subscriber::Subscriber;
@@ -639,7 +638,7 @@ fn write_latency(
 ) -> std::io::Result<()> {
     let granted = roles
         .iter()
-        .map(|(k, s)| ((*k).to_string(), grant_of(s)))
+        .map(|(k, s)| ((*k).to_string(), deltacell_record::granted(s)))
         .collect();
     run_folder::write_latency(
         out,
@@ -657,17 +656,6 @@ fn write_latency(
             runs: runs.to_vec(),
         },
     )
-}
-
-/// What a role's status says it was granted, as `latency.json` lists it.
-fn grant_of(s: &Status) -> Grant {
-    Grant {
-        pid: s.pid,
-        cpu: Granted::of_code(i64::from(s.granted_cpu)),
-        sched_fifo: Granted::of_code(i64::from(s.granted_fifo)),
-        mlockall: Granted::of_mlock(s.granted_mlock),
-        timer_slack_ns: Granted::of_code(s.granted_slack_ns),
-    }
 }
 
 /// A histogram's percentiles in the run folder's form.

@@ -17,13 +17,12 @@ pub(crate) enum Finding {
     /// The logger's lag near its buffer, with `on_logger_lag = "safe_stop"`: the
     /// cell stops, the logger (alive) closes its files.
     Lag { text: String },
-    /// A role reported a safe stop; `blames` is the role it names as the cause
-    /// (its status's [`StopCause`], as data).
+    /// A role reported a safe stop; its status's [`StopCause`] says, as data,
+    /// which role it blames ([`Finding::blames`]).
     SafeStop {
         role: Role,
         text: String,
         cause: StopCause,
-        blames: Option<Role>,
     },
 }
 
@@ -96,7 +95,14 @@ impl Finding {
             ),
             role: s.role,
             cause: s.cause,
-            blames: s.cause.blames.role().filter(|r| *r != s.role),
+        }
+    }
+
+    /// The role a safe stop names as its cause, other than its reporter.
+    pub(crate) fn blames(&self) -> Option<Role> {
+        match self {
+            Self::SafeStop { role, cause, .. } => cause.blames.role().filter(|r| r != role),
+            _ => None,
         }
     }
 

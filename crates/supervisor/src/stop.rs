@@ -122,6 +122,7 @@ impl FaultStop<'_> {
         };
         for f in found {
             account.causes.push(f.cause());
+            let blames = f.blames();
             match f {
                 Finding::Died { who, text } => {
                     if let Some(r) = Role::ALL.into_iter().find(|r| r.name() == who) {
@@ -137,7 +138,7 @@ impl FaultStop<'_> {
                     account.items.push(text);
                 }
                 Finding::Lag { text } => account.items.push(text),
-                Finding::SafeStop { text, blames, .. } => {
+                Finding::SafeStop { text, .. } => {
                     account.items.push(text);
                     if let Some(r) = blames
                         && !account.gone.contains(&r)
