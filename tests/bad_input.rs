@@ -158,6 +158,12 @@ fn out_of_range_values_are_refused() {
             "process.trajectory.spin_margin_us",
         ),
         (
+            "keep_awake_unpinned",
+            "[process.trajectory]\ncpu = 0\n",
+            "[process.trajectory]\nkeep_awake = true\n",
+            "process.trajectory.keep_awake",
+        ),
+        (
             "time_triggered_trajectory",
             "wait = \"event\"                 # off the critical path: runs setpoint_lead cycles ahead",
             "wait = \"time_triggered\"",
@@ -170,6 +176,24 @@ fn out_of_range_values_are_refused() {
         });
         refused(d.path(), &f, &[], key);
     }
+}
+
+#[test]
+fn two_busy_loops_on_one_core_are_refused() {
+    let d = tempfile::tempdir().unwrap();
+    let f = broken(d.path(), "awake_twice", |s| {
+        let s = s.replacen(
+            "[process.plant]\ncpu = 1\n",
+            "[process.plant]\ncpu = 1\nkeep_awake = true\n",
+            1,
+        );
+        s.replacen(
+            "[process.controller]\ncpu = 1\n",
+            "[process.controller]\ncpu = 1\nkeep_awake = true\n",
+            1,
+        )
+    });
+    refused(d.path(), &f, &[], "process.controller.keep_awake");
 }
 
 #[test]

@@ -99,25 +99,31 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
         }
     }
     // The realtime cell per rate and wait strategy: one 0.8 s iteration each; the
-    // 1 kHz time-triggered one also with the plant behind the UDP bridge, right
-    // after the direct one.
+    // 1 kHz time-triggered one as shipped (the plant's core kept awake), with no
+    // core awake, and with the plant behind the UDP bridge, one after the other.
     let realtime: Vec<&serde_json::Value> = rows
         .iter()
         .filter(|r| r["transport"] == "cell realtime")
         .collect();
-    assert_eq!(realtime.len(), 8, "{realtime:?}");
+    assert_eq!(realtime.len(), 9, "{realtime:?}");
     let udp = "UDP bridge + drive emulator, plant cpu 1, controller cpu 0, drive cpu 1";
-    assert_eq!(realtime[3]["placement"], "plant cpu 1, controller cpu 0");
-    assert_eq!(realtime[4]["placement"], udp, "{}", realtime[4]);
+    let awake = "plant cpu 1, controller cpu 0 (cpu 1 awake)";
+    assert_eq!(realtime[3]["placement"], awake, "{}", realtime[3]);
+    assert_eq!(realtime[4]["placement"], "plant cpu 1, controller cpu 0");
+    assert!(
+        realtime[4]["note"]
+            .as_str()
+            .unwrap()
+            .contains("no core kept awake"),
+        "{}",
+        realtime[4]
+    );
+    assert_eq!(realtime[5]["placement"], udp, "{}", realtime[5]);
     for (hz, wait, sched, placement) in [
         (1000u32, "event", "SCHED_OTHER", "plant+controller cpu 1"),
         (1000, "event", "SCHED_FIFO 80/79", "plant+controller cpu 1"),
-        (
-            1000,
-            "spin_then_event",
-            "SCHED_FIFO 80/79",
-            "plant cpu 1, controller cpu 0",
-        ),
+        (1000, "spin_then_event", "SCHED_FIFO 80/79", awake),
+        (1000, "time_triggered", "SCHED_FIFO 80/79", awake),
         (
             1000,
             "time_triggered",
@@ -230,11 +236,11 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
         .collect();
     let count = |prefix: &str| goals.iter().filter(|(g, _)| g.starts_with(prefix)).count();
     assert_eq!(count("cell cycle p99"), 12, "{goals:?}");
-    assert_eq!(count("1 kHz realtime period jitter p99"), 4, "{goals:?}");
+    assert_eq!(count("1 kHz realtime period jitter p99"), 5, "{goals:?}");
     for (prefix, n) in [
         (
             "1 kHz realtime period jitter p99 ≤ 1.2 × sleep-then-spin timer floor p99 (time_triggered",
-            1,
+            2,
         ),
         (
             "1 kHz realtime period jitter p50 ≤ 2 µs (time_triggered)",

@@ -277,6 +277,16 @@ fn a_time_triggered_cell_runs_and_reports_its_timer_slack_and_grants() {
     assert_eq!(l["granted"]["trajectory"]["timer_slack_ns"], 1, "{l}");
     let fifo = &l["granted"]["controller"]["sched_fifo"];
     assert!(fifo == 79 || fifo == "refused", "{fifo}");
+    // The plant keeps its core awake (SCHED_IDLE needs no privilege); nobody else
+    // was asked to, and the ready line says so.
+    assert_eq!(l["granted"]["plant"]["awake_cpu"], 1, "{l}");
+    for role in ["controller", "trajectory", "logger"] {
+        assert_eq!(
+            l["granted"][role]["awake_cpu"], "not requested",
+            "{role}: {l}"
+        );
+    }
+    assert!(sup.text().contains("keeps cpu 1 awake"), "{}", sup.text());
     // Lockstep with the same config stays exact: time-triggered roles outside the
     // schedule spin, then sleep on their event.
     let lockstep = run(

@@ -253,8 +253,14 @@ impl Goal {
             });
             goals.push(Goal::check(
                 format!(
-                    "1 kHz realtime period jitter p99 ≤ 1.2 × {label} timer floor p99 ({}, {})",
-                    r.wait, r.load
+                    "1 kHz realtime period jitter p99 ≤ 1.2 × {label} timer floor p99 ({}, {}{})",
+                    r.wait,
+                    r.load,
+                    if r.placement.contains("awake") {
+                        ", a core kept awake"
+                    } else {
+                        ""
+                    }
                 ),
                 value,
                 || {

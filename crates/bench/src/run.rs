@@ -726,6 +726,9 @@ enum Placement {
     /// The rate's shipped realtime config's (plant alone on cpu 1, controller on cpu
     /// 0 with trajectory and logger).
     Realtime,
+    /// The same with no core kept awake (`keep_awake` off for every role): the
+    /// shipped realtime placement's A/B.
+    RealtimeAsleep,
     /// The whole cell of [`UDP_FILE`]: the same realtime placement with the UDP
     /// bridge as the plant and the drive emulator (an auxiliary process) at the
     /// other end of a loopback wire, on a free port of its own.
@@ -739,11 +742,12 @@ const UDP_FILE: &str = "case1-udp.toml";
 /// plant and controller. Event waits share a core (a cross-core wake-up costs ~80
 /// µs here); busy-polling ones get a core each. The 1 kHz time-triggered cell runs
 /// twice side by side: direct, and with the plant behind the UDP bridge.
-const REALTIME_CASES: [(u32, RtWait, Placement, bool); 8] = [
+const REALTIME_CASES: [(u32, RtWait, Placement, bool); 9] = [
     (1000, RtWait::Event, Placement::Config, false),
     (1000, RtWait::Event, Placement::Config, true),
     (1000, RtWait::SpinThenEvent, Placement::Realtime, true),
     (1000, RtWait::TimeTriggered, Placement::Realtime, true),
+    (1000, RtWait::TimeTriggered, Placement::RealtimeAsleep, true),
     (1000, RtWait::TimeTriggered, Placement::Udp, true),
     (10_000, RtWait::Event, Placement::Config, true),
     (10_000, RtWait::SpinThenEvent, Placement::Realtime, true),
@@ -808,10 +812,22 @@ fn placement_label(processes: &toml::Table) -> String {
             .map_or("any cpu".to_string(), |c| format!("cpu {c}"))
     };
     let (p, c) = (cpu("plant"), cpu("controller"));
-    if p == c {
+    let awake: Vec<String> = processes
+        .values()
+        .filter_map(toml::Value::as_table)
+        .filter(|t| t.get("keep_awake").and_then(toml::Value::as_bool) == Some(true))
+        .filter_map(|t| t.get("cpu").and_then(toml::Value::as_integer))
+        .map(|c| format!("cpu {c} awake"))
+        .collect();
+    let placed = if p == c {
         format!("plant+controller {p}")
     } else {
         format!("plant {p}, controller {c}")
+    };
+    if awake.is_empty() {
+        placed
+    } else {
+        format!("{placed} ({})", awake.join(", "))
     }
 }
 
@@ -862,6 +878,15 @@ fn realtime_config(
     let mut processes = match placement {
         Placement::Config => table_of(&read_table(&o.config)?, "process", &o.config)?,
         Placement::Realtime => src.realtime_processes.clone(),
+        Placement::RealtimeAsleep => {
+            let mut p = src.realtime_processes.clone();
+            for (_, v) in p.iter_mut() {
+                if let Some(t) = v.as_table_mut() {
+                    t.remove("keep_awake");
+                }
+            }
+            p
+        }
         Placement::Udp => return udp_config(o, name, wait, fifo),
     };
     tune_roles(&mut processes, wait, fifo)?;
@@ -1056,8 +1081,10 @@ fn realtime_rows(
         .iter()
         .map(|&case| {
             let mut name = format!("{tag}_rt{}_{}_{}", rate.hz, case.0.name(), u8::from(case.2));
-            if case.1 == Placement::Udp {
-                name.push_str("_udp");
+            match case.1 {
+                Placement::Udp => name.push_str("_udp"),
+                Placement::RealtimeAsleep => name.push_str("_asleep"),
+                _ => {}
             }
             let made = match (&src, case.1) {
                 (_, Placement::Udp) => udp_config(o, &name, case.0, case.2),
@@ -1120,6 +1147,9 @@ fn realtime_rows(
                 )
             }
             (Ok(s), Placement::Realtime) => format!("cell from {}", s.from),
+            (Ok(s), Placement::RealtimeAsleep) => {
+                format!("cell from {}, no core kept awake", s.from)
+            }
             (_, Placement::Udp) => format!("cell from {UDP_FILE}"),
             (Err(_), _) => String::new(),
         }];
@@ -1350,6 +1380,7 @@ mod tests {
             sched_fifo: Granted::Value(80),
             mlockall: Granted::Yes(true),
             timer_slack_ns: Granted::Value(1),
+            awake_cpu: Granted::Value(1),
         };
         let controller = Grant {
             sched_fifo: Granted::Not("refused".into()),

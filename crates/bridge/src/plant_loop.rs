@@ -58,6 +58,10 @@ pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleErro
     let setpoint_sub = setpoint_svc.subscriber_builder().create()?;
     let wake_controller = ctx.waker(Role::Controller)?;
     let wake_trajectory = ctx.waker(Role::Trajectory)?;
+    // The trajectory runs `setpoint_lead` cycles ahead: woken every half lead, it
+    // publishes half a lead of setpoints at once, and the plant pays for one
+    // (cross-core) wake-up per half lead instead of one per cycle.
+    let trajectory_every = u64::from(ctx.scenario.timing.setpoint_lead / 2).max(1);
     let controller_tt =
         ctx.scenario.processes[role_index(Role::Controller)].wait == WaitStrategy::TimeTriggered;
     let plant_tt = ctx.wait == WaitStrategy::TimeTriggered;
@@ -276,7 +280,9 @@ pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleErro
                         }
                     }
                     // The trajectory runs ahead: its wake-up stays off the round trip.
-                    wake(&wake_trajectory);
+                    if n.is_multiple_of(trajectory_every) {
+                        wake(&wake_trajectory);
+                    }
                     let missed = !skipped && !unknown && command.is_none();
                     let tau = match command {
                         Some(t) => {

@@ -240,6 +240,7 @@ pub(crate) struct Process {
     pub wait: WaitKind,
     pub spin_budget_us: f64,
     pub spin_margin_us: Option<f64>,
+    pub keep_awake: bool,
 }
 
 impl Default for Process {
@@ -252,6 +253,7 @@ impl Default for Process {
             wait: WaitKind::Event,
             spin_budget_us: 0.0,
             spin_margin_us: None,
+            keep_awake: false,
         }
     }
 }

@@ -138,6 +138,9 @@ pub struct ProcessSpec {
     /// `wait = "time_triggered"`: this role's own margin instead of `[timing]
     /// spin_margin_us` (ns).
     pub spin_margin_ns: Option<u64>,
+    /// A SCHED_IDLE busy loop on its `cpu` for the session, so that the vCPU never
+    /// halts (waking a halted one costs tens of µs on a VM).
+    pub keep_awake: bool,
 }
 
 /// `[auxiliary.<name>]`: a process the cell needs that is not one of its roles (a
@@ -432,6 +435,20 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
     .map(|(role, p)| process(&c, role, p, period * 1e6));
     let [plant_p, controller_p, trajectory_p, logger_p] = processes;
     let processes = [plant_p?, controller_p?, trajectory_p?, logger_p?];
+    for (i, p) in processes.iter().enumerate() {
+        if let Some(j) =
+            (0..i).find(|&j| p.keep_awake && processes[j].keep_awake && processes[j].cpu == p.cpu)
+        {
+            return Err(c.fail(
+                &format!("process.{}.keep_awake", ROLES[i]),
+                format!(
+                    "cpu {} is already kept awake by process.{}: one busy loop per core",
+                    p.cpu.unwrap_or_default(),
+                    ROLES[j]
+                ),
+            ));
+        }
+    }
     let auxiliary = f
         .auxiliary
         .iter()
@@ -943,6 +960,12 @@ fn process(
             ));
         }
     };
+    if p.keep_awake && cpu.is_none() {
+        return Err(c.fail(
+            &key("keep_awake"),
+            "needs `cpu`: the busy loop keeps the core the process is pinned to awake".into(),
+        ));
+    }
     Ok(ProcessSpec {
         command: p.command.clone(),
         cpu,
@@ -950,6 +973,7 @@ fn process(
         mlockall: p.mlockall,
         wait,
         spin_margin_ns,
+        keep_awake: p.keep_awake,
     })
 }
 

@@ -197,15 +197,24 @@ impl Cell {
         ServiceName::new(&format!("deltacell/{}/{}", self.name, topic.path()))
     }
 
-    /// The name of the wake-up event of `role`: the senders it waits for notify it.
+    /// The name in `/dev/shm` of the cell's wake-up segment (`<prefix>bells`):
+    /// the cell's prefix, so that it is cleaned and isolated with the rest.
+    #[must_use]
+    pub fn bells_name(&self) -> String {
+        format!("{}bells", self.prefix)
+    }
+
+    /// Removes the cell's wake-up segment, if it is there.
     ///
     /// # Errors
-    /// As [`Self::service_name`].
-    pub fn wake_name(
-        &self,
-        role: crate::Role,
-    ) -> Result<ServiceName, iceoryx2::service::service_name::ServiceNameError> {
-        ServiceName::new(&format!("deltacell/{}/wake/{}", self.name, role.name()))
+    /// An I/O error other than its absence.
+    pub fn remove_bells(&self) -> Result<bool, CellError> {
+        let path = PathBuf::from(SHM_DIR).join(self.bells_name());
+        match std::fs::remove_file(&path) {
+            Ok(()) => Ok(true),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(false),
+            Err(source) => Err(CellError::Io { path, source }),
+        }
     }
 
     /// Makes sure this process may use the cell's place, before anything starts:
@@ -289,7 +298,7 @@ impl Cell {
         if nodes > 0 {
             return Ok(0);
         }
-        let mut removed = 0;
+        let mut removed = usize::from(self.remove_bells()?);
         for path in self.global_mgmt_segments() {
             std::fs::remove_file(&path).map_err(|source| CellError::Io { path, source })?;
             removed += 1;
@@ -560,24 +569,6 @@ impl Cell {
                 r => return Ok(r?),
             }
         }
-    }
-
-    /// Opens (or creates) the wake-up event of `role`.
-    ///
-    /// # Errors
-    /// iceoryx2's open/create error.
-    pub fn open_wake(
-        &self,
-        node: &Node<ipc::Service>,
-        role: crate::Role,
-    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, CellError> {
-        Ok(node
-            .service_builder(&self.wake_name(role)?)
-            .event()
-            .max_notifiers(6)
-            .max_listeners(2)
-            .max_nodes(12)
-            .open_or_create()?)
     }
 }
 

@@ -436,6 +436,9 @@ pub struct Status {
     pub granted_fifo: i32,
     /// mlockall: −1 not requested, 0 refused, 1 granted.
     pub granted_mlock: i32,
+    /// The core this role keeps awake (`[timing] keep_cores_awake`), −1 not
+    /// requested, −2 refused.
+    pub granted_awake: i32,
     /// RMSE x of `last_iteration` (mm).
     pub last_rmse_x_mm: f64,
     /// RMSE z of `last_iteration` (mm).
@@ -468,6 +471,7 @@ impl Default for Status {
             granted_cpu: -1,
             granted_fifo: -1,
             granted_mlock: -1,
+            granted_awake: -1,
             last_rmse_x_mm: 0.0,
             last_rmse_z_mm: 0.0,
             cause: StopCause::default(),

@@ -161,6 +161,8 @@ pub struct StatusMsg {
     pub granted_fifo: i32,
     /// mlockall: −1 not requested, 0 refused, 1 granted.
     pub granted_mlock: i32,
+    /// Core kept awake, −1 not requested, −2 refused.
+    pub granted_awake: i32,
     /// Logger: last completed iteration.
     pub last_iteration: u32,
     /// RMSE x of it (mm).
@@ -290,6 +292,7 @@ impl StatusMsg {
             granted_cpu: s.granted_cpu,
             granted_fifo: s.granted_fifo,
             granted_mlock: s.granted_mlock,
+            granted_awake: s.granted_awake,
             last_iteration: s.last_iteration,
             last_rmse_x_mm: s.last_rmse_x_mm,
             last_rmse_z_mm: s.last_rmse_z_mm,
@@ -500,6 +503,10 @@ pub fn schemas() -> [(&'static str, Value); 5] {
         (
             "granted_mlock",
             int("mlockall: −1 not requested, 0 refused, 1 granted"),
+        ),
+        (
+            "granted_awake",
+            int("core kept awake by a SCHED_IDLE busy loop, −1 not requested, −2 refused"),
         ),
         ("last_iteration", int("logger: last completed iteration")),
         (

@@ -456,6 +456,7 @@ pub fn granted(s: &Status) -> Grant {
         sched_fifo: Granted::of_code(i64::from(s.granted_fifo)),
         mlockall: Granted::of_mlock(s.granted_mlock),
         timer_slack_ns: Granted::of_code(s.granted_slack_ns),
+        awake_cpu: Granted::of_code(i64::from(s.granted_awake)),
     }
 }
 

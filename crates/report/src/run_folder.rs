@@ -226,6 +226,8 @@ pub struct Grant {
     pub mlockall: Granted,
     /// Timer slack (ns).
     pub timer_slack_ns: Granted,
+    /// The core its SCHED_IDLE busy loop keeps awake (`[timing] keep_cores_awake`).
+    pub awake_cpu: Granted,
 }
 
 /// One request's outcome: the value granted (a number, or `true` for mlockall),

@@ -7,13 +7,11 @@ use std::time::Duration;
 
 use deltacell_config::{Scenario, WaitStrategy};
 use deltacell_msgs::{Cell, Control, ControlKind, Role, RoleState, Status, Topic};
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
-use crate::{Granted, RoleError, RtRequest, monotonic_ns};
+use crate::{Bells, Granted, RoleError, RtRequest, monotonic_ns};
 
 /// While spinning for a sample, control requests and heartbeats are handled every
 /// this many polls (a few µs), not on every poll.
@@ -33,7 +31,9 @@ pub struct RoleContext {
     pub node: Node<ipc::Service>,
     status_pub: Publisher<ipc::Service, Status, ()>,
     control_sub: Subscriber<ipc::Service, Control, ()>,
-    listener: Listener<ipc::Service>,
+    bells: Arc<Bells>,
+    /// This role's rings as its last wait saw them.
+    seen: std::cell::Cell<u32>,
     /// The status this role reports; fields are updated by the role.
     pub status: Status,
     last_heartbeat_ns: u64,
@@ -57,6 +57,11 @@ impl RoleContext {
             mlockall: spec.mlockall,
         }
         .apply();
+        let awake = spec.keep_awake.then(|| match granted.affinity {
+            Some(Ok(cpu)) => crate::keep_core_awake().map(|()| cpu),
+            // Not pinned: a busy loop would keep some core awake, not its own.
+            _ => Err(crate::Refused(nix::errno::Errno::EINVAL)),
+        });
         let wait = spec.wait;
         let cell = crate::cell_of(&scenario);
         let node = cell.node(&format!("deltacell-{}", role.name()))?;
@@ -68,7 +73,8 @@ impl RoleContext {
             .open::<Control>(&node, Topic::Control)?
             .subscriber_builder()
             .create()?;
-        let listener = cell.open_wake(&node, role)?.listener_builder().create()?;
+        let bells = Arc::new(Bells::open(&cell)?);
+        let seen = std::cell::Cell::new(bells.rung(role));
         let terminate = Arc::new(AtomicBool::new(false));
         for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
             signal_hook::flag::register(sig, Arc::clone(&terminate)).map_err(RoleError::Signals)?;
@@ -85,6 +91,7 @@ impl RoleContext {
             Some(Ok(())) => 1,
             Some(Err(_)) => 0,
         };
+        status.granted_awake = code(&awake, |c| *c as i32);
         status.granted_slack_ns = match &granted.timer_slack_ns {
             None => -1,
             Some(Ok(ns)) => *ns as i64,
@@ -98,7 +105,8 @@ impl RoleContext {
             node,
             status_pub,
             control_sub,
-            listener,
+            bells,
+            seen,
             status,
             last_heartbeat_ns: 0,
             last_control_seq: 0,
@@ -107,21 +115,19 @@ impl RoleContext {
         })
     }
 
-    /// A notifier of `role`'s wake-up event, or `None` if that role spins (and so
-    /// needs no notification).
+    /// What wakes `role`, or `None` if that role spins (and so needs no
+    /// wake-up).
     ///
     /// # Errors
-    /// iceoryx2 errors.
-    pub fn waker(&self, role: Role) -> Result<Option<Notifier<ipc::Service>>, RoleError> {
+    /// None today; kept fallible for wake-ups that open a port.
+    pub fn waker(&self, role: Role) -> Result<Option<Waker>, RoleError> {
         if self.scenario.processes[role_index(role)].wait == WaitStrategy::Spin {
             return Ok(None);
         }
-        Ok(Some(
-            self.cell
-                .open_wake(&self.node, role)?
-                .notifier_builder()
-                .create()?,
-        ))
+        Ok(Some(Waker {
+            bells: Arc::clone(&self.bells),
+            role,
+        }))
     }
 
     /// How long before a sample is due this role stops sleeping and polls
@@ -203,43 +209,19 @@ impl RoleContext {
         }
         let next_beat = self.last_heartbeat_ns + self.scenario.timing.heartbeat_ns;
         let until = until_ns.min(next_beat).max(now + 1_000);
-        let d = Duration::from_nanos(until - now);
-        if until_ns == u64::MAX {
-            // Waiting for data only (the heartbeat bounds it): iceoryx2's own wait,
-            // which wakes the fastest (measured: README).
-            let _ = self.listener.timed_wait(|_| {}, d);
-        } else {
-            self.wait_event_precisely(d);
-        }
+        self.sleep_on_bell(Duration::from_nanos(until - now));
     }
 
     /// Sleeps on the wake-up event for up to `d` (idle: waiting for control).
     pub fn idle(&self, d: Duration) {
-        let _ = self.listener.timed_wait(|_| {}, d);
+        self.sleep_on_bell(d);
     }
 
-    /// Sleeps until the wake-up event fires or `d` has passed, to the timer's
-    /// precision, then consumes the events: for a wait with a deadline (the
-    /// plant's wait for a command in realtime). Not iceoryx2's `timed_wait`, whose
-    /// socket receive timeout counts in jiffies (4 ms at this kernel's HZ = 250):
-    /// a 500 µs wait for a command that never comes would end milliseconds late
-    /// and make the plant overrun. `ppoll` runs on a high-resolution timer; its
-    /// wake-up on data costs ~15 µs more here, so it is used only where the
-    /// deadline matters.
-    fn wait_event_precisely(&self, d: Duration) {
-        let mut fd = libc::pollfd {
-            // SAFETY (of the read): the descriptor stays owned by the listener,
-            // which outlives this call; it is neither stored nor closed here.
-            fd: unsafe_native_fd(&self.listener),
-            events: libc::POLLIN,
-            revents: 0,
-        };
-        let ts = libc::timespec {
-            tv_sec: d.as_secs() as libc::time_t,
-            tv_nsec: libc::c_long::from(d.subsec_nanos() as i32),
-        };
-        poll_one(&mut fd, &ts);
-        let _ = self.listener.try_wait(|_| {});
+    /// Sleeps until this role's bell rings (at once if it rang since the last
+    /// wait) or `d` has passed, to the timer's precision.
+    fn sleep_on_bell(&self, d: Duration) {
+        self.seen
+            .set(self.bells.wait(self.role, self.seen.get(), d));
     }
 }
 
@@ -358,24 +340,23 @@ fn code<T>(r: &Option<Result<T, crate::Refused>>, f: impl Fn(&T) -> i32) -> i32 
     }
 }
 
-/// Notifies a waker if there is one; a failed notification only costs latency.
-pub fn wake(n: &Option<Notifier<ipc::Service>>) {
-    if let Some(n) = n {
-        let _ = n.notify();
+/// What rings one role's bell (see [`RoleContext::waker`]).
+#[derive(Debug, Clone)]
+pub struct Waker {
+    bells: Arc<Bells>,
+    role: Role,
+}
+
+impl Waker {
+    /// Wakes the role (a syscall only if it sleeps).
+    pub fn ring(&self) {
+        self.bells.ring(self.role);
     }
 }
 
-#[allow(unsafe_code)]
-fn unsafe_native_fd(listener: &Listener<ipc::Service>) -> i32 {
-    // SAFETY: the value is used for one ppoll while `listener` is alive.
-    unsafe { listener.file_descriptor().native_handle() }
-}
-
-#[allow(unsafe_code)]
-fn poll_one(fd: &mut libc::pollfd, ts: &libc::timespec) {
-    // SAFETY: one valid pollfd, a valid timespec, no signal mask change. EINTR
-    // or a timeout only end the wait early or on time; the caller re-checks.
-    unsafe {
-        libc::ppoll(fd, 1, ts, std::ptr::null());
+/// Wakes a role if there is a waker.
+pub fn wake(w: &Option<Waker>) {
+    if let Some(w) = w {
+        w.ring();
     }
 }

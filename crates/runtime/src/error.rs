@@ -9,6 +9,9 @@ pub enum RoleError {
     /// The cell's wire: a place this user may not use, or an iceoryx2 call.
     #[error(transparent)]
     Cell(#[from] CellError),
+    /// The cell's wake-up segment could not be opened.
+    #[error(transparent)]
+    Bells(#[from] crate::BellsError),
     /// SIGINT/SIGTERM flags could not be installed.
     #[error("installing the SIGINT/SIGTERM handlers: {0}")]
     Signals(#[source] std::io::Error),

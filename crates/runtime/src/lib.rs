@@ -6,6 +6,8 @@
 //! typed errors. Nothing here records, serves or plots: a drive bridge links this
 //! and not the logger's dependencies.
 
+mod awake;
+mod bell;
 mod clock;
 pub mod context;
 mod error;
@@ -13,6 +15,8 @@ mod latency;
 pub mod lateness;
 mod rt;
 
+pub use awake::keep_core_awake;
+pub use bell::{Bells, BellsError};
 pub use clock::{monotonic_ns, sleep_then_spin_ns, sleep_until_ns, spin_until_ns};
 pub use error::RoleError;
 pub use latency::{Latency, LatencySummary};

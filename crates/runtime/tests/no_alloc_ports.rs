@@ -1,11 +1,14 @@
-//! What the transport side of the cycle allocates: receiving, notifying and
-//! draining the wake-up event allocate nothing; each publication allocates exactly
+//! What the transport side of the cycle allocates: receiving, ringing a role's
+//! bell and waiting on it allocate nothing; each publication allocates exactly
 //! one small block inside iceoryx2 0.10 (`Publisher::loan_uninit` →
 //! `ChunkMutSharedState::new` → `SingleThreaded::new`, an `Rc` per loaned sample),
 //! which is upstream's, not ours. The test pins both facts (counting global
 //! allocator, after a warm-up) so that a regression, or an upstream fix, is seen.
 
+use std::time::Duration;
+
 use deltacell_msgs::{Cell, Command, PlantState, Role, Stamp, Topic};
+use deltacell_runtime::Bells;
 
 #[path = "../../../tests/support/counting_alloc.rs"]
 mod counting_alloc;
@@ -22,9 +25,14 @@ fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
     let state_sub = state.subscriber_builder().create().unwrap();
     let command_pub = command.publisher_builder().create().unwrap();
     let command_sub = command.subscriber_builder().create().unwrap();
-    let wake = cell.open_wake(&node, Role::Plant).unwrap();
-    let notifier = wake.notifier_builder().create().unwrap();
-    let listener = wake.listener_builder().create().unwrap();
+    let bells = Bells::open(&cell).unwrap();
+    let seen = std::cell::Cell::new(bells.rung(Role::Plant));
+    // The bell rang since the last look: the wait returns at once, past it.
+    let wait = || {
+        let before = seen.get();
+        seen.set(bells.wait(Role::Plant, before, Duration::from_secs(5)));
+        seen.get().wrapping_sub(before)
+    };
 
     let cycle = |n: u64| {
         let stamp = Stamp {
@@ -47,17 +55,15 @@ fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
                 ..Command::default()
             })
             .unwrap();
-        notifier.notify().unwrap();
-        let mut woken = 0;
-        listener.try_wait(|_| woken += 1).unwrap();
-        assert_eq!(woken, 1);
+        bells.ring(Role::Plant);
+        assert_eq!(wait(), 1);
         let c = command_sub.receive().unwrap().expect("command");
         assert_eq!(c.stamp.cycle, n);
     };
     for n in 0..100 {
         cycle(n);
     }
-    // The whole cycle: two publications, two receptions, a notification, a wait.
+    // The whole cycle: two publications, two receptions, a ring, a wait.
     let n_cycles = 10_000;
     let ((), all) = counted(|| {
         for n in 100..100 + n_cycles {
@@ -82,13 +88,13 @@ fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
                 ..PlantState::default()
             })
             .unwrap();
-        notifier.notify().unwrap();
+        bells.ring(Role::Plant);
         let ((), rest) = counted(|| {
             let s = state_sub.receive().unwrap().expect("state");
             assert_eq!(s.stamp.cycle, n);
             drop(s);
             assert!(state_sub.receive().unwrap().is_none());
-            listener.try_wait(|_| {}).unwrap();
+            assert_eq!(wait(), 1);
         });
         assert_eq!(rest, 0, "receive and wait allocated {rest} times");
     }
@@ -97,18 +103,16 @@ fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
     });
     assert!(one_send <= 1, "a publication allocated {one_send} times");
     let ((), wake_only) = counted(|| {
-        notifier.notify().unwrap();
+        bells.ring(Role::Plant);
     });
-    assert_eq!(wake_only, 0, "a notification allocated {wake_only} times");
+    assert_eq!(wake_only, 0, "a ring allocated {wake_only} times");
 
     drop((
         state_pub,
         state_sub,
         command_pub,
         command_sub,
-        notifier,
-        listener,
-        wake,
+        bells,
         state,
         command,
         node,

@@ -46,5 +46,10 @@ pub(crate) fn describe_grant(s: &Status) -> String {
         -2 => "timer slack REFUSED".to_string(),
         ns => format!("timer slack {ns} ns"),
     };
-    format!("pid {}, {cpu}, {fifo}, {mlock}, {slack}", s.pid)
+    let awake = match s.granted_awake {
+        -1 => String::new(),
+        -2 => ", keep-awake REFUSED".to_string(),
+        c => format!(", keeps cpu {c} awake"),
+    };
+    format!("pid {}, {cpu}, {fifo}, {mlock}, {slack}{awake}", s.pid)
 }

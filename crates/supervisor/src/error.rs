@@ -11,6 +11,9 @@ pub enum SuperviseError {
     /// The cell's wire: a place this user may not use, or an iceoryx2 call.
     #[error(transparent)]
     Cell(#[from] CellError),
+    /// The cell's wake-up segment could not be opened.
+    #[error(transparent)]
+    Bells(#[from] deltacell_runtime::BellsError),
     /// Another session of the same cell is alive.
     #[error(
         "cell {cell:?} is already running (a node of process {pid} is alive); stop it or give this config another [cell] name"

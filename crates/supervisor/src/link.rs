@@ -4,8 +4,7 @@
 use std::collections::BTreeMap;
 
 use deltacell_msgs::{Cell, Control, ControlKind, Mode, Role, Status, Topic};
-use deltacell_runtime::monotonic_ns;
-use iceoryx2::port::notifier::Notifier;
+use deltacell_runtime::{Bells, monotonic_ns};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -20,7 +19,7 @@ pub(crate) const START_LEAD_NS: u64 = 50_000_000;
 pub(crate) struct ControlLink {
     control: Publisher<ipc::Service, Control, ()>,
     status: Subscriber<ipc::Service, Status, ()>,
-    wakers: Vec<Notifier<ipc::Service>>,
+    bells: Bells,
     seq: u64,
     iterations: u32,
     mode: Mode,
@@ -43,14 +42,11 @@ impl ControlLink {
             .open::<Status>(node, Topic::Status)?
             .subscriber_builder()
             .create()?;
-        let wakers = Role::ALL
-            .iter()
-            .map(|r| Ok(cell.open_wake(node, *r)?.notifier_builder().create()?))
-            .collect::<Result<Vec<_>, SuperviseError>>()?;
+        let bells = Bells::open(cell)?;
         Ok(Self {
             control,
             status,
-            wakers,
+            bells,
             seq: 0,
             iterations,
             mode,
@@ -85,8 +81,8 @@ impl ControlLink {
         };
         c.set_detail(detail);
         self.control.send_copy(c)?;
-        for w in &self.wakers {
-            let _ = w.notify();
+        for r in Role::ALL {
+            self.bells.ring(r);
         }
         Ok(())
     }
