@@ -20,7 +20,7 @@ use deltacell_config::WaitStrategy;
 use deltacell_runtime::RoleError;
 use deltacell_runtime::context::{Interrupt, RoleContext, SPIN_CHECKS, role_index, wake};
 use deltacell_runtime::lateness::{Lateness, LatenessStop, Schedule, Wake};
-use deltacell_runtime::{monotonic_ns, sleep_then_spin_ns, sleep_until_ns};
+use deltacell_runtime::{monotonic_ns, sleep_until_ns, spin_until_ns};
 
 use crate::device::{Device, DeviceFault, LinkCounters};
 
@@ -162,9 +162,15 @@ pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleErro
                     let deadline = schedule.due(n);
                     let mut late = 0i64;
                     let mut overrun_here = false;
+                    let mut loaned = None;
                     if realtime && n >= resume {
                         if plant_tt {
-                            sleep_then_spin_ns(deadline, margin_ns);
+                            sleep_until_ns(deadline.saturating_sub(margin_ns));
+                            // The state's sample is loaned before the spin: after
+                            // a period asleep the publisher's memory is cold, and
+                            // its first touch would sit on the round trip.
+                            loaned = Some(state_pub.loan_uninit()?);
+                            spin_until_ns(deadline);
                         } else {
                             sleep_until_ns(deadline);
                         }
@@ -197,20 +203,26 @@ pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleErro
                         run,
                         reserved: 0,
                     };
-                    state_pub.send_copy(PlantState {
-                        stamp,
-                        t: joints.t,
-                        q: joints.q.into(),
-                        qd: joints.qd.into(),
-                        wake_late_ns: late,
-                        skipped: match (skipped, overrun_here, unknown) {
-                            (true, true, _) => SKIPPED_FIRST,
-                            (true, false, _) => SKIPPED_MORE,
-                            (false, _, true) => SKIPPED_DEVICE,
-                            (false, _, false) => 0,
-                        },
-                        reserved: 0,
-                    })?;
+                    let sample = match loaned.take() {
+                        Some(s) => s,
+                        None => state_pub.loan_uninit()?,
+                    };
+                    sample
+                        .write_payload(PlantState {
+                            stamp,
+                            t: joints.t,
+                            q: joints.q.into(),
+                            qd: joints.qd.into(),
+                            wake_late_ns: late,
+                            skipped: match (skipped, overrun_here, unknown) {
+                                (true, true, _) => SKIPPED_FIRST,
+                                (true, false, _) => SKIPPED_MORE,
+                                (false, _, true) => SKIPPED_DEVICE,
+                                (false, _, false) => 0,
+                            },
+                            reserved: 0,
+                        })
+                        .send()?;
                     ctx.status.published = n + 1;
                     let mut command_sent = 0u64;
                     let command = if skipped || unknown {

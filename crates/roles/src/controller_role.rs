@@ -91,6 +91,10 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
         let mut waited_from = monotonic_ns();
         let mut warmed = u64::MAX;
         let mut polls = 0u32;
+        // Time-triggered: the next command's sample, loaned at the margin wake-up
+        // (after a period asleep the publisher's memory is cold; its first touch
+        // would sit on the round trip).
+        let mut loaned = None;
         let end = 'run: loop {
             while let Some(s) = setpoint_sub.receive()? {
                 let sp = *s.payload();
@@ -163,15 +167,21 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
                         Fault::OverLimitAt(c) if c == st.stamp.cycle => tau.x = 1e6,
                         _ => {}
                     }
-                    command_pub.send_copy(Command {
-                        stamp: Stamp {
-                            time_ns: monotonic_ns(),
-                            seq: sent,
-                            ..st.stamp
-                        },
-                        tau: tau.into(),
-                        compute_ns: compute,
-                    })?;
+                    let sample = match loaned.take() {
+                        Some(s) => s,
+                        None => command_pub.loan_uninit()?,
+                    };
+                    sample
+                        .write_payload(Command {
+                            stamp: Stamp {
+                                time_ns: monotonic_ns(),
+                                seq: sent,
+                                ..st.stamp
+                            },
+                            tau: tau.into(),
+                            compute_ns: compute,
+                        })
+                        .send()?;
                     if notify_plant {
                         wake(&wake_plant);
                     }
@@ -219,6 +229,9 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
                 if wake_at == due - margin_ns && warmed != next {
                     controller.warm((next % n_samples) as usize);
                     warmed = next;
+                    if loaned.is_none() {
+                        loaned = Some(command_pub.loan_uninit()?);
+                    }
                 }
             } else if spinning {
                 std::hint::spin_loop();
