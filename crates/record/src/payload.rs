@@ -1,5 +1,7 @@
 //! What one MCAP message holds: the JSON payload of each topic (mirroring the wire
-//! sample, less its clock) and the JSON Schema a viewer decodes it with.
+//! sample, less its clock) and the JSON Schema a viewer decodes it with, derived
+//! from the payload's type ([`deltacell_schema::of`]): a field's doc comment is its
+//! description in the schema, so each is written once, here.
 //!
 //! A payload holds what the sample says about the robot and the cycle. The wall
 //! clock goes into the MCAP message's times instead: `stamp.time_ns` is its
@@ -8,19 +10,28 @@
 //! they are what the record is for; in `sim` and lockstep they are absent (the
 //! latter's are summarised in `latency.json`), so that a lockstep run's payloads are
 //! byte for byte those of `deltacell sim`.
+//!
+//! The live view publishes its own display messages, not these (see
+//! `deltacell_live`): one joined row per shown cycle, not one message per sample.
 
 use deltacell_msgs::{Applied, Command, PlantState, Role, RoleState, Setpoint, Status};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-use serde_json::{Value, json};
+use serde_json::Value;
 
-/// `plant/state`: the plant's measurement at the start of cycle `cycle`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+// The doc comments of the payloads' types and fields below are the schemas' text
+// (titles from `schemars(rename)`): plain prose, no links.
+
+/// The plant's measurement at the start of the cycle (topic plant/state). Message
+/// log time: the cycle's time; publish time: the plant's clock.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[schemars(rename = "deltacell.PlantState")]
 pub struct StateMsg {
-    /// Controller run of the session (0-based).
+    /// Controller run of the session, from 0.
     pub run: u32,
-    /// Cycle within the run, from 0.
+    /// Cycle within the run, from 0: (iteration − 1)·N + sample.
     pub cycle: u64,
-    /// Publication sequence number on the topic within the run.
+    /// Publication sequence number on this topic within the run, from 0.
     pub seq: u64,
     /// Iteration k, from 1.
     pub iteration: u32,
@@ -32,22 +43,24 @@ pub struct StateMsg {
     pub q: [f64; 3],
     /// Joint velocities (rad/s).
     pub qd: [f64; 3],
-    /// 0 on schedule; 1 first cycle of an overrun, 2 further ones, 3 state not
-    /// delivered by the device.
+    /// 0 on schedule; 1 first cycle of an overrun, 2 further cycles it covered, 3
+    /// state not delivered by the device.
     pub skipped: u32,
-    /// Realtime only: the plant's wake-up minus the cycle's deadline (ns).
+    /// The plant's wake-up minus the cycle's deadline (ns); realtime runs only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub wake_late_ns: Option<i64>,
 }
 
-/// `trajectory/setpoint`: the reference of cycle `cycle`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// The reference of the cycle, published ahead of need by the trajectory (topic
+/// trajectory/setpoint).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[schemars(rename = "deltacell.Setpoint")]
 pub struct SetpointMsg {
-    /// Controller run of the session (0-based).
+    /// Controller run of the session, from 0.
     pub run: u32,
-    /// Cycle within the run, from 0.
+    /// Cycle within the run, from 0: (iteration − 1)·N + sample.
     pub cycle: u64,
-    /// Publication sequence number on the topic within the run.
+    /// Publication sequence number on this topic within the run, from 0.
     pub seq: u64,
     /// Iteration k, from 1.
     pub iteration: u32,
@@ -55,24 +68,25 @@ pub struct SetpointMsg {
     pub sample: u32,
     /// Time into the iteration (s).
     pub t: f64,
-    /// q_d (rad).
+    /// q_d, reference joint angles (rad).
     pub q: [f64; 3],
-    /// q̇_d (rad/s).
+    /// Reference joint velocities (rad/s).
     pub qd: [f64; 3],
-    /// q̈_d (rad/s²).
+    /// Reference joint accelerations (rad/s²).
     pub qdd: [f64; 3],
-    /// x_d, platform position (m).
+    /// x_d, reference platform position (m).
     pub x: [f64; 3],
 }
 
-/// `controller/command`: the torque the controller computed for cycle `cycle`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// The torque the controller computed for the cycle (topic controller/command).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[schemars(rename = "deltacell.Command")]
 pub struct CommandMsg {
-    /// Controller run of the session (0-based).
+    /// Controller run of the session, from 0.
     pub run: u32,
-    /// Cycle it answers.
+    /// Cycle it answers, within the run, from 0: (iteration − 1)·N + sample.
     pub cycle: u64,
-    /// Publication sequence number on the topic within the run.
+    /// Publication sequence number on this topic within the run, from 0.
     pub seq: u64,
     /// Iteration k, from 1.
     pub iteration: u32,
@@ -80,19 +94,21 @@ pub struct CommandMsg {
     pub sample: u32,
     /// Joint torques commanded (N·m).
     pub tau: [f64; 3],
-    /// Realtime only: time the control law took (ns).
+    /// Time the control law took (ns); realtime runs only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub compute_ns: Option<u64>,
 }
 
-/// `plant/applied`: what the plant did with cycle `cycle`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// What the plant applied over the cycle's period, and the cycle's flags (topic
+/// plant/applied).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[schemars(rename = "deltacell.Applied")]
 pub struct AppliedMsg {
-    /// Controller run of the session (0-based).
+    /// Controller run of the session, from 0.
     pub run: u32,
-    /// Cycle.
+    /// Cycle within the run, from 0: (iteration − 1)·N + sample.
     pub cycle: u64,
-    /// Publication sequence number on the topic within the run.
+    /// Publication sequence number on this topic within the run, from 0.
     pub seq: u64,
     /// Iteration k, from 1.
     pub iteration: u32,
@@ -104,54 +120,55 @@ pub struct AppliedMsg {
     pub limited: u32,
     /// 1 if the command missed its deadline (the last one was held).
     pub command_missed: u32,
-    /// 1 if the cycle was skipped by an overrun (the held command was applied).
+    /// 1 if an overrun skipped the cycle (the held command was applied).
     pub skipped: u32,
     /// 1 if the device's answer to this cycle was lost.
     pub device_lost: u32,
-    /// Realtime only: state published → command received (ns).
+    /// State published → command received (ns); realtime runs only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub round_trip_ns: Option<u64>,
-    /// Realtime only: the controller's publication time of the command applied
-    /// (CLOCK_MONOTONIC, ns).
+    /// The controller's publication time of the command applied, CLOCK_MONOTONIC
+    /// (ns); realtime runs only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub command_sent_ns: Option<u64>,
-    /// Realtime only: torque sent to a device behind a link → its answer (ns).
+    /// Torque sent to a device behind a link → its answer (ns); realtime runs only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub device_round_trip_ns: Option<u64>,
-    /// Realtime only: the link's events this cycle, `[crc_failures, malformed,
-    /// wrong_cycle, stale, retransmits]`.
+    /// The link's events this cycle: crc_failures, malformed, wrong_cycle, stale,
+    /// retransmits; realtime runs only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub link: Option<[u32; 5]>,
 }
 
-/// `status`: a role's heartbeat and report.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// A role's heartbeat (every 10 ms; topic status). Publish time: the role's clock.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[schemars(rename = "deltacell.Status")]
 pub struct StatusMsg {
-    /// Which role (`plant`, `controller`, `trajectory`, `logger`).
+    /// Which role: plant, controller, trajectory or logger.
     pub role: String,
     /// Its process id.
     pub pid: u32,
     /// Increases with every status of the role.
     pub seq: u64,
-    /// `starting`, `ready`, `running`, `finished`, `safe_stop` or `stopped`.
+    /// Its state: starting, ready, running, finished, safe_stop or stopped.
     pub state: String,
-    /// The run it is in (or last was).
+    /// The run it is in, or last was.
     pub run: u32,
     /// Last cycle it handled in that run.
     pub cycle: u64,
-    /// Cycles of the run it has completed (its progress).
+    /// Cycles of the run it has completed: its progress.
     pub done: u64,
     /// Plant: states published in the run.
     pub published: u64,
     /// Logger: items its record writer has written.
     pub written: u64,
-    /// Logger: samples lost so far.
+    /// Logger: samples lost so far, by sequence number.
     pub lost: u64,
     /// Plant: command misses in this run.
     pub command_misses: u64,
     /// Plant: overruns in this run.
     pub overruns: u64,
-    /// Plant: cycles skipped by them.
+    /// Plant: cycles skipped by those overruns.
     pub skipped_cycles: u64,
     /// Timer slack granted (ns), −1 not requested, −2 refused.
     pub granted_slack_ns: i64,
@@ -161,13 +178,13 @@ pub struct StatusMsg {
     pub granted_fifo: i32,
     /// mlockall: −1 not requested, 0 refused, 1 granted.
     pub granted_mlock: i32,
-    /// Core kept awake, −1 not requested, −2 refused.
+    /// Core kept awake by a SCHED_IDLE busy loop, −1 not requested, −2 refused.
     pub granted_awake: i32,
     /// Logger: last completed iteration.
     pub last_iteration: u32,
-    /// RMSE x of it (mm).
+    /// Logger: RMSE x of that iteration (mm).
     pub last_rmse_x_mm: f64,
-    /// RMSE z of it (mm).
+    /// Logger: RMSE z of that iteration (mm).
     pub last_rmse_z_mm: f64,
     /// Why it stopped, if it did.
     pub detail: String,
@@ -301,241 +318,163 @@ impl StatusMsg {
     }
 }
 
-fn int(description: &str) -> Value {
-    json!({"type": "integer", "description": description})
-}
-
-// JSON has no NaN or infinity: a non-finite value (a NaN command, which the
-// plant refuses) is written as null. The schemas say `number` all the same:
-// viewers build their field lists from single-type schemas.
-fn num(description: &str) -> Value {
-    json!({"type": "number", "description": description})
-}
-
-fn text(description: &str) -> Value {
-    json!({"type": "string", "description": description})
-}
-
-fn vec3(description: &str) -> Value {
-    json!({
-        "type": "array", "minItems": 3, "maxItems": 3,
-        "items": {"type": "number"}, "description": description,
-    })
-}
-
-/// The stamp's fields every cycle topic starts with.
-fn stamped(title: &str, description: &str, fields: &[(&str, Value)], optional: &[&str]) -> Value {
-    let mut props = serde_json::Map::new();
-    let base = [
-        ("run", int("controller run of the session, from 0")),
-        (
-            "cycle",
-            int("cycle within the run, from 0: (iteration − 1)·N + sample"),
-        ),
-        (
-            "seq",
-            int("publication sequence number on this topic within the run, from 0"),
-        ),
-        ("iteration", int("iteration k, from 1")),
-        ("sample", int("sample i within the iteration, from 0")),
-    ];
-    let mut required = Vec::new();
-    for (k, v) in base.into_iter().chain(fields.iter().cloned()) {
-        if !optional.contains(&k) {
-            required.push(json!(k));
-        }
-        props.insert(k.to_string(), v);
-    }
-    json!({
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "title": title,
-        "description": description,
-        "type": "object",
-        "properties": props,
-        "required": required,
-    })
-}
-
-/// The JSON Schema of each topic, in [`crate::TOPICS`] order, with its name.
+/// The JSON Schema of each topic, in [`crate::TOPICS`] order, with its name (the
+/// schema's title).
 #[must_use]
-pub fn schemas() -> [(&'static str, Value); 5] {
-    let rt = " (realtime runs only)";
-    let state = stamped(
-        "deltacell.PlantState",
-        "The plant's measurement at the start of the cycle. Message log time: the cycle's time; publish time: the plant's clock.",
-        &[
-            ("t", num("time into the iteration (s)")),
-            ("q", vec3("joint angles (rad)")),
-            ("qd", vec3("joint velocities (rad/s)")),
-            (
-                "skipped",
-                int(
-                    "0 on schedule; 1 first cycle of an overrun, 2 further cycles it covered, 3 state not delivered by the device",
-                ),
-            ),
-            (
-                "wake_late_ns",
-                int(&format!(
-                    "the plant's wake-up minus the cycle's deadline (ns){rt}"
-                )),
-            ),
-        ],
-        &["wake_late_ns"],
-    );
-    let setpoint = stamped(
-        "deltacell.Setpoint",
-        "The reference of the cycle, published ahead of need by the trajectory.",
-        &[
-            ("t", num("time into the iteration (s)")),
-            ("q", vec3("q_d, reference joint angles (rad)")),
-            ("qd", vec3("reference joint velocities (rad/s)")),
-            ("qdd", vec3("reference joint accelerations (rad/s²)")),
-            ("x", vec3("x_d, reference platform position (m)")),
-        ],
-        &[],
-    );
-    let command = stamped(
-        "deltacell.Command",
-        "The torque the controller computed for the cycle.",
-        &[
-            ("tau", vec3("joint torques commanded (N·m)")),
-            (
-                "compute_ns",
-                int(&format!("time the control law took (ns){rt}")),
-            ),
-        ],
-        &["compute_ns"],
-    );
-    let applied = stamped(
-        "deltacell.Applied",
-        "What the plant applied over the cycle's period, and the cycle's flags.",
-        &[
-            ("tau", vec3("torque applied after clipping (N·m)")),
-            (
-                "limited",
-                int("1 if the command was clipped at the torque limit"),
-            ),
-            (
-                "command_missed",
-                int("1 if the command missed its deadline (the last one was held)"),
-            ),
-            (
-                "skipped",
-                int("1 if an overrun skipped the cycle (the held command was applied)"),
-            ),
-            (
-                "device_lost",
-                int("1 if the device's answer to this cycle was lost"),
-            ),
-            (
-                "round_trip_ns",
-                int(&format!("state published → command received (ns){rt}")),
-            ),
-            (
-                "command_sent_ns",
-                int(&format!(
-                    "the controller's publication time of the command applied, CLOCK_MONOTONIC (ns){rt}"
-                )),
-            ),
-            (
-                "device_round_trip_ns",
-                int(&format!(
-                    "torque sent to a device behind a link → its answer (ns){rt}"
-                )),
-            ),
-            (
-                "link",
-                json!({
-                    "type": "array", "minItems": 5, "maxItems": 5, "items": {"type": "integer"},
-                    "description": format!("the link's events this cycle: crc_failures, malformed, wrong_cycle, stale, retransmits{rt}"),
-                }),
-            ),
-        ],
-        &[
-            "round_trip_ns",
-            "command_sent_ns",
-            "device_round_trip_ns",
-            "link",
-        ],
-    );
-    let mut props = serde_json::Map::new();
-    let fields = [
-        ("role", text("plant, controller, trajectory or logger")),
-        ("pid", int("process id")),
-        ("seq", int("increases with every status of the role")),
-        (
-            "state",
-            text("starting, ready, running, finished, safe_stop or stopped"),
-        ),
-        ("run", int("the run it is in, or last was")),
-        ("cycle", int("last cycle it handled in that run")),
-        (
-            "done",
-            int("cycles of the run it has completed: its progress"),
-        ),
-        ("published", int("plant: states published in the run")),
-        (
-            "written",
-            int("logger: items its record writer has written"),
-        ),
-        (
-            "lost",
-            int("logger: samples lost so far, by sequence number"),
-        ),
-        ("command_misses", int("plant: command misses in this run")),
-        ("overruns", int("plant: overruns in this run")),
-        (
-            "skipped_cycles",
-            int("plant: cycles skipped by those overruns"),
-        ),
-        (
-            "granted_slack_ns",
-            int("timer slack granted (ns), −1 not requested, −2 refused"),
-        ),
-        (
-            "granted_cpu",
-            int("CPU pinned to, −1 not requested, −2 refused"),
-        ),
-        (
-            "granted_fifo",
-            int("SCHED_FIFO priority, −1 not requested, −2 refused"),
-        ),
-        (
-            "granted_mlock",
-            int("mlockall: −1 not requested, 0 refused, 1 granted"),
-        ),
-        (
-            "granted_awake",
-            int("core kept awake by a SCHED_IDLE busy loop, −1 not requested, −2 refused"),
-        ),
-        ("last_iteration", int("logger: last completed iteration")),
-        (
-            "last_rmse_x_mm",
-            num("logger: RMSE x of that iteration (mm)"),
-        ),
-        (
-            "last_rmse_z_mm",
-            num("logger: RMSE z of that iteration (mm)"),
-        ),
-        ("detail", text("why it stopped, if it did")),
-    ];
-    let required: Vec<Value> = fields.iter().map(|(k, _)| json!(k)).collect();
-    for (k, v) in fields {
-        props.insert(k.to_string(), v);
+pub fn schemas() -> [(String, Value); 5] {
+    fn named<T: JsonSchema>() -> (String, Value) {
+        (T::schema_name().into_owned(), deltacell_schema::of::<T>())
     }
-    let status = json!({
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "title": "deltacell.Status",
-        "description": "A role's heartbeat (every 10 ms). Publish time: the role's clock.",
-        "type": "object",
-        "properties": props,
-        "required": required,
-    });
     [
-        ("deltacell.PlantState", state),
-        ("deltacell.Setpoint", setpoint),
-        ("deltacell.Command", command),
-        ("deltacell.Applied", applied),
-        ("deltacell.Status", status),
+        named::<StateMsg>(),
+        named::<SetpointMsg>(),
+        named::<CommandMsg>(),
+        named::<AppliedMsg>(),
+        named::<StatusMsg>(),
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeSet;
+
+    use super::*;
+    use deltacell_msgs::Stamp;
+
+    fn stamp() -> Stamp {
+        Stamp {
+            cycle: 812,
+            seq: 811,
+            time_ns: 5_000_000_123,
+            iteration: 2,
+            sample: 12,
+            run: 1,
+            reserved: 0,
+        }
+    }
+
+    /// Each topic's payload, as `sim` (false) or a realtime run (true) writes it.
+    fn payloads(realtime: bool) -> [Value; 5] {
+        let stamp = stamp();
+        let state = PlantState {
+            stamp,
+            t: 0.012,
+            q: [0.1, -0.2, 0.3],
+            qd: [1.0, 2.0, -3.0],
+            skipped: 1,
+            wake_late_ns: -42,
+            ..PlantState::default()
+        };
+        let setpoint = Setpoint {
+            stamp,
+            t: 0.012,
+            q: [0.1, 0.2, 0.3],
+            qd: [0.4, 0.5, 0.6],
+            qdd: [0.7, 0.8, 0.9],
+            x: [0.01, 0.02, -0.9],
+        };
+        let command = Command {
+            stamp,
+            tau: [1.5, -2.5, f64::NAN],
+            compute_ns: 1234,
+        };
+        let mut applied = Applied {
+            stamp,
+            tau: [1.5, -2.5, 3.5],
+            limited: 1,
+            round_trip_ns: 5600,
+            command_sent_ns: 5_000_001_000,
+            device_round_trip_ns: 90_000,
+            ..Applied::default()
+        };
+        applied.link.retransmits = 2;
+        let status = StatusMsg {
+            role: "plant".into(),
+            pid: 4242,
+            seq: 7,
+            state: "running".into(),
+            run: 1,
+            cycle: 812,
+            done: 812,
+            published: 813,
+            written: 0,
+            lost: 0,
+            command_misses: 3,
+            overruns: 1,
+            skipped_cycles: 2,
+            granted_slack_ns: 1,
+            granted_cpu: -1,
+            granted_fifo: -2,
+            granted_mlock: 1,
+            granted_awake: -1,
+            last_iteration: 1,
+            last_rmse_x_mm: 0.25,
+            last_rmse_z_mm: f64::INFINITY,
+            detail: String::new(),
+        };
+        [
+            json(StateMsg::of(&state, realtime)),
+            json(SetpointMsg::of(&setpoint)),
+            json(CommandMsg::of(&command, realtime)),
+            json(AppliedMsg::of(&applied, realtime)),
+            json(&status),
+        ]
+    }
+
+    fn json(payload: impl Serialize) -> Value {
+        serde_json::to_value(payload).unwrap()
+    }
+
+    #[test]
+    fn every_payload_is_what_its_schema_says_and_a_realtime_one_has_every_field() {
+        let schemas = schemas();
+        for realtime in [false, true] {
+            for ((name, schema), payload) in schemas.iter().zip(payloads(realtime)) {
+                assert_eq!(
+                    deltacell_schema::departure(schema, &payload),
+                    None,
+                    "{name}, realtime {realtime}: {payload}"
+                );
+                if realtime {
+                    let listed: BTreeSet<&String> =
+                        schema["properties"].as_object().unwrap().keys().collect();
+                    let written: BTreeSet<&String> = payload.as_object().unwrap().keys().collect();
+                    assert_eq!(listed, written, "{name}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_schemas_are_named_for_their_topics_and_the_timing_is_optional() {
+        let names: Vec<String> = schemas().into_iter().map(|(n, _)| n).collect();
+        assert_eq!(
+            names,
+            [
+                "deltacell.PlantState",
+                "deltacell.Setpoint",
+                "deltacell.Command",
+                "deltacell.Applied",
+                "deltacell.Status"
+            ]
+        );
+        for (name, schema) in schemas() {
+            assert_eq!(schema["title"], name.as_str());
+            let required = schema["required"].as_array().unwrap();
+            for optional in [
+                "wake_late_ns",
+                "compute_ns",
+                "round_trip_ns",
+                "command_sent_ns",
+                "device_round_trip_ns",
+                "link",
+            ] {
+                assert!(!required.contains(&optional.into()), "{name}: {optional}");
+            }
+            for (field, p) in schema["properties"].as_object().unwrap() {
+                assert!(p["type"].is_string(), "{name}.{field}: {p}");
+                assert!(p["description"].is_string(), "{name}.{field}: {p}");
+            }
+        }
+    }
 }

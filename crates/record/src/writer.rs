@@ -211,7 +211,7 @@ impl<W: Write + Seek> Recorder<W> {
         for (i, (schema_name, schema)) in schemas().into_iter().enumerate() {
             let data = serde_json::to_vec(&schema).expect("a JSON value serialises");
             let schema_id = writer
-                .add_schema(schema_name, "jsonschema", &data)
+                .add_schema(&schema_name, "jsonschema", &data)
                 .map_err(named)?;
             channels[i] = writer
                 .add_channel(
