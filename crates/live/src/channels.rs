@@ -1,127 +1,125 @@
-//! The cell's channels on the server (JSON with JSON schemas) and what the display
-//! thread logs to them.
+//! The cell's channels on the server and what the display thread logs to them:
+//! JSON, with JSON schemas derived from the message types below as run.mcap's are
+//! (`deltacell_schema::of`; a field's doc comment is its description).
+//!
+//! The messages are the live view's own, not run.mcap's payloads
+//! (`deltacell_record::payload`), on purpose: each is part of one joined row of a
+//! shown cycle (decimated to at most [`crate::DISPLAY_RATE_HZ`]), so every cycle
+//! topic carries the cycle's `k`, `i` and `t` (run.mcap's applied has no `t`, and
+//! cannot gain one without changing its bytes), flags are booleans, the reference
+//! is named `q_d`, `x_d` as in the error topic, and what only the record needs
+//! (`run`, `seq`, q̇_d, q̈_d, the realtime timing) is left out.
 
 use std::sync::Arc;
 
 use deltacell_model::Delta;
 use foxglove::{Context, FoxgloveError, RawChannel, Schema};
 use nalgebra::Vector3;
+use schemars::JsonSchema;
 use serde::Serialize;
-use serde_json::{Value, json};
 
 use crate::decimate::Decimator;
 use crate::{CycleSample, IterationSample, topic_prefix};
 
-/// A JSON schema of an object with these properties (all required).
-fn object(title: &str, props: &[(&str, Value)]) -> Vec<u8> {
-    let properties: serde_json::Map<String, Value> = props
-        .iter()
-        .map(|(k, v)| ((*k).to_string(), v.clone()))
-        .collect();
-    let required: Vec<&str> = props.iter().map(|(k, _)| *k).collect();
-    serde_json::to_vec(&json!({
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "title": title,
-        "type": "object",
-        "properties": properties,
-        "required": required,
-    }))
-    .expect("a schema is plain JSON")
-}
-
-fn number(description: &str) -> Value {
-    json!({"type": "number", "description": description})
-}
-
-fn integer(description: &str) -> Value {
-    json!({"type": "integer", "minimum": 0, "description": description})
-}
-
-fn boolean(description: &str) -> Value {
-    json!({"type": "boolean", "description": description})
-}
-
-fn vector(description: &str) -> Value {
-    json!({
-        "type": "array",
-        "items": {"type": "number"},
-        "minItems": 3,
-        "maxItems": 3,
-        "description": description,
-    })
-}
-
-/// The fields every cycle message begins with.
-fn cycle_fields() -> Vec<(&'static str, Value)> {
-    vec![
-        ("cycle", integer("cycle number n of the run")),
-        ("k", integer("iteration (1-based)")),
-        ("i", integer("sample within the iteration")),
-        ("t", number("s: the sample's time in the iteration")),
-    ]
-}
-
-fn with(
-    mut base: Vec<(&'static str, Value)>,
-    more: Vec<(&'static str, Value)>,
-) -> Vec<(&'static str, Value)> {
-    base.extend(more);
-    base
-}
-
-#[derive(Serialize)]
+/// The measured joints of a shown cycle.
+#[derive(Serialize, JsonSchema)]
+#[schemars(rename = "deltacell.State")]
 struct StateMsg {
+    /// Cycle number n of the run.
     cycle: u64,
+    /// Iteration, from 1.
     k: u32,
+    /// Sample within the iteration.
     i: u32,
+    /// The sample's time in the iteration (s).
     t: f64,
+    /// Measured joint angles (rad).
     q: [f64; 3],
+    /// Measured joint velocities (rad/s).
     qd: [f64; 3],
+    /// Not measured on schedule (overrun, or the device's answer lost).
     skipped: bool,
 }
 
-#[derive(Serialize)]
+/// The reference of a shown cycle.
+#[derive(Serialize, JsonSchema)]
+#[schemars(rename = "deltacell.Setpoint")]
 struct SetpointMsg {
+    /// Cycle number n of the run.
     cycle: u64,
+    /// Iteration, from 1.
     k: u32,
+    /// Sample within the iteration.
     i: u32,
+    /// The sample's time in the iteration (s).
     t: f64,
+    /// Reference joint angles (rad).
     q_d: [f64; 3],
+    /// Reference platform position (m).
     x_d: [f64; 3],
 }
 
-#[derive(Serialize)]
+/// The torque applied in a shown cycle.
+#[derive(Serialize, JsonSchema)]
+#[schemars(rename = "deltacell.Applied")]
 struct AppliedMsg {
+    /// Cycle number n of the run.
     cycle: u64,
+    /// Iteration, from 1.
     k: u32,
+    /// Sample within the iteration.
     i: u32,
+    /// The sample's time in the iteration (s).
     t: f64,
+    /// Torque applied, after clipping (N·m).
     tau: [f64; 3],
+    /// Clipped at the torque limit.
     limited: bool,
+    /// No command in time: the last one held.
     command_missed: bool,
 }
 
-#[derive(Serialize)]
+/// The tracking error of a shown cycle, from the same DGM as the logger's metrics.
+#[derive(Serialize, JsonSchema)]
+#[schemars(rename = "deltacell.TrackingError")]
 struct ErrorMsg {
+    /// Cycle number n of the run.
     cycle: u64,
+    /// Iteration, from 1.
     k: u32,
+    /// Sample within the iteration.
     i: u32,
+    /// The sample's time in the iteration (s).
     t: f64,
+    /// Platform position from the measured joints, by the DGM (m).
     x: [f64; 3],
+    /// Reference platform position (m).
     x_d: [f64; 3],
+    /// x − x_d (mm).
     e_x_mm: f64,
+    /// y − y_d (mm).
     e_y_mm: f64,
+    /// z − z_d (mm).
     e_z_mm: f64,
+    /// q − q_d (rad).
     e_q_rad: [f64; 3],
 }
 
-#[derive(Serialize)]
+/// A completed iteration's tracking (every one is shown).
+#[derive(Serialize, JsonSchema)]
+#[schemars(rename = "deltacell.Iteration")]
 struct IterationMsg<'a> {
+    /// Controller run of the session, from 0.
     run: u32,
+    /// The controller's name.
     controller: &'a str,
+    /// Iteration just completed, from 1.
     k: u32,
+    /// RMSE of x over the iteration (mm).
     rmse_x_mm: f64,
+    /// RMSE of z over the iteration (mm).
     rmse_z_mm: f64,
+    /// Cycles not shown so far (display queue full).
     display_dropped: u64,
 }
 
@@ -146,106 +144,22 @@ impl Publisher {
         interval_ns: u64,
     ) -> Result<Self, FoxgloveError> {
         let prefix = topic_prefix(cell);
-        let channel = |topic: &str, name: &str, schema: Vec<u8>| {
+        fn schema<T: JsonSchema>() -> Schema {
+            let data =
+                serde_json::to_vec(&deltacell_schema::of::<T>()).expect("a schema is plain JSON");
+            Schema::new(T::schema_name(), "jsonschema", data)
+        }
+        let channel = |topic: &str, schema: Schema| {
             ctx.channel_builder(format!("{prefix}/{topic}"))
                 .message_encoding("json")
-                .schema(Schema::new(name, "jsonschema", schema))
+                .schema(schema)
                 .build_raw()
         };
-        let state = channel(
-            "state",
-            "deltacell.State",
-            object(
-                "deltacell.State",
-                &with(
-                    cycle_fields(),
-                    vec![
-                        ("q", vector("rad: measured joint angles")),
-                        ("qd", vector("rad/s: measured joint velocities")),
-                        (
-                            "skipped",
-                            boolean(
-                                "not measured on schedule (overrun, or the device's answer lost)",
-                            ),
-                        ),
-                    ],
-                ),
-            ),
-        )?;
-        let setpoint = channel(
-            "setpoint",
-            "deltacell.Setpoint",
-            object(
-                "deltacell.Setpoint",
-                &with(
-                    cycle_fields(),
-                    vec![
-                        ("q_d", vector("rad: reference joint angles")),
-                        ("x_d", vector("m: reference platform position")),
-                    ],
-                ),
-            ),
-        )?;
-        let applied = channel(
-            "applied",
-            "deltacell.Applied",
-            object(
-                "deltacell.Applied",
-                &with(
-                    cycle_fields(),
-                    vec![
-                        ("tau", vector("N·m: torque applied (after clipping)")),
-                        ("limited", boolean("clipped at the torque limit")),
-                        (
-                            "command_missed",
-                            boolean("no command in time: the last one held"),
-                        ),
-                    ],
-                ),
-            ),
-        )?;
-        let error = channel(
-            "error",
-            "deltacell.TrackingError",
-            object(
-                "deltacell.TrackingError",
-                &with(
-                    cycle_fields(),
-                    vec![
-                        (
-                            "x",
-                            vector("m: platform position from the measured joints (DGM)"),
-                        ),
-                        ("x_d", vector("m: reference platform position")),
-                        ("e_x_mm", number("mm: x − x_d")),
-                        ("e_y_mm", number("mm: y − y_d")),
-                        ("e_z_mm", number("mm: z − z_d")),
-                        ("e_q_rad", vector("rad: q − q_d")),
-                    ],
-                ),
-            ),
-        )?;
-        let iteration = channel(
-            "iteration",
-            "deltacell.Iteration",
-            object(
-                "deltacell.Iteration",
-                &[
-                    ("run", integer("controller run of the session (0-based)")),
-                    (
-                        "controller",
-                        json!({"type": "string", "description": "the controller's name"}),
-                    ),
-                    ("k", integer("iteration just completed (1-based)")),
-                    ("rmse_x_mm", number("mm: RMSE of x over the iteration")),
-                    ("rmse_z_mm", number("mm: RMSE of z over the iteration")),
-                    (
-                        "display_dropped",
-                        integer("cycles not shown so far (display queue full)"),
-                    ),
-                ],
-            ),
-        )?;
+        let state = channel("state", schema::<StateMsg>())?;
+        let setpoint = channel("setpoint", schema::<SetpointMsg>())?;
+        let applied = channel("applied", schema::<AppliedMsg>())?;
+        let error = channel("error", schema::<ErrorMsg>())?;
+        let iteration = channel("iteration", schema::<IterationMsg>())?;
         Ok(Self {
             state,
             setpoint,
@@ -334,5 +248,97 @@ fn put<T: Serialize>(buf: &mut Vec<u8>, ch: &RawChannel, make: impl FnOnce() -> 
     buf.clear();
     if serde_json::to_writer(&mut *buf, &make()).is_ok() {
         ch.log(buf);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use serde_json::Value;
+
+    use super::*;
+
+    fn check<T: Serialize + JsonSchema>(name: &str, m: &T) -> Value {
+        let schema = deltacell_schema::of::<T>();
+        assert_eq!(schema["title"], name);
+        let m = serde_json::to_value(m).unwrap();
+        assert_eq!(
+            deltacell_schema::departure(&schema, &m),
+            None,
+            "{name}: {m}"
+        );
+        // Every field listed is written, and described.
+        let listed = schema["properties"].as_object().unwrap();
+        assert_eq!(listed.len(), m.as_object().unwrap().len(), "{name}");
+        for (field, p) in listed {
+            assert!(p["description"].is_string(), "{name}.{field}");
+        }
+        schema
+    }
+
+    #[test]
+    fn every_message_is_what_its_schema_says() {
+        let (cycle, k, i, t) = (812, 2, 12, 0.012);
+        let v = [0.1, -0.2, 0.3];
+        check(
+            "deltacell.State",
+            &StateMsg {
+                cycle,
+                k,
+                i,
+                t,
+                q: v,
+                qd: v,
+                skipped: true,
+            },
+        );
+        check(
+            "deltacell.Setpoint",
+            &SetpointMsg {
+                cycle,
+                k,
+                i,
+                t,
+                q_d: v,
+                x_d: v,
+            },
+        );
+        check(
+            "deltacell.Applied",
+            &AppliedMsg {
+                cycle,
+                k,
+                i,
+                t,
+                tau: v,
+                limited: false,
+                command_missed: true,
+            },
+        );
+        check(
+            "deltacell.TrackingError",
+            &ErrorMsg {
+                cycle,
+                k,
+                i,
+                t,
+                x: v,
+                x_d: v,
+                e_x_mm: 0.5,
+                e_y_mm: -0.5,
+                e_z_mm: f64::NAN,
+                e_q_rad: v,
+            },
+        );
+        check(
+            "deltacell.Iteration",
+            &IterationMsg {
+                run: 1,
+                controller: "mbilc",
+                k,
+                rmse_x_mm: 0.25,
+                rmse_z_mm: 0.5,
+                display_dropped: 3,
+            },
+        );
     }
 }

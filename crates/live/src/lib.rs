@@ -24,6 +24,10 @@
 //! | `error` | `cycle`, `k`, `i`, `t`, `x`, `x_d` [m; 3], `e_x_mm`, `e_y_mm`, `e_z_mm` (x − x_d), `e_q_rad` (q − q_d) [rad; 3] |
 //! | `iteration` | `run`, `controller`, `k`, `rmse_x_mm`, `rmse_z_mm`, `display_dropped` |
 //!
+//! These are display messages, one joined row per shown cycle, not run.mcap's
+//! per-sample payloads (`deltacell_record::payload`); their schemas are derived
+//! from their types the same way (`deltacell_schema::of`).
+//!
 //! The server (foxglove 0.30) negotiates the subprotocol `foxglove.sdk.v1` (or
 //! `foxglove.sdk.v1.1`) only: a viewer that offers nothing but the older name
 //! `foxglove.websocket.v1` (a Lichtblick without sdk.v1 support) gets HTTP 400.
