@@ -133,7 +133,8 @@ fn assert_values_are_the_trace(rec: &Recording, cell: &str, dir: &Path, traced: 
     assert_eq!(checked, rows.len());
 }
 
-/// The channels: one per topic, `json` with a `jsonschema` schema of that topic.
+/// The channels: one per topic, `json` with a `jsonschema` schema of that topic
+/// that its messages conform to.
 fn assert_channels(rec: &Recording, cell: &str) {
     let topics: Vec<String> = rec.channels.iter().map(|c| c.topic.clone()).collect();
     let expected: Vec<String> = (0..5).map(|t| topic(cell, t)).collect();
@@ -151,17 +152,12 @@ fn assert_channels(rec: &Recording, cell: &str) {
         let schema: serde_json::Value = serde_json::from_slice(&c.schema).unwrap();
         assert_eq!(schema["type"], "object");
         assert_eq!(schema["title"], name);
-        // Every required field is in every message of the channel.
-        let required: Vec<&str> = schema["required"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|r| r.as_str().unwrap())
-            .collect();
+        // The messages are what the schema says: every required field, every
+        // field listed, of its type and shape.
         for m in rec.topic(&c.topic).iter().take(50) {
             let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
-            for r in &required {
-                assert!(v.get(*r).is_some(), "{} lacks {r}: {v}", c.topic);
+            if let Some(d) = deltacell_schema::departure(&schema, &v) {
+                panic!("{}: {d}: {v}", c.topic);
             }
         }
     }
@@ -321,6 +317,8 @@ fn a_realtime_run_records_the_clock_and_the_timing() {
     assert_eq!(sup.wait(), Some(0), "{}", sup.text());
     let rec = open(&out);
     assert_eq!(rec.metadata_named("deltacell")[0]["mode"], "realtime");
+    // The timing fields too are the schemas'.
+    assert_channels(&rec, &cell);
     for t in CYCLE_TOPICS {
         let msgs = rec.topic(&topic(&cell, t));
         // Every cycle's state, setpoint and applied; a cycle an overrun skipped
