@@ -9,8 +9,8 @@ use std::time::Duration;
 
 use deltacell_model::Delta;
 use deltacell_msgs::{
-    Applied, Command, Mode, PlantState, Role, RoleState, SKIPPED_FIRST, SKIPPED_MORE, Setpoint,
-    Stamp, Status, StopCause, StopKind, Topic,
+    Applied, Command, Control, Mode, PlantState, Role, RoleState, SKIPPED_FIRST, SKIPPED_MORE,
+    Setpoint, Stamp, Status, StopCause, StopKind, Topic,
 };
 use deltacell_report::run_folder::{
     self, DeviceLink, LatencyFile, LatencyRun, MissRecord, OverrunRecord, Quantiles, SamplesLost,
@@ -25,6 +25,8 @@ use deltacell_msgs::CellError;
 use deltacell_runtime::Latency;
 use deltacell_runtime::RoleError;
 use deltacell_runtime::context::{Interrupt, RoleContext};
+
+use deltacell_config::{ControllerSpec, Scenario};
 
 /// Timing of one controller run, from what the samples carry.
 #[derive(Debug, Default)]
@@ -171,352 +173,615 @@ pub fn run(
     deltacell_report::check_output_dir(&out)?;
     // So is a live view that cannot listen (a `deltacell_live::LiveError`).
     let live_view = deltacell_live::serve(live, &ctx.scenario.name, ctx.scenario.robot)?;
-    let cell = ctx.cell.clone();
-    let state_sub = cell
-        .open::<PlantState>(&ctx.node, Topic::State)?
-        .subscriber_builder()
-        .create()?;
-    let setpoint_sub = cell
-        .open::<Setpoint>(&ctx.node, Topic::Setpoint)?
-        .subscriber_builder()
-        .create()?;
-    let command_sub = cell
-        .open::<Command>(&ctx.node, Topic::Command)?
-        .subscriber_builder()
-        .create()?;
-    let applied_sub = cell
-        .open::<Applied>(&ctx.node, Topic::Applied)?
-        .subscriber_builder()
-        .create()?;
-    let status_sub = cell
-        .open::<Status>(&ctx.node, Topic::Status)?
-        .subscriber_builder()
-        .create()?;
+    let subs = Subscriptions::open(&ctx)?;
     // Ready as soon as its subscriptions exist: publishers wait for the logger.
     ctx.wait_connected(|| true)?;
-
-    let scenario = ctx.scenario.clone();
-    let n_samples = scenario.references.len();
-    let cap = scenario.timing.logger_buffer;
-    // summary.json, iterations.csv, trace.csv: written off this loop.
-    let files = RunFiles::start(out.clone())?;
-    let mut runs: Vec<LatencyRun> = Vec::new();
-    let mut roles: BTreeMap<&'static str, Status> = BTreeMap::new();
-    let mut total_lost = 0u64;
-    // The first error writing the files: what the logger exits with.
-    let mut write_error: Option<String> = None;
-    // run.mcap: every sample as it arrives (`[output] mcap`; deltacell-record).
-    let mut mcap = deltacell_record::Session::new(&scenario);
-
+    let mut logger = Logger::start(&ctx, out, live_view)?;
     while let Some(start) = ctx.next_start()? {
+        let Some(mut rec) = logger.begin_run(&mut ctx, &start) else {
+            continue;
+        };
+        let end = logger.record(&mut ctx, &subs, &mut rec)?;
+        logger.end_run(&mut ctx, rec, end);
+    }
+    logger.finish(&mut ctx)
+}
+
+/// The logger's subscriptions: every topic of the cell.
+struct Subscriptions {
+    state: Subscriber<ipc::Service, PlantState, ()>,
+    setpoint: Subscriber<ipc::Service, Setpoint, ()>,
+    command: Subscriber<ipc::Service, Command, ()>,
+    applied: Subscriber<ipc::Service, Applied, ()>,
+    status: Subscriber<ipc::Service, Status, ()>,
+}
+
+impl Subscriptions {
+    fn open(ctx: &RoleContext) -> Result<Self, LoggerError> {
+        let (cell, node) = (&ctx.cell, &ctx.node);
+        Ok(Self {
+            state: cell
+                .open::<PlantState>(node, Topic::State)?
+                .subscriber_builder()
+                .create()?,
+            setpoint: cell
+                .open::<Setpoint>(node, Topic::Setpoint)?
+                .subscriber_builder()
+                .create()?,
+            command: cell
+                .open::<Command>(node, Topic::Command)?
+                .subscriber_builder()
+                .create()?,
+            applied: cell
+                .open::<Applied>(node, Topic::Applied)?
+                .subscriber_builder()
+                .create()?,
+            status: cell
+                .open::<Status>(node, Topic::Status)?
+                .subscriber_builder()
+                .create()?,
+        })
+    }
+}
+
+/// The logger's session: its files, and what every run adds to them.
+struct Logger {
+    out: PathBuf,
+    scenario: Scenario,
+    live_view: Option<deltacell_live::Live>,
+    /// summary.json, iterations.csv, trace.csv: written off this loop.
+    files: RunFiles,
+    /// run.mcap: every sample as it arrives (`[output] mcap`; deltacell-record).
+    mcap: deltacell_record::Session,
+    /// Every run's timing so far (latency.json).
+    runs: Vec<LatencyRun>,
+    /// Each role's last status (the logger's own at each run's end).
+    roles: BTreeMap<&'static str, Status>,
+    total_lost: u64,
+    /// The first error writing the files: what the logger exits with.
+    write_error: Option<String>,
+}
+
+/// One run's recording: its controller, the recorder, the join and the counts.
+struct Recording {
+    start: Control,
+    spec: ControllerSpec,
+    recorder: Recorder,
+    /// Cycles the run has.
+    total: u64,
+    /// Per topic: state, setpoint, command, applied.
+    seq: [Sequence; 4],
+    join: Join,
+    timing: RunTiming,
+    /// Cycles recorded (the last joined cycle + 1).
+    recorded: u64,
+    /// Rows of the recorder's trace already in `trace.csv`.
+    trace_written: usize,
+    /// The iteration samples are being recorded for, until committed.
+    open: Option<u32>,
+}
+
+impl Recording {
+    fn realtime(&self) -> bool {
+        self.start.mode == Mode::Realtime
+    }
+}
+
+/// How a run's recording ended: its state, and why if it failed or was
+/// interrupted (the reason, and what it was as data for the supervisor).
+struct End {
+    state: RoleState,
+    failure: Option<String>,
+    stop: StopKind,
+}
+
+impl End {
+    fn finished() -> Self {
+        Self {
+            state: RoleState::Finished,
+            failure: None,
+            stop: StopKind::None,
+        }
+    }
+
+    fn failed(stop: StopKind, why: String) -> Self {
+        Self {
+            state: RoleState::SafeStop,
+            failure: Some(why),
+            stop,
+        }
+    }
+
+    fn interrupted(interrupt: &Interrupt) -> Self {
+        Self {
+            state: if matches!(interrupt, Interrupt::Stop(_)) {
+                RoleState::Finished
+            } else {
+                RoleState::SafeStop
+            },
+            failure: Some(interrupt.reason()),
+            stop: StopKind::Requested,
+        }
+    }
+}
+
+/// Why the passes of a run stopped: the run's end, or an error of the cell's
+/// wire (which ends the logger).
+enum Halt {
+    End(End),
+    Error(LoggerError),
+}
+
+impl From<LoggerError> for Halt {
+    fn from(e: LoggerError) -> Self {
+        Self::Error(e)
+    }
+}
+
+impl From<RoleError> for Halt {
+    fn from(e: RoleError) -> Self {
+        Self::Error(e.into())
+    }
+}
+
+impl From<CellError> for Halt {
+    fn from(e: CellError) -> Self {
+        Self::Error(e.into())
+    }
+}
+
+deltacell_msgs::from_iceoryx2_errors!(Halt);
+
+/// A write failed (`writing <file>: <OS error>`): the run ends in safe stop.
+fn write_failed(why: String) -> Halt {
+    Halt::End(End::failed(StopKind::Writing, why))
+}
+
+impl Logger {
+    fn start(
+        ctx: &RoleContext,
+        out: PathBuf,
+        live_view: Option<deltacell_live::Live>,
+    ) -> Result<Self, LoggerError> {
+        let scenario = ctx.scenario.clone();
+        let files = RunFiles::start(out.clone())?;
+        let mcap = deltacell_record::Session::new(&scenario);
+        Ok(Self {
+            out,
+            scenario,
+            live_view,
+            files,
+            mcap,
+            runs: Vec::new(),
+            roles: BTreeMap::new(),
+            total_lost: 0,
+            write_error: None,
+        })
+    }
+
+    /// A run's start: its controller found, its files begun, its recording
+    /// fresh. `None` if it cannot be recorded (no such controller, files that
+    /// cannot be written (any more)): reported in safe stop at once.
+    fn begin_run(&mut self, ctx: &mut RoleContext, start: &Control) -> Option<Recording> {
         let run = start.run;
-        let Some(spec) = scenario.controllers.get(start.controller as usize) else {
+        let controllers = &self.scenario.controllers;
+        let Some(spec) = controllers.get(start.controller as usize).cloned() else {
             ctx.status.run = run;
             ctx.status.set_stop(
                 StopCause::own(StopKind::NoController, 0),
                 &format!("no controller {} in the config", start.controller),
             );
             ctx.report(RoleState::SafeStop);
-            continue;
+            return None;
         };
         ctx.status.clear_stop();
         let header = RunHeader {
-            mode: match start.mode {
-                Mode::Lockstep => "lockstep",
-                Mode::Realtime => "realtime",
-            }
-            .into(),
-            config: scenario.file.display().to_string(),
-            cell: scenario.name.clone(),
-            seed: scenario.seed,
-            period_s: scenario.period,
+            mode: mode_name(start.mode).into(),
+            config: self.scenario.file.display().to_string(),
+            cell: self.scenario.name.clone(),
+            seed: self.scenario.seed,
+            period_s: self.scenario.period,
         };
-        // The files cannot be written (any more): nothing to record into.
-        let began = files
+        let began = self
+            .files
             .begin_controller(header, &spec.name, spec.kind())
-            .and_then(|()| mcap.begin_run(&out, &scenario, &start, spec));
-        match written(&mut write_error, began) {
-            Ok(()) => {}
-            Err(why) => {
-                // summary.json says why, if it can still be written.
-                let _ = files.end_controller(Some(why.clone()));
-                ctx.status.run = run;
-                ctx.status
-                    .set_stop(StopCause::own(StopKind::Writing, 0), &why);
-                ctx.report(RoleState::SafeStop);
-                continue;
-            }
+            .and_then(|()| self.mcap.begin_run(&self.out, &self.scenario, start, &spec));
+        if let Err(why) = written(&mut self.write_error, began) {
+            // summary.json says why, if it can still be written.
+            let _ = self.files.end_controller(Some(why.clone()));
+            ctx.status.run = run;
+            ctx.status
+                .set_stop(StopCause::own(StopKind::Writing, 0), &why);
+            ctx.report(RoleState::SafeStop);
+            return None;
         }
-        let mut recorder = Recorder::new(
-            Delta::new(scenario.robot),
-            &scenario.traced_for(start.iterations),
-            start.iterations,
-            n_samples,
-        );
-        let total = u64::from(start.iterations) * n_samples as u64;
-        let mut seq = [Sequence::default(); 4];
-        let mut join = Join::with_capacity(cap);
-        let mut timing = RunTiming::default();
-        let mut recorded = 0u64;
-        let mut trace_written = 0usize;
-        // The iteration samples are being recorded for, until committed.
-        let mut open: Option<u32> = None;
-        let mut failure: Option<String> = None;
-        // What the failure was, as data for the supervisor.
-        let mut stop = StopKind::None;
+        let rec = self.recording(start, spec);
         ctx.status.run = run;
         ctx.status.cycle = 0;
         ctx.status.done = 0;
         ctx.status.last_iteration = 0;
         ctx.report(RoleState::Running);
-        let mut end = 'run: loop {
-            let mut got = 0usize;
-            // A pass takes at most PASS_LIMIT samples of each topic: it stays short
-            // (its progress is published between passes) whatever the backlog; and
-            // no more than the record's queue has room for (a slow disk leaves the
-            // samples in the subscriptions; the writer's progress is reported).
-            let take = PASS_LIMIT.min(mcap.room().saturating_sub(STATUS_ROOM) / 4);
-            // A full queue: the writer is slow, or gone with an error (which then
-            // ends the run as any write error does).
-            if take == 0
-                && let Err(why) = written(&mut write_error, mcap.check())
-            {
-                failure = Some(why);
-                stop = StopKind::Writing;
-                break 'run RoleState::SafeStop;
-            }
-            // Applied torques first: whatever a taken Applied n says happened was
-            // published before it (setpoint n, state n, command n), so this pass
-            // takes it too and an iteration the join closes has all its samples
-            // in the record before its mark.
-            got += take_of_run(
-                &applied_sub,
-                take,
-                run,
-                |s| s.stamp,
-                &mut seq[3],
-                |s| {
-                    mcap.applied(s);
-                    join.applied(*s);
-                },
-            )?;
-            got += take_of_run(
-                &command_sub,
-                take,
-                run,
-                |s| s.stamp,
-                &mut seq[2],
-                |s| {
-                    mcap.command(s);
-                    timing.compute.record(s.compute_ns);
-                },
-            )?;
-            got += take_of_run(
-                &state_sub,
-                take,
-                run,
-                |s| s.stamp,
-                &mut seq[0],
-                |s| {
-                    mcap.state(s);
-                    join.state(*s);
-                },
-            )?;
-            got += take_of_run(
-                &setpoint_sub,
-                take,
-                run,
-                |s| s.stamp,
-                &mut seq[1],
-                |s| {
-                    mcap.setpoint(s);
-                    join.setpoint(*s);
-                },
-            )?;
-            while let Some(s) = status_sub.receive()? {
-                mcap.status(&s);
-                let name = s.role.name();
-                if s.role != Role::Logger {
-                    roles.insert(name, *s);
-                }
-            }
-            // Join state n, setpoint n and applied n on the cycle number.
-            while let Some((st, sp, ap)) = join.next() {
-                let c = st.stamp.cycle;
-                let k = st.stamp.iteration;
-                let i = st.stamp.sample as usize;
-                // Samples of the open iteration's end were lost (the logger fell
-                // behind in realtime): it is committed with the samples it has.
-                if let Some(o) = open.filter(|o| *o != k) {
-                    let committed = commit(o, &mut recorder, &files, &mut mcap, &mut trace_written);
-                    if let Err(why) = committed_as(&mut write_error, &mut ctx, committed, o) {
-                        failure = Some(why);
-                        stop = StopKind::Writing;
-                        break 'run RoleState::SafeStop;
-                    }
-                }
-                open = Some(k);
-                if let Err(e) = recorder.sample(&SampleRecord {
-                    k,
-                    i,
-                    t: st.t,
-                    q_ref: sp.q.into(),
-                    x_ref: sp.x.into(),
-                    q: st.q.into(),
-                    tau: ap.tau.into(),
-                    limited: ap.limited != 0,
-                    // Not a measurement on schedule: skipped by an overrun, or
-                    // the device's answer was lost (the state is the last known).
-                    skipped: st.skipped != 0,
-                }) {
-                    failure = Some(format!(
-                        "cycle {c}: the measured joints cannot be assembled: {e}"
-                    ));
-                    stop = StopKind::Kinematics;
-                    break 'run RoleState::SafeStop;
-                }
-                // For display: a non-blocking hand-off (dropped if the viewer lags).
-                if let Some(l) = &live_view {
-                    l.cycle(&st, &sp, &ap);
-                }
-                timing.account(&st, &sp, &ap, start.mode == Mode::Realtime);
-                recorded = c + 1;
-                if i + 1 == n_samples {
-                    open = None;
-                    let committed = commit(k, &mut recorder, &files, &mut mcap, &mut trace_written);
-                    match committed_as(&mut write_error, &mut ctx, committed, k) {
-                        Err(why) => {
-                            failure = Some(why);
-                            stop = StopKind::Writing;
-                            break 'run RoleState::SafeStop;
-                        }
-                        Ok(Some(m)) => {
-                            if let Some(l) = &live_view {
-                                l.iteration(run, &spec.name, k, m.rmse_mm.x, m.rmse_mm.z);
-                            }
-                        }
-                        Ok(None) => {}
-                    }
-                }
-            }
-            ctx.status.cycle = recorded;
-            ctx.status.done = recorded;
-            ctx.status.written = mcap.written();
-            ctx.status.lost = total_lost + seq.iter().map(|s| s.lost).sum::<u64>();
-            if recorded == total {
-                break 'run RoleState::Finished;
-            }
-            // The plant and the trajectory finished (every state, applied and
-            // setpoint is published: a starved trajectory may still owe some
-            // after the plant's end) and nothing more comes: the cycles not
-            // recorded were lost (counted by sequence number); the open
-            // iteration is committed with what it has.
-            let finished = |role: Role| {
-                roles
-                    .get(role.name())
-                    .is_some_and(|s| s.run == run && s.state == RoleState::Finished)
-            };
-            let producers_done = finished(Role::Plant) && finished(Role::Trajectory);
-            // (Only a pass that could take samples and found none says so.)
-            if producers_done && take > 0 && got == 0 && recorded < total {
-                if let Some(o) = open.take() {
-                    let committed = commit(o, &mut recorder, &files, &mut mcap, &mut trace_written);
-                    if let Err(why) = committed_as(&mut write_error, &mut ctx, committed, o) {
-                        failure = Some(why);
-                        stop = StopKind::Writing;
-                        break 'run RoleState::SafeStop;
-                    }
-                }
-                break 'run RoleState::Finished;
-            }
-            if let Some(interrupt) = ctx.interruption()? {
-                failure = Some(interrupt.reason());
-                stop = StopKind::Requested;
-                break 'run if matches!(interrupt, Interrupt::Stop(_)) {
-                    RoleState::Finished
-                } else {
-                    RoleState::SafeStop
-                };
-            }
-            ctx.heartbeat();
-            if got == 0 {
-                std::thread::sleep(Duration::from_micros(500));
-            }
-        };
-        let lost: u64 = seq.iter().map(|s| s.lost).sum();
-        total_lost += lost;
-        ctx.status.lost = total_lost;
-        // Why a safe stop, for the supervisor: the first reason.
-        let mut why = failure.clone().filter(|_| end == RoleState::SafeStop);
-        mcap.outcome(recorded, failure.as_deref());
-        if let Err(e) = written(&mut write_error, files.end_controller(failure)) {
-            end = RoleState::SafeStop;
-            if why.is_none() {
-                stop = StopKind::Writing;
-            }
-            why.get_or_insert(e);
-        }
-        let realtime = start.mode == Mode::Realtime;
-        runs.push(LatencyRun {
-            controller: spec.name.clone(),
-            kind: spec.kind().to_string(),
-            cycles_recorded: recorded,
-            cycles_expected: total,
-            round_trip: Some(quantiles(&timing.round_trip)),
-            round_trip_controller_side: Some(quantiles(&timing.controller_side)),
-            round_trip_plant_side: Some(quantiles(&timing.plant_side)),
-            period_jitter: realtime.then(|| quantiles(&timing.jitter)),
-            early_wakeups: timing.early_wakeups,
-            controller_compute: Some(quantiles(&timing.compute)),
-            setpoint_lead: Some(quantiles(&timing.setpoint_lead)),
-            command_misses: timing.command_misses,
-            longest_miss_run: timing.longest_miss_run,
-            miss_list: std::mem::take(&mut timing.miss_list),
-            overruns: timing.overruns,
-            skipped_cycles: timing.skipped_cycles,
-            overrun_length: realtime.then(|| quantiles(&timing.overrun_length)),
-            overrun_list: std::mem::take(&mut timing.overrun_list),
-            device: DeviceLink {
-                round_trip: quantiles(&timing.device_round_trip),
-                answers_lost: timing.device_losses,
-                crc_failures: timing.link[0],
-                malformed: timing.link[1],
-                wrong_cycle: timing.link[2],
-                stale: timing.link[3],
-                retransmits: timing.link[4],
-            },
-            safe_stop: end == RoleState::SafeStop,
-            samples_lost: SamplesLost {
-                state: seq[0].lost,
-                setpoint: seq[1].lost,
-                command: seq[2].lost,
-                applied: seq[3].lost,
-                unjoined_cycles: join.unjoined(),
-            },
-        });
-        // The logger's own grant beside the others'.
-        roles.insert(Role::Logger.name(), ctx.status);
-        let latency = write_latency(&out, &scenario.name, start.mode, &runs, &roles)
-            .and_then(|()| mcap.end_run(end == RoleState::SafeStop, &roles));
-        if let Err(e) = written(&mut write_error, latency) {
-            end = RoleState::SafeStop;
-            if why.is_none() {
-                stop = StopKind::Writing;
-            }
-            why.get_or_insert(e);
-        }
-        if let Some(why) = &why {
-            let cycle = ctx.status.cycle;
-            ctx.status.set_stop(StopCause::own(stop, cycle), why);
-        }
-        ctx.report(end);
+        Some(rec)
     }
-    let _ = written(&mut write_error, files.finish());
-    let _ = written(&mut write_error, mcap.finish());
-    ctx.report(RoleState::Stopped);
-    match write_error {
-        Some(why) => Err(LoggerError::Writing(why)),
-        None => Ok(()),
+
+    fn recording(&self, start: &Control, spec: ControllerSpec) -> Recording {
+        let n_samples = self.scenario.references.len();
+        Recording {
+            start: *start,
+            spec,
+            recorder: Recorder::new(
+                Delta::new(self.scenario.robot),
+                &self.scenario.traced_for(start.iterations),
+                start.iterations,
+                n_samples,
+            ),
+            total: u64::from(start.iterations) * n_samples as u64,
+            seq: [Sequence::default(); 4],
+            join: Join::with_capacity(self.scenario.timing.logger_buffer),
+            timing: RunTiming::default(),
+            recorded: 0,
+            trace_written: 0,
+            open: None,
+        }
+    }
+
+    /// Passes over the subscriptions until the run ends.
+    ///
+    /// # Errors
+    /// The cell's wire (iceoryx2).
+    fn record(
+        &mut self,
+        ctx: &mut RoleContext,
+        subs: &Subscriptions,
+        rec: &mut Recording,
+    ) -> Result<End, LoggerError> {
+        loop {
+            match self.pass(ctx, subs, rec) {
+                Ok(0) => std::thread::sleep(Duration::from_micros(500)),
+                Ok(_) => {}
+                Err(Halt::End(end)) => return Ok(end),
+                Err(Halt::Error(e)) => return Err(e),
+            }
+        }
+    }
+
+    /// One pass: the samples taken and joined, the progress shown; then whether
+    /// the run ended (every cycle recorded, or the producers done and nothing
+    /// more coming, or an interruption). Returns how many samples it took.
+    fn pass(
+        &mut self,
+        ctx: &mut RoleContext,
+        subs: &Subscriptions,
+        rec: &mut Recording,
+    ) -> Result<usize, Halt> {
+        // A pass takes at most PASS_LIMIT samples of each topic: it stays short
+        // (its progress is published between passes) whatever the backlog; and
+        // no more than the record's queue has room for (a slow disk leaves the
+        // samples in the subscriptions; the writer's progress is reported).
+        let take = PASS_LIMIT.min(self.mcap.room().saturating_sub(STATUS_ROOM) / 4);
+        // A full queue: the writer is slow, or gone with an error (which then
+        // ends the run as any write error does).
+        if take == 0 {
+            written(&mut self.write_error, self.mcap.check()).map_err(write_failed)?;
+        }
+        let got = self.take(subs, rec, take)?;
+        self.take_statuses(subs)?;
+        self.join(ctx, rec)?;
+        ctx.status.cycle = rec.recorded;
+        ctx.status.done = rec.recorded;
+        ctx.status.written = self.mcap.written();
+        ctx.status.lost = self.total_lost + rec.seq.iter().map(|s| s.lost).sum::<u64>();
+        if rec.recorded == rec.total {
+            return Err(Halt::End(End::finished()));
+        }
+        // The producers are done and nothing more comes: the cycles not
+        // recorded were lost (counted by sequence number); the open iteration
+        // is committed with what it has. (Only a pass that could take samples
+        // and found none says so.)
+        let drained = take > 0 && got == 0 && rec.recorded < rec.total;
+        if drained && producers_done(&self.roles, rec.start.run) {
+            if let Some(o) = rec.open.take() {
+                self.commit(ctx, rec, o)?;
+            }
+            return Err(Halt::End(End::finished()));
+        }
+        if let Some(interrupt) = ctx.interruption()? {
+            return Err(Halt::End(End::interrupted(&interrupt)));
+        }
+        ctx.heartbeat();
+        Ok(got)
+    }
+
+    /// Takes up to `take` samples of each topic into the record and the join.
+    /// Returns how many samples of the run it took.
+    fn take(
+        &mut self,
+        subs: &Subscriptions,
+        rec: &mut Recording,
+        take: usize,
+    ) -> Result<usize, LoggerError> {
+        let (mcap, join, run) = (&mut self.mcap, &mut rec.join, rec.start.run);
+        // Applied torques first: whatever a taken Applied n says happened was
+        // published before it (setpoint n, state n, command n), so this pass
+        // takes it too and an iteration the join closes has all its samples in
+        // the record before its mark.
+        let mut got = take_of_run(
+            &subs.applied,
+            take,
+            run,
+            |s| s.stamp,
+            &mut rec.seq[3],
+            |s| {
+                mcap.applied(s);
+                join.applied(*s);
+            },
+        )?;
+        let compute = &mut rec.timing.compute;
+        got += take_of_run(
+            &subs.command,
+            take,
+            run,
+            |s| s.stamp,
+            &mut rec.seq[2],
+            |s| {
+                mcap.command(s);
+                compute.record(s.compute_ns);
+            },
+        )?;
+        got += take_of_run(
+            &subs.state,
+            take,
+            run,
+            |s| s.stamp,
+            &mut rec.seq[0],
+            |s| {
+                mcap.state(s);
+                join.state(*s);
+            },
+        )?;
+        got += take_of_run(
+            &subs.setpoint,
+            take,
+            run,
+            |s| s.stamp,
+            &mut rec.seq[1],
+            |s| {
+                mcap.setpoint(s);
+                join.setpoint(*s);
+            },
+        )?;
+        Ok(got)
+    }
+
+    /// Takes every status into the record; the other roles' last ones are kept.
+    fn take_statuses(&mut self, subs: &Subscriptions) -> Result<(), LoggerError> {
+        while let Some(s) = subs.status.receive()? {
+            self.mcap.status(&s);
+            let name = s.role.name();
+            if s.role != Role::Logger {
+                self.roles.insert(name, *s);
+            }
+        }
+        Ok(())
+    }
+
+    /// Joins state n, setpoint n and applied n on the cycle number, and records
+    /// each cycle joined.
+    fn join(&mut self, ctx: &mut RoleContext, rec: &mut Recording) -> Result<(), Halt> {
+        while let Some((st, sp, ap)) = rec.join.next() {
+            self.cycle(ctx, rec, &st, &sp, &ap)?;
+        }
+        Ok(())
+    }
+
+    /// One joined cycle: into the recorder (its iteration committed at its last
+    /// sample, or when a later iteration's sample shows its end was lost), the
+    /// live view and the run's timing.
+    fn cycle(
+        &mut self,
+        ctx: &mut RoleContext,
+        rec: &mut Recording,
+        st: &PlantState,
+        sp: &Setpoint,
+        ap: &Applied,
+    ) -> Result<(), Halt> {
+        let c = st.stamp.cycle;
+        let k = st.stamp.iteration;
+        let i = st.stamp.sample as usize;
+        // Samples of the open iteration's end were lost (the logger fell behind
+        // in realtime): it is committed with the samples it has.
+        if let Some(o) = rec.open.filter(|o| *o != k) {
+            self.commit(ctx, rec, o)?;
+        }
+        rec.open = Some(k);
+        if let Err(e) = rec.recorder.sample(&SampleRecord {
+            k,
+            i,
+            t: st.t,
+            q_ref: sp.q.into(),
+            x_ref: sp.x.into(),
+            q: st.q.into(),
+            tau: ap.tau.into(),
+            limited: ap.limited != 0,
+            // Not a measurement on schedule: skipped by an overrun, or the
+            // device's answer was lost (the state is the last known).
+            skipped: st.skipped != 0,
+        }) {
+            let why = format!("cycle {c}: the measured joints cannot be assembled: {e}");
+            return Err(Halt::End(End::failed(StopKind::Kinematics, why)));
+        }
+        // For display: a non-blocking hand-off (dropped if the viewer lags).
+        if let Some(l) = &self.live_view {
+            l.cycle(st, sp, ap);
+        }
+        let realtime = rec.realtime();
+        rec.timing.account(st, sp, ap, realtime);
+        rec.recorded = c + 1;
+        if i + 1 == self.scenario.references.len() {
+            rec.open = None;
+            if let (Some(m), Some(l)) = (self.commit(ctx, rec, k)?, &self.live_view) {
+                l.iteration(rec.start.run, &rec.spec.name, k, m.rmse_mm.x, m.rmse_mm.z);
+            }
+        }
+        Ok(())
+    }
+
+    /// Commits iteration `k` ([`commit`], [`committed_as`]); a write error ends
+    /// the run.
+    fn commit(
+        &mut self,
+        ctx: &mut RoleContext,
+        rec: &mut Recording,
+        k: u32,
+    ) -> Result<Option<deltacell_report::IterationMetrics>, Halt> {
+        let committed = commit(
+            k,
+            &mut rec.recorder,
+            &self.files,
+            &mut self.mcap,
+            &mut rec.trace_written,
+        );
+        committed_as(&mut self.write_error, ctx, committed, k).map_err(write_failed)
+    }
+
+    /// A run's end: its losses counted, its files and record closed, its timing
+    /// into `latency.json`, and its end reported (a write error here makes it a
+    /// safe stop; the first reason stays the one reported).
+    fn end_run(&mut self, ctx: &mut RoleContext, mut rec: Recording, end: End) {
+        let lost: u64 = rec.seq.iter().map(|s| s.lost).sum();
+        self.total_lost += lost;
+        ctx.status.lost = self.total_lost;
+        let End {
+            state,
+            failure,
+            stop,
+        } = end;
+        // Why a safe stop, for the supervisor: the first reason.
+        let mut verdict = Verdict {
+            state,
+            why: failure.clone().filter(|_| state == RoleState::SafeStop),
+            stop,
+        };
+        self.mcap.outcome(rec.recorded, failure.as_deref());
+        if let Err(e) = written(&mut self.write_error, self.files.end_controller(failure)) {
+            verdict.write_failed(e);
+        }
+        let safe_stop = verdict.state == RoleState::SafeStop;
+        self.runs.push(latency_run(&mut rec, safe_stop));
+        // The logger's own grant beside the others'.
+        self.roles.insert(Role::Logger.name(), ctx.status);
+        let mode = rec.start.mode;
+        let latency = write_latency(
+            &self.out,
+            &self.scenario.name,
+            mode,
+            &self.runs,
+            &self.roles,
+        )
+        .and_then(|()| self.mcap.end_run(safe_stop, &self.roles));
+        if let Err(e) = written(&mut self.write_error, latency) {
+            verdict.write_failed(e);
+        }
+        if let Some(why) = &verdict.why {
+            let cycle = ctx.status.cycle;
+            ctx.status
+                .set_stop(StopCause::own(verdict.stop, cycle), why);
+        }
+        ctx.report(verdict.state);
+    }
+
+    /// The session's end: the files and the record finished.
+    ///
+    /// # Errors
+    /// [`LoggerError::Writing`]: the first error writing the files.
+    fn finish(mut self, ctx: &mut RoleContext) -> Result<(), LoggerError> {
+        let _ = written(&mut self.write_error, self.files.finish());
+        let _ = written(&mut self.write_error, self.mcap.finish());
+        ctx.report(RoleState::Stopped);
+        match self.write_error {
+            Some(why) => Err(LoggerError::Writing(why)),
+            None => Ok(()),
+        }
+    }
+}
+
+/// How a run's end is reported: its state, and a safe stop's reason and kind.
+struct Verdict {
+    state: RoleState,
+    why: Option<String>,
+    stop: StopKind,
+}
+
+impl Verdict {
+    /// Writing failed at the run's end: a safe stop; an earlier reason stays.
+    fn write_failed(&mut self, e: String) {
+        self.state = RoleState::SafeStop;
+        if self.why.is_none() {
+            self.stop = StopKind::Writing;
+        }
+        self.why.get_or_insert(e);
+    }
+}
+
+/// The plant and the trajectory finished run `run`: every state, applied torque
+/// and setpoint of it is published (a starved trajectory may still owe some after
+/// the plant's end), and no more will come.
+fn producers_done(roles: &BTreeMap<&'static str, Status>, run: u32) -> bool {
+    let finished = |role: Role| {
+        roles
+            .get(role.name())
+            .is_some_and(|s| s.run == run && s.state == RoleState::Finished)
+    };
+    finished(Role::Plant) && finished(Role::Trajectory)
+}
+
+/// One run's row of `latency.json` (its lists taken out of `rec`).
+fn latency_run(rec: &mut Recording, safe_stop: bool) -> LatencyRun {
+    let realtime = rec.realtime();
+    let (timing, seq) = (&mut rec.timing, &rec.seq);
+    LatencyRun {
+        controller: rec.spec.name.clone(),
+        kind: rec.spec.kind().to_string(),
+        cycles_recorded: rec.recorded,
+        cycles_expected: rec.total,
+        round_trip: Some(quantiles(&timing.round_trip)),
+        round_trip_controller_side: Some(quantiles(&timing.controller_side)),
+        round_trip_plant_side: Some(quantiles(&timing.plant_side)),
+        period_jitter: realtime.then(|| quantiles(&timing.jitter)),
+        early_wakeups: timing.early_wakeups,
+        controller_compute: Some(quantiles(&timing.compute)),
+        setpoint_lead: Some(quantiles(&timing.setpoint_lead)),
+        command_misses: timing.command_misses,
+        longest_miss_run: timing.longest_miss_run,
+        miss_list: std::mem::take(&mut timing.miss_list),
+        overruns: timing.overruns,
+        skipped_cycles: timing.skipped_cycles,
+        overrun_length: realtime.then(|| quantiles(&timing.overrun_length)),
+        overrun_list: std::mem::take(&mut timing.overrun_list),
+        device: DeviceLink {
+            round_trip: quantiles(&timing.device_round_trip),
+            answers_lost: timing.device_losses,
+            crc_failures: timing.link[0],
+            malformed: timing.link[1],
+            wrong_cycle: timing.link[2],
+            stale: timing.link[3],
+            retransmits: timing.link[4],
+        },
+        safe_stop,
+        samples_lost: SamplesLost {
+            state: seq[0].lost,
+            setpoint: seq[1].lost,
+            command: seq[2].lost,
+            applied: seq[3].lost,
+            unjoined_cycles: rec.join.unjoined(),
+        },
+    }
+}
+
+fn mode_name(mode: Mode) -> &'static str {
+    match mode {
+        Mode::Lockstep => "lockstep",
+        Mode::Realtime => "realtime",
     }
 }
 
@@ -646,11 +911,7 @@ fn write_latency(
             format: run_folder::FORMAT,
             cell: cell.to_string(),
             safe_stops: runs.iter().filter(|r| r.safe_stop).count() as u64,
-            mode: match mode {
-                Mode::Lockstep => "lockstep",
-                Mode::Realtime => "realtime",
-            }
-            .into(),
+            mode: mode_name(mode).into(),
             units: "ns".into(),
             granted,
             runs: runs.to_vec(),
@@ -771,6 +1032,41 @@ mod tests {
         assert_eq!((t.command_misses, t.longest_miss_run), (4, 3));
         assert_eq!(t.miss_list.len(), 4);
         assert_eq!(t.miss_list[2].cycle, 3);
+    }
+
+    /// The run is drained only once both producers said they finished this run:
+    /// an earlier run's end, or the plant's alone (a starved trajectory may
+    /// still owe setpoints), is not enough.
+    #[test]
+    fn the_producers_are_done_when_plant_and_trajectory_finished_this_run() {
+        let status = |role, run, state| Status {
+            role,
+            run,
+            state,
+            ..Status::default()
+        };
+        let mut roles = BTreeMap::new();
+        assert!(!producers_done(&roles, 2));
+        roles.insert(
+            Role::Plant.name(),
+            status(Role::Plant, 2, RoleState::Finished),
+        );
+        roles.insert(
+            Role::Trajectory.name(),
+            status(Role::Trajectory, 1, RoleState::Finished),
+        );
+        assert!(!producers_done(&roles, 2));
+        roles.insert(
+            Role::Trajectory.name(),
+            status(Role::Trajectory, 2, RoleState::Running),
+        );
+        assert!(!producers_done(&roles, 2));
+        roles.insert(
+            Role::Trajectory.name(),
+            status(Role::Trajectory, 2, RoleState::Finished),
+        );
+        assert!(producers_done(&roles, 2));
+        assert!(!producers_done(&roles, 3));
     }
 
     /// Lockstep has no clock: no lateness, no overruns, whatever the samples say.
