@@ -99,8 +99,8 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
         }
     }
     // The realtime cell per rate and wait strategy: one 0.8 s iteration each; the
-    // 1 kHz time-triggered one as shipped (the plant's core kept awake), with no
-    // core awake, and with the plant behind the UDP bridge, one after the other.
+    // 1 kHz time-triggered one as shipped, with the plant's core kept awake, and
+    // with the plant behind the UDP bridge, one after the other.
     let realtime: Vec<&serde_json::Value> = rows
         .iter()
         .filter(|r| r["transport"] == "cell realtime")
@@ -108,13 +108,13 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
     assert_eq!(realtime.len(), 9, "{realtime:?}");
     let udp = "UDP bridge + drive emulator, plant cpu 1, controller cpu 0, drive cpu 1";
     let awake = "plant cpu 1, controller cpu 0 (cpu 1 awake)";
-    assert_eq!(realtime[3]["placement"], awake, "{}", realtime[3]);
-    assert_eq!(realtime[4]["placement"], "plant cpu 1, controller cpu 0");
+    assert_eq!(realtime[3]["placement"], "plant cpu 1, controller cpu 0");
+    assert_eq!(realtime[4]["placement"], awake, "{}", realtime[4]);
     assert!(
         realtime[4]["note"]
             .as_str()
             .unwrap()
-            .contains("no core kept awake"),
+            .contains("the plant's core kept awake"),
         "{}",
         realtime[4]
     );
@@ -122,14 +122,19 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
     for (hz, wait, sched, placement) in [
         (1000u32, "event", "SCHED_OTHER", "plant+controller cpu 1"),
         (1000, "event", "SCHED_FIFO 80/79", "plant+controller cpu 1"),
-        (1000, "spin_then_event", "SCHED_FIFO 80/79", awake),
-        (1000, "time_triggered", "SCHED_FIFO 80/79", awake),
+        (
+            1000,
+            "spin_then_event",
+            "SCHED_FIFO 80/79",
+            "plant cpu 1, controller cpu 0",
+        ),
         (
             1000,
             "time_triggered",
             "SCHED_FIFO 80/79",
             "plant cpu 1, controller cpu 0",
         ),
+        (1000, "time_triggered", "SCHED_FIFO 80/79", awake),
         (1000, "time_triggered", "SCHED_FIFO 80/79", udp),
         (
             10_000,

@@ -277,16 +277,6 @@ fn a_time_triggered_cell_runs_and_reports_its_timer_slack_and_grants() {
     assert_eq!(l["granted"]["trajectory"]["timer_slack_ns"], 1, "{l}");
     let fifo = &l["granted"]["controller"]["sched_fifo"];
     assert!(fifo == 79 || fifo == "refused", "{fifo}");
-    // The plant keeps its core awake (SCHED_IDLE needs no privilege); nobody else
-    // was asked to, and the ready line says so.
-    assert_eq!(l["granted"]["plant"]["awake_cpu"], 1, "{l}");
-    for role in ["controller", "trajectory", "logger"] {
-        assert_eq!(
-            l["granted"][role]["awake_cpu"], "not requested",
-            "{role}: {l}"
-        );
-    }
-    assert!(sup.text().contains("keeps cpu 1 awake"), "{}", sup.text());
     // Lockstep with the same config stays exact: time-triggered roles outside the
     // schedule spin, then sleep on their event.
     let lockstep = run(
@@ -303,6 +293,32 @@ fn a_time_triggered_cell_runs_and_reports_its_timer_slack_and_grants() {
         ],
     );
     assert!(lockstep.status.success(), "{}", stderr(&lockstep));
+}
+
+#[test]
+fn a_role_asked_to_keep_its_core_awake_does_and_says_so() {
+    let _turn = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    // Lockstep (no deadline a busy machine could break), the plant's core awake.
+    let cfg = shipped_config(
+        "case1.toml",
+        dir.path(),
+        &unique("awake"),
+        "[process.plant]\nkeep_awake = true\n",
+    );
+    let (mut sup, out) = start_run(dir.path(), &cfg, false, 1);
+    assert_eq!(sup.wait(), Some(0), "{}", sup.text());
+    let l = latency(&out);
+    // SCHED_IDLE needs no privilege: granted, on the plant's cpu 1; nobody else
+    // was asked to, and the ready line says so.
+    assert_eq!(l["granted"]["plant"]["awake_cpu"], 1, "{l}");
+    for role in ["controller", "trajectory", "logger"] {
+        assert_eq!(
+            l["granted"][role]["awake_cpu"], "not requested",
+            "{role}: {l}"
+        );
+    }
+    assert!(sup.text().contains("keeps cpu 1 awake"), "{}", sup.text());
 }
 
 #[test]

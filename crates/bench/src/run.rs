@@ -726,9 +726,9 @@ enum Placement {
     /// The rate's shipped realtime config's (plant alone on cpu 1, controller on cpu
     /// 0 with trajectory and logger).
     Realtime,
-    /// The same with no core kept awake (`keep_awake` off for every role): the
-    /// shipped realtime placement's A/B.
-    RealtimeAsleep,
+    /// The same with the plant's core kept awake (`keep_awake = true` on the
+    /// plant): the A/B of a SCHED_IDLE busy loop beside the shipped placement.
+    RealtimeAwake,
     /// The whole cell of [`UDP_FILE`]: the same realtime placement with the UDP
     /// bridge as the plant and the drive emulator (an auxiliary process) at the
     /// other end of a loopback wire, on a free port of its own.
@@ -747,7 +747,7 @@ const REALTIME_CASES: [(u32, RtWait, Placement, bool); 9] = [
     (1000, RtWait::Event, Placement::Config, true),
     (1000, RtWait::SpinThenEvent, Placement::Realtime, true),
     (1000, RtWait::TimeTriggered, Placement::Realtime, true),
-    (1000, RtWait::TimeTriggered, Placement::RealtimeAsleep, true),
+    (1000, RtWait::TimeTriggered, Placement::RealtimeAwake, true),
     (1000, RtWait::TimeTriggered, Placement::Udp, true),
     (10_000, RtWait::Event, Placement::Config, true),
     (10_000, RtWait::SpinThenEvent, Placement::Realtime, true),
@@ -878,12 +878,10 @@ fn realtime_config(
     let mut processes = match placement {
         Placement::Config => table_of(&read_table(&o.config)?, "process", &o.config)?,
         Placement::Realtime => src.realtime_processes.clone(),
-        Placement::RealtimeAsleep => {
+        Placement::RealtimeAwake => {
             let mut p = src.realtime_processes.clone();
-            for (_, v) in p.iter_mut() {
-                if let Some(t) = v.as_table_mut() {
-                    t.remove("keep_awake");
-                }
+            if let Some(t) = p.get_mut("plant").and_then(toml::Value::as_table_mut) {
+                t.insert("keep_awake".into(), true.into());
             }
             p
         }
@@ -1083,7 +1081,7 @@ fn realtime_rows(
             let mut name = format!("{tag}_rt{}_{}_{}", rate.hz, case.0.name(), u8::from(case.2));
             match case.1 {
                 Placement::Udp => name.push_str("_udp"),
-                Placement::RealtimeAsleep => name.push_str("_asleep"),
+                Placement::RealtimeAwake => name.push_str("_awake"),
                 _ => {}
             }
             let made = match (&src, case.1) {
@@ -1147,8 +1145,8 @@ fn realtime_rows(
                 )
             }
             (Ok(s), Placement::Realtime) => format!("cell from {}", s.from),
-            (Ok(s), Placement::RealtimeAsleep) => {
-                format!("cell from {}, no core kept awake", s.from)
+            (Ok(s), Placement::RealtimeAwake) => {
+                format!("cell from {}, the plant's core kept awake", s.from)
             }
             (_, Placement::Udp) => format!("cell from {UDP_FILE}"),
             (Err(_), _) => String::new(),
