@@ -464,6 +464,11 @@ impl Logger {
         if take == 0 {
             written(&mut self.write_error, self.mcap.check()).map_err(write_failed)?;
         }
+        // Whether the producers had finished before this pass took anything: only
+        // then does an empty take mean nothing more comes. (A status seen after
+        // the take may follow samples that arrived after it: everything a
+        // producer published before its last status is taken by the next pass.)
+        let done_before = producers_done(&self.roles, rec.start.run);
         let got = self.take(subs, rec, take)?;
         self.take_statuses(subs)?;
         self.join(ctx, rec)?;
@@ -479,7 +484,7 @@ impl Logger {
         // is committed with what it has. (Only a pass that could take samples
         // and found none says so.)
         let drained = take > 0 && got == 0 && rec.recorded < rec.total;
-        if drained && producers_done(&self.roles, rec.start.run) {
+        if drained && done_before {
             if let Some(o) = rec.open.take() {
                 self.commit(ctx, rec, o)?;
             }
