@@ -491,10 +491,36 @@ impl Logger {
             return Err(Halt::End(End::finished()));
         }
         if let Some(interrupt) = ctx.interruption()? {
+            self.drain(ctx, subs, rec)?;
             return Err(Halt::End(End::interrupted(&interrupt)));
         }
         ctx.heartbeat();
         Ok(got)
+    }
+
+    /// On a stop: records what the producers published before it, which is in
+    /// the subscriptions already (a logger behind by a thousand cycles would
+    /// otherwise lose an iteration the cell completed), for at most
+    /// [`DRAIN_LIMIT`] so that the stop stays prompt.
+    fn drain(
+        &mut self,
+        ctx: &mut RoleContext,
+        subs: &Subscriptions,
+        rec: &mut Recording,
+    ) -> Result<(), Halt> {
+        let until = std::time::Instant::now() + DRAIN_LIMIT;
+        loop {
+            let take = PASS_LIMIT.min(self.mcap.room().saturating_sub(STATUS_ROOM) / 4);
+            let got = if take == 0 {
+                0
+            } else {
+                self.take(subs, rec, take)?
+            };
+            self.join(ctx, rec)?;
+            if got == 0 || rec.recorded == rec.total || std::time::Instant::now() >= until {
+                return Ok(());
+            }
+        }
     }
 
     /// Takes up to `take` samples of each topic into the record and the join.
@@ -845,6 +871,10 @@ fn take_of_run<T: std::fmt::Debug + ZeroCopySend>(
 
 /// Samples of each topic one pass of the logger takes at most (the rest waits in
 /// the subscriber's buffer): a pass over a full backlog stays a few ms long.
+/// How long a stopped logger goes on recording what was published before the
+/// stop (16 384 cycles of four topics take a few ms here).
+const DRAIN_LIMIT: Duration = Duration::from_millis(200);
+
 const PASS_LIMIT: usize = 256;
 
 /// Room in the record's queue kept for the statuses a pass may take (their
