@@ -147,8 +147,8 @@ impl Plant {
         let command_sub = command_svc.subscriber_builder().create()?;
         let status_sub = status_svc.subscriber_builder().create()?;
         let setpoint_sub = setpoint_svc.subscriber_builder().create()?;
-        let wake_controller = ctx.waker(Role::Controller)?;
-        let wake_trajectory = ctx.waker(Role::Trajectory)?;
+        let wake_controller = ctx.waker(Role::Controller);
+        let wake_trajectory = ctx.waker(Role::Trajectory);
         let first = scenario.references.as_slice()[0];
         Ok(Self {
             state_svc,

@@ -43,7 +43,7 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
     let state_sub = state_svc.subscriber_builder().create()?;
     let setpoint_sub = setpoint_svc.subscriber_builder().create()?;
     let command_pub = command_svc.publisher_builder().create()?;
-    let wake_plant = ctx.waker(Role::Plant)?;
+    let wake_plant = ctx.waker(Role::Plant);
     ctx.wait_connected(|| {
         command_svc.dynamic_config().number_of_subscribers() >= 2
             && state_svc.dynamic_config().number_of_publishers() >= 1

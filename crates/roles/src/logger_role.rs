@@ -458,7 +458,7 @@ impl Logger {
         // (its progress is published between passes) whatever the backlog; and
         // no more than the record's queue has room for (a slow disk leaves the
         // samples in the subscriptions; the writer's progress is reported).
-        let take = PASS_LIMIT.min(self.mcap.room().saturating_sub(STATUS_ROOM) / 4);
+        let take = self.take_limit();
         // A full queue: the writer is slow, or gone with an error (which then
         // ends the run as any write error does).
         if take == 0 {
@@ -498,6 +498,12 @@ impl Logger {
         Ok(got)
     }
 
+    /// How many samples of each topic a pass may take: at most [`PASS_LIMIT`], and
+    /// no more than the record's queue has room for.
+    fn take_limit(&self) -> usize {
+        PASS_LIMIT.min(self.mcap.room().saturating_sub(STATUS_ROOM) / 4)
+    }
+
     /// On a stop: records what the producers published before it, which is in
     /// the subscriptions already (a logger behind by a thousand cycles would
     /// otherwise lose an iteration the cell completed), for at most
@@ -510,7 +516,7 @@ impl Logger {
     ) -> Result<(), Halt> {
         let until = std::time::Instant::now() + DRAIN_LIMIT;
         loop {
-            let take = PASS_LIMIT.min(self.mcap.room().saturating_sub(STATUS_ROOM) / 4);
+            let take = self.take_limit();
             let got = if take == 0 {
                 0
             } else {

@@ -20,7 +20,7 @@ pub fn run(mut ctx: RoleContext) -> Result<(), RoleError> {
     let setpoint_svc = cell.open::<Setpoint>(&ctx.node, Topic::Setpoint)?;
     let state_sub = state_svc.subscriber_builder().create()?;
     let setpoint_pub = setpoint_svc.publisher_builder().create()?;
-    let wake_controller = ctx.waker(Role::Controller)?;
+    let wake_controller = ctx.waker(Role::Controller);
     ctx.wait_connected(|| {
         setpoint_svc.dynamic_config().number_of_subscribers() >= 2
             && state_svc.dynamic_config().number_of_publishers() >= 1

@@ -60,7 +60,8 @@ impl RoleContext {
         let awake = spec.keep_awake.then(|| match granted.affinity {
             Some(Ok(cpu)) => crate::keep_core_awake().map(|()| cpu),
             // Not pinned: a busy loop would keep some core awake, not its own.
-            _ => Err(crate::Refused(nix::errno::Errno::EINVAL)),
+            Some(Err(refused)) => Err(refused),
+            None => Err(crate::Refused(nix::errno::Errno::EINVAL)),
         });
         let wait = spec.wait;
         let cell = crate::cell_of(&scenario);
@@ -117,17 +118,12 @@ impl RoleContext {
 
     /// What wakes `role`, or `None` if that role spins (and so needs no
     /// wake-up).
-    ///
-    /// # Errors
-    /// None today; kept fallible for wake-ups that open a port.
-    pub fn waker(&self, role: Role) -> Result<Option<Waker>, RoleError> {
-        if self.scenario.processes[role_index(role)].wait == WaitStrategy::Spin {
-            return Ok(None);
-        }
-        Ok(Some(Waker {
+    #[must_use]
+    pub fn waker(&self, role: Role) -> Option<Waker> {
+        (self.scenario.processes[role_index(role)].wait != WaitStrategy::Spin).then(|| Waker {
             bells: Arc::clone(&self.bells),
             role,
-        }))
+        })
     }
 
     /// How long before a sample is due this role stops sleeping and polls
