@@ -302,6 +302,32 @@ fn sim_with_a_full_disk_names_the_file_and_keeps_a_parseable_summary() {
     }
 }
 
+/// `sim` writes run.mcap from a thread of its own while the controllers run: a
+/// record that cannot be written is named once the run ends, and the run's other
+/// files are whole.
+#[test]
+fn sim_with_run_mcap_on_a_full_disk_names_it_and_keeps_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = cell_config(dir.path(), &unique("sim_mcap_full"), "");
+    let out = dir.path().join("out");
+    full_disk_for(&out, "run.mcap");
+    let o = sim(dir.path(), &cfg, 2, &out);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("deltacell: error: writing")
+            && err.contains(&out.join("run.mcap").display().to_string())
+            && err.contains(ENOSPC),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    let s = summary(&out);
+    let c = &s["controllers"][0];
+    assert!(c["failure"].is_null(), "{s}");
+    assert_eq!(c["iterations"].as_array().unwrap().len(), 2);
+    assert_eq!(lines(&out.join("iterations.csv")), 3);
+}
+
 /// The rows of `trace.csv` text of iteration `k`, with the header.
 fn trace_of(text: &str, k: &str) -> String {
     let mut l = text.lines();

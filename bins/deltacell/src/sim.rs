@@ -2,6 +2,7 @@
 //! one process, one thread per controller.
 
 use std::path::PathBuf;
+use std::sync::mpsc::{Receiver, Sender, channel};
 use std::time::Instant;
 
 use clap::Args;
@@ -83,13 +84,21 @@ pub(crate) fn select<'a>(
 /// what the plant applied (the reference is the table's, sample `state.i`).
 type Cycle = (deltacell_sim::PlantState, [f64; 3], deltacell_sim::Applied);
 
+/// What a controller's thread hands the `run.mcap` writer: each iteration's
+/// cycles as it completes, then how the run ended.
+enum ToRecord {
+    Iteration(Vec<Cycle>),
+    End(Option<String>),
+}
+
 /// Runs one controller of the scenario to completion (or to its first failure);
-/// with `[output] mcap`, also gives every cycle it ran.
+/// with `[output] mcap`, hands each iteration's cycles to `record` as it ends.
 fn run_controller(
     scenario: &Scenario,
     spec: &ControllerSpec,
     bar: &ProgressBar,
-) -> (ControllerResult, Vec<Cycle>) {
+    record: Option<Sender<ToRecord>>,
+) -> ControllerResult {
     let mut plant = Plant::new(scenario.robot, scenario.plant.clone());
     let mut controller = scenario.build_controller(spec);
     let mut recorder = Recorder::new(
@@ -98,11 +107,8 @@ fn run_controller(
         scenario.iterations,
         scenario.references.len(),
     );
-    let mut cycles: Vec<Cycle> = if scenario.mcap {
-        Vec::with_capacity(scenario.iterations as usize * scenario.references.len())
-    } else {
-        Vec::new()
-    };
+    let n = scenario.references.len();
+    let mut cycles: Vec<Cycle> = Vec::with_capacity(if record.is_some() { n } else { 0 });
     let outcome = run_iterations(
         &mut controller,
         &mut plant,
@@ -116,7 +122,7 @@ fn run_controller(
                     command,
                     applied,
                 } => {
-                    if scenario.mcap {
+                    if record.is_some() {
                         cycles.push((*state, (*command).into(), *applied));
                     }
                     recorder.sample(&SampleRecord {
@@ -132,6 +138,13 @@ fn run_controller(
                     })?;
                 }
                 Event::IterationEnd { k } => {
+                    if let Some(tx) = &record {
+                        // A writer that failed has said why; the run goes on.
+                        let _ = tx.send(ToRecord::Iteration(std::mem::replace(
+                            &mut cycles,
+                            Vec::with_capacity(n),
+                        )));
+                    }
                     if let Some(m) = recorder.end_iteration(k) {
                         bar.set_message(format!(
                             "RMSE x {:.3} mm, z {:.3} mm",
@@ -145,25 +158,35 @@ fn run_controller(
         },
     );
     bar.finish();
+    let failure = outcome.err().map(|e| e.to_string());
+    if let Some(tx) = record {
+        // An iteration cut short by a failure is recorded as far as it ran.
+        if !cycles.is_empty() {
+            let _ = tx.send(ToRecord::Iteration(cycles));
+        }
+        let _ = tx.send(ToRecord::End(failure.clone()));
+    }
     let (iterations, trace) = recorder.into_parts();
-    let result = ControllerResult {
+    ControllerResult {
         name: spec.name.clone(),
         kind: spec.kind().to_string(),
         iterations,
-        failure: outcome.err().map(|e| e.to_string()),
+        failure,
         trace,
-    };
-    (result, cycles)
+    }
 }
 
-/// Writes `<out>/run.mcap` from the cycles of each controller run: the messages a
-/// lockstep run of the process set records (the same stamps, payloads and log
-/// times; see `deltacell_record`).
+/// Writes `<out>/run.mcap` while the controllers run, as the logger does in a
+/// process set: the messages a lockstep run of the process set records (the
+/// same stamps, payloads and log times; see `deltacell_record`), the
+/// controllers' runs one after the other, in the config's order. The first
+/// controller's iterations are written as they end; the others' wait in their
+/// channels until their turn.
 fn write_mcap(
     out: &std::path::Path,
     scenario: &Scenario,
-    results: &[ControllerResult],
-    cycles: &[Vec<Cycle>],
+    specs: &[&ControllerSpec],
+    runs: Vec<Receiver<ToRecord>>,
 ) -> std::io::Result<()> {
     use deltacell_msgs::{Applied, Command, PlantState, Setpoint, Stamp};
     use deltacell_record::{Header, Recorder, RunEnd, RunStart, Timeline};
@@ -179,61 +202,73 @@ fn write_mcap(
             samples_per_iteration: n,
         },
     )?;
-    for (run, (result, cycles)) in results.iter().zip(cycles).enumerate() {
+    for (run, (spec, rx)) in specs.iter().zip(runs).enumerate() {
         let run = run as u32;
         rec.begin_run(&RunStart {
             run,
-            controller: &result.name,
-            kind: &result.kind,
+            controller: &spec.name,
+            kind: spec.kind(),
             iterations: scenario.iterations,
         });
-        for (state, command, applied) in cycles {
-            let cycle = u64::from(state.k - 1) * n as u64 + state.i as u64;
-            // As the plant, trajectory and controller stamp them in lockstep:
-            // every topic's sequence number is the cycle's.
-            let stamp = Stamp {
-                cycle,
-                seq: cycle,
-                time_ns: 0,
-                iteration: state.k,
-                sample: state.i as u32,
-                run,
-                reserved: 0,
+        let mut recorded = 0u64;
+        let mut failure = None;
+        for item in rx {
+            let cycles = match item {
+                ToRecord::Iteration(cycles) => cycles,
+                ToRecord::End(f) => {
+                    failure = f;
+                    break;
+                }
             };
-            let r = &scenario.references.as_slice()[state.i];
-            rec.state(&PlantState {
-                stamp,
-                t: state.t,
-                q: state.q.into(),
-                qd: state.qd.into(),
-                ..PlantState::default()
-            });
-            rec.setpoint(&Setpoint {
-                stamp,
-                t: r.t,
-                q: r.q.into(),
-                qd: r.qd.into(),
-                qdd: r.qdd.into(),
-                x: r.x.into(),
-            });
-            rec.command(&Command {
-                stamp,
-                tau: *command,
-                compute_ns: 0,
-            });
-            rec.applied(&Applied {
-                stamp,
-                tau: applied.torque.into(),
-                limited: u32::from(applied.limited),
-                ..Applied::default()
-            });
-            if state.i + 1 == n {
-                rec.end_iteration(state.k)?;
+            recorded += cycles.len() as u64;
+            for (state, command, applied) in &cycles {
+                let cycle = u64::from(state.k - 1) * n as u64 + state.i as u64;
+                // As the plant, trajectory and controller stamp them in lockstep:
+                // every topic's sequence number is the cycle's.
+                let stamp = Stamp {
+                    cycle,
+                    seq: cycle,
+                    time_ns: 0,
+                    iteration: state.k,
+                    sample: state.i as u32,
+                    run,
+                    reserved: 0,
+                };
+                let r = &scenario.references.as_slice()[state.i];
+                rec.state(&PlantState {
+                    stamp,
+                    t: state.t,
+                    q: state.q.into(),
+                    qd: state.qd.into(),
+                    ..PlantState::default()
+                });
+                rec.setpoint(&Setpoint {
+                    stamp,
+                    t: r.t,
+                    q: r.q.into(),
+                    qd: r.qd.into(),
+                    qdd: r.qdd.into(),
+                    x: r.x.into(),
+                });
+                rec.command(&Command {
+                    stamp,
+                    tau: *command,
+                    compute_ns: 0,
+                });
+                rec.applied(&Applied {
+                    stamp,
+                    tau: applied.torque.into(),
+                    limited: u32::from(applied.limited),
+                    ..Applied::default()
+                });
+                if state.i + 1 == n {
+                    rec.end_iteration(state.k)?;
+                }
             }
         }
         rec.end_run(&RunEnd {
-            cycles_recorded: cycles.len() as u64,
-            failure: result.failure.as_deref(),
+            cycles_recorded: recorded,
+            failure: failure.as_deref(),
             safe_stop: false,
             granted: None,
             backlog_peak: None,
@@ -259,21 +294,37 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
         .expect("static template")
         .progress_chars("=> ");
     let scenario_ref = &scenario;
-    let (results, cycles): (Vec<ControllerResult>, Vec<Vec<Cycle>>) = std::thread::scope(|scope| {
-        let handles: Vec<_> = specs
-            .iter()
-            .map(|spec| {
-                let bar = progress.add(ProgressBar::new(u64::from(scenario_ref.iterations)));
-                bar.set_style(style.clone());
-                bar.set_prefix(spec.name.clone());
-                scope.spawn(move || run_controller(scenario_ref, spec, &bar))
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().expect("controller thread panicked"))
-            .unzip()
-    });
+    let specs_ref = &specs;
+    let out_ref = &out;
+    let (results, recorded): (Vec<ControllerResult>, std::io::Result<()>) =
+        std::thread::scope(|scope| {
+            let (senders, receivers): (Vec<_>, Vec<_>) = specs
+                .iter()
+                .map(|_| {
+                    let (tx, rx) = channel();
+                    (scenario_ref.mcap.then_some(tx), rx)
+                })
+                .unzip();
+            let writer = scenario_ref.mcap.then(|| {
+                scope.spawn(move || write_mcap(out_ref, scenario_ref, specs_ref, receivers))
+            });
+            let handles: Vec<_> = specs
+                .iter()
+                .zip(senders)
+                .map(|(spec, tx)| {
+                    let bar = progress.add(ProgressBar::new(u64::from(scenario_ref.iterations)));
+                    bar.set_style(style.clone());
+                    bar.set_prefix(spec.name.clone());
+                    scope.spawn(move || run_controller(scenario_ref, spec, &bar, tx))
+                })
+                .collect();
+            let results = handles
+                .into_iter()
+                .map(|h| h.join().expect("controller thread panicked"))
+                .collect();
+            let recorded = writer.map_or(Ok(()), |w| w.join().expect("run.mcap writer panicked"));
+            (results, recorded)
+        });
     let elapsed = started.elapsed();
 
     let wanted = [1, 10, 30, 50];
@@ -299,12 +350,8 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
     // A write that fails (disk full) is a run fault: the files keep what was
     // complete and summary.json, if it can be written, says which file and why.
     write_run(&out, &summary).map_err(|e| anyhow::anyhow!("writing {e}"))?;
-    // Then every sample of every cycle, as a lockstep run's logger records them.
-    if scenario.mcap {
-        write_mcap(&out, &scenario, &summary.controllers, &cycles)
-            .map_err(|e| anyhow::anyhow!("writing {e}"))?;
-    }
-    drop(cycles);
+    // Then the record, written meanwhile, must be whole.
+    recorded.map_err(|e| anyhow::anyhow!("writing {e}"))?;
     print_out(&format!(
         "\n{} controller(s) × {} iterations in {:.2} s; wrote {}/{{summary.json, iterations.csv, trace.csv{}}}\n",
         summary.controllers.len(),
