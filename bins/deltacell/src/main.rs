@@ -3,6 +3,7 @@
 
 mod bench;
 mod chaos;
+mod fleet;
 mod gains;
 mod plot;
 mod report;
@@ -71,6 +72,11 @@ enum Command {
     /// Print a run folder's tables (the paper's Table 2 layout, the controllers side
     /// by side, the timing) and write its index.html; or sweep the robust term μ.
     Report(report::ReportArgs),
+    /// Watch a line of cells over Zenoh, ask one for its summary, or stop one
+    /// that allows it (runs `deltacell-fleet`, built with `cargo build --release
+    /// -p deltacell-fleet`).
+    #[command(disable_help_flag = true)]
+    Fleet(fleet::FleetArgs),
 }
 
 /// How a subcommand failed, and so the exit code.
@@ -122,6 +128,7 @@ fn main() -> ExitCode {
         Command::SoakHog(args) => chaos::hog(&args),
         Command::Plot(args) => plot::run(&args),
         Command::Report(args) => report::run(&args),
+        Command::Fleet(args) => fleet::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -51,6 +51,11 @@ pub(crate) struct RunArgs {
     /// (docs/outputs.md). The last line is always `stopped`.
     #[arg(long, value_name = "FILE")]
     events: Option<PathBuf>,
+    /// Report to the line's Zenoh network at ENDPOINT (tcp/<host>:<port>, e.g. a
+    /// `deltacell fleet --listen` router), besides any `[fleet] connect`; turns
+    /// the fleet on for a config without `[fleet]`. Repeatable.
+    #[arg(long, value_name = "ENDPOINT")]
+    fleet: Vec<String>,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -66,9 +71,11 @@ pub(crate) fn run(args: &RunArgs) -> Result<(), Failure> {
     result
 }
 
-/// The `--events` file: one [`EventLine`] per line, flushed as it happens.
+/// The `--events` file: one [`EventLine`] per line, flushed as it happens; and
+/// the fleet agent's input, the same lines.
 struct Events {
     file: Option<std::io::LineWriter<std::fs::File>>,
+    agent: Option<crate::fleet::Agent>,
     path: PathBuf,
     /// Set once a write failed (said once on stderr; the run goes on).
     failed: bool,
@@ -87,6 +94,7 @@ impl Events {
             .transpose()?;
         Ok(Self {
             file,
+            agent: None,
             path: path.map(PathBuf::from).unwrap_or_default(),
             failed: false,
             ended: None,
@@ -95,14 +103,20 @@ impl Events {
 
     fn write(&mut self, event: &Progress) {
         use std::io::Write as _;
-        let Some(f) = self.file.as_mut().filter(|_| !self.failed) else {
+        if self.agent.is_none() && (self.file.is_none() || self.failed) {
             return;
-        };
+        }
         let line = EventLine {
             time_ns: deltacell_runtime::monotonic_ns(),
             event: event.clone(),
         };
         let text = serde_json::to_string(&line).expect("events serialize");
+        if let Some(agent) = self.agent.as_mut() {
+            agent.send(&text);
+        }
+        let Some(f) = self.file.as_mut().filter(|_| !self.failed) else {
+            return;
+        };
         if let Err(e) = writeln!(f, "{text}") {
             self.failed = true;
             eprintln!(
@@ -133,6 +147,15 @@ impl Events {
             exit_code,
             text,
         });
+        if let Some(agent) = self.agent.take() {
+            let dropped = agent.finish();
+            if dropped > 0 {
+                eprintln!(
+                    "deltacell: fleet: {dropped} event(s) not handed to {} (it was behind; the cell did not wait)",
+                    crate::fleet::EXE
+                );
+            }
+        }
     }
 }
 
@@ -173,6 +196,28 @@ fn session(args: &RunArgs, events: &mut Events) -> Result<(), Failure> {
         return Err(Failure::Input(format!(
             "--live {addr} with --attach: the logger was started by hand; give it `--live {addr}` itself"
         )));
+    }
+    if scenario.fleet.is_some() || !args.fleet.is_empty() {
+        // The endpoints are checked before anything of the cell starts.
+        if let Some(e) = args
+            .fleet
+            .iter()
+            .find(|e| !deltacell_config::is_tcp_endpoint(e))
+        {
+            return Err(Failure::Input(format!(
+                "--fleet {e:?}: expected a Zenoh TCP endpoint, tcp/<host>:<port>"
+            )));
+        }
+        let mode = match mode {
+            Mode::Lockstep => "lockstep",
+            Mode::Realtime => "realtime",
+        };
+        events.agent = Some(crate::fleet::Agent::start(
+            &args.config,
+            &out,
+            mode,
+            &args.fleet,
+        )?);
     }
     let exe = std::env::current_exe()
         .map_err(|e| Failure::Run(anyhow::anyhow!("cannot find own executable: {e}")))?;

@@ -19,7 +19,7 @@ mod raw;
 mod scenario;
 
 pub use scenario::{
-    AuxiliarySpec, ConfigError, ControllerGains, ControllerSpec, LoggerLagPolicy, MAX_IPC_DIR_LEN,
-    MAX_ITERATIONS, MAX_SETPOINT_LEAD, OverrunPolicy, ProcessSpec, Scenario, TimingSpec,
-    WaitStrategy,
+    AuxiliarySpec, ConfigError, ControllerGains, ControllerSpec, DEFAULT_SITE, FleetSpec,
+    LoggerLagPolicy, MAX_IPC_DIR_LEN, MAX_ITERATIONS, MAX_SETPOINT_LEAD, OverrunPolicy,
+    ProcessSpec, Scenario, TimingSpec, WaitStrategy, is_tcp_endpoint,
 };

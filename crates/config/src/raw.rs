@@ -219,6 +219,21 @@ impl Default for Output {
     }
 }
 
+/// `[fleet]`
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub(crate) struct Fleet {
+    pub site: Option<String>,
+    pub connect: Vec<String>,
+    pub listen: Vec<String>,
+    pub control: Vec<String>,
+    pub lease_ms: Option<f64>,
+    pub remote_stop: bool,
+    pub users_file: Option<String>,
+    pub user: Option<String>,
+    pub password_file: Option<String>,
+}
+
 /// How a waiting role waits for its next sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -360,6 +375,7 @@ pub(crate) struct File {
     pub controller: Vec<Controller>,
     pub theorem: Theorem,
     pub output: Output,
+    pub fleet: Option<Fleet>,
 }
 
 /// A diagonal gain matrix: one number for all joints, or one per joint.

@@ -1,0 +1,252 @@
+//! The fleet agent (`deltacell-fleet publish`): a process beside a cell's
+//! `deltacell run`, which pipes it the session's events (one
+//! [`EventLine`] of JSON per line, as `run --events` writes them). It puts them on
+//! the line's Zenoh network and answers the cell's queries; the cell never waits
+//! for it (see `deltacell run`'s side of the pipe).
+//!
+//! End of input after a `stopped` event is a session that ended: the agent says
+//! so and leaves (its liveliness token goes with it). End of input without one is
+//! a `deltacell run` that died: the agent leaves without a final status, so that
+//! every viewer marks the cell lost.
+
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{RecvTimeoutError, channel};
+use std::time::Duration;
+
+use deltacell_config::{FleetSpec, Scenario};
+use deltacell_supervisor::{EventLine, Progress};
+use zenoh::Wait as _;
+use zenoh::qos::CongestionControl;
+
+use crate::keys::{self, Topic};
+use crate::link::{self, Link, Mode};
+use crate::{CellStatus, FleetError};
+
+/// How often the status is put with nothing new (a viewer that joins mid-run
+/// sees the cell within this).
+pub const STATUS_EVERY: Duration = Duration::from_secs(1);
+
+/// How long the agent lets its last puts leave before it closes its sessions.
+const LINGER: Duration = Duration::from_millis(200);
+
+/// What the agent is told by `deltacell run`.
+#[derive(Debug, Clone)]
+pub struct AgentArgs {
+    /// The cell's config (its `[cell] name` and `[fleet]`).
+    pub config: PathBuf,
+    /// The run folder (the summary's queryable reads it).
+    pub out: PathBuf,
+    /// `lockstep` or `realtime`.
+    pub mode: String,
+    /// `deltacell run`'s pid (a remote stop sends it SIGINT, as Ctrl-C does).
+    pub supervisor: u32,
+    /// Endpoints to connect to besides `[fleet] connect` (`run --fleet`).
+    pub connect: Vec<String>,
+}
+
+/// The fleet settings of a cell: its `[fleet]`, with `run --fleet`'s endpoints
+/// added (a config without `[fleet]` gets the defaults).
+///
+/// # Errors
+/// Neither `[fleet]` nor an endpoint.
+pub fn settings(scenario: &Scenario, connect: &[String]) -> Result<FleetSpec, FleetError> {
+    let mut spec = match (&scenario.fleet, connect.first()) {
+        (Some(f), _) => f.clone(),
+        (None, Some(e)) => FleetSpec::connecting_to(e),
+        (None, None) => {
+            return Err(FleetError::Input(format!(
+                "{}: no [fleet] section and no --fleet endpoint",
+                scenario.file.display()
+            )));
+        }
+    };
+    for e in connect {
+        if !deltacell_config::is_tcp_endpoint(e) {
+            return Err(FleetError::Input(format!(
+                "--fleet {e:?}: expected a Zenoh TCP endpoint, tcp/<host>:<port>"
+            )));
+        }
+        if !spec.connect.contains(e) {
+            spec.connect.push(e.clone());
+        }
+    }
+    Ok(spec)
+}
+
+/// This machine's name, as the kernel has it.
+#[must_use]
+pub fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .unwrap_or_else(|_| "unknown".into())
+}
+
+/// Runs the agent until `input` ends.
+///
+/// # Errors
+/// The config cannot be read, or a session cannot be opened (a control endpoint
+/// in use).
+pub fn run(args: &AgentArgs, input: impl BufRead + Send + 'static) -> Result<(), FleetError> {
+    let scenario = Scenario::load(&args.config).map_err(|e| FleetError::Input(e.to_string()))?;
+    let spec = settings(&scenario, &args.connect)?;
+    let (site, cell) = (spec.site.clone(), scenario.name.clone());
+    let samples = scenario.references.len() as u64;
+    let mut link = Link::new(Mode::Peer, spec.connect.clone(), spec.listen.clone());
+    link.lease_ms = spec.lease_ms;
+    if let (Some(user), Some(file)) = (&spec.user, &spec.password_file) {
+        link = link.with_user(user, file)?;
+    }
+    let line = link::open(&link)?;
+    let z = |what: &str| {
+        let what = format!("{what} of {site}/{cell}");
+        move |e| FleetError::zenoh(what, e)
+    };
+    let token = line
+        .liveliness()
+        .declare_token(keys::cell(&site, &cell))
+        .wait()
+        .map_err(z("liveliness token"))?;
+    let summary_key = keys::topic(&site, &cell, Topic::Summary);
+    let out = args.out.clone();
+    let _summary = line
+        .declare_queryable(&summary_key)
+        .callback(move |q| answer_summary(&q, &out))
+        .wait()
+        .map_err(z("summary queryable"))?;
+    let stop_key = keys::topic(&site, &cell, Topic::Stop);
+    let refusal = if spec.remote_stop {
+        format!(
+            "refused: {site}/{cell} takes a remote stop only on its control endpoint ({}), from an authenticated user",
+            spec.control.join(", ")
+        )
+    } else {
+        format!(
+            "refused: {site}/{cell} does not take remote stops ({}: [fleet] remote_stop is false)",
+            args.config.display()
+        )
+    };
+    let _refuse = line
+        .declare_queryable(&stop_key)
+        .callback(move |q| {
+            eprintln!("deltacell: fleet: {refusal} (asked over the line)");
+            let _ = q.reply_err(refusal.clone()).wait();
+        })
+        .wait()
+        .map_err(z("stop queryable"))?;
+    // The control session: only links that authenticated against `users_file`
+    // reach it, and it reaches nothing else.
+    let control = if spec.remote_stop {
+        let mut c = Link::new(Mode::Peer, Vec::new(), spec.control.clone());
+        c.lease_ms = spec.lease_ms;
+        c.users_file = spec.users_file.clone();
+        let session = link::open(&c)?;
+        let supervisor = args.supervisor;
+        let id = format!("{site}/{cell}");
+        let q = session
+            .declare_queryable(&stop_key)
+            .callback(move |q| answer_stop(&q, &id, supervisor))
+            .wait()
+            .map_err(z("control stop queryable"))?;
+        Some((session, q))
+    } else {
+        None
+    };
+    let status_pub = line
+        .declare_publisher(keys::topic(&site, &cell, Topic::Status))
+        .wait()
+        .map_err(z("status publisher"))?;
+    // Iterations and faults are each said once: they wait for the network (here,
+    // never in the cell) rather than being dropped.
+    let event_pub = |t| {
+        line.declare_publisher(keys::topic(&site, &cell, t))
+            .congestion_control(CongestionControl::Block)
+            .wait()
+            .map_err(z("publisher"))
+    };
+    let iteration_pub = event_pub(Topic::Iteration)?;
+    let fault_pub = event_pub(Topic::Fault)?;
+
+    let (tx, rx) = channel::<String>();
+    std::thread::spawn(move || {
+        for l in input.lines() {
+            let Ok(l) = l else { break };
+            if tx.send(l).is_err() {
+                break;
+            }
+        }
+    });
+    let mut status = CellStatus::starting(&site, &cell, &host_name(), args.supervisor, &args.mode);
+    let put_status = |s: &CellStatus| {
+        let _ = status_pub
+            .put(serde_json::to_vec(s).expect("status serializes"))
+            .wait();
+    };
+    put_status(&status);
+    loop {
+        match rx.recv_timeout(STATUS_EVERY) {
+            Ok(text) => {
+                let Ok(event) = serde_json::from_str::<EventLine>(&text) else {
+                    eprintln!("deltacell: fleet: not an event line, ignored: {text}");
+                    continue;
+                };
+                status.apply(&event.event, samples);
+                match event.event {
+                    Progress::Iteration { .. } => {
+                        let _ = iteration_pub.put(text).wait();
+                    }
+                    Progress::Fault { .. } => {
+                        let _ = fault_pub.put(text).wait();
+                    }
+                    _ => {}
+                }
+                put_status(&status);
+            }
+            Err(RecvTimeoutError::Timeout) => put_status(&status),
+            Err(RecvTimeoutError::Disconnected) => break,
+        }
+    }
+    std::thread::sleep(LINGER);
+    if status.state.is_final() {
+        let _ = token.undeclare().wait();
+    }
+    drop(control);
+    let _ = line.close().wait();
+    Ok(())
+}
+
+/// The run's `summary.json`, as the run folder's owner reads it.
+fn answer_summary(q: &zenoh::query::Query, out: &Path) {
+    let _ = match deltacell_report::run_folder::read_summary(out) {
+        Ok(s) => q
+            .reply(
+                q.key_expr().clone(),
+                serde_json::to_vec(&s).expect("summary serializes"),
+            )
+            .wait(),
+        Err(e) => q.reply_err(format!("no summary yet: {e}")).wait(),
+    };
+}
+
+/// A remote stop over the control session: the same orderly stop as Ctrl-C.
+fn answer_stop(q: &zenoh::query::Query, id: &str, supervisor: u32) {
+    use nix::sys::signal::{Signal, kill};
+    use nix::unistd::Pid;
+    match kill(Pid::from_raw(supervisor as i32), Signal::SIGINT) {
+        Ok(()) => {
+            eprintln!(
+                "deltacell: fleet: remote stop of {id} from an authenticated user: stopping in order"
+            );
+            let _ = q
+                .reply(q.key_expr().clone(), format!("{id}: stopping in order"))
+                .wait();
+        }
+        Err(e) => {
+            let _ = q
+                .reply_err(format!(
+                    "{id}: cannot signal deltacell run (pid {supervisor}): {e}"
+                ))
+                .wait();
+        }
+    }
+}

@@ -1,0 +1,213 @@
+//! `deltacell-fleet` (also `deltacell fleet …`): the line's view, a cell's
+//! summary, a remote stop, and the agent `deltacell run` starts beside a cell.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::{Args, Parser, Subcommand};
+use deltacell_fleet::agent::{self, AgentArgs};
+use deltacell_fleet::keys::{self, Topic};
+use deltacell_fleet::link::{Link, Mode};
+use deltacell_fleet::stop::{Answer, ask};
+use deltacell_fleet::view::{self, Output};
+
+/// Watch a line of deltacell cells over Zenoh, ask one for its summary, or stop
+/// one that allows it.
+#[derive(Debug, Parser)]
+#[command(
+    name = "deltacell fleet",
+    version,
+    args_conflicts_with_subcommands = true
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    view: ViewArgs,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Every cell seen: a live table, or a JSON line per event (the default).
+    View(ViewArgs),
+    /// Print a cell's summary.json (JSON), as it is now.
+    Summary {
+        /// The cell, as <site>/<cell>.
+        cell: String,
+        #[command(flatten)]
+        ask: AskArgs,
+    },
+    /// Stop a cell in order, as Ctrl-C would: taken only if the cell's config
+    /// enables it, on its control endpoint, from a user of its users_file.
+    Stop {
+        /// The cell, as <site>/<cell>.
+        cell: String,
+        #[command(flatten)]
+        ask: AskArgs,
+    },
+    /// The agent beside a cell (started by `deltacell run`; reads its events on
+    /// stdin).
+    #[command(hide = true)]
+    Publish {
+        #[arg(long)]
+        config: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        mode: String,
+        #[arg(long)]
+        supervisor: u32,
+        #[arg(long = "connect")]
+        connect: Vec<String>,
+    },
+}
+
+#[derive(Debug, Args)]
+struct ViewArgs {
+    /// Zenoh endpoint to connect to (the line's router, or a cell's `listen`),
+    /// e.g. tcp/10.0.0.2:7447; repeatable.
+    #[arg(long, value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// Listen here and route for the line (be its Zenoh router), e.g.
+    /// tcp/0.0.0.0:7447; repeatable.
+    #[arg(long, value_name = "ENDPOINT")]
+    listen: Vec<String>,
+    /// Print each event as a JSON line instead of the table.
+    #[arg(long)]
+    json: bool,
+    /// Stop after this many seconds (default: run until interrupted).
+    #[arg(long, value_name = "SECONDS")]
+    seconds: Option<f64>,
+    /// Only let nodes in that authenticate against this `user:password` file.
+    #[arg(long, value_name = "FILE")]
+    users_file: Option<PathBuf>,
+    #[command(flatten)]
+    user: UserArgs,
+}
+
+#[derive(Debug, Args)]
+struct AskArgs {
+    /// Zenoh endpoint to connect to (for `stop`: the cell's control endpoint).
+    #[arg(long, value_name = "ENDPOINT", required = true)]
+    connect: Vec<String>,
+    /// How long to wait for the answer (s).
+    #[arg(long, default_value_t = 2.0)]
+    timeout: f64,
+    #[command(flatten)]
+    user: UserArgs,
+}
+
+#[derive(Debug, Args)]
+struct UserArgs {
+    /// Authenticate as this user (Zenoh user-password).
+    #[arg(long, requires = "password_file")]
+    user: Option<String>,
+    /// The file holding that user's password (its first line).
+    #[arg(long, value_name = "FILE", requires = "user")]
+    password_file: Option<PathBuf>,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("deltacell fleet: error: {e:#}");
+            ExitCode::from(match e.downcast_ref::<deltacell_fleet::FleetError>() {
+                Some(deltacell_fleet::FleetError::Input(_)) => 2,
+                _ => 1,
+            })
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command.unwrap_or(Command::View(cli.view)) {
+        Command::View(v) => {
+            let mode = if v.listen.is_empty() {
+                Mode::Peer
+            } else {
+                Mode::Router
+            };
+            let mut link = checked(Link::new(mode, v.connect, v.listen))?;
+            link.users_file = v.users_file;
+            let link = with_user(link, &v.user)?;
+            let output = if v.json { Output::Json } else { Output::Table };
+            let duration = v.seconds.map(Duration::from_secs_f64);
+            view::watch(&link, output, duration, &mut std::io::stdout().lock())?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Summary { cell, ask: a } => asked(&cell, &a, Topic::Summary),
+        Command::Stop { cell, ask: a } => asked(&cell, &a, Topic::Stop),
+        Command::Publish {
+            config,
+            out,
+            mode,
+            supervisor,
+            connect,
+        } => {
+            let args = AgentArgs {
+                config,
+                out,
+                mode,
+                supervisor,
+                connect,
+            };
+            agent::run(&args, std::io::BufReader::new(std::io::stdin()))?;
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+/// Endpoints in the one form this build speaks.
+fn checked(link: Link) -> anyhow::Result<Link> {
+    for e in link.connect.iter().chain(&link.listen) {
+        if !deltacell_config::is_tcp_endpoint(e) {
+            return Err(deltacell_fleet::FleetError::Input(format!(
+                "{e:?}: expected a Zenoh TCP endpoint, tcp/<host>:<port>"
+            ))
+            .into());
+        }
+    }
+    Ok(link)
+}
+
+fn with_user(link: Link, u: &UserArgs) -> anyhow::Result<Link> {
+    Ok(match (&u.user, &u.password_file) {
+        (Some(user), Some(file)) => link.with_user(user, file)?,
+        _ => link,
+    })
+}
+
+fn asked(cell: &str, a: &AskArgs, topic: Topic) -> anyhow::Result<ExitCode> {
+    let (site, name) = keys::site_cell(cell)?;
+    let link = with_user(
+        checked(Link::new(Mode::Client, a.connect.clone(), vec![]))?,
+        &a.user,
+    )?;
+    match ask(
+        &link,
+        &site,
+        &name,
+        topic,
+        Duration::from_secs_f64(a.timeout),
+    )? {
+        Answer::Ok(text) => {
+            println!("{text}");
+            Ok(ExitCode::SUCCESS)
+        }
+        Answer::Refused(why) => {
+            eprintln!("deltacell fleet: {cell}: {why}");
+            Ok(ExitCode::from(1))
+        }
+        Answer::Silent => {
+            eprintln!(
+                "deltacell fleet: {cell}: no answer within {} s at {}",
+                a.timeout,
+                a.connect.join(", ")
+            );
+            Ok(ExitCode::from(1))
+        }
+    }
+}

@@ -1,0 +1,402 @@
+//! The fleet (issue #17): cells report over Zenoh through their agent
+//! (`deltacell-fleet publish`), a viewer (`deltacell fleet --listen … --json`, the
+//! line's router) sees them side by side, marks a killed one lost, and the cell
+//! never waits for the fleet. Each test has its own cells (own iceoryx2 prefixes)
+//! and its own ports.
+
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use common::cell::{Supervisor, assert_all_gone, shipped_config, unique};
+use common::{latency, stderr};
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use serde_json::Value;
+
+/// `deltacell-fleet`, built beside `deltacell` by `cargo test --workspace`.
+fn fleet_exe() -> PathBuf {
+    let f = common::exe().with_file_name("deltacell-fleet");
+    assert!(
+        f.is_file(),
+        "{} is not built: run the tests with `cargo test --workspace`",
+        f.display()
+    );
+    f
+}
+
+/// A port nothing listens on now.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn endpoint(port: u16) -> String {
+    format!("tcp/127.0.0.1:{port}")
+}
+
+/// `deltacell fleet --listen <port> --json`: the line's router and a viewer whose
+/// JSON lines are collected as they come, with their arrival times.
+struct Viewer {
+    child: Child,
+    lines: Arc<Mutex<Vec<(Instant, Value)>>>,
+}
+
+impl Viewer {
+    fn start(port: u16) -> Self {
+        let mut child = Command::new(common::exe())
+            .args(["fleet", "--listen", &endpoint(port), "--json"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap();
+        let out = child.stdout.take().unwrap();
+        let lines = Arc::new(Mutex::new(Vec::new()));
+        let sink = Arc::clone(&lines);
+        std::thread::spawn(move || {
+            for l in BufReader::new(out).lines().map_while(Result::ok) {
+                let v: Value = serde_json::from_str(&l).unwrap_or_else(|e| panic!("{e}: {l}"));
+                sink.lock().unwrap().push((Instant::now(), v));
+            }
+        });
+        // Its router listens once it has printed nothing yet but accepts: wait
+        // for the port.
+        let start = Instant::now();
+        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+            assert!(
+                start.elapsed() < Duration::from_secs(10),
+                "viewer not listening"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        Self { child, lines }
+    }
+
+    /// The events seen for `cell` (`<site>/<cell>`) of `kind`.
+    fn of(&self, cell: &str, kind: &str) -> Vec<(Instant, Value)> {
+        self.lines
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|(_, v)| v["cell"] == cell && v["kind"] == kind)
+            .cloned()
+            .collect()
+    }
+
+    /// Waits (up to `limit`) until `pred` holds of the events of `cell`.
+    fn wait_for(&self, limit: Duration, what: &str, pred: impl Fn(&Self) -> bool) {
+        let start = Instant::now();
+        while !pred(self) {
+            assert!(
+                start.elapsed() < limit,
+                "viewer: no {what} within {limit:?}; saw:\n{}",
+                self.dump()
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    fn dump(&self) -> String {
+        self.lines
+            .lock()
+            .unwrap()
+            .iter()
+            .map(|(_, v)| v.to_string())
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+
+    /// The iterations `k` seen for `cell`, in arrival order.
+    fn ks(&self, cell: &str) -> Vec<u64> {
+        self.of(cell, "iteration")
+            .iter()
+            .map(|(_, v)| v["iteration"]["k"].as_u64().unwrap())
+            .collect()
+    }
+
+    fn last_state(&self, cell: &str) -> Option<String> {
+        self.of(cell, "status")
+            .last()
+            .map(|(_, v)| v["status"]["state"].as_str().unwrap().to_string())
+    }
+}
+
+impl Drop for Viewer {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// `deltacell run <cfg> --controller mbilc --iterations N --out <dir>/out`, with
+/// extra flags.
+fn start_cell(dir: &Path, cfg: &Path, iterations: u32, extra: &[&str]) -> (Supervisor, PathBuf) {
+    let out = dir.join("out");
+    let n = iterations.to_string();
+    let mut args = vec![
+        "run",
+        cfg.to_str().unwrap(),
+        "--controller",
+        "mbilc",
+        "--iterations",
+        &n,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    (Supervisor::start(dir, &args), out)
+}
+
+/// Every run of the session lost no sample on any topic.
+fn assert_nothing_lost(out: &Path) {
+    let l = latency(out);
+    for r in l["runs"].as_array().unwrap() {
+        for topic in ["state", "setpoint", "command", "applied", "unjoined_cycles"] {
+            assert_eq!(r["samples_lost"][topic], 0, "{topic}: {r}");
+        }
+    }
+}
+
+/// `deltacell fleet args…`.
+fn fleet(args: &[&str]) -> Output {
+    Command::new(fleet_exe()).args(args).output().unwrap()
+}
+
+#[test]
+fn a_viewer_sees_two_cells_side_by_side_each_iteration_once_and_a_killed_cell_lost_within_1_s() {
+    let port = free_port();
+    let viewer = Viewer::start(port);
+    let fl = endpoint(port);
+
+    // A long cell, killed mid-run; a short one that completes beside it.
+    let long_dir = tempfile::tempdir().unwrap();
+    let long_name = unique("fleet_long");
+    let long_cfg = shipped_config("case1.toml", long_dir.path(), &long_name, "");
+    let (mut long, _) = start_cell(long_dir.path(), &long_cfg, 500, &["--fleet", &fl]);
+    let long_id = format!("line/{long_name}");
+    viewer.wait_for(Duration::from_secs(30), "iteration of the long cell", |v| {
+        !v.ks(&long_id).is_empty()
+    });
+
+    let short_dir = tempfile::tempdir().unwrap();
+    let short_name = unique("fleet_short");
+    let short_cfg = shipped_config(
+        "case1.toml",
+        short_dir.path(),
+        &short_name,
+        "[fleet]\nsite = \"line2\"\n",
+    );
+    let (mut short, short_out) = start_cell(short_dir.path(), &short_cfg, 12, &["--fleet", &fl]);
+    assert_eq!(short.wait(), Some(0), "{}", short.text());
+    let short_id = format!("line2/{short_name}");
+    viewer.wait_for(Duration::from_secs(10), "end of the short cell", |v| {
+        !v.of(&short_id, "gone").is_empty()
+    });
+    // Every iteration exactly once, in order, and the session's end.
+    assert_eq!(viewer.ks(&short_id), (1..=12).collect::<Vec<u64>>());
+    assert_eq!(viewer.last_state(&short_id).as_deref(), Some("completed"));
+    assert!(viewer.of(&short_id, "lost").is_empty(), "{}", viewer.dump());
+    // Side by side: the long cell was reporting all along.
+    let (short_alive, _) = viewer.of(&short_id, "alive")[0].clone();
+    assert!(
+        viewer
+            .of(&long_id, "iteration")
+            .iter()
+            .any(|(t, _)| *t > short_alive)
+    );
+    assert_nothing_lost(&short_out);
+
+    // SIGKILL of the long cell's `deltacell run`: its agent leaves without a
+    // final status, the token vanishes, the viewer says lost.
+    let pids = long.pids();
+    let killed = Instant::now();
+    kill(Pid::from_raw(long.child.id() as i32), Signal::SIGKILL).unwrap();
+    viewer.wait_for(Duration::from_secs(5), "lost for the long cell", |v| {
+        !v.of(&long_id, "lost").is_empty()
+    });
+    let (seen, _) = viewer.of(&long_id, "lost")[0].clone();
+    let after = seen.duration_since(killed);
+    assert!(
+        after < Duration::from_secs(1),
+        "marked lost {after:?} after the kill"
+    );
+    let _ = long.child.wait();
+    assert_all_gone(&pids);
+}
+
+#[test]
+fn a_router_killed_mid_run_changes_nothing_and_the_cell_reconnects_when_it_returns() {
+    let dir = tempfile::tempdir().unwrap();
+    let name = unique("fleet_router");
+    let cfg = shipped_config("case1.toml", dir.path(), &name, "");
+    let port = free_port();
+    let first = Viewer::start(port);
+    let iterations = 90;
+    let (mut cell, out) = start_cell(dir.path(), &cfg, iterations, &["--fleet", &endpoint(port)]);
+    let id = format!("line/{name}");
+    first.wait_for(Duration::from_secs(30), "first iteration", |v| {
+        !v.ks(&id).is_empty()
+    });
+    drop(first);
+    // The router is down for a moment; then back on the same port.
+    std::thread::sleep(Duration::from_millis(300));
+    let second = Viewer::start(port);
+    assert_eq!(cell.wait(), Some(0), "{}", cell.text());
+    second.wait_for(Duration::from_secs(10), "the end of the run", |v| {
+        v.last_state(&id).as_deref() == Some("completed")
+    });
+    assert_nothing_lost(&out);
+    // The same results as `sim` of the same controller, byte for byte.
+    let sim_out = dir.path().join("sim");
+    let n = iterations.to_string();
+    let s = common::run(
+        dir.path(),
+        &[
+            "sim",
+            cfg.to_str().unwrap(),
+            "--controller",
+            "mbilc",
+            "--iterations",
+            &n,
+            "--out",
+            sim_out.to_str().unwrap(),
+        ],
+    );
+    assert!(s.status.success(), "{}", stderr(&s));
+    for f in ["trace.csv", "iterations.csv"] {
+        assert!(
+            std::fs::read(out.join(f)).unwrap() == std::fs::read(sim_out.join(f)).unwrap(),
+            "{f} differs from sim's"
+        );
+    }
+    // It reconnected while it ran: the new router saw iterations, each once.
+    let ks = second.ks(&id);
+    assert!(!ks.is_empty(), "{}", second.dump());
+    let mut sorted = ks.clone();
+    sorted.dedup();
+    assert_eq!(sorted, ks);
+    assert_eq!(*ks.last().unwrap(), u64::from(iterations));
+}
+
+#[test]
+fn a_cell_answers_a_summary_query_and_refuses_a_remote_stop_without_consent() {
+    let dir = tempfile::tempdir().unwrap();
+    let name = unique("fleet_refuse");
+    let cfg = shipped_config("case1.toml", dir.path(), &name, "");
+    let port = free_port();
+    let viewer = Viewer::start(port);
+    let fl = endpoint(port);
+    let (mut cell, _) = start_cell(dir.path(), &cfg, 500, &["--fleet", &fl]);
+    let id = format!("line/{name}");
+    viewer.wait_for(Duration::from_secs(30), "an iteration", |v| {
+        v.ks(&id).len() >= 2
+    });
+
+    let s = fleet(&["summary", &id, "--connect", &fl]);
+    assert!(s.status.success(), "{}", stderr(&s));
+    let summary: Value = serde_json::from_slice(&s.stdout).unwrap();
+    assert_eq!(summary["cell"], name.as_str());
+    assert!(
+        !summary["controllers"][0]["iterations"]
+            .as_array()
+            .unwrap()
+            .is_empty()
+    );
+
+    let o = fleet(&["stop", &id, "--connect", &fl]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("does not take remote stops"),
+        "{}",
+        stderr(&o)
+    );
+    cell.wait_for(|t| t.contains("fleet: refused"));
+    cell.still_running();
+    let o = fleet(&["stop", "line/nobody", "--connect", &fl, "--timeout", "0.5"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("no answer"), "{}", stderr(&o));
+}
+
+#[test]
+fn a_remote_stop_is_taken_only_on_the_control_endpoint_from_an_authenticated_user() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("users.txt"), "alice:s3cret\n").unwrap();
+    std::fs::write(d.join("right.txt"), "s3cret\n").unwrap();
+    std::fs::write(d.join("wrong.txt"), "guess\n").unwrap();
+    let port = free_port();
+    let control = endpoint(free_port());
+    let name = unique("fleet_stop");
+    let fleet_section = format!(
+        "[fleet]\nsite = \"l1\"\nconnect = [\"{}\"]\nremote_stop = true\ncontrol = [\"{control}\"]\nusers_file = \"users.txt\"\n",
+        endpoint(port)
+    );
+    let cfg = shipped_config("case1.toml", d, &name, &fleet_section);
+    let viewer = Viewer::start(port);
+    let (mut cell, out) = start_cell(d, &cfg, 500, &[]);
+    let id = format!("l1/{name}");
+    viewer.wait_for(Duration::from_secs(30), "an iteration", |v| {
+        !v.ks(&id).is_empty()
+    });
+
+    // Over the line: refused, and where to ask instead.
+    let o = fleet(&["stop", &id, "--connect", &endpoint(port)]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("only on its control endpoint"),
+        "{}",
+        stderr(&o)
+    );
+    // On the control endpoint without credentials, or with a wrong password: the
+    // link itself is refused.
+    let right = d.join("right.txt");
+    let wrong = d.join("wrong.txt");
+    let o = fleet(&["stop", &id, "--connect", &control]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let wrong_args = [
+        "stop",
+        &id,
+        "--connect",
+        &control,
+        "--user",
+        "alice",
+        "--password-file",
+        wrong.to_str().unwrap(),
+    ];
+    let o = fleet(&wrong_args);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    cell.still_running();
+
+    // Authenticated on the control endpoint: the orderly stop of Ctrl-C.
+    let o = fleet(&[
+        "stop",
+        &id,
+        "--connect",
+        &control,
+        "--user",
+        "alice",
+        "--password-file",
+        right.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("stopping in order"));
+    assert_eq!(cell.wait(), Some(0), "{}", cell.text());
+    let text = cell.text();
+    assert!(text.contains("remote stop of"), "{text}");
+    assert!(text.contains("stopped in order"), "{text}");
+    viewer.wait_for(Duration::from_secs(10), "the interrupted state", |v| {
+        v.last_state(&id).as_deref() == Some("interrupted")
+    });
+    let done = common::summary(&out)["controllers"][0]["iterations"]
+        .as_array()
+        .unwrap()
+        .len();
+    assert!(done > 0 && done < 500, "{done} iterations");
+}
