@@ -329,3 +329,74 @@ fn bad_ipc_dir_is_refused() {
         assert!(!out.exists());
     }
 }
+
+#[test]
+fn bad_fleet_settings_are_refused() {
+    let d = tempfile::tempdir().unwrap();
+    std::fs::write(d.path().join("users.txt"), "alice:pw\n").unwrap();
+    for (name, fleet, key) in [
+        ("fleet_site", "site = \"line/1\"", "fleet.site"),
+        (
+            "fleet_connect",
+            "connect = [\"udp/10.0.0.1:7447\"]",
+            "fleet.connect[0]",
+        ),
+        (
+            "fleet_listen",
+            "listen = [\"tcp/nohost\"]",
+            "fleet.listen[0]",
+        ),
+        ("fleet_lease", "lease_ms = 5.0", "fleet.lease_ms"),
+        (
+            "fleet_stop_no_users",
+            "remote_stop = true\ncontrol = [\"tcp/127.0.0.1:7448\"]",
+            "fleet.remote_stop",
+        ),
+        (
+            "fleet_stop_no_control",
+            "remote_stop = true\nusers_file = \"users.txt\"",
+            "fleet.remote_stop",
+        ),
+        (
+            "fleet_control_no_stop",
+            "control = [\"tcp/127.0.0.1:7448\"]",
+            "fleet.control",
+        ),
+        (
+            "fleet_users_missing",
+            "remote_stop = true\ncontrol = [\"tcp/127.0.0.1:7448\"]\nusers_file = \"nope.txt\"",
+            "fleet.users_file",
+        ),
+        (
+            "fleet_user_no_password",
+            "user = \"cell\"",
+            "fleet.password_file",
+        ),
+        ("fleet_unknown", "sight = \"l\"", "sight"),
+    ] {
+        let f = broken(d.path(), name, |s| format!("{s}\n[fleet]\n{fleet}\n"));
+        refused(d.path(), &f, &[], key);
+    }
+    // And `run --fleet` with something that is not an endpoint, before anything
+    // starts.
+    let cfg = config("case1.toml");
+    let out = d.path().join("out");
+    let o = run(
+        d.path(),
+        &[
+            "run",
+            cfg.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--fleet",
+            "localhost:7447",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("--fleet \"localhost:7447\""),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!out.exists());
+}

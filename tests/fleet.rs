@@ -51,8 +51,26 @@ struct Viewer {
 
 impl Viewer {
     fn start(port: u16) -> Self {
-        let mut child = Command::new(common::exe())
-            .args(["fleet", "--listen", &endpoint(port), "--json"])
+        let v = Self::spawn(&[], &endpoint(port));
+        let start = Instant::now();
+        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+            assert!(
+                start.elapsed() < Duration::from_secs(10),
+                "viewer not listening"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        v
+    }
+
+    /// `prefix… deltacell fleet --listen <listen> --json` (the prefix: e.g. `ip
+    /// netns exec NS`), not waited for.
+    fn spawn(prefix: &[&str], listen: &str) -> Self {
+        let exe = common::exe();
+        let mut argv: Vec<&str> = prefix.to_vec();
+        argv.extend([exe.to_str().unwrap(), "fleet", "--listen", listen, "--json"]);
+        let mut child = Command::new(argv[0])
+            .args(&argv[1..])
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
             .spawn()
@@ -66,16 +84,6 @@ impl Viewer {
                 sink.lock().unwrap().push((Instant::now(), v));
             }
         });
-        // Its router listens once it has printed nothing yet but accepts: wait
-        // for the port.
-        let start = Instant::now();
-        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-            assert!(
-                start.elapsed() < Duration::from_secs(10),
-                "viewer not listening"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
         Self { child, lines }
     }
 
@@ -399,4 +407,202 @@ fn a_remote_stop_is_taken_only_on_the_control_endpoint_from_an_authenticated_use
         .unwrap()
         .len();
     assert!(done > 0 && done < 500, "{done} iterations");
+}
+
+/// Two network namespaces joined by a veth pair, removed on drop.
+struct Namespaces {
+    names: [String; 2],
+}
+
+impl Namespaces {
+    /// `None` (and why) where they cannot be made: not root, no `ip`.
+    fn make(tag: u32) -> Result<Self, String> {
+        // The effective uid owns what this process makes.
+        let me = tempfile::tempdir().map_err(|e| e.to_string())?;
+        if std::os::unix::fs::MetadataExt::uid(&std::fs::metadata(me.path()).unwrap()) != 0 {
+            return Err("not root".into());
+        }
+        let names = [format!("dcf{tag}a"), format!("dcf{tag}b")];
+        let ns = Self {
+            names: names.clone(),
+        };
+        let (a, b) = (&names[0], &names[1]);
+        let (va, vb) = (format!("dcv{tag}a"), format!("dcv{tag}b"));
+        let net = Self::subnet(tag);
+        let steps: Vec<Vec<String>> = vec![
+            vec!["netns".into(), "add".into(), a.clone()],
+            vec!["netns".into(), "add".into(), b.clone()],
+            ["link", "add", &va, "type", "veth", "peer", "name", &vb]
+                .map(String::from)
+                .to_vec(),
+            ["link", "set", &va, "netns", a].map(String::from).to_vec(),
+            ["link", "set", &vb, "netns", b].map(String::from).to_vec(),
+            ["-n", a, "addr", "add", &format!("{net}.1/24"), "dev", &va]
+                .map(String::from)
+                .to_vec(),
+            ["-n", b, "addr", "add", &format!("{net}.2/24"), "dev", &vb]
+                .map(String::from)
+                .to_vec(),
+            ["-n", a, "link", "set", &va, "up"]
+                .map(String::from)
+                .to_vec(),
+            ["-n", b, "link", "set", &vb, "up"]
+                .map(String::from)
+                .to_vec(),
+            ["-n", a, "link", "set", "lo", "up"]
+                .map(String::from)
+                .to_vec(),
+            ["-n", b, "link", "set", "lo", "up"]
+                .map(String::from)
+                .to_vec(),
+        ];
+        for step in steps {
+            let o = Command::new("ip")
+                .args(&step)
+                .output()
+                .map_err(|e| format!("ip: {e}"))?;
+            if !o.status.success() {
+                return Err(format!("ip {}: {}", step.join(" "), stderr(&o).trim()));
+            }
+        }
+        Ok(ns)
+    }
+
+    fn subnet(tag: u32) -> String {
+        format!("10.{}.{}", 200 + (tag / 250) % 50, tag % 250)
+    }
+}
+
+impl Drop for Namespaces {
+    fn drop(&mut self) {
+        for n in &self.names {
+            let _ = Command::new("ip").args(["netns", "del", n]).output();
+        }
+    }
+}
+
+#[test]
+fn a_cell_in_one_network_namespace_reports_to_a_fleet_in_another_over_a_veth_pair() {
+    let tag = std::process::id() % 10_000;
+    let ns = match Namespaces::make(tag) {
+        Ok(ns) => ns,
+        Err(why) => {
+            eprintln!("skipped: two network namespaces cannot be made here ({why})");
+            return;
+        }
+    };
+    let net = Namespaces::subnet(tag);
+    let router = format!("tcp/{net}.1:7447");
+    let viewer = Viewer::spawn(&["ip", "netns", "exec", &ns.names[0]], &router);
+    // Wait until the router listens in its namespace.
+    let start = Instant::now();
+    loop {
+        let o = Command::new("ip")
+            .args(["netns", "exec", &ns.names[0], "ss", "-ltnH"])
+            .output()
+            .unwrap();
+        if String::from_utf8_lossy(&o.stdout).contains(&format!("{net}.1:7447")) {
+            break;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "router not listening"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let name = unique("fleet_netns");
+    let cfg = shipped_config(
+        "case1.toml",
+        dir.path(),
+        &name,
+        &format!("[fleet]\nsite = \"ns\"\nconnect = [\"{router}\"]\n"),
+    );
+    let out = dir.path().join("out");
+    let exe = common::exe();
+    let o = Command::new("ip")
+        .args(["netns", "exec", &ns.names[1]])
+        .arg(&exe)
+        .args([
+            "run",
+            cfg.to_str().unwrap(),
+            "--controller",
+            "mbilc",
+            "--iterations",
+            "8",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let id = format!("ns/{name}");
+    viewer.wait_for(Duration::from_secs(10), "the cell's end", |v| {
+        !v.of(&id, "gone").is_empty()
+    });
+    assert_eq!(viewer.ks(&id), (1..=8).collect::<Vec<u64>>());
+    assert_eq!(viewer.last_state(&id).as_deref(), Some("completed"));
+    let host = viewer.of(&id, "status")[0].1["status"]["host"].clone();
+    assert!(host.is_string(), "{host}");
+}
+
+/// The scale of a line (issue #17's figure; `cargo test --release --test fleet --
+/// --ignored sixteen`): 16 short lockstep cells at once into one view, every
+/// iteration of every cell seen exactly once, and a 17th cell killed with SIGKILL
+/// marked lost. Ignored in the suite: 17 cells are 85 processes on this 2-core
+/// machine beside the other tests.
+#[test]
+#[ignore = "a measurement: 17 cells at once"]
+fn sixteen_cells_into_one_view() {
+    let port = free_port();
+    let viewer = Viewer::start(port);
+    let fl = endpoint(port);
+    let dir = tempfile::tempdir().unwrap();
+    let iterations = 10u32;
+    let started = Instant::now();
+    let mut cells = Vec::new();
+    for n in 0..16 {
+        let d = dir.path().join(format!("c{n}"));
+        std::fs::create_dir_all(&d).unwrap();
+        let name = unique(&format!("fleet16_{n}"));
+        let cfg = shipped_config("case1.toml", &d, &name, "");
+        let (sup, _) = start_cell(&d, &cfg, iterations, &["--fleet", &fl]);
+        cells.push((format!("line/{name}"), sup));
+    }
+    let vd = dir.path().join("victim");
+    std::fs::create_dir_all(&vd).unwrap();
+    let victim_name = unique("fleet16_victim");
+    let vcfg = shipped_config("case1.toml", &vd, &victim_name, "");
+    let (mut victim, _) = start_cell(&vd, &vcfg, 500, &["--fleet", &fl]);
+    let victim_id = format!("line/{victim_name}");
+    for (id, sup) in &mut cells {
+        assert_eq!(sup.wait(), Some(0), "{id}: {}", sup.text());
+    }
+    let all_done = started.elapsed();
+    for (id, _) in &cells {
+        viewer.wait_for(Duration::from_secs(10), "every cell's end", |v| {
+            !v.of(id, "gone").is_empty()
+        });
+        assert_eq!(
+            viewer.ks(id),
+            (1..=u64::from(iterations)).collect::<Vec<u64>>(),
+            "{id}"
+        );
+    }
+    viewer.wait_for(Duration::from_secs(30), "the victim's iterations", |v| {
+        !v.ks(&victim_id).is_empty()
+    });
+    let killed = Instant::now();
+    kill(Pid::from_raw(victim.child.id() as i32), Signal::SIGKILL).unwrap();
+    viewer.wait_for(Duration::from_secs(5), "the victim lost", |v| {
+        !v.of(&victim_id, "lost").is_empty()
+    });
+    let lost_after = viewer.of(&victim_id, "lost")[0].0.duration_since(killed);
+    let _ = victim.child.wait();
+    let events = viewer.lines.lock().unwrap().len();
+    eprintln!(
+        "16 cells x {iterations} iterations: all exited 0 in {all_done:.2?}; {} iterations seen, each once; {events} viewer events; the killed cell marked lost {lost_after:.1?} after SIGKILL",
+        16 * iterations
+    );
+    assert!(lost_after < Duration::from_secs(1), "{lost_after:?}");
 }

@@ -162,6 +162,16 @@ impl Events {
 fn session(args: &RunArgs, events: &mut Events) -> Result<(), Failure> {
     let mut scenario = Scenario::load(&args.config)?;
     apply_overrides(&mut scenario, args.iterations, None)?;
+    // `--fleet` endpoints are checked before anything is made or started.
+    if let Some(e) = args
+        .fleet
+        .iter()
+        .find(|e| !deltacell_config::is_tcp_endpoint(e))
+    {
+        return Err(Failure::Input(format!(
+            "--fleet {e:?}: expected a Zenoh TCP endpoint, tcp/<host>:<port>"
+        )));
+    }
     let indices: Vec<u32> = select(&scenario, &args.controller)?
         .iter()
         .map(|s| {
@@ -198,16 +208,6 @@ fn session(args: &RunArgs, events: &mut Events) -> Result<(), Failure> {
         )));
     }
     if scenario.fleet.is_some() || !args.fleet.is_empty() {
-        // The endpoints are checked before anything of the cell starts.
-        if let Some(e) = args
-            .fleet
-            .iter()
-            .find(|e| !deltacell_config::is_tcp_endpoint(e))
-        {
-            return Err(Failure::Input(format!(
-                "--fleet {e:?}: expected a Zenoh TCP endpoint, tcp/<host>:<port>"
-            )));
-        }
         let mode = match mode {
             Mode::Lockstep => "lockstep",
             Mode::Realtime => "realtime",

@@ -5,18 +5,20 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-/// What only the logger, the figures or the binary may link.
-const FORBIDDEN: [&str; 6] = [
+/// What only the logger, the figures or the binary may link (and Zenoh: only
+/// the fleet's own executable).
+const FORBIDDEN: [&str; 7] = [
     "tokio",
     "foxglove",
     "mcap",
     "zstd",
     "plotters",
     "tungstenite",
+    "zenoh",
 ];
 
-#[test]
-fn the_bridge_kit_links_no_websocket_server_record_writer_or_plotting() {
+/// Every package `top` depends on, as `Cargo.lock` lists them.
+fn closure(top: &str) -> BTreeSet<String> {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let lock: toml::Table = std::fs::read_to_string(root.join("Cargo.lock"))
         .unwrap()
@@ -38,12 +40,18 @@ fn the_bridge_kit_links_no_websocket_server_record_writer_or_plotting() {
         deps.entry(name).or_default().extend::<Vec<String>>(of);
     }
     let mut seen = BTreeSet::new();
-    let mut todo = vec!["deltacell-bridge".to_string()];
+    let mut todo = vec![top.to_string()];
     while let Some(n) = todo.pop() {
         if seen.insert(n.clone()) {
             todo.extend(deps.get(&n).cloned().unwrap_or_default());
         }
     }
+    seen
+}
+
+#[test]
+fn the_bridge_kit_links_no_websocket_server_record_writer_plotting_or_zenoh() {
+    let seen = closure("deltacell-bridge");
     assert!(seen.contains("iceoryx2") && seen.contains("deltacell-runtime"));
     let linked: Vec<&str> = FORBIDDEN
         .iter()
@@ -59,4 +67,17 @@ fn the_bridge_kit_links_no_websocket_server_record_writer_or_plotting() {
     ] {
         assert!(!seen.contains(own), "deltacell-bridge links {own}");
     }
+}
+
+/// The cell's binary (what `cargo run --release` builds) links no Zenoh: the
+/// fleet is a process of its own, and the build of the main job does not grow
+/// with it.
+#[test]
+fn the_cells_binary_links_no_zenoh() {
+    let seen = closure("deltacell");
+    assert!(seen.contains("deltacell-supervisor"));
+    let zenoh: Vec<&String> = seen.iter().filter(|n| n.starts_with("zenoh")).collect();
+    assert!(zenoh.is_empty(), "deltacell links {zenoh:?}");
+    assert!(!seen.contains("deltacell-fleet"));
+    assert!(closure("deltacell-fleet").contains("zenoh"));
 }

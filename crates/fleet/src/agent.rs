@@ -206,9 +206,17 @@ pub fn run(args: &AgentArgs, input: impl BufRead + Send + 'static) -> Result<(),
             Err(RecvTimeoutError::Disconnected) => break,
         }
     }
-    std::thread::sleep(LINGER);
+    // A session that ended lets its last puts leave, then withdraws its token; one
+    // whose `deltacell run` died leaves at once, with no final status: lost.
     if status.state.is_final() {
+        std::thread::sleep(LINGER);
         let _ = token.undeclare().wait();
+    } else {
+        eprintln!(
+            "deltacell: fleet: {site}/{cell}: deltacell run (pid {}) ended without a stop: leaving, the cell is lost to the line",
+            args.supervisor
+        );
+        drop(token);
     }
     drop(control);
     let _ = line.close().wait();
