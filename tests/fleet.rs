@@ -12,7 +12,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use common::cell::{Supervisor, assert_all_gone, shipped_config, unique};
+use common::cell::{Supervisor, assert_all_gone, shipped_config, start_run_with, unique};
 use common::{latency, stderr};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
@@ -143,23 +143,10 @@ impl Drop for Viewer {
     }
 }
 
-/// `deltacell run <cfg> --controller mbilc --iterations N --out <dir>/out`, with
-/// extra flags.
+/// `deltacell run <cfg> --controller mbilc --iterations N --out <dir>/out`
+/// (lockstep), with extra flags.
 fn start_cell(dir: &Path, cfg: &Path, iterations: u32, extra: &[&str]) -> (Supervisor, PathBuf) {
-    let out = dir.join("out");
-    let n = iterations.to_string();
-    let mut args = vec![
-        "run",
-        cfg.to_str().unwrap(),
-        "--controller",
-        "mbilc",
-        "--iterations",
-        &n,
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    (Supervisor::start(dir, &args), out)
+    start_run_with(dir, cfg, false, iterations, extra)
 }
 
 /// Every run of the session lost no sample on any topic.
@@ -368,31 +355,24 @@ fn a_remote_stop_is_taken_only_on_the_control_endpoint_from_an_authenticated_use
     let wrong = d.join("wrong.txt");
     let o = fleet(&["stop", &id, "--connect", &control]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    let wrong_args = [
-        "stop",
-        &id,
-        "--connect",
-        &control,
-        "--user",
-        "alice",
-        "--password-file",
-        wrong.to_str().unwrap(),
-    ];
-    let o = fleet(&wrong_args);
+    let stop_as_alice = |password: &Path| {
+        fleet(&[
+            "stop",
+            &id,
+            "--connect",
+            &control,
+            "--user",
+            "alice",
+            "--password-file",
+            password.to_str().unwrap(),
+        ])
+    };
+    let o = stop_as_alice(&wrong);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     cell.still_running();
 
     // Authenticated on the control endpoint: the orderly stop of Ctrl-C.
-    let o = fleet(&[
-        "stop",
-        &id,
-        "--connect",
-        &control,
-        "--user",
-        "alice",
-        "--password-file",
-        right.to_str().unwrap(),
-    ]);
+    let o = stop_as_alice(&right);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(String::from_utf8_lossy(&o.stdout).contains("stopping in order"));
     assert_eq!(cell.wait(), Some(0), "{}", cell.text());

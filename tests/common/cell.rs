@@ -227,6 +227,17 @@ pub fn iterations_done(out: &Path) -> usize {
 /// Starts `deltacell run <cfg> [--mode realtime] --controller mbilc --iterations N
 /// --out <dir>/out` and returns it with its output folder.
 pub fn start_run(dir: &Path, cfg: &Path, realtime: bool, iterations: u32) -> (Supervisor, PathBuf) {
+    start_run_with(dir, cfg, realtime, iterations, &[])
+}
+
+/// As [`start_run`], with `extra` flags after the others.
+pub fn start_run_with(
+    dir: &Path,
+    cfg: &Path,
+    realtime: bool,
+    iterations: u32,
+    extra: &[&str],
+) -> (Supervisor, PathBuf) {
     let out = dir.join("out");
     let iterations = iterations.to_string();
     let mut args = vec![cfg.to_str().unwrap()];
@@ -237,6 +248,7 @@ pub fn start_run(dir: &Path, cfg: &Path, realtime: bool, iterations: u32) -> (Su
     args.extend(["--out", out.to_str().unwrap()]);
     let events = events_file(dir);
     args.extend(["--events", events.to_str().unwrap()]);
+    args.extend_from_slice(extra);
     args.insert(0, "run");
     let sup = Supervisor::start(dir, &args);
     (sup, out)
