@@ -586,3 +586,73 @@ fn sixteen_cells_into_one_view() {
     );
     assert!(lost_after < Duration::from_secs(1), "{lost_after:?}");
 }
+
+/// The table (`deltacell fleet` without `--json`), printed on change when stdout
+/// is not a terminal: its header, and the cell's row with its state and figures.
+#[test]
+fn the_table_shows_each_cell_with_its_state_and_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let name = unique("fleet_table");
+    let cfg = shipped_config("case1.toml", dir.path(), &name, "");
+    let port = free_port();
+    let view = Command::new(common::exe())
+        .args(["fleet", "--listen", &endpoint(port), "--seconds", "6"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "viewer not listening"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let (mut cell, _) = start_cell(dir.path(), &cfg, 5, &["--fleet", &endpoint(port)]);
+    assert_eq!(cell.wait(), Some(0), "{}", cell.text());
+    let o = view.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    let last = text.rsplit("SITE").next().unwrap();
+    assert!(text.contains("SITE  CELL"), "{text}");
+    let row = last
+        .lines()
+        .find(|l| l.contains(&name))
+        .unwrap_or_else(|| panic!("no row for {name}: {text}"));
+    assert!(row.starts_with("line"), "{row}");
+    assert!(
+        row.contains("completed") && row.contains("mbilc") && row.contains("5/5"),
+        "{row}"
+    );
+}
+
+/// An agent that cannot start (its control endpoint is taken) says why; the cell
+/// runs to the end as if there were no fleet.
+#[test]
+fn a_fleet_that_cannot_start_leaves_the_cell_running() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("users.txt"), "alice:pw\n").unwrap();
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let control = endpoint(taken.local_addr().unwrap().port());
+    let name = unique("fleet_broken");
+    let fleet_section = format!(
+        "[fleet]\nconnect = [\"{}\"]\nremote_stop = true\ncontrol = [\"{control}\"]\nusers_file = \"users.txt\"\n",
+        endpoint(free_port())
+    );
+    let cfg = shipped_config("case1.toml", d, &name, &fleet_section);
+    let (mut cell, out) = start_cell(d, &cfg, 5, &[]);
+    assert_eq!(cell.wait(), Some(0), "{}", cell.text());
+    let text = cell.text();
+    assert!(text.contains("deltacell fleet: error:"), "{text}");
+    assert_nothing_lost(&out);
+    assert_eq!(
+        common::summary(&out)["controllers"][0]["iterations"]
+            .as_array()
+            .unwrap()
+            .len(),
+        5
+    );
+    drop(taken);
+}
