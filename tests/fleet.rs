@@ -49,26 +49,37 @@ struct Viewer {
     lines: Arc<Mutex<Vec<(Instant, Value)>>>,
 }
 
+/// Waits until something listens on `port` of this namespace.
+fn wait_listening(port: u16) {
+    let start = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "viewer not listening"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 impl Viewer {
     fn start(port: u16) -> Self {
         let v = Self::spawn(&[], &endpoint(port));
-        let start = Instant::now();
-        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-            assert!(
-                start.elapsed() < Duration::from_secs(10),
-                "viewer not listening"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        wait_listening(port);
         v
     }
 
     /// `prefix… deltacell fleet --listen <listen> --json` (the prefix: e.g. `ip
     /// netns exec NS`), not waited for.
     fn spawn(prefix: &[&str], listen: &str) -> Self {
+        Self::spawn_with(prefix, listen, &[])
+    }
+
+    /// As [`Viewer::spawn`], with more flags.
+    fn spawn_with(prefix: &[&str], listen: &str, flags: &[&str]) -> Self {
         let exe = common::exe();
         let mut argv: Vec<&str> = prefix.to_vec();
         argv.extend([exe.to_str().unwrap(), "fleet", "--listen", listen, "--json"]);
+        argv.extend_from_slice(flags);
         let mut child = Command::new(argv[0])
             .args(&argv[1..])
             .stdout(Stdio::piped())
@@ -601,14 +612,7 @@ fn the_table_shows_each_cell_with_its_state_and_figures() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let start = Instant::now();
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(
-            start.elapsed() < Duration::from_secs(10),
-            "viewer not listening"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_listening(port);
     let (mut cell, _) = start_cell(dir.path(), &cfg, 5, &["--fleet", &endpoint(port)]);
     assert_eq!(cell.wait(), Some(0), "{}", cell.text());
     let o = view.wait_with_output().unwrap();
@@ -655,4 +659,51 @@ fn a_fleet_that_cannot_start_leaves_the_cell_running() {
         5
     );
     drop(taken);
+}
+
+/// A line router that asks for credentials (`--users-file`) sees a cell that
+/// authenticates (`[fleet] user`, `password_file`) and not one that does not; the
+/// one refused still runs to the end.
+#[test]
+fn a_router_with_users_sees_only_the_cells_that_authenticate() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("users.txt"), "cell:pw1\n").unwrap();
+    std::fs::write(d.join("pw.txt"), "pw1\n").unwrap();
+    let port = free_port();
+    let users = d.join("users.txt");
+    let mut viewer = Viewer::spawn_with(
+        &[],
+        &endpoint(port),
+        &["--users-file", users.to_str().unwrap()],
+    );
+    wait_listening(port);
+    let section = |auth: &str| format!("[fleet]\nconnect = [\"{}\"]\n{auth}", endpoint(port));
+    let (ok_dir, no_dir) = (d.join("ok"), d.join("no"));
+    std::fs::create_dir_all(&ok_dir).unwrap();
+    std::fs::create_dir_all(&no_dir).unwrap();
+    std::fs::copy(d.join("pw.txt"), ok_dir.join("pw.txt")).unwrap();
+    let ok_name = unique("fleet_auth_ok");
+    let no_name = unique("fleet_auth_no");
+    let ok_cfg = shipped_config(
+        "case1.toml",
+        &ok_dir,
+        &ok_name,
+        &section("user = \"cell\"\npassword_file = \"pw.txt\"\n"),
+    );
+    let no_cfg = shipped_config("case1.toml", &no_dir, &no_name, &section(""));
+    let (mut no, _) = start_cell(&no_dir, &no_cfg, 5, &[]);
+    let (mut ok, _) = start_cell(&ok_dir, &ok_cfg, 5, &[]);
+    assert_eq!(ok.wait(), Some(0), "{}", ok.text());
+    assert_eq!(no.wait(), Some(0), "{}", no.text());
+    let ok_id = format!("line/{ok_name}");
+    viewer.wait_for(
+        Duration::from_secs(10),
+        "the authenticated cell's end",
+        |v| !v.of(&ok_id, "gone").is_empty(),
+    );
+    assert_eq!(viewer.ks(&ok_id), (1..=5).collect::<Vec<u64>>());
+    let no_id = format!("line/{no_name}");
+    assert!(viewer.of(&no_id, "alive").is_empty(), "{}", viewer.dump());
+    let _ = viewer.child.kill();
 }
