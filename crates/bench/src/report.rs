@@ -2,7 +2,7 @@
 
 use std::fmt::Write as _;
 
-use deltacell_runtime::LatencySummary;
+use deltacell_report::run_folder::Quantiles;
 use serde::Serialize;
 
 /// One measured case.
@@ -45,12 +45,12 @@ pub struct Row {
     pub spin_margin_ns: Option<u64>,
     /// Round trip state → command at the plant (realtime cell rows; their p50…count
     /// columns are the period jitter).
-    pub round_trip: Option<LatencySummary>,
+    pub round_trip: Option<Quantiles>,
     /// Controller compute time (realtime cell rows).
-    pub controller_compute: Option<LatencySummary>,
+    pub controller_compute: Option<Quantiles>,
     /// Round trip over the wire: torque sent to the drive → its state back at the
     /// bridge (realtime cell rows with the plant behind a wire).
-    pub device_round_trip: Option<LatencySummary>,
+    pub device_round_trip: Option<Quantiles>,
     /// Cycles whose answer from the drive never came in time (realtime cell rows
     /// with the plant behind a wire).
     pub device_answers_lost: Option<u64>,
@@ -99,7 +99,7 @@ impl Row {
         parts.join(", ")
     }
 
-    pub(crate) fn set(&mut self, s: &LatencySummary) {
+    pub(crate) fn set(&mut self, s: &Quantiles) {
         self.p50_ns = Some(s.p50_ns);
         self.p99_ns = Some(s.p99_ns);
         self.p999_ns = Some(s.p999_ns);

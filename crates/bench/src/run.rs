@@ -10,7 +10,7 @@ use std::time::Duration;
 use deltacell_config::Scenario;
 use deltacell_msgs::{Cell, Mode, PlantState};
 use deltacell_report::run_folder::{self, Granted, LatencyFile, LatencyRun, Quantiles};
-use deltacell_runtime::{Latency, LatencySummary, RtRequest, monotonic_ns};
+use deltacell_runtime::{Latency, RtRequest, monotonic_ns};
 use deltacell_supervisor::{Ended, Plan, Progress, supervise};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
@@ -317,14 +317,24 @@ pub fn run_bench(o: &BenchOptions, progress: &mut dyn FnMut(&str)) -> Result<Rep
 }
 
 /// A histogram summary from a timer probe's report; an error, never zeros.
-fn summary_of(v: &serde_json::Value) -> Result<LatencySummary, BenchError> {
-    serde_json::from_value(v.clone()).map_err(|source| BenchError::NoHistogram {
+fn summary_of(v: &serde_json::Value) -> Result<Quantiles, BenchError> {
+    let no = |source| BenchError::NoHistogram {
         value: v.to_string(),
         source,
-    })
+    };
+    let q: Quantiles = serde_json::from_value(v.clone()).map_err(no)?;
+    // `Quantiles` reads a missing field as 0 (`latency.json` of older runs); a
+    // probe's summary has them all, or it is not one.
+    if let serde_json::Value::Object(fields) = serde_json::to_value(q).map_err(no)?
+        && let Some(k) = fields.keys().find(|k| v.get(k.as_str()).is_none())
+    {
+        let missing = serde::de::Error::custom(format_args!("missing field `{k}`"));
+        return Err(no(missing));
+    }
+    Ok(q)
 }
 
-fn fill(mut row: Row, r: Result<LatencySummary, BenchError>) -> Row {
+fn fill(mut row: Row, r: Result<Quantiles, BenchError>) -> Row {
     match r {
         Ok(s) => row.set(&s),
         Err(e) => row.error = Some(chain(&e)),
@@ -368,7 +378,7 @@ fn iox_ping(
     ping_cpu: usize,
     pong_cpu: usize,
     n: u64,
-) -> Result<LatencySummary, BenchError> {
+) -> Result<Quantiles, BenchError> {
     pin(ping_cpu);
     let cell = Cell::new(name, 16);
     let node = iox_node(&cell, "bench-ping")?;
@@ -422,7 +432,7 @@ fn socket_ping(
     ping_cpu: usize,
     pong_cpu: usize,
     n: u64,
-) -> Result<LatencySummary, BenchError> {
+) -> Result<Quantiles, BenchError> {
     pin(ping_cpu);
     let _ = std::fs::remove_file(path);
     let listener = UnixListener::bind(path).map_err(|source| BenchError::Listen {
@@ -638,7 +648,7 @@ const NO_RUN: &str = "latency.json: no run recorded";
 /// `key`), the controller's compute p99, command misses and samples lost.
 fn fill_from_run(row: &mut Row, run: &LatencyRun, key: &str, histogram: Option<Quantiles>) {
     match histogram {
-        Some(q) if q.count > 0 => row.set(&summary_from(q)),
+        Some(q) if q.count > 0 => row.set(&q),
         Some(_) => row.error = Some(format!("no `{key}` values recorded")),
         None => row.error = Some(format!("latency.json: no `{key}` histogram")),
     }
@@ -647,20 +657,9 @@ fn fill_from_run(row: &mut Row, run: &LatencyRun, key: &str, histogram: Option<Q
     row.lost = Some(run.samples_lost.total());
 }
 
-/// A histogram of `latency.json` as a row holds it.
-fn summary_from(q: Quantiles) -> LatencySummary {
-    LatencySummary {
-        p50_ns: q.p50_ns,
-        p99_ns: q.p99_ns,
-        p999_ns: q.p999_ns,
-        max_ns: q.max_ns,
-        count: q.count,
-    }
-}
-
-/// A histogram with values in it, as a row holds it.
-fn recorded(q: Option<Quantiles>) -> Option<LatencySummary> {
-    q.filter(|q| q.count > 0).map(summary_from)
+/// A histogram with values in it.
+fn recorded(q: Option<Quantiles>) -> Option<Quantiles> {
+    q.filter(|q| q.count > 0)
 }
 
 /// A control rate of the realtime rows and the shipped config that runs the cell at
@@ -1438,5 +1437,21 @@ mod tests {
         let mut empty = Row::new("cell", "time_triggered", "p", "idle");
         assert!(fill_realtime(&mut empty, &LatencyFile::default(), true, false).is_empty());
         assert_eq!(empty.error.as_deref(), Some(NO_RUN));
+    }
+
+    #[test]
+    fn a_probe_summary_missing_a_field_is_an_error_not_a_zero() {
+        let full = serde_json::json!({
+            "p50_ns": 1, "p99_ns": 2, "p999_ns": 3, "max_ns": 4, "count": 5, "overruns": 0,
+        });
+        assert_eq!(summary_of(&full).unwrap().p999_ns, 3);
+        let partial = serde_json::json!({"p50_ns": 1, "p99_ns": 2, "max_ns": 4, "count": 5});
+        let e = summary_of(&partial).unwrap_err();
+        assert!(
+            chain(&e).contains("missing field `p999_ns`"),
+            "{}",
+            chain(&e)
+        );
+        assert!(summary_of(&serde_json::Value::Null).is_err());
     }
 }

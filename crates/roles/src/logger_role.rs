@@ -13,7 +13,7 @@ use deltacell_msgs::{
     Setpoint, Stamp, Status, StopCause, StopKind, Topic,
 };
 use deltacell_report::run_folder::{
-    self, DeviceLink, LatencyFile, LatencyRun, MissRecord, OverrunRecord, Quantiles, SamplesLost,
+    self, DeviceLink, LatencyFile, LatencyRun, MissRecord, OverrunRecord, SamplesLost,
 };
 use deltacell_report::{Recorder, RunHeader, SampleRecord};
 use iceoryx2::port::subscriber::Subscriber;
@@ -781,22 +781,22 @@ fn latency_run(rec: &mut Recording, safe_stop: bool) -> LatencyRun {
         kind: rec.spec.kind().to_string(),
         cycles_recorded: rec.recorded,
         cycles_expected: rec.total,
-        round_trip: Some(quantiles(&timing.round_trip)),
-        round_trip_controller_side: Some(quantiles(&timing.controller_side)),
-        round_trip_plant_side: Some(quantiles(&timing.plant_side)),
-        period_jitter: realtime.then(|| quantiles(&timing.jitter)),
+        round_trip: Some(timing.round_trip.summary()),
+        round_trip_controller_side: Some(timing.controller_side.summary()),
+        round_trip_plant_side: Some(timing.plant_side.summary()),
+        period_jitter: realtime.then(|| timing.jitter.summary()),
         early_wakeups: timing.early_wakeups,
-        controller_compute: Some(quantiles(&timing.compute)),
-        setpoint_lead: Some(quantiles(&timing.setpoint_lead)),
+        controller_compute: Some(timing.compute.summary()),
+        setpoint_lead: Some(timing.setpoint_lead.summary()),
         command_misses: timing.command_misses,
         longest_miss_run: timing.longest_miss_run,
         miss_list: std::mem::take(&mut timing.miss_list),
         overruns: timing.overruns,
         skipped_cycles: timing.skipped_cycles,
-        overrun_length: realtime.then(|| quantiles(&timing.overrun_length)),
+        overrun_length: realtime.then(|| timing.overrun_length.summary()),
         overrun_list: std::mem::take(&mut timing.overrun_list),
         device: DeviceLink {
-            round_trip: quantiles(&timing.device_round_trip),
+            round_trip: timing.device_round_trip.summary(),
             answers_lost: timing.device_losses,
             crc_failures: timing.link[0],
             malformed: timing.link[1],
@@ -958,18 +958,6 @@ fn write_latency(
             runs: runs.to_vec(),
         },
     )
-}
-
-/// A histogram's percentiles in the run folder's form.
-fn quantiles(l: &Latency) -> Quantiles {
-    let s = l.summary();
-    Quantiles {
-        p50_ns: s.p50_ns,
-        p99_ns: s.p99_ns,
-        p999_ns: s.p999_ns,
-        max_ns: s.max_ns,
-        count: s.count,
-    }
 }
 
 #[cfg(test)]

@@ -1,5 +1,5 @@
+use deltacell_report::run_folder::Quantiles;
 use hdrhistogram::Histogram;
-use serde::{Deserialize, Serialize};
 
 /// A latency histogram in nanoseconds, 1 ns to 100 s at 3 significant digits.
 /// Memory is allocated once in [`Latency::new`]; [`Latency::record`] never allocates.
@@ -8,21 +8,6 @@ pub struct Latency {
     hist: Histogram<u64>,
     /// Values beyond the range, clamped to its top.
     clamped: u64,
-}
-
-/// Percentiles of one histogram, in nanoseconds.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
-pub struct LatencySummary {
-    /// Median.
-    pub p50_ns: u64,
-    /// 99th percentile.
-    pub p99_ns: u64,
-    /// 99.9th percentile.
-    pub p999_ns: u64,
-    /// Largest value.
-    pub max_ns: u64,
-    /// Number of values.
-    pub count: u64,
 }
 
 const HIGHEST_NS: u64 = 100_000_000_000;
@@ -65,13 +50,14 @@ impl Latency {
         self.hist.len()
     }
 
-    /// p50, p99, p99.9, max and count.
+    /// p50, p99, p99.9, max and count, in the run folder's form (`latency.json`
+    /// holds them as they are).
     #[must_use]
-    pub fn summary(&self) -> LatencySummary {
+    pub fn summary(&self) -> Quantiles {
         if self.hist.is_empty() {
-            return LatencySummary::default();
+            return Quantiles::default();
         }
-        LatencySummary {
+        Quantiles {
             p50_ns: self.hist.value_at_quantile(0.5),
             p99_ns: self.hist.value_at_quantile(0.99),
             p999_ns: self.hist.value_at_quantile(0.999),

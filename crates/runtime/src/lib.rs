@@ -19,7 +19,7 @@ pub use awake::keep_core_awake;
 pub use bell::{Bells, BellsError};
 pub use clock::{monotonic_ns, sleep_then_spin_ns, sleep_until_ns, spin_until_ns};
 pub use error::RoleError;
-pub use latency::{Latency, LatencySummary};
+pub use latency::Latency;
 pub use rt::{Granted, Refused, RtRequest};
 
 /// The cell of a scenario, as every process of it derives it: its name, its
