@@ -27,12 +27,17 @@ const FAULT_AUXILIARY_GRACE: Duration = Duration::from_millis(100);
 /// The least a role gets to exit after `Shutdown` in a fault stop.
 const FAULT_MIN_ROLE_GRACE: Duration = Duration::from_millis(100);
 
+/// One thing a fault stop tells: as text, and as data.
+struct Item {
+    text: String,
+    cause: Cause,
+}
+
 /// What the supervisor tells of a fault: the root cause first, then what followed.
 struct Account {
     found_at_ns: u64,
-    items: Vec<String>,
-    /// What each item is, as data, in the same order: the first is the root cause.
-    causes: Vec<Cause>,
+    /// The first is the root cause.
+    items: Vec<Item>,
     /// Roles found dead or hung.
     gone: Vec<Role>,
     /// Roles the supervisor killed, found hung.
@@ -44,7 +49,8 @@ struct Account {
 
 impl Account {
     fn text(&self) -> String {
-        self.items.join("; then: ")
+        let texts: Vec<&str> = self.items.iter().map(|i| i.text.as_str()).collect();
+        texts.join("; then: ")
     }
 
     /// The suspect (the role the safe stop at `items[at]` blamed), once silent for
@@ -80,9 +86,8 @@ impl Account {
                 self.killed.push(role);
             }
             self.gone.push(role);
-            self.items.insert(at, text);
-            self.causes
-                .insert(at, Cause::of(role.name(), CauseKind::Hung));
+            let cause = Cause::of(role.name(), CauseKind::Hung);
+            self.items.insert(at, Item { text, cause });
             self.suspect = None;
         }
     }
@@ -115,42 +120,42 @@ impl FaultStop<'_> {
         let mut account = Account {
             found_at_ns: found_at,
             items: Vec::new(),
-            causes: Vec::new(),
             gone: Vec::new(),
             killed: Vec::new(),
             suspect: None,
         };
         for f in found {
-            account.causes.push(f.cause());
+            let cause = f.cause();
             let blames = f.blames();
-            match f {
+            let text = match f {
                 Finding::Died { who, text } => {
                     if let Some(r) = Role::ALL.into_iter().find(|r| r.name() == who) {
                         account.gone.push(r);
                     }
-                    account.items.push(text);
+                    text
                 }
                 Finding::Hung { role, text } => {
                     if kill_role(self.procs, role.name()) {
                         account.killed.push(role);
                     }
                     account.gone.push(role);
-                    account.items.push(text);
+                    text
                 }
-                Finding::Lag { text } => account.items.push(text),
+                Finding::Lag { text } => text,
                 Finding::SafeStop { text, .. } => {
-                    account.items.push(text);
                     if let Some(r) = blames
                         && !account.gone.contains(&r)
                         && account.suspect.is_none()
                     {
-                        account.suspect = Some((r, account.items.len() - 1));
+                        account.suspect = Some((r, account.items.len()));
                     }
+                    text
                 }
-            }
+            };
+            account.items.push(Item { text, cause });
         }
         account.check_suspect(self.procs, self.link);
-        let first_root = account.causes[0].clone();
+        let first_root = account.items[0].cause.clone();
         progress(Progress::Fault {
             root: first_root.clone(),
             text: account.text(),
@@ -191,9 +196,9 @@ impl FaultStop<'_> {
                 account.check_suspect(procs, link);
             },
         );
-        if account.causes[0] != first_root {
+        if account.items[0].cause != first_root {
             progress(Progress::Fault {
-                root: account.causes[0].clone(),
+                root: account.items[0].cause.clone(),
                 text: account.text(),
                 revised: true,
             });
