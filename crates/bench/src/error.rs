@@ -154,24 +154,9 @@ pub enum BenchError {
         #[source]
         source: serde_json::Error,
     },
-    /// A config file a cell is made from cannot be read.
-    #[error("cannot read {}", path.display())]
-    ReadConfig {
-        /// The file.
-        path: PathBuf,
-        /// Why.
-        #[source]
-        source: io::Error,
-    },
-    /// A config file a cell is made from is not TOML.
-    #[error("{}", path.display())]
-    ParseConfig {
-        /// The file.
-        path: PathBuf,
-        /// Where and why.
-        #[source]
-        source: toml::de::Error,
-    },
+    /// A config file a cell is made from cannot be read, or is not TOML.
+    #[error(transparent)]
+    ConfigFile(#[from] deltacell_config::ConfigFileError),
     /// A key of a config file that must be a table is something else.
     #[error("{}: `{key}` is not a table", file.display())]
     NotATable {

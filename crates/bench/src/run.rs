@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-use deltacell_config::Scenario;
+use deltacell_config::{Scenario, read_table};
 use deltacell_msgs::{Cell, Mode, PlantState};
 use deltacell_report::run_folder::{self, Granted, LatencyFile, LatencyRun, Quantiles};
 use deltacell_runtime::{Latency, RtRequest, monotonic_ns};
@@ -499,20 +499,6 @@ fn table_of(doc: &toml::Table, key: &str, file: &Path) -> Result<toml::Table, Be
             key: key.to_string(),
         }),
     }
-}
-
-/// The config file `path` as a TOML table.
-fn read_table(path: &Path) -> Result<toml::Table, BenchError> {
-    std::fs::read_to_string(path)
-        .map_err(|source| BenchError::ReadConfig {
-            path: path.to_path_buf(),
-            source,
-        })?
-        .parse()
-        .map_err(|source| BenchError::ParseConfig {
-            path: path.to_path_buf(),
-            source,
-        })
 }
 
 /// One of the benchmark's own TOML fragments.

@@ -472,15 +472,7 @@ pub fn campaign(
     let (config, scenario) = match &opts.cell {
         None => (opts.config.clone(), original),
         Some(name) => {
-            let text =
-                std::fs::read_to_string(&opts.config).map_err(|source| ChaosError::ReadConfig {
-                    path: opts.config.clone(),
-                    source,
-                })?;
-            let mut doc: toml::Table = text.parse().map_err(|source| ChaosError::ParseConfig {
-                path: opts.config.clone(),
-                source,
-            })?;
+            let mut doc = deltacell_config::read_table(&opts.config)?;
             let cell_table = doc
                 .entry("cell")
                 .or_insert_with(|| toml::Value::Table(toml::Table::new()));

@@ -7,7 +7,7 @@
 use std::io;
 use std::path::PathBuf;
 
-use deltacell_config::{ConfigError, MAX_ITERATIONS};
+use deltacell_config::{ConfigError, ConfigFileError, MAX_ITERATIONS};
 use thiserror::Error;
 
 use crate::campaign::ROLES;
@@ -59,24 +59,9 @@ pub enum ChaosError {
         /// The names it could be, as a list.
         expected: String,
     },
-    /// The config cannot be read (to make the `--cell` copy).
-    #[error("cannot read {}", path.display())]
-    ReadConfig {
-        /// The config.
-        path: PathBuf,
-        /// Why.
-        #[source]
-        source: io::Error,
-    },
-    /// The config is not TOML (read to make the `--cell` copy).
-    #[error("{}", path.display())]
-    ParseConfig {
-        /// The config.
-        path: PathBuf,
-        /// Where and why.
-        #[source]
-        source: toml::de::Error,
-    },
+    /// The config cannot be read, or is not TOML (read to make the `--cell` copy).
+    #[error(transparent)]
+    ConfigFile(#[from] ConfigFileError),
     /// The `--cell` copy of the config cannot be serialized.
     #[error("--cell {cell:?}: cannot serialize the copy of the config")]
     SerializeCopy {
@@ -156,8 +141,7 @@ impl ChaosError {
             | Self::StallInLockstep
             | Self::StallOfAnotherRole
             | Self::UnknownController { .. }
-            | Self::ReadConfig { .. }
-            | Self::ParseConfig { .. }
+            | Self::ConfigFile(_)
             | Self::SerializeCopy { .. }
             | Self::Cell { .. }
             | Self::TooLong { .. } => 2,

@@ -15,8 +15,11 @@
 //! assert_eq!(s.references.len(), 800);
 //! ```
 
+mod file;
 mod raw;
 mod scenario;
+
+pub use file::{ConfigFileError, read_table};
 
 pub use scenario::{
     AuxiliarySpec, ConfigError, ControllerGains, ControllerSpec, DEFAULT_SITE, FleetSpec,
