@@ -1132,30 +1132,11 @@ mod tests {
 
     fn synthetic_run() -> Run {
         use crate::data::{ControllerRun, Latency, RunSummary};
-        use deltacell_report::{Axes, IterationMetrics};
-        let metrics = |k: u32| IterationMetrics {
-            k,
-            rmse_mm: Axes {
-                x: 10.0 / f64::from(k),
-                y: 0.0,
-                z: 5.0 / f64::from(k),
-            },
-            maxae_mm: Axes {
-                x: 20.0 / f64::from(k),
-                y: 0.0,
-                z: 9.0 / f64::from(k),
-            },
-            rmse_joint_rad: [0.1; 3],
-            torque_rms_nm: [1.0; 3],
-            torque_max_nm: 2.0,
-            torque_limit_hits: 0,
-            samples: 100,
-            skipped_samples: 0,
-        };
+        use deltacell_report::IterationMetrics;
         let controller = |name: &str, n: u32, failure: Option<&str>| ControllerRun {
             name: name.into(),
             kind: "mbilc".into(),
-            iterations: (1..=n).map(metrics).collect(),
+            iterations: (1..=n).map(IterationMetrics::example).collect(),
             failure: failure.map(str::to_string),
             trace: Vec::new(),
         };

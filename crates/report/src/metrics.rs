@@ -51,6 +51,36 @@ pub struct IterationMetrics {
     pub skipped_samples: u32,
 }
 
+impl IterationMetrics {
+    /// A made-up iteration `k` whose errors fall as 1/k: for the tests and
+    /// examples of the crates that write, trim or draw run files, so that they
+    /// need not spell out every field.
+    #[doc(hidden)]
+    #[must_use]
+    pub fn example(k: u32) -> Self {
+        let k_f = f64::from(k);
+        Self {
+            k,
+            rmse_mm: Axes {
+                x: 10.0 / k_f,
+                y: 0.0,
+                z: 5.0 / k_f,
+            },
+            maxae_mm: Axes {
+                x: 20.0 / k_f,
+                y: 0.0,
+                z: 9.0 / k_f,
+            },
+            rmse_joint_rad: [0.1; 3],
+            torque_rms_nm: [1.0; 3],
+            torque_max_nm: 2.0,
+            torque_limit_hits: 0,
+            samples: 100,
+            skipped_samples: 0,
+        }
+    }
+}
+
 /// One sample of the cell as a receiver sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SampleRecord {

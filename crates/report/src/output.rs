@@ -493,7 +493,7 @@ mod tests {
     use nalgebra::Vector3;
 
     use super::*;
-    use crate::{Axes, SampleRecord};
+    use crate::SampleRecord;
 
     /// A scratch folder of this test process, empty.
     fn scratch(tag: &str) -> PathBuf {
@@ -510,28 +510,6 @@ mod tests {
             cell: "case".into(),
             seed: 1,
             period_s: 0.001,
-        }
-    }
-
-    fn metrics(k: u32) -> IterationMetrics {
-        IterationMetrics {
-            k,
-            rmse_mm: Axes {
-                x: 1.0,
-                y: 0.0,
-                z: 2.0,
-            },
-            maxae_mm: Axes {
-                x: 3.0,
-                y: 0.0,
-                z: 4.0,
-            },
-            rmse_joint_rad: [0.1; 3],
-            torque_rms_nm: [1.5; 3],
-            torque_max_nm: 2.5,
-            torque_limit_hits: 0,
-            samples: 2,
-            skipped_samples: 0,
         }
     }
 
@@ -572,7 +550,9 @@ mod tests {
         assert_eq!(w.fault().unwrap().to_string(), text);
         // Faulted: no CSV is written any more, the same error every time.
         assert_eq!(
-            w.iteration(&metrics(1), &rows(1)).unwrap_err().to_string(),
+            w.iteration(&IterationMetrics::example(1), &rows(1))
+                .unwrap_err()
+                .to_string(),
             text
         );
         w.end_controller(Some(format!("writing {e}"))).unwrap();
@@ -599,12 +579,15 @@ mod tests {
         let d = scratch("full-summary");
         let mut w = RunWriter::create(&d, header()).unwrap();
         w.begin_controller("mbilc", "mbilc").unwrap();
-        w.iteration(&metrics(1), &rows(1)).unwrap();
+        w.iteration(&IterationMetrics::example(1), &rows(1))
+            .unwrap();
         let before = |f: &str| fs::read(d.join(f)).unwrap();
         let (iterations, trace) = (before("iterations.csv"), before("trace.csv"));
         // summary.json of iteration 2 cannot be written: the CSVs lose its rows again.
         symlink("/dev/full", d.join("summary.tmp")).unwrap();
-        let e = w.iteration(&metrics(2), &rows(2)).unwrap_err();
+        let e = w
+            .iteration(&IterationMetrics::example(2), &rows(2))
+            .unwrap_err();
         assert!(
             e.to_string()
                 .contains("summary.json: No space left on device"),
@@ -645,7 +628,7 @@ mod tests {
         let c = ControllerResult {
             name: "pid".into(),
             kind: "pid".into(),
-            iterations: vec![metrics(1)],
+            iterations: vec![IterationMetrics::example(1)],
             failure: None,
             trace: rows(1),
         };

@@ -81,21 +81,12 @@ mod tests {
     fn a_lost_logger_s_files_are_cut_back_to_the_completed_iterations() {
         let dir = std::env::temp_dir().join(format!("deltacell-trim-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let metrics = |k: u32| deltacell_report::IterationMetrics {
-            k,
-            rmse_mm: deltacell_report::Axes::default(),
-            maxae_mm: deltacell_report::Axes::default(),
-            rmse_joint_rad: [0.0; 3],
-            torque_rms_nm: [0.0; 3],
-            torque_max_nm: 0.0,
-            torque_limit_hits: 0,
-            samples: 1,
-            skipped_samples: 0,
-        };
         let controller = |name: &str, n: u32| run_folder::ControllerResult {
             name: name.into(),
             kind: name.into(),
-            iterations: (1..=n).map(metrics).collect(),
+            iterations: (1..=n)
+                .map(deltacell_report::IterationMetrics::example)
+                .collect(),
             failure: None,
             trace: Vec::new(),
         };
