@@ -261,20 +261,7 @@ fn a_router_killed_mid_run_changes_nothing_and_the_cell_reconnects_when_it_retur
     assert_nothing_lost(&out);
     // The same results as `sim` of the same controller, byte for byte.
     let sim_out = dir.path().join("sim");
-    let n = iterations.to_string();
-    let s = common::run(
-        dir.path(),
-        &[
-            "sim",
-            cfg.to_str().unwrap(),
-            "--controller",
-            "mbilc",
-            "--iterations",
-            &n,
-            "--out",
-            sim_out.to_str().unwrap(),
-        ],
-    );
+    let s = common::sim_mbilc(dir.path(), &cfg, iterations, &sim_out);
     assert!(s.status.success(), "{}", stderr(&s));
     for f in ["trace.csv", "iterations.csv"] {
         assert!(
@@ -706,4 +693,27 @@ fn a_router_with_users_sees_only_the_cells_that_authenticate() {
     let no_id = format!("line/{no_name}");
     assert!(viewer.of(&no_id, "alive").is_empty(), "{}", viewer.dump());
     let _ = viewer.child.kill();
+}
+
+/// The fleet's failure detector (a token that vanishes mid-run) stays silent on a
+/// healthy cell beside a busy loop per core: the viewer sees every iteration
+/// once and the session's end, never `lost`.
+#[test]
+fn a_healthy_cell_beside_a_busy_loop_per_core_is_never_marked_lost() {
+    let _load = common::load::Load::per_core();
+    let dir = tempfile::tempdir().unwrap();
+    let name = unique("fleet_load");
+    let cfg = shipped_config("case1.toml", dir.path(), &name, "");
+    let port = free_port();
+    let viewer = Viewer::start(port);
+    let (mut cell, out) = start_cell(dir.path(), &cfg, 20, &["--fleet", &endpoint(port)]);
+    assert_eq!(cell.wait(), Some(0), "{}", cell.text());
+    let id = format!("line/{name}");
+    viewer.wait_for(Duration::from_secs(20), "the cell's end", |v| {
+        !v.of(&id, "gone").is_empty()
+    });
+    assert!(viewer.of(&id, "lost").is_empty(), "{}", viewer.dump());
+    assert_eq!(viewer.ks(&id), (1..=20).collect::<Vec<u64>>());
+    assert_eq!(viewer.last_state(&id).as_deref(), Some("completed"));
+    assert_nothing_lost(&out);
 }

@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use common::cell::{Supervisor, assert_all_gone, cell_config, unique};
-use common::{run, stderr, summary};
+use common::{run, sim_mbilc, stderr, summary};
 
 const ENOSPC: &str = "No space left on device (os error 28)";
 
@@ -75,24 +75,6 @@ fn start(dir: &Path, cfg: &Path, iterations: u32, out: &Path) -> Supervisor {
         dir,
         &[
             "run",
-            cfg.to_str().unwrap(),
-            "--controller",
-            "mbilc",
-            "--iterations",
-            &n,
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    )
-}
-
-/// `deltacell sim <cfg> --controller mbilc --iterations N --out <out>`.
-fn sim(dir: &Path, cfg: &Path, iterations: u32, out: &Path) -> std::process::Output {
-    let n = iterations.to_string();
-    run(
-        dir,
-        &[
-            "sim",
             cfg.to_str().unwrap(),
             "--controller",
             "mbilc",
@@ -279,7 +261,7 @@ fn sim_with_a_full_disk_names_the_file_and_keeps_a_parseable_summary() {
     for file in ["trace.csv", "iterations.csv"] {
         let out = dir.path().join(format!("out_{file}"));
         full_disk_for(&out, file);
-        let o = sim(dir.path(), &cfg, 2, &out);
+        let o = sim_mbilc(dir.path(), &cfg, 2, &out);
         let err = stderr(&o);
         assert_eq!(o.status.code(), Some(1), "{err}");
         let line = format!(
@@ -311,7 +293,7 @@ fn sim_with_run_mcap_on_a_full_disk_names_it_and_keeps_the_run() {
     let cfg = cell_config(dir.path(), &unique("sim_mcap_full"), "");
     let out = dir.path().join("out");
     full_disk_for(&out, "run.mcap");
-    let o = sim(dir.path(), &cfg, 2, &out);
+    let o = sim_mbilc(dir.path(), &cfg, 2, &out);
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(
@@ -353,7 +335,7 @@ fn a_disk_that_fills_up_mid_run_leaves_the_complete_iterations() {
     );
     // What a run writes, on a roomy disk.
     let reference = dir.path().join("reference");
-    let o = sim(dir.path(), &cfg, 4, &reference);
+    let o = sim_mbilc(dir.path(), &cfg, 4, &reference);
     assert!(o.status.success(), "{}", stderr(&o));
     let trace = fs::read_to_string(reference.join("trace.csv")).unwrap();
     let first = trace_of(&trace, "1");
@@ -389,7 +371,7 @@ fn a_disk_that_fills_up_mid_run_leaves_the_complete_iterations() {
         return;
     };
     let out = dir.path().join("sim").join("out");
-    let o = sim(dir.path(), &cfg, 4, &out);
+    let o = sim_mbilc(dir.path(), &cfg, 4, &out);
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(

@@ -68,6 +68,24 @@ pub fn sim(dir: &Path, config_name: &str, out: &str, extra: &[&str]) -> (Output,
     (run(dir, &args), out)
 }
 
+/// `deltacell sim <cfg> --controller mbilc --iterations N --out <out>`.
+pub fn sim_mbilc(dir: &Path, cfg: &Path, iterations: u32, out: &Path) -> Output {
+    let n = iterations.to_string();
+    run(
+        dir,
+        &[
+            "sim",
+            cfg.to_str().unwrap(),
+            "--controller",
+            "mbilc",
+            "--iterations",
+            &n,
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    )
+}
+
 /// stderr as text.
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()

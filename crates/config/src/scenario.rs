@@ -221,6 +221,9 @@ pub struct FleetSpec {
     pub password_file: Option<PathBuf>,
 }
 
+/// `[fleet] lease_ms` unless set: a silent link is gone within a second.
+pub const DEFAULT_LEASE_MS: u64 = 1000;
+
 /// The site a fleet without `[fleet] site` reports under.
 pub const DEFAULT_SITE: &str = "line";
 
@@ -234,7 +237,7 @@ impl FleetSpec {
             connect: vec![endpoint.to_string()],
             listen: Vec::new(),
             control: Vec::new(),
-            lease_ms: 1000,
+            lease_ms: DEFAULT_LEASE_MS,
             remote_stop: false,
             users_file: None,
             user: None,
@@ -840,7 +843,7 @@ fn fleet(c: &Check<'_>, path: &Path, f: &raw::Fleet) -> Result<FleetSpec, Config
     }
     let lease_ms = c.range(
         "fleet.lease_ms",
-        f.lease_ms.unwrap_or(1000.0),
+        f.lease_ms.unwrap_or(DEFAULT_LEASE_MS as f64),
         100.0,
         false,
         60_000.0,

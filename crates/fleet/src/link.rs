@@ -46,7 +46,7 @@ impl Link {
             mode,
             connect,
             listen,
-            lease_ms: 1000,
+            lease_ms: deltacell_config::DEFAULT_LEASE_MS,
             user: None,
             users_file: None,
         }

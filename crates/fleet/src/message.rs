@@ -113,12 +113,6 @@ impl CellStatus {
         }
     }
 
-    /// `<site>/<cell>`.
-    #[must_use]
-    pub fn id(&self) -> String {
-        format!("{}/{}", self.site, self.cell)
-    }
-
     /// The status after `event`; `samples` is the samples per iteration.
     pub fn apply(&mut self, event: &Progress, samples: u64) {
         self.events_seen += 1;
