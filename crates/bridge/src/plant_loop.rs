@@ -89,12 +89,16 @@ pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleErro
         let Some(mut r) = plant.begin_run(&mut ctx, device, &start, &cost)? else {
             continue;
         };
-        let outcome = match plant.cycles(&mut ctx, device, &mut r) {
+        let cycles = {
+            let on = Enabled(&mut *device);
+            plant.cycles(&mut ctx, &mut *on.0, &mut r)
+        }; // Torque off here, however the cycles ended: a wire error or a panic too.
+        let outcome = match cycles {
             Ok(()) => Outcome::Finished,
             Err(Halt::End(o)) => o,
             Err(Halt::Wire(e)) => return Err(e),
         };
-        if end_run(&mut ctx, device, &r.lateness, outcome) {
+        if end_run(&mut ctx, &r.lateness, outcome) {
             break;
         }
     }
@@ -208,6 +212,10 @@ impl Plant {
         let lateness = Lateness::new(&self.timing, self.h_ns);
         show(&mut ctx.status, &lateness);
         ctx.status.clear_stop();
+        // Drop commands and setpoints of an earlier run (before the device is
+        // enabled: nothing may return between its enable and the cycles' guard).
+        while self.command_sub.receive()?.is_some() {}
+        while self.setpoint_sub.receive()?.is_some() {}
         if let Err(why) = self.refusal(device, realtime, cost) {
             ctx.status
                 .set_stop(stop_cause(StopKind::DeviceFault, Blame::Nobody, 0), &why);
@@ -215,9 +223,6 @@ impl Plant {
             return Ok(None);
         }
         ctx.report(RoleState::Running);
-        // Drop commands and setpoints of an earlier run.
-        while self.command_sub.receive()?.is_some() {}
-        while self.setpoint_sub.receive()?.is_some() {}
         // The supervisor's t0 (every role knows the schedule); 50 ms out otherwise.
         let t0_ns = if start.t0_ns > 0 {
             start.t0_ns
@@ -576,15 +581,20 @@ impl Plant {
     }
 }
 
-/// Torque off at the end of every run (a fault's included), and the run's end
-/// reported. True on a shutdown: the session ends.
-fn end_run(
-    ctx: &mut RoleContext,
-    device: &mut dyn Device,
-    lateness: &Lateness,
-    outcome: Outcome,
-) -> bool {
-    device.disable();
+/// An enabled device, disabled when this is dropped: torque off at the end of
+/// every run, whichever way its cycles end (finished, a fault, a wire error
+/// returned, a panic unwinding).
+struct Enabled<'d>(&'d mut dyn Device);
+
+impl Drop for Enabled<'_> {
+    fn drop(&mut self) {
+        self.0.disable();
+    }
+}
+
+/// The run's end reported (its device is disabled already). True on a
+/// shutdown: the session ends.
+fn end_run(ctx: &mut RoleContext, lateness: &Lateness, outcome: Outcome) -> bool {
     show(&mut ctx.status, lateness);
     match outcome {
         Outcome::Finished | Outcome::Stopped => ctx.report(RoleState::Finished),
@@ -866,6 +876,7 @@ fn fault(device: &dyn Device, e: &DeviceFault, n: u64, k: u32, i: usize) -> (Sto
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::device::Exchange;
     use crate::devices::IdealDevice;
 
     fn scenario() -> deltacell_config::Scenario {
@@ -877,6 +888,63 @@ mod tests {
 
     fn device() -> IdealDevice {
         IdealDevice::of(&scenario())
+    }
+
+    /// An ideal device that counts how often it was disabled.
+    struct Counting(IdealDevice, u32);
+
+    impl Device for Counting {
+        fn name(&self) -> &str {
+            self.0.name()
+        }
+        fn cycle_cost(&mut self) -> CycleCost {
+            self.0.cycle_cost()
+        }
+        fn enable(&mut self, realtime: bool) -> Result<(), DeviceFault> {
+            self.0.enable(realtime)
+        }
+        fn begin_iteration(
+            &mut self,
+            k: u32,
+            q0: &Vector3<f64>,
+            qd0: &Vector3<f64>,
+        ) -> Result<Joints, DeviceFault> {
+            self.0.begin_iteration(k, q0, qd0)
+        }
+        fn exchange(
+            &mut self,
+            cycle: u64,
+            torque: &Vector3<f64>,
+            answer_by_ns: u64,
+        ) -> Result<Option<Exchange>, DeviceFault> {
+            self.0.exchange(cycle, torque, answer_by_ns)
+        }
+        fn disable(&mut self) {
+            self.1 += 1;
+        }
+    }
+
+    /// Torque goes off once at the end of a run's cycles, whichever way they end:
+    /// returned (finished, a fault, a wire error) or a panic unwinding.
+    #[test]
+    fn an_enabled_device_is_disabled_once_however_the_cycles_end() {
+        let mut d = Counting(device(), 0);
+        d.enable(false).unwrap();
+        let ended: Result<(), Halt> = {
+            let on = Enabled(&mut d);
+            on.0.begin_iteration(1, &Vector3::zeros(), &Vector3::zeros())
+                .map(|_| ())
+                .map_err(|_| Halt::End(Outcome::Stopped))
+        };
+        assert!(ended.is_ok());
+        assert_eq!(d.1, 1, "disabled when its cycles returned");
+
+        let unwound = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            let _on = Enabled(&mut d);
+            panic!("a bug in a cycle");
+        }));
+        assert!(unwound.is_err());
+        assert_eq!(d.1, 2, "disabled while a panic unwound");
     }
 
     /// The wire's skip codes, cycle by cycle: the wake-up that finds an overrun
