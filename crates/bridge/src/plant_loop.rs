@@ -9,7 +9,7 @@
 use std::mem::MaybeUninit;
 
 use deltacell_msgs::{
-    Applied, Blame, CellError, Command, Control, LinkEvents, Mode, PlantState, Role, RoleState,
+    Applied, Blame, Command, Control, LinkEvents, Mode, PlantState, Role, RoleState,
     SKIPPED_DEVICE, SKIPPED_FIRST, SKIPPED_MORE, Setpoint, Stamp, Status, StopCause, StopKind,
     Topic,
 };
@@ -48,24 +48,7 @@ impl Outcome {
 
 /// Why the cycles of a run stopped before its end: how the run ends, or an error
 /// of the cell's wire (which ends the role at once, without the run's end).
-enum Halt {
-    End(Outcome),
-    Wire(RoleError),
-}
-
-impl From<RoleError> for Halt {
-    fn from(e: RoleError) -> Self {
-        Self::Wire(e)
-    }
-}
-
-impl From<CellError> for Halt {
-    fn from(e: CellError) -> Self {
-        Self::Wire(e.into())
-    }
-}
-
-deltacell_msgs::from_iceoryx2_errors!(Halt);
+type Halt = deltacell_runtime::Halt<Outcome, RoleError>;
 
 /// A safe stop of the run, from its cause and text.
 fn halt(stop: (StopCause, String)) -> Halt {

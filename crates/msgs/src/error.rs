@@ -58,36 +58,40 @@ pub mod __private {
 
 /// Implements `From` every iceoryx2 error the cell meets for `$target`, through
 /// [`CellError::ipc`] and `$target: From<CellError>`: `?` on an iceoryx2 call
-/// gives a typed error that says what was being done.
+/// gives a typed error that says what was being done. A generic target names its
+/// parameters and bounds: `from_iceoryx2_errors!(impl<E, W> Halt<E, W> where W:
+/// From<CellError>)`.
 #[macro_export]
 macro_rules! from_iceoryx2_errors {
+    (impl<$($g:ident),+> $target:ty where $($bound:tt)+) => {
+        $crate::from_iceoryx2_errors!(@list [$($g),+] [$target] [$($bound)+]);
+    };
     ($target:ty) => {
-        $crate::from_iceoryx2_errors!(@each $target;
+        $crate::from_iceoryx2_errors!(@list [] [$target] []);
+    };
+    (@list $gen:tt $target:tt $bound:tt) => {
+        $crate::from_iceoryx2_errors!(@each $gen $target $bound;
             port::publisher::PublisherCreateError => "creating a publisher",
             port::subscriber::SubscriberCreateError => "creating a subscriber",
-            port::listener::ListenerCreateError => "creating a listener",
-            port::listener::ListenerWaitError => "waiting for a wake-up",
-            port::notifier::NotifierCreateError => "creating a notifier",
-            port::notifier::NotifierNotifyError => "notifying",
             port::ReceiveError => "receiving a sample",
             port::SendError => "sending a sample",
             port::LoanError => "loaning a sample",
             node::NodeCreationFailure => "creating a node",
             node::NodeListFailure => "listing the nodes",
             service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError => "opening a topic",
-            service::builder::event::EventOpenOrCreateError => "opening a wake-up event",
             service::service_name::ServiceNameError => "naming a service",
             prelude::SemanticStringError => "naming a node",
         );
     };
-    (@each $target:ty; $($($seg:ident)::+ => $op:literal),* $(,)?) => {
-        $(
-            impl From<$crate::__private::iceoryx2::$($seg)::+> for $target {
-                fn from(e: $crate::__private::iceoryx2::$($seg)::+) -> Self {
-                    <$target>::from($crate::CellError::ipc($op, e))
-                }
+    (@each $gen:tt $target:tt $bound:tt; $($($seg:ident)::+ => $op:literal),* $(,)?) => {
+        $( $crate::from_iceoryx2_errors!(@one $gen $target $bound; $($seg)::+ => $op); )*
+    };
+    (@one [$($gen:tt)*] [$target:ty] [$($bound:tt)*]; $($seg:ident)::+ => $op:literal) => {
+        impl<$($gen)*> From<$crate::__private::iceoryx2::$($seg)::+> for $target where $($bound)* {
+            fn from(e: $crate::__private::iceoryx2::$($seg)::+) -> Self {
+                <$target>::from($crate::CellError::ipc($op, e))
             }
-        )*
+        }
     };
 }
 

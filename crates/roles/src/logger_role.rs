@@ -307,30 +307,13 @@ impl End {
 
 /// Why the passes of a run stopped: the run's end, or an error of the cell's
 /// wire (which ends the logger).
-enum Halt {
-    End(End),
-    Error(LoggerError),
-}
+type Halt = deltacell_runtime::Halt<End, LoggerError>;
 
 impl From<LoggerError> for Halt {
     fn from(e: LoggerError) -> Self {
-        Self::Error(e)
+        Self::Wire(e)
     }
 }
-
-impl From<RoleError> for Halt {
-    fn from(e: RoleError) -> Self {
-        Self::Error(e.into())
-    }
-}
-
-impl From<CellError> for Halt {
-    fn from(e: CellError) -> Self {
-        Self::Error(e.into())
-    }
-}
-
-deltacell_msgs::from_iceoryx2_errors!(Halt);
 
 /// A write failed (`writing <file>: <OS error>`): the run ends in safe stop.
 fn write_failed(why: String) -> Halt {
@@ -440,7 +423,7 @@ impl Logger {
                 Ok(0) => std::thread::sleep(Duration::from_micros(500)),
                 Ok(_) => {}
                 Err(Halt::End(end)) => return Ok(end),
-                Err(Halt::Error(e)) => return Err(e),
+                Err(Halt::Wire(e)) => return Err(e),
             }
         }
     }

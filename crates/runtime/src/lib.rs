@@ -11,6 +11,7 @@ mod bell;
 mod clock;
 pub mod context;
 mod error;
+mod halt;
 mod latency;
 pub mod lateness;
 mod rt;
@@ -19,6 +20,7 @@ pub use awake::keep_core_awake;
 pub use bell::{Bells, BellsError};
 pub use clock::{monotonic_ns, sleep_then_spin_ns, sleep_until_ns, spin_until_ns};
 pub use error::RoleError;
+pub use halt::Halt;
 pub use latency::Latency;
 pub use rt::{Granted, Refused, RtRequest};
 
