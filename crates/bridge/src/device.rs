@@ -49,7 +49,8 @@ pub struct LinkCounters {
     pub crc_failures: u64,
     /// Frames of the wrong size, version or kind.
     pub malformed: u64,
-    /// Valid frames of another cycle than the one awaited.
+    /// Valid frames of another cycle than the one awaited, or answers to a frame
+    /// sent before the awaited request (late answers).
     pub wrong_cycle: u64,
     /// Valid frames whose sequence number was not newer than the last accepted.
     pub stale: u64,

@@ -158,9 +158,14 @@ impl UdpDrive {
         Ok(sent_ns)
     }
 
-    /// The answer for `cycle`, if one is waiting: every datagram in the socket is
-    /// read, checked and counted; faults in the status word end the run.
-    fn take_answer(&mut self, cycle: u64) -> Result<Option<StateFrame>, DeviceFault> {
+    /// The answer for `cycle` to a frame sent at or after `since_ns`, if one is
+    /// waiting: every datagram in the socket is read, checked and counted; faults
+    /// in the status word end the run.
+    fn take_answer(
+        &mut self,
+        cycle: u64,
+        since_ns: u64,
+    ) -> Result<Option<StateFrame>, DeviceFault> {
         let mut buf = [0u8; STATE_LEN + 1];
         let mut answer = None;
         loop {
@@ -185,9 +190,11 @@ impl UdpDrive {
                 self.counters.stale += 1;
                 continue;
             }
-            // Another cycle's frame (a late answer): ignored, and its sequence
+            // Another cycle's frame, or an answer to a frame sent before this
+            // request (a late answer: requests share cycles, so a resend's
+            // second answer can name the awaited one): ignored, and its sequence
             // does not move the window either.
-            if f.cycle != cycle {
+            if f.cycle != cycle || f.echo_ns < since_ns {
                 self.counters.wrong_cycle += 1;
                 continue;
             }
@@ -210,14 +217,15 @@ impl UdpDrive {
         answer_by: u64,
         resend: bool,
     ) -> Result<Option<(StateFrame, u64)>, DeviceFault> {
-        let mut sent = self.send(control, cycle, torque)?;
+        let first = self.send(control, cycle, torque)?;
+        let mut sent = first;
         let lost_after = if self.lockstep || resend {
             self.limits.lockstep_lost_after_ns
         } else {
             self.limits.lost_after_ns
         };
         loop {
-            if let Some(f) = self.take_answer(answer_cycle)? {
+            if let Some(f) = self.take_answer(answer_cycle, first)? {
                 let now = monotonic_ns();
                 self.unanswered_since = None;
                 return Ok(Some((f, now - sent)));
