@@ -136,17 +136,28 @@ fn frames_of_the_wrong_cycle_size_version_or_sequence_are_ignored_and_counted() 
     let n = |a: &std::sync::atomic::AtomicU64| a.load(std::sync::atomic::Ordering::Relaxed);
     assert!(n(&injected.wrong_cycle) > 0);
     // A resend (an answer slower than 10 ms on a loaded machine) is answered
-    // twice: the second answer comes as a frame of a past cycle, unless it comes
+    // twice: the second answer is a late one (a wrong cycle), unless it comes
     // after the bridge stopped listening (a resend of the run's last exchanges;
-    // seen once: 145 of 146 with the host stalling a vCPU for 100 ms).
+    // seen once: 145 of 146 with the host stalling a vCPU for 100 ms). If the
+    // spoiler picked such a late answer, its stale copy is a copy of an ignored
+    // frame, so a wrong cycle too: at most one per resend moves from stale to
+    // wrong (seen: 152 wrong for 144 spoilt and 7 resent).
     let wrong = device_sum(&l, "wrong_cycle");
-    let (spoilt, resent) = (n(&injected.wrong_cycle), device_sum(&l, "retransmits"));
+    let stale = device_sum(&l, "stale");
+    let (spoilt, copied, resent) = (
+        n(&injected.wrong_cycle),
+        n(&injected.stale),
+        device_sum(&l, "retransmits"),
+    );
     assert!(
-        (spoilt..=spoilt + resent).contains(&wrong),
-        "{wrong} wrong-cycle frames counted, {spoilt} injected, {resent} resent"
+        stale <= copied && stale + resent >= copied,
+        "{stale} stale frames counted, {copied} injected, {resent} resent"
+    );
+    assert!(
+        (spoilt + copied..=spoilt + copied + resent).contains(&(wrong + stale)),
+        "{wrong} wrong-cycle and {stale} stale frames counted, {spoilt} and {copied} injected, {resent} resent"
     );
     assert_eq!(device_sum(&l, "malformed"), n(&injected.malformed));
-    assert_eq!(device_sum(&l, "stale"), n(&injected.stale));
     assert_eq!(device_sum(&l, "crc_failures"), 0);
     assert_same_as_sim(dir.path(), &cfg, &ro);
 }
