@@ -94,7 +94,6 @@ struct Plant {
     state_svc: Service<PlantState>,
     command_svc: Service<Command>,
     applied_svc: Service<Applied>,
-    _others: (Service<Status>, Service<Setpoint>),
     state_pub: Publisher<ipc::Service, PlantState, ()>,
     applied_pub: Publisher<ipc::Service, Applied, ()>,
     command_sub: Subscriber<ipc::Service, Command, ()>,
@@ -127,13 +126,11 @@ impl Plant {
         let state_svc = cell.open::<PlantState>(node, Topic::State)?;
         let command_svc = cell.open::<Command>(node, Topic::Command)?;
         let applied_svc = cell.open::<Applied>(node, Topic::Applied)?;
-        let status_svc = cell.open::<Status>(node, Topic::Status)?;
-        let setpoint_svc = cell.open::<Setpoint>(node, Topic::Setpoint)?;
         let state_pub = state_svc.publisher_builder().create()?;
         let applied_pub = applied_svc.publisher_builder().create()?;
         let command_sub = command_svc.subscriber_builder().create()?;
-        let status_sub = status_svc.subscriber_builder().create()?;
-        let setpoint_sub = setpoint_svc.subscriber_builder().create()?;
+        let status_sub = cell.subscriber(node, Topic::Status)?;
+        let setpoint_sub = cell.subscriber(node, Topic::Setpoint)?;
         let wake_controller = ctx.waker(Role::Controller);
         let wake_trajectory = ctx.waker(Role::Trajectory);
         let first = scenario.references.as_slice()[0];
@@ -141,7 +138,6 @@ impl Plant {
             state_svc,
             command_svc,
             applied_svc,
-            _others: (status_svc, setpoint_svc),
             state_pub,
             applied_pub,
             command_sub,

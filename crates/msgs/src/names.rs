@@ -531,6 +531,20 @@ impl Cell {
         }
     }
 
+    /// A subscriber of `topic`, its service opened as [`Cell::open`] does; the
+    /// port keeps the service alive (for a role that never asks who else is on
+    /// the topic).
+    ///
+    /// # Errors
+    /// iceoryx2's open/create error, or the subscriber's.
+    pub fn subscriber<T: std::fmt::Debug + ZeroCopySend + 'static>(
+        &self,
+        node: &Node<ipc::Service>,
+        topic: Topic,
+    ) -> Result<iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>, CellError> {
+        Ok(self.open::<T>(node, topic)?.subscriber_builder().create()?)
+    }
+
     /// Opens (or creates) the publish-subscribe service of `topic` with its QoS.
     ///
     /// # Errors

@@ -200,26 +200,11 @@ impl Subscriptions {
     fn open(ctx: &RoleContext) -> Result<Self, LoggerError> {
         let (cell, node) = (&ctx.cell, &ctx.node);
         Ok(Self {
-            state: cell
-                .open::<PlantState>(node, Topic::State)?
-                .subscriber_builder()
-                .create()?,
-            setpoint: cell
-                .open::<Setpoint>(node, Topic::Setpoint)?
-                .subscriber_builder()
-                .create()?,
-            command: cell
-                .open::<Command>(node, Topic::Command)?
-                .subscriber_builder()
-                .create()?,
-            applied: cell
-                .open::<Applied>(node, Topic::Applied)?
-                .subscriber_builder()
-                .create()?,
-            status: cell
-                .open::<Status>(node, Topic::Status)?
-                .subscriber_builder()
-                .create()?,
+            state: cell.subscriber(node, Topic::State)?,
+            setpoint: cell.subscriber(node, Topic::Setpoint)?,
+            command: cell.subscriber(node, Topic::Command)?,
+            applied: cell.subscriber(node, Topic::Applied)?,
+            status: cell.subscriber(node, Topic::Status)?,
         })
     }
 }
