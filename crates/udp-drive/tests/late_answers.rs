@@ -13,9 +13,10 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use deltacell_bridge::Device;
-use deltacell_config::Scenario;
-use deltacell_udp_drive::{EmulatorOptions, LinkLimits, UdpDrive, emulator};
+use deltacell_udp_drive::{LinkLimits, UdpDrive};
 use nalgebra::Vector3;
+
+mod support;
 
 /// Between the bridge and the drive: before forwarding each frame of the bridge,
 /// it forwards the previous one again (a resend), so the drive answers that first.
@@ -78,20 +79,9 @@ impl Drop for Resender {
 
 #[test]
 fn a_late_answer_to_an_earlier_frame_is_ignored_and_counted() {
-    let scenario = Scenario::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/case1.toml"),
-    )
-    .unwrap();
-    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let drive_addr = socket.local_addr().unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let drive = {
-        let (stop, scenario) = (Arc::clone(&stop), scenario.clone());
-        std::thread::spawn(move || {
-            emulator::serve(&socket, &scenario, EmulatorOptions::default(), &stop).unwrap()
-        })
-    };
-    let wire = Resender::start(drive_addr);
+    let scenario = support::case1();
+    let drive = support::Drive::start(&scenario);
+    let wire = Resender::start(drive.addr);
     let refs = scenario.references.as_slice();
     let first = refs[0];
     let mut d = UdpDrive::open(wire.addr, first.q, LinkLimits::default()).unwrap();
@@ -132,6 +122,5 @@ fn a_late_answer_to_an_earlier_frame_is_ignored_and_counted() {
     assert_eq!((c.crc_failures, c.malformed), (0, 0));
     d.disable();
     drop(wire);
-    stop.store(true, Ordering::Relaxed);
-    drive.join().unwrap();
+    drive.stop();
 }

@@ -5,34 +5,19 @@
 
 #[path = "../../../tests/support/counting_alloc.rs"]
 mod counting_alloc;
-
-use std::net::UdpSocket;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+mod support;
 
 use counting_alloc::counted;
 use deltacell_bridge::{Device, monotonic_ns};
-use deltacell_config::Scenario;
-use deltacell_udp_drive::{EmulatorOptions, LinkLimits, UdpDrive, emulator};
+use deltacell_udp_drive::{LinkLimits, UdpDrive};
 use nalgebra::Vector3;
 
 #[test]
 fn an_exchange_over_the_wire_allocates_nothing() {
-    let scenario = Scenario::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/case1.toml"),
-    )
-    .unwrap();
-    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let addr = socket.local_addr().unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let drive = {
-        let (stop, scenario) = (Arc::clone(&stop), scenario.clone());
-        std::thread::spawn(move || {
-            emulator::serve(&socket, &scenario, EmulatorOptions::default(), &stop).unwrap()
-        })
-    };
+    let scenario = support::case1();
+    let drive = support::Drive::start(&scenario);
     let first = scenario.references.as_slice()[0];
-    let mut d = UdpDrive::open(addr, first.q, LinkLimits::default()).unwrap();
+    let mut d = UdpDrive::open(drive.addr, first.q, LinkLimits::default()).unwrap();
     let torque = Vector3::new(0.5, -0.25, 0.1);
     for realtime in [false, true] {
         d.enable(realtime).unwrap();
@@ -60,7 +45,6 @@ fn an_exchange_over_the_wire_allocates_nothing() {
         );
         d.disable();
     }
-    stop.store(true, Ordering::Relaxed);
-    let report = drive.join().unwrap();
+    let report = drive.stop();
     assert_eq!(report.cycles, 2 * 600);
 }
