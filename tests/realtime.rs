@@ -295,6 +295,37 @@ fn a_time_triggered_cell_runs_and_reports_its_timer_slack_and_grants() {
     assert!(lockstep.status.success(), "{}", stderr(&lockstep));
 }
 
+/// A time-triggered plant whose controller shares its core sleeps on its bell for
+/// the command: polling there (SCHED_FIFO above the controller) would let the
+/// controller run only after each deadline, every command a miss.
+#[test]
+fn a_time_triggered_plant_sharing_its_core_with_the_controller_is_answered() {
+    let _turn = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = shipped_config(
+        "case1-realtime.toml",
+        dir.path(),
+        &unique("rt_shared"),
+        "[process.controller]\ncpu = 1\nwait = \"event\"\n",
+    );
+    // (Its own spin margin belongs to the time-triggered wait it no longer has.)
+    let mut doc: toml::Table = std::fs::read_to_string(&cfg).unwrap().parse().unwrap();
+    doc["process"]["controller"]
+        .as_table_mut()
+        .unwrap()
+        .remove("spin_margin_us");
+    std::fs::write(&cfg, toml::to_string(&doc).unwrap()).unwrap();
+    let (mut sup, out) = start(dir.path(), &cfg, 2);
+    assert_eq!(sup.wait(), Some(0), "{}", sup.text());
+    let run0 = &latency(&out)["runs"][0];
+    assert_nothing_lost(run0);
+    let skipped = run0["skipped_cycles"].as_u64().unwrap();
+    let misses = run0["command_misses"].as_u64().unwrap();
+    let answered = run0["round_trip"]["count"].as_u64().unwrap();
+    assert_eq!(answered, 1600 - skipped - misses, "{run0}");
+    assert!(answered >= 1600 / 2, "{run0}");
+}
+
 #[test]
 fn a_role_asked_to_keep_its_core_awake_does_and_says_so() {
     let _turn = one_at_a_time();

@@ -26,7 +26,9 @@ use iceoryx2::service::port_factory::publish_subscribe;
 use deltacell_config::{TimingSpec, WaitStrategy};
 
 use deltacell_runtime::RoleError;
-use deltacell_runtime::context::{Interrupt, RoleContext, SPIN_CHECKS, Waker, role_index, wake};
+use deltacell_runtime::context::{
+    Interrupt, RoleContext, SPIN_CHECKS, Waker, plant_polls_for_command, role_index, wake,
+};
 use deltacell_runtime::lateness::{Lateness, LatenessStop, Schedule, Wake};
 use deltacell_runtime::{monotonic_ns, sleep_until_ns, spin_until_ns};
 
@@ -106,6 +108,8 @@ struct Plant {
     trajectory_every: u64,
     controller_tt: bool,
     plant_tt: bool,
+    /// Realtime: polls for the command (else sleeps on its bell until it comes).
+    polls_for_command: bool,
     margin_ns: u64,
     /// Where every iteration starts (the path's first sample).
     q0: Vector3<f64>,
@@ -153,6 +157,7 @@ impl Plant {
             controller_tt: scenario.processes[role_index(Role::Controller)].wait
                 == WaitStrategy::TimeTriggered,
             plant_tt: ctx.wait == WaitStrategy::TimeTriggered,
+            polls_for_command: plant_polls_for_command(scenario),
             margin_ns: ctx.spin_margin_ns(),
             q0: first.q,
             qd0: first.qd,
@@ -218,7 +223,7 @@ impl Plant {
             },
             // Time-triggered peers poll on the schedule: nobody notifies them.
             notify_controller: !(realtime && self.controller_tt),
-            spin_for_command: realtime && self.plant_tt,
+            spin_for_command: realtime && self.polls_for_command,
             lateness,
             n: 0,
             held: Vector3::zeros(),
@@ -594,7 +599,8 @@ struct Run {
     schedule: Schedule,
     /// Time-triggered peers poll on the schedule: nobody notifies them.
     notify_controller: bool,
-    /// Realtime and time-triggered: the plant spins for the command.
+    /// Realtime: the plant spins for the command (time-triggered, the controller
+    /// on another core).
     spin_for_command: bool,
     lateness: Lateness,
     /// The cycle under way, numbered through the run.

@@ -13,7 +13,9 @@ use nalgebra::Vector3;
 use iceoryx2::prelude::PortFactory as _;
 
 use deltacell_runtime::RoleError;
-use deltacell_runtime::context::{Interrupt, RoleContext, SPIN_CHECKS, role_index, wake};
+use deltacell_runtime::context::{
+    Interrupt, RoleContext, SPIN_CHECKS, plant_polls_for_command, wake,
+};
 use deltacell_runtime::lateness::Schedule;
 use deltacell_runtime::{monotonic_ns, sleep_until_ns};
 
@@ -50,8 +52,7 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
             && setpoint_svc.dynamic_config().number_of_publishers() >= 1
     })?;
 
-    let plant_tt =
-        ctx.scenario.processes[role_index(Role::Plant)].wait == WaitStrategy::TimeTriggered;
+    let plant_polls = plant_polls_for_command(&ctx.scenario);
     let mut slots = vec![Setpoint::default(); SETPOINT_SLOTS].into_boxed_slice();
     let mut filled = vec![false; SETPOINT_SLOTS].into_boxed_slice();
     while let Some(start) = ctx.next_start()? {
@@ -78,7 +79,7 @@ pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
         // polls for the command in turn, so nobody notifies anybody.
         // (Without a t0 in Start, from another sender, it waits on events.)
         let time_triggered = realtime && ctx.wait == WaitStrategy::TimeTriggered && start.t0_ns > 0;
-        let notify_plant = !(realtime && plant_tt);
+        let notify_plant = !(realtime && plant_polls);
         let timing = ctx.scenario.timing;
         let margin_ns = ctx.spin_margin_ns();
         let schedule = Schedule {

@@ -317,6 +317,20 @@ impl RoleContext {
     }
 }
 
+/// Realtime: whether the time-triggered plant polls for its command. It does
+/// unless the controller is pinned to its own core: there a polling plant
+/// (SCHED_FIFO above it) would never let the controller run, so the controller
+/// rings the plant's bell and the plant sleeps on it until the deadline.
+#[must_use]
+pub fn plant_polls_for_command(scenario: &deltacell_config::Scenario) -> bool {
+    let (plant, controller) = (
+        &scenario.processes[role_index(Role::Plant)],
+        &scenario.processes[role_index(Role::Controller)],
+    );
+    plant.wait == WaitStrategy::TimeTriggered
+        && (plant.cpu.is_none() || plant.cpu != controller.cpu)
+}
+
 /// Index of `role` in `Scenario::processes`.
 #[must_use]
 pub fn role_index(role: Role) -> usize {
