@@ -99,13 +99,14 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
         }
     }
     // The realtime cell per rate and wait strategy: one 0.8 s iteration each; the
-    // 1 kHz time-triggered one as shipped, with the plant's core kept awake, and
-    // with the plant behind the UDP bridge, one after the other.
+    // time-triggered one as shipped and with the plant's keep_awake flipped (1 kHz
+    // ships it off, 10 kHz on), and at 1 kHz with the plant behind the UDP bridge,
+    // one after the other.
     let realtime: Vec<&serde_json::Value> = rows
         .iter()
         .filter(|r| r["transport"] == "cell realtime")
         .collect();
-    assert_eq!(realtime.len(), 9, "{realtime:?}");
+    assert_eq!(realtime.len(), 10, "{realtime:?}");
     let udp = "UDP bridge + drive emulator, plant cpu 1, controller cpu 0, drive cpu 1";
     let awake = "plant cpu 1, controller cpu 0 (cpu 1 awake)";
     assert_eq!(realtime[3]["placement"], "plant cpu 1, controller cpu 0");
@@ -114,7 +115,7 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
         realtime[4]["note"]
             .as_str()
             .unwrap()
-            .contains("the plant's core kept awake"),
+            .contains("the plant's keep_awake flipped from the shipped: kept awake"),
         "{}",
         realtime[4]
     );
@@ -142,12 +143,8 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
             "SCHED_FIFO 80/79",
             "plant+controller cpu 1",
         ),
-        (
-            10_000,
-            "spin_then_event",
-            "SCHED_FIFO 80/79",
-            "plant cpu 1, controller cpu 0",
-        ),
+        (10_000, "spin_then_event", "SCHED_FIFO 80/79", awake),
+        (10_000, "time_triggered", "SCHED_FIFO 80/79", awake),
         (
             10_000,
             "time_triggered",

@@ -711,9 +711,9 @@ enum Placement {
     /// The rate's shipped realtime config's (plant alone on cpu 1, controller on cpu
     /// 0 with trajectory and logger).
     Realtime,
-    /// The same with the plant's core kept awake (`keep_awake = true` on the
-    /// plant): the A/B of a SCHED_IDLE busy loop beside the shipped placement.
-    RealtimeAwake,
+    /// The same with the plant's `keep_awake` flipped: the A/B of a SCHED_IDLE
+    /// busy loop beside the shipped placement (1 kHz ships it off, 10 kHz on).
+    RealtimeFlipped,
     /// The whole cell of [`UDP_FILE`]: the same realtime placement with the UDP
     /// bridge as the plant and the drive emulator (an auxiliary process) at the
     /// other end of a loopback wire, on a free port of its own.
@@ -725,18 +725,30 @@ const UDP_FILE: &str = "case1-udp.toml";
 
 /// The realtime rows of each rate: wait, placement, SCHED_FIFO 80/79 + mlockall on
 /// plant and controller. Event waits share a core (a cross-core wake-up costs ~80
-/// µs here); busy-polling ones get a core each. The 1 kHz time-triggered cell runs
-/// twice side by side: direct, and with the plant behind the UDP bridge.
-const REALTIME_CASES: [(u32, RtWait, Placement, bool); 9] = [
+/// µs here); busy-polling ones get a core each. The time-triggered cell runs as
+/// shipped and with the plant's `keep_awake` flipped, side by side; at 1 kHz also
+/// with the plant behind the UDP bridge.
+const REALTIME_CASES: [(u32, RtWait, Placement, bool); 10] = [
     (1000, RtWait::Event, Placement::Config, false),
     (1000, RtWait::Event, Placement::Config, true),
     (1000, RtWait::SpinThenEvent, Placement::Realtime, true),
     (1000, RtWait::TimeTriggered, Placement::Realtime, true),
-    (1000, RtWait::TimeTriggered, Placement::RealtimeAwake, true),
+    (
+        1000,
+        RtWait::TimeTriggered,
+        Placement::RealtimeFlipped,
+        true,
+    ),
     (1000, RtWait::TimeTriggered, Placement::Udp, true),
     (10_000, RtWait::Event, Placement::Config, true),
     (10_000, RtWait::SpinThenEvent, Placement::Realtime, true),
     (10_000, RtWait::TimeTriggered, Placement::Realtime, true),
+    (
+        10_000,
+        RtWait::TimeTriggered,
+        Placement::RealtimeFlipped,
+        true,
+    ),
 ];
 
 /// The scheduling label of a row.
@@ -785,6 +797,15 @@ fn rate_source(o: &BenchOptions, rate: &Rate) -> Result<RateSource, BenchError> 
             o.config.display()
         ),
     })
+}
+
+/// Whether `[process.plant]` keeps its core awake.
+fn plant_awake(processes: &toml::Table) -> bool {
+    processes
+        .get("plant")
+        .and_then(|t| t.get("keep_awake"))
+        .and_then(toml::Value::as_bool)
+        == Some(true)
 }
 
 /// "plant+controller cpu 1" or "plant cpu 1, controller cpu 0" from `[process]`.
@@ -863,10 +884,11 @@ fn realtime_config(
     let mut processes = match placement {
         Placement::Config => table_of(&read_table(&o.config)?, "process", &o.config)?,
         Placement::Realtime => src.realtime_processes.clone(),
-        Placement::RealtimeAwake => {
+        Placement::RealtimeFlipped => {
             let mut p = src.realtime_processes.clone();
             if let Some(t) = p.get_mut("plant").and_then(toml::Value::as_table_mut) {
-                t.insert("keep_awake".into(), true.into());
+                let awake = t.get("keep_awake").and_then(toml::Value::as_bool) == Some(true);
+                t.insert("keep_awake".into(), (!awake).into());
             }
             p
         }
@@ -1066,7 +1088,7 @@ fn realtime_rows(
             let mut name = format!("{tag}_rt{}_{}_{}", rate.hz, case.0.name(), u8::from(case.2));
             match case.1 {
                 Placement::Udp => name.push_str("_udp"),
-                Placement::RealtimeAwake => name.push_str("_awake"),
+                Placement::RealtimeFlipped => name.push_str("_flip"),
                 _ => {}
             }
             let made = match (&src, case.1) {
@@ -1130,9 +1152,15 @@ fn realtime_rows(
                 )
             }
             (Ok(s), Placement::Realtime) => format!("cell from {}", s.from),
-            (Ok(s), Placement::RealtimeAwake) => {
-                format!("cell from {}, the plant's core kept awake", s.from)
-            }
+            (Ok(s), Placement::RealtimeFlipped) => format!(
+                "cell from {}, the plant's keep_awake flipped from the shipped: {}",
+                s.from,
+                if plant_awake(&s.realtime_processes) {
+                    "not kept awake"
+                } else {
+                    "kept awake"
+                }
+            ),
             (_, Placement::Udp) => format!("cell from {UDP_FILE}"),
             (Err(_), _) => String::new(),
         }];
