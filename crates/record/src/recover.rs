@@ -63,6 +63,34 @@ pub fn recover(path: &Path) -> io::Result<Recovered> {
 fn recover_file(path: &Path) -> io::Result<Recovered> {
     let mut f = BufReader::new(File::open(path)?);
     let len = f.get_ref().metadata()?.len();
+    if is_complete(&mut f, len)? {
+        return Ok(Recovered {
+            was_complete: true,
+            iterations: Vec::new(),
+            kept_bytes: len,
+            cut_bytes: 0,
+        });
+    }
+    let scan = Scan::of(&mut f, len)?;
+    drop(f);
+    let tail = scan.tail(len);
+    let mut out = OpenOptions::new().write(true).open(path)?;
+    out.set_len(scan.cut)?;
+    out.seek(SeekFrom::Start(scan.cut))?;
+    let mut w = io::BufWriter::new(out);
+    w.write_all(&tail)?;
+    w.flush()?;
+    w.get_ref().sync_data()?;
+    Ok(Recovered {
+        was_complete: false,
+        kept_bytes: scan.cut,
+        cut_bytes: len - scan.cut,
+        iterations: scan.iterations,
+    })
+}
+
+/// The file begins as an MCAP file (else an error); whether it also ends as one.
+fn is_complete(f: &mut BufReader<File>, len: u64) -> io::Result<bool> {
     let mut magic = [0u8; 8];
     f.read_exact(&mut magic)?;
     if &magic != MAGIC {
@@ -71,251 +99,307 @@ fn recover_file(path: &Path) -> io::Result<Recovered> {
             "not an MCAP file (no magic)",
         ));
     }
-    if len >= 16 {
-        f.seek(SeekFrom::Start(len - 8))?;
-        f.read_exact(&mut magic)?;
-        if &magic == MAGIC {
-            return Ok(Recovered {
-                was_complete: true,
-                iterations: Vec::new(),
-                kept_bytes: len,
-                cut_bytes: 0,
-            });
+    if len < 16 {
+        return Ok(false);
+    }
+    f.seek(SeekFrom::Start(len - 8))?;
+    f.read_exact(&mut magic)?;
+    Ok(&magic == MAGIC)
+}
+
+/// What one pass over the records of a lost writer's file found, up to where it
+/// may be cut.
+#[derive(Default)]
+struct Scan {
+    schemas: BTreeMap<u16, (records::SchemaHeader, Vec<u8>)>,
+    channels: BTreeMap<u16, records::Channel>,
+    /// The chunks before the cut.
+    chunks: Vec<ChunkAt>,
+    /// The complete iterations: (run, controller, k).
+    iterations: Vec<(u32, String, u32)>,
+    /// Metadata and attachment records before the cut.
+    metadata_count: u32,
+    attachment_count: u32,
+    /// Where the file is cut: after the last iteration mark, else after the
+    /// session's first metadata record (the file's description), else after the
+    /// header.
+    cut: u64,
+    /// (chunks, metadata, attachments) before the cut.
+    at_cut: (usize, u32, u32),
+}
+
+impl Scan {
+    /// Reads the records from the header on, until the data end, the footer or a
+    /// record cut short.
+    fn of(f: &mut BufReader<File>, len: u64) -> io::Result<Self> {
+        let mut scan = Self {
+            cut: 8,
+            ..Self::default()
+        };
+        let mut pos = 8u64;
+        f.seek(SeekFrom::Start(pos))?;
+        loop {
+            let mut head = [0u8; 9];
+            if pos + 9 > len || f.read_exact(&mut head).is_err() {
+                break;
+            }
+            let opcode = head[0];
+            let body_len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
+            // A length past the end (or garbage of a record cut short): the end.
+            let end = (pos + 9).saturating_add(body_len);
+            if end > len {
+                break;
+            }
+            match opcode {
+                op::HEADER => scan.cut = end,
+                op::CHUNK => scan.chunk(f, pos, end)?,
+                op::MESSAGE_INDEX => scan.message_index(f, pos, end)?,
+                op::METADATA => scan.metadata(&read_body(f, body_len)?, end),
+                op::ATTACHMENT => scan.attachment_count += 1,
+                op::SCHEMA | op::CHANNEL => {
+                    let body = read_body(f, body_len)?;
+                    if let Ok(r) = mcap::parse_record(opcode, &body) {
+                        scan.definition(r);
+                    }
+                }
+                // A data end: the summary after it was cut short; keep the data.
+                op::DATA_END | op::FOOTER => break,
+                _ => {}
+            }
+            pos = end;
+            f.seek(SeekFrom::Start(pos))?;
         }
+        let (chunks, metadata, attachments) = scan.at_cut;
+        scan.chunks.truncate(chunks);
+        scan.metadata_count = metadata;
+        scan.attachment_count = attachments;
+        Ok(scan)
     }
 
-    let mut schemas: BTreeMap<u16, (records::SchemaHeader, Vec<u8>)> = BTreeMap::new();
-    let mut channels: BTreeMap<u16, records::Channel> = BTreeMap::new();
-    let mut chunks: Vec<ChunkAt> = Vec::new();
-    let mut iterations = Vec::new();
-    let mut metadata_count = 0u32;
-    let mut attachment_count = 0u32;
-    // Where the file may be cut: after the last iteration mark, else after the
-    // session's first metadata record (the file's description), else after the
-    // header.
-    let mut cut = 8u64;
-    let mut marks_at = (0usize, 0u32, 0u32);
-    let mut pos = 8u64;
-    f.seek(SeekFrom::Start(pos))?;
-    loop {
-        let mut head = [0u8; 9];
-        if pos + 9 > len || f.read_exact(&mut head).is_err() {
-            break;
-        }
-        let opcode = head[0];
-        let body_len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
-        // A length past the end (or garbage of a record cut short): the end.
-        let end = (pos + 9).saturating_add(body_len);
-        if end > len {
-            break;
-        }
-        match opcode {
-            op::HEADER => cut = end,
-            op::CHUNK => {
-                // The header fields, not the records.
-                let mut fixed = [0u8; 28];
-                f.read_exact(&mut fixed)?;
-                let compression = read_string(&mut f)?;
-                let mut size = [0u8; 8];
-                f.read_exact(&mut size)?;
-                let at = |i: usize| u64::from_le_bytes(fixed[i..i + 8].try_into().expect("8"));
-                let header = records::ChunkHeader {
-                    message_start_time: at(0),
-                    message_end_time: at(8),
-                    uncompressed_size: at(16),
-                    uncompressed_crc: u32::from_le_bytes(fixed[24..28].try_into().expect("4")),
-                    compression,
-                    compressed_size: u64::from_le_bytes(size),
-                };
-                if channels.is_empty() {
-                    let mut data = vec![0u8; header.compressed_size as usize];
-                    f.read_exact(&mut data)?;
-                    let reader = mcap::read::ChunkReader::new(header.clone(), &data)
-                        .map_err(io::Error::other)?;
-                    for r in reader {
-                        match r.map_err(io::Error::other)? {
-                            Record::Schema { header, data } => {
-                                schemas.insert(header.id, (header, data.into_owned()));
-                            }
-                            Record::Channel(c) => {
-                                channels.insert(c.id, c);
-                            }
-                            _ => {}
-                        }
-                    }
-                }
-                chunks.push(ChunkAt {
-                    offset: pos,
-                    length: end - pos,
-                    header,
-                    indexes: BTreeMap::new(),
-                    indexes_length: 0,
-                    messages: BTreeMap::new(),
-                });
+    /// A schema or channel record.
+    fn definition(&mut self, r: Record<'_>) {
+        match r {
+            Record::Schema { header, data } => {
+                self.schemas.insert(header.id, (header, data.into_owned()));
             }
-            op::MESSAGE_INDEX => {
-                let mut id = [0u8; 2];
-                f.read_exact(&mut id)?;
-                let id = u16::from_le_bytes(id);
-                let mut n = [0u8; 4];
-                f.read_exact(&mut n)?;
-                // Entries of (log time, offset): 16 bytes each.
-                let entries = u64::from(u32::from_le_bytes(n)) / 16;
-                if let Some(c) = chunks.last_mut() {
-                    c.indexes.insert(id, pos);
-                    c.indexes_length += end - pos;
-                    c.messages.insert(id, entries);
-                }
+            Record::Channel(c) => {
+                self.channels.insert(c.id, c);
             }
-            op::METADATA => {
-                let mut body = vec![0u8; body_len as usize];
-                f.read_exact(&mut body)?;
-                if let Ok(Record::Metadata(m)) = mcap::parse_record(opcode, &body) {
-                    metadata_count += 1;
-                    if m.name == ITERATION_MARK {
-                        let get = |k: &str| m.metadata.get(k).cloned().unwrap_or_default();
-                        iterations.push((
-                            get("run").parse().unwrap_or(0),
-                            get("controller"),
-                            get("k").parse().unwrap_or(0),
-                        ));
-                        cut = end;
-                        marks_at = (chunks.len(), metadata_count, attachment_count);
-                    } else if iterations.is_empty() {
-                        cut = end;
-                        marks_at = (chunks.len(), metadata_count, attachment_count);
-                    }
-                }
-            }
-            op::ATTACHMENT => attachment_count += 1,
-            op::SCHEMA | op::CHANNEL => {
-                let mut body = vec![0u8; body_len as usize];
-                f.read_exact(&mut body)?;
-                match mcap::parse_record(opcode, &body) {
-                    Ok(Record::Schema { header, data }) => {
-                        schemas.insert(header.id, (header, data.into_owned()));
-                    }
-                    Ok(Record::Channel(c)) => {
-                        channels.insert(c.id, c);
-                    }
-                    _ => {}
-                }
-            }
-            // A data end: the summary after it was cut short; keep the data.
-            op::DATA_END | op::FOOTER => break,
             _ => {}
         }
-        pos = end;
-        f.seek(SeekFrom::Start(pos))?;
     }
-    let (kept_chunks, metadata_count, attachment_count) = marks_at;
-    chunks.truncate(kept_chunks);
-    let ends = iterations.last().map_or_else(
-        || "no iteration complete".to_string(),
-        |(_, c, k)| format!("iteration {k} of {c}"),
-    );
 
-    drop(f);
-    let mut out = OpenOptions::new().write(true).open(path)?;
-    out.set_len(cut)?;
-    out.seek(SeekFrom::Start(cut))?;
-    let mut w = io::BufWriter::new(out);
-    let mut tail = Vec::new();
-    let recovered = records::Metadata {
-        name: RECOVERED_MARK.into(),
-        metadata: BTreeMap::from([
-            ("ends".to_string(), ends),
-            (
-                "by".to_string(),
-                "the supervisor, after the logger was lost: cut back to the last complete iteration, index added".to_string(),
-            ),
-            ("cut_bytes".to_string(), (len - cut).to_string()),
-        ]),
-    };
-    put_metadata(&mut tail, &recovered);
-    put(&mut tail, op::DATA_END, &0u32.to_le_bytes());
-    let summary_start = cut + tail.len() as u64;
-    for (h, data) in schemas.values() {
-        let mut b = Vec::new();
-        b.extend_from_slice(&h.id.to_le_bytes());
-        put_str(&mut b, &h.name);
-        put_str(&mut b, &h.encoding);
-        b.extend_from_slice(&(data.len() as u32).to_le_bytes());
-        b.extend_from_slice(data);
-        put(&mut tail, op::SCHEMA, &b);
-    }
-    for c in channels.values() {
-        let mut b = Vec::new();
-        b.extend_from_slice(&c.id.to_le_bytes());
-        b.extend_from_slice(&c.schema_id.to_le_bytes());
-        put_str(&mut b, &c.topic);
-        put_str(&mut b, &c.message_encoding);
-        let mut map = Vec::new();
-        for (k, v) in &c.metadata {
-            put_str(&mut map, k);
-            put_str(&mut map, v);
+    /// A chunk at `pos`: its header fields (the first chunk's records too, for the
+    /// schemas and channels the writer put in it).
+    fn chunk(&mut self, f: &mut BufReader<File>, pos: u64, end: u64) -> io::Result<()> {
+        let mut fixed = [0u8; 28];
+        f.read_exact(&mut fixed)?;
+        let compression = read_string(f)?;
+        let mut size = [0u8; 8];
+        f.read_exact(&mut size)?;
+        let at = |i: usize| u64::from_le_bytes(fixed[i..i + 8].try_into().expect("8"));
+        let header = records::ChunkHeader {
+            message_start_time: at(0),
+            message_end_time: at(8),
+            uncompressed_size: at(16),
+            uncompressed_crc: u32::from_le_bytes(fixed[24..28].try_into().expect("4")),
+            compression,
+            compressed_size: u64::from_le_bytes(size),
+        };
+        if self.channels.is_empty() {
+            let mut data = vec![0u8; header.compressed_size as usize];
+            f.read_exact(&mut data)?;
+            let reader =
+                mcap::read::ChunkReader::new(header.clone(), &data).map_err(io::Error::other)?;
+            for r in reader {
+                self.definition(r.map_err(io::Error::other)?);
+            }
         }
-        b.extend_from_slice(&(map.len() as u32).to_le_bytes());
-        b.extend_from_slice(&map);
-        put(&mut tail, op::CHANNEL, &b);
+        self.chunks.push(ChunkAt {
+            offset: pos,
+            length: end - pos,
+            header,
+            indexes: BTreeMap::new(),
+            indexes_length: 0,
+            messages: BTreeMap::new(),
+        });
+        Ok(())
     }
-    let mut per_channel: BTreeMap<u16, u64> = BTreeMap::new();
-    let (mut start, mut end) = (u64::MAX, 0u64);
-    for c in &chunks {
-        let h = &c.header;
-        let mut b = Vec::new();
-        for v in [h.message_start_time, h.message_end_time, c.offset, c.length] {
-            b.extend_from_slice(&v.to_le_bytes());
+
+    /// A message index at `pos`, of the chunk before it.
+    fn message_index(&mut self, f: &mut BufReader<File>, pos: u64, end: u64) -> io::Result<()> {
+        let mut id = [0u8; 2];
+        f.read_exact(&mut id)?;
+        let id = u16::from_le_bytes(id);
+        let mut n = [0u8; 4];
+        f.read_exact(&mut n)?;
+        // Entries of (log time, offset): 16 bytes each.
+        let entries = u64::from(u32::from_le_bytes(n)) / 16;
+        if let Some(c) = self.chunks.last_mut() {
+            c.indexes.insert(id, pos);
+            c.indexes_length += end - pos;
+            c.messages.insert(id, entries);
         }
-        b.extend_from_slice(&((c.indexes.len() * 10) as u32).to_le_bytes());
-        for (id, at) in &c.indexes {
+        Ok(())
+    }
+
+    /// A metadata record ending at `end`; the file may be cut after it if it is
+    /// an iteration mark, or a record before the first one (the file's
+    /// description).
+    fn metadata(&mut self, body: &[u8], end: u64) {
+        let Ok(Record::Metadata(m)) = mcap::parse_record(op::METADATA, body) else {
+            return;
+        };
+        self.metadata_count += 1;
+        if m.name == ITERATION_MARK {
+            let get = |k: &str| m.metadata.get(k).cloned().unwrap_or_default();
+            self.iterations.push((
+                get("run").parse().unwrap_or(0),
+                get("controller"),
+                get("k").parse().unwrap_or(0),
+            ));
+        } else if !self.iterations.is_empty() {
+            return;
+        }
+        self.cut = end;
+        self.at_cut = (
+            self.chunks.len(),
+            self.metadata_count,
+            self.attachment_count,
+        );
+    }
+
+    /// What goes after the cut of a `len`-byte file: the recovered mark, a data
+    /// end, the summary (schemas, channels, chunk indexes, statistics) and the
+    /// footer.
+    fn tail(&self, len: u64) -> Vec<u8> {
+        let ends = self.iterations.last().map_or_else(
+            || "no iteration complete".to_string(),
+            |(_, c, k)| format!("iteration {k} of {c}"),
+        );
+        let mut tail = Vec::new();
+        put_metadata(
+            &mut tail,
+            &records::Metadata {
+                name: RECOVERED_MARK.into(),
+                metadata: BTreeMap::from([
+                    ("ends".to_string(), ends),
+                    (
+                        "by".to_string(),
+                        "the supervisor, after the logger was lost: cut back to the last complete iteration, index added".to_string(),
+                    ),
+                    ("cut_bytes".to_string(), (len - self.cut).to_string()),
+                ]),
+            },
+        );
+        put(&mut tail, op::DATA_END, &0u32.to_le_bytes());
+        let summary_start = self.cut + tail.len() as u64;
+        for (h, data) in self.schemas.values() {
+            put_schema(&mut tail, h, data);
+        }
+        for c in self.channels.values() {
+            put_channel(&mut tail, c);
+        }
+        for c in &self.chunks {
+            put_chunk_index(&mut tail, c);
+        }
+        self.put_statistics(&mut tail);
+        let mut footer = Vec::new();
+        footer.extend_from_slice(&summary_start.to_le_bytes());
+        footer.extend_from_slice(&0u64.to_le_bytes());
+        footer.extend_from_slice(&0u32.to_le_bytes());
+        put(&mut tail, op::FOOTER, &footer);
+        tail.extend_from_slice(MAGIC);
+        tail
+    }
+
+    /// The statistics record: what an indexed reader shows before reading a
+    /// message.
+    fn put_statistics(&self, out: &mut Vec<u8>) {
+        let mut per_channel: BTreeMap<u16, u64> = BTreeMap::new();
+        let (mut start, mut end) = (u64::MAX, 0u64);
+        for c in &self.chunks {
+            for (id, n) in &c.messages {
+                *per_channel.entry(*id).or_default() += n;
+            }
+            if !c.messages.is_empty() {
+                start = start.min(c.header.message_start_time);
+                end = end.max(c.header.message_end_time);
+            }
+        }
+        let mut b = Vec::new();
+        b.extend_from_slice(&per_channel.values().sum::<u64>().to_le_bytes());
+        b.extend_from_slice(&(self.schemas.len() as u16).to_le_bytes());
+        b.extend_from_slice(&(self.channels.len() as u32).to_le_bytes());
+        b.extend_from_slice(&self.attachment_count.to_le_bytes());
+        // The recovered mark is one more.
+        b.extend_from_slice(&(self.metadata_count + 1).to_le_bytes());
+        b.extend_from_slice(&(self.chunks.len() as u32).to_le_bytes());
+        b.extend_from_slice(&(if end == 0 { 0 } else { start }).to_le_bytes());
+        b.extend_from_slice(&end.to_le_bytes());
+        b.extend_from_slice(&((per_channel.len() * 10) as u32).to_le_bytes());
+        for (id, n) in &per_channel {
             b.extend_from_slice(&id.to_le_bytes());
-            b.extend_from_slice(&at.to_le_bytes());
+            b.extend_from_slice(&n.to_le_bytes());
         }
-        b.extend_from_slice(&c.indexes_length.to_le_bytes());
-        put_str(&mut b, &h.compression);
-        b.extend_from_slice(&h.compressed_size.to_le_bytes());
-        b.extend_from_slice(&h.uncompressed_size.to_le_bytes());
-        put(&mut tail, op::CHUNK_INDEX, &b);
-        for (id, n) in &c.messages {
-            *per_channel.entry(*id).or_default() += n;
-        }
-        if !c.messages.is_empty() {
-            start = start.min(h.message_start_time);
-            end = end.max(h.message_end_time);
-        }
+        put(out, op::STATISTICS, &b);
     }
-    // Statistics: what an indexed reader shows before reading a message.
+}
+
+/// A record's body of `len` bytes.
+fn read_body(f: &mut impl Read, len: u64) -> io::Result<Vec<u8>> {
+    let mut body = vec![0u8; len as usize];
+    f.read_exact(&mut body)?;
+    Ok(body)
+}
+
+fn put_schema(out: &mut Vec<u8>, h: &records::SchemaHeader, data: &[u8]) {
     let mut b = Vec::new();
-    b.extend_from_slice(&per_channel.values().sum::<u64>().to_le_bytes());
-    b.extend_from_slice(&(schemas.len() as u16).to_le_bytes());
-    b.extend_from_slice(&(channels.len() as u32).to_le_bytes());
-    b.extend_from_slice(&attachment_count.to_le_bytes());
-    b.extend_from_slice(&(metadata_count + 1).to_le_bytes());
-    b.extend_from_slice(&(chunks.len() as u32).to_le_bytes());
-    b.extend_from_slice(&(if end == 0 { 0 } else { start }).to_le_bytes());
-    b.extend_from_slice(&end.to_le_bytes());
-    b.extend_from_slice(&((per_channel.len() * 10) as u32).to_le_bytes());
-    for (id, n) in &per_channel {
-        b.extend_from_slice(&id.to_le_bytes());
-        b.extend_from_slice(&n.to_le_bytes());
+    b.extend_from_slice(&h.id.to_le_bytes());
+    put_str(&mut b, &h.name);
+    put_str(&mut b, &h.encoding);
+    b.extend_from_slice(&(data.len() as u32).to_le_bytes());
+    b.extend_from_slice(data);
+    put(out, op::SCHEMA, &b);
+}
+
+fn put_channel(out: &mut Vec<u8>, c: &records::Channel) {
+    let mut b = Vec::new();
+    b.extend_from_slice(&c.id.to_le_bytes());
+    b.extend_from_slice(&c.schema_id.to_le_bytes());
+    put_str(&mut b, &c.topic);
+    put_str(&mut b, &c.message_encoding);
+    put_map(&mut b, &c.metadata);
+    put(out, op::CHANNEL, &b);
+}
+
+fn put_chunk_index(out: &mut Vec<u8>, c: &ChunkAt) {
+    let h = &c.header;
+    let mut b = Vec::new();
+    for v in [h.message_start_time, h.message_end_time, c.offset, c.length] {
+        b.extend_from_slice(&v.to_le_bytes());
     }
-    put(&mut tail, op::STATISTICS, &b);
-    let mut footer = Vec::new();
-    footer.extend_from_slice(&summary_start.to_le_bytes());
-    footer.extend_from_slice(&0u64.to_le_bytes());
-    footer.extend_from_slice(&0u32.to_le_bytes());
-    put(&mut tail, op::FOOTER, &footer);
-    tail.extend_from_slice(MAGIC);
-    w.write_all(&tail)?;
-    w.flush()?;
-    w.get_ref().sync_data()?;
-    Ok(Recovered {
-        was_complete: false,
-        iterations,
-        kept_bytes: cut,
-        cut_bytes: len - cut,
-    })
+    b.extend_from_slice(&((c.indexes.len() * 10) as u32).to_le_bytes());
+    for (id, at) in &c.indexes {
+        b.extend_from_slice(&id.to_le_bytes());
+        b.extend_from_slice(&at.to_le_bytes());
+    }
+    b.extend_from_slice(&c.indexes_length.to_le_bytes());
+    put_str(&mut b, &h.compression);
+    b.extend_from_slice(&h.compressed_size.to_le_bytes());
+    b.extend_from_slice(&h.uncompressed_size.to_le_bytes());
+    put(out, op::CHUNK_INDEX, &b);
+}
+
+/// A string map: its byte length, then each key and value.
+fn put_map(out: &mut Vec<u8>, m: &BTreeMap<String, String>) {
+    let mut map = Vec::new();
+    for (k, v) in m {
+        put_str(&mut map, k);
+        put_str(&mut map, v);
+    }
+    out.extend_from_slice(&(map.len() as u32).to_le_bytes());
+    out.extend_from_slice(&map);
 }
 
 fn read_string(r: &mut impl Read) -> io::Result<String> {
@@ -341,13 +425,7 @@ fn put_str(out: &mut Vec<u8>, s: &str) {
 fn put_metadata(out: &mut Vec<u8>, m: &records::Metadata) {
     let mut b = Vec::new();
     put_str(&mut b, &m.name);
-    let mut map = Vec::new();
-    for (k, v) in &m.metadata {
-        put_str(&mut map, k);
-        put_str(&mut map, v);
-    }
-    b.extend_from_slice(&(map.len() as u32).to_le_bytes());
-    b.extend_from_slice(&map);
+    put_map(&mut b, &m.metadata);
     put(out, op::METADATA, &b);
 }
 
