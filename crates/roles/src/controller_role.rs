@@ -5,16 +5,23 @@
 use deltacell_config::WaitStrategy;
 use deltacell_control::{AnyController, Controller, JointState};
 use deltacell_msgs::{
-    Command, Mode, PlantState, Role, RoleState, Setpoint, Stamp, StopCause, StopKind, Topic,
+    Command, Control, Mode, PlantState, Role, RoleState, Setpoint, Stamp, StopCause, StopKind,
+    Topic,
 };
 use deltacell_trajectory::Reference;
 use nalgebra::Vector3;
 
+use std::mem::MaybeUninit;
+
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::PortFactory as _;
+use iceoryx2::prelude::ipc;
+use iceoryx2::sample_mut_uninit::SampleMutUninit;
 
 use deltacell_runtime::RoleError;
 use deltacell_runtime::context::{
-    Interrupt, RoleContext, SPIN_CHECKS, plant_polls_for_command, wake,
+    Interrupt, RoleContext, SPIN_CHECKS, Waker, plant_polls_for_command, wake,
 };
 use deltacell_runtime::lateness::Schedule;
 use deltacell_runtime::{monotonic_ns, sleep_until_ns};
@@ -38,214 +45,356 @@ const SETPOINT_SLOTS: usize = 2 * deltacell_config::MAX_SETPOINT_LEAD as usize;
 /// # Errors
 /// Setup errors (iceoryx2, peers not connecting).
 pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
-    let cell = ctx.cell.clone();
-    let state_svc = cell.open::<PlantState>(&ctx.node, Topic::State)?;
-    let setpoint_svc = cell.open::<Setpoint>(&ctx.node, Topic::Setpoint)?;
-    let command_svc = cell.open::<Command>(&ctx.node, Topic::Command)?;
-    let state_sub = state_svc.subscriber_builder().create()?;
-    let setpoint_sub = setpoint_svc.subscriber_builder().create()?;
-    let command_pub = command_svc.publisher_builder().create()?;
-    let wake_plant = ctx.waker(Role::Plant);
-    ctx.wait_connected(|| {
-        command_svc.dynamic_config().number_of_subscribers() >= 2
-            && state_svc.dynamic_config().number_of_publishers() >= 1
-            && setpoint_svc.dynamic_config().number_of_publishers() >= 1
-    })?;
-
-    let plant_polls = plant_polls_for_command(&ctx.scenario);
-    let mut slots = vec![Setpoint::default(); SETPOINT_SLOTS].into_boxed_slice();
-    let mut filled = vec![false; SETPOINT_SLOTS].into_boxed_slice();
+    let mut ports = Ports::open(&mut ctx)?;
     while let Some(start) = ctx.next_start()? {
-        let run = start.run;
-        let Some(spec) = ctx.scenario.controllers.get(start.controller as usize) else {
-            ctx.status.set_stop(
-                StopCause::own(StopKind::NoController, 0),
-                &format!("no controller {} in the config", start.controller),
-            );
-            ctx.report(RoleState::SafeStop);
+        let Some(mut r) = begin_run(&mut ctx, &mut ports, &start) else {
             continue;
         };
-        let mut controller = ctx.scenario.build_controller(spec);
-        ctx.status.run = run;
-        ctx.status.done = 0;
-        ctx.status.clear_stop();
-        ctx.report(RoleState::Running);
-        filled.fill(false);
-        let mut iteration = 0u32;
-        let n_samples = ctx.scenario.references.len() as u64;
-        let total = u64::from(start.iterations) * n_samples;
-        let realtime = start.mode == Mode::Realtime;
-        // Time-triggered: poll from spin_margin before each state is due; the plant
-        // polls for the command in turn, so nobody notifies anybody.
-        // (Without a t0 in Start, from another sender, it waits on events.)
-        let time_triggered = realtime && ctx.wait == WaitStrategy::TimeTriggered && start.t0_ns > 0;
-        let notify_plant = !(realtime && plant_polls);
-        let timing = ctx.scenario.timing;
-        let margin_ns = ctx.spin_margin_ns();
-        let schedule = Schedule {
-            t0_ns: start.t0_ns,
-            h_ns: (ctx.scenario.period * 1e9).round() as u64,
-        };
-        let mut pending: Option<PlantState> = None;
-        let mut sent = 0u64;
-        let mut next = 0u64;
-        let mut waited_from = monotonic_ns();
-        let mut warmed = u64::MAX;
-        let mut polls = 0u32;
-        // Time-triggered: the next command's sample, loaned at the margin wake-up
-        // (after a period asleep the publisher's memory is cold; its first touch
-        // would sit on the round trip).
-        let mut loaned = None;
-        let end = 'run: loop {
-            while let Some(s) = setpoint_sub.receive()? {
-                let sp = *s.payload();
-                if sp.stamp.run == run && sp.stamp.cycle >= next {
-                    let slot = (sp.stamp.cycle % SETPOINT_SLOTS as u64) as usize;
-                    slots[slot] = sp;
-                    filled[slot] = true;
-                }
-            }
-            while let Some(s) = state_sub.receive()? {
-                let st = *s.payload();
-                if st.stamp.run != run || st.stamp.cycle < next {
-                    continue;
-                }
-                // A newer state supersedes one not answered: the plant moved on
-                // (a miss), so that sample was not acted on either.
-                if let Some(old) = pending.take() {
-                    skip(&mut controller, &mut iteration, &old);
-                }
-                if st.skipped == 0 {
-                    pending = Some(st);
-                } else {
-                    // Skipped by the plant (an overrun): no command is expected,
-                    // and the learning keeps what it had for this sample.
-                    skip(&mut controller, &mut iteration, &st);
-                    next = st.stamp.cycle + 1;
-                    ctx.status.cycle = st.stamp.cycle;
-                    ctx.status.done = next;
-                    if next == total {
-                        break 'run RoleState::Finished;
-                    }
-                }
-            }
-            if let Some(st) = pending {
-                let slot = (st.stamp.cycle % SETPOINT_SLOTS as u64) as usize;
-                if filled[slot] && slots[slot].stamp.cycle == st.stamp.cycle {
-                    let sp = slots[slot];
-                    filled[slot] = false;
-                    pending = None;
-                    if st.stamp.iteration != iteration {
-                        iteration = st.stamp.iteration;
-                        controller.begin_iteration(iteration);
-                    }
-                    let reference = Reference {
-                        t: sp.t,
-                        q: sp.q.into(),
-                        qd: sp.qd.into(),
-                        qdd: sp.qdd.into(),
-                        x: sp.x.into(),
-                    };
-                    let joints = JointState {
-                        q: st.q.into(),
-                        qd: st.qd.into(),
-                    };
-                    let t0 = monotonic_ns();
-                    let result = controller.step(st.stamp.sample as usize, &joints, &reference);
-                    let compute = monotonic_ns() - t0;
-                    let mut tau: Vector3<f64> = match result {
-                        Ok(t) => t,
-                        Err(e) => {
-                            ctx.status.set_stop(
-                                StopCause::own(StopKind::ControlLaw, st.stamp.cycle),
-                                &format!("cycle {}: {e}", st.stamp.cycle),
-                            );
-                            break 'run RoleState::SafeStop;
-                        }
-                    };
-                    match fault {
-                        Fault::NanAt(c) if c == st.stamp.cycle => tau.y = f64::NAN,
-                        Fault::OverLimitAt(c) if c == st.stamp.cycle => tau.x = 1e6,
-                        _ => {}
-                    }
-                    let sample = match loaned.take() {
-                        Some(s) => s,
-                        None => command_pub.loan_uninit()?,
-                    };
-                    sample
-                        .write_payload(Command {
-                            stamp: Stamp {
-                                time_ns: monotonic_ns(),
-                                seq: sent,
-                                ..st.stamp
-                            },
-                            tau: tau.into(),
-                            compute_ns: compute,
-                        })
-                        .send()?;
-                    if notify_plant {
-                        wake(&wake_plant);
-                    }
-                    sent += 1;
-                    ctx.status.cycle = st.stamp.cycle;
-                    next = st.stamp.cycle + 1;
-                    ctx.status.done = next;
-                    waited_from = monotonic_ns();
-                    if next == total {
-                        break 'run RoleState::Finished;
-                    }
-                    continue;
-                }
-            }
-            let due = schedule.due(next);
-            let now = monotonic_ns();
-            // The spin window: from the margin before the state is due until its
-            // slot ends (a plant that wakes late within its slot is still served
-            // at once; later than that, it overran and skips the cycle).
-            let spinning = time_triggered
-                && pending.is_none()
-                && now + margin_ns >= due
-                && now < due + schedule.h_ns;
-            // In the spin window the control topic is looked at every
-            // SPIN_CHECKS polls, so that the state poll stays tight.
-            polls = polls.wrapping_add(1);
-            if !spinning || polls.is_multiple_of(SPIN_CHECKS) {
-                if let Some(i) = ctx.interruption()? {
-                    if i == Interrupt::Shutdown {
-                        return shutdown(ctx);
-                    }
-                    break 'run i.end_state();
-                }
-                ctx.heartbeat();
-            }
-            if !time_triggered {
-                ctx.wait_step(waited_from, u64::MAX);
-                continue;
-            }
-            if pending.is_none() && now + margin_ns < due {
-                // Asleep until the margin before State `next` is due (in
-                // heartbeat-sized steps), then the law's memory is warmed.
-                let wake_at = (due - margin_ns).min(now + timing.heartbeat_ns);
-                sleep_until_ns(wake_at);
-                if wake_at == due - margin_ns && warmed != next {
-                    controller.warm((next % n_samples) as usize);
-                    warmed = next;
-                    if loaned.is_none() {
-                        loaned = Some(command_pub.loan_uninit()?);
-                    }
-                }
-            } else if spinning {
-                std::hint::spin_loop();
-            } else {
-                // The plant overran (its skipped states will come), or the state
-                // is here and its setpoint is not: poll without holding the CPU
-                // that the trajectory and logger share.
-                std::thread::sleep(LATE_POLL);
+        let end = loop {
+            if let Some(end) = r.step(&mut ctx, &mut ports, fault)? {
+                break end;
             }
         };
-        ctx.report(end);
+        if end == Ended::Shutdown {
+            return shutdown(ctx);
+        }
+        if let Ended::As(state) = end {
+            ctx.report(state);
+        }
     }
     shutdown(ctx)
+}
+
+/// The controller's ports, and the setpoints it holds while their states come.
+struct Ports {
+    state_sub: Subscriber<ipc::Service, PlantState, ()>,
+    setpoint_sub: Subscriber<ipc::Service, Setpoint, ()>,
+    command_pub: Publisher<ipc::Service, Command, ()>,
+    wake_plant: Option<Waker>,
+    /// Realtime: the plant polls for the command (nobody rings it).
+    plant_polls: bool,
+    /// Setpoints by cycle modulo [`SETPOINT_SLOTS`], and which are filled.
+    slots: Box<[Setpoint]>,
+    filled: Box<[bool]>,
+}
+
+impl Ports {
+    /// Opens the topics and ports, and waits for the peers.
+    fn open(ctx: &mut RoleContext) -> Result<Self, RoleError> {
+        let cell = ctx.cell.clone();
+        let state_svc = cell.open::<PlantState>(&ctx.node, Topic::State)?;
+        let setpoint_svc = cell.open::<Setpoint>(&ctx.node, Topic::Setpoint)?;
+        let command_svc = cell.open::<Command>(&ctx.node, Topic::Command)?;
+        let ports = Self {
+            state_sub: state_svc.subscriber_builder().create()?,
+            setpoint_sub: setpoint_svc.subscriber_builder().create()?,
+            command_pub: command_svc.publisher_builder().create()?,
+            wake_plant: ctx.waker(Role::Plant),
+            plant_polls: plant_polls_for_command(&ctx.scenario),
+            slots: vec![Setpoint::default(); SETPOINT_SLOTS].into_boxed_slice(),
+            filled: vec![false; SETPOINT_SLOTS].into_boxed_slice(),
+        };
+        ctx.wait_connected(|| {
+            command_svc.dynamic_config().number_of_subscribers() >= 2
+                && state_svc.dynamic_config().number_of_publishers() >= 1
+                && setpoint_svc.dynamic_config().number_of_publishers() >= 1
+        })?;
+        Ok(ports)
+    }
+
+    /// The setpoint of `cycle`, if it came (it is taken).
+    fn take_setpoint(&mut self, cycle: u64) -> Option<Setpoint> {
+        let slot = (cycle % SETPOINT_SLOTS as u64) as usize;
+        (self.filled[slot] && self.slots[slot].stamp.cycle == cycle).then(|| {
+            self.filled[slot] = false;
+            self.slots[slot]
+        })
+    }
+}
+
+/// How a run's loop ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Ended {
+    /// In this state, reported.
+    As(RoleState),
+    /// The session ends.
+    Shutdown,
+}
+
+/// A run's start: its controller built, the status reset; `None` (reported in
+/// safe stop) if the config has no such controller.
+fn begin_run(ctx: &mut RoleContext, ports: &mut Ports, start: &Control) -> Option<Run> {
+    let Some(spec) = ctx.scenario.controllers.get(start.controller as usize) else {
+        ctx.status.set_stop(
+            StopCause::own(StopKind::NoController, 0),
+            &format!("no controller {} in the config", start.controller),
+        );
+        ctx.report(RoleState::SafeStop);
+        return None;
+    };
+    let controller = ctx.scenario.build_controller(spec);
+    ctx.status.run = start.run;
+    ctx.status.done = 0;
+    ctx.status.clear_stop();
+    ctx.report(RoleState::Running);
+    ports.filled.fill(false);
+    let n_samples = ctx.scenario.references.len() as u64;
+    let realtime = start.mode == Mode::Realtime;
+    Some(Run {
+        run: start.run,
+        controller,
+        iteration: 0,
+        n_samples,
+        total: u64::from(start.iterations) * n_samples,
+        // Time-triggered: poll from spin_margin before each state is due; the
+        // plant polls for the command in turn, so nobody notifies anybody.
+        // (Without a t0 in Start, from another sender, it waits on events.)
+        time_triggered: realtime && ctx.wait == WaitStrategy::TimeTriggered && start.t0_ns > 0,
+        notify_plant: !(realtime && ports.plant_polls),
+        heartbeat_ns: ctx.scenario.timing.heartbeat_ns,
+        margin_ns: ctx.spin_margin_ns(),
+        schedule: Schedule {
+            t0_ns: start.t0_ns,
+            h_ns: (ctx.scenario.period * 1e9).round() as u64,
+        },
+        pending: None,
+        sent: 0,
+        next: 0,
+        waited_from: monotonic_ns(),
+        warmed: u64::MAX,
+        polls: 0,
+        loaned: None,
+    })
+}
+
+/// One run's state, from its start to its end.
+struct Run {
+    run: u32,
+    controller: AnyController,
+    /// The iteration the controller is in.
+    iteration: u32,
+    n_samples: u64,
+    /// Cycles of the run.
+    total: u64,
+    time_triggered: bool,
+    notify_plant: bool,
+    heartbeat_ns: u64,
+    margin_ns: u64,
+    schedule: Schedule,
+    /// A state not answered yet (its setpoint has not come).
+    pending: Option<PlantState>,
+    /// Commands sent.
+    sent: u64,
+    /// The next cycle to answer.
+    next: u64,
+    waited_from: u64,
+    /// The cycle whose sample the law's memory was warmed for.
+    warmed: u64,
+    polls: u32,
+    /// Time-triggered: the next command's sample, loaned at the margin wake-up
+    /// (after a period asleep the publisher's memory is cold; its first touch
+    /// would sit on the round trip).
+    loaned: Option<LoanedCommand>,
+}
+
+type LoanedCommand = SampleMutUninit<ipc::Service, MaybeUninit<Command>, ()>;
+
+impl Run {
+    /// One pass: what came is taken, a state whose setpoint is here is answered,
+    /// else the controller waits as its strategy says. `Some` when the run ends.
+    fn step(
+        &mut self,
+        ctx: &mut RoleContext,
+        ports: &mut Ports,
+        fault: Fault,
+    ) -> Result<Option<Ended>, RoleError> {
+        self.take_setpoints(ports)?;
+        if let Some(end) = self.take_states(ctx, ports)? {
+            return Ok(Some(end));
+        }
+        if let Some(st) = self.pending
+            && let Some(sp) = ports.take_setpoint(st.stamp.cycle)
+        {
+            self.pending = None;
+            return self.answer(ctx, ports, &st, &sp, fault);
+        }
+        self.wait(ctx, ports)
+    }
+
+    /// Setpoints of this run not yet answered, into their slots.
+    fn take_setpoints(&mut self, ports: &mut Ports) -> Result<(), RoleError> {
+        while let Some(s) = ports.setpoint_sub.receive()? {
+            let sp = *s.payload();
+            if sp.stamp.run == self.run && sp.stamp.cycle >= self.next {
+                let slot = (sp.stamp.cycle % SETPOINT_SLOTS as u64) as usize;
+                ports.slots[slot] = sp;
+                ports.filled[slot] = true;
+            }
+        }
+        Ok(())
+    }
+
+    /// States of this run: the newest live one is pending; one the plant skipped
+    /// (an overrun) is passed over. `Some` when that ends the run.
+    fn take_states(
+        &mut self,
+        ctx: &mut RoleContext,
+        ports: &mut Ports,
+    ) -> Result<Option<Ended>, RoleError> {
+        while let Some(s) = ports.state_sub.receive()? {
+            let st = *s.payload();
+            if st.stamp.run != self.run || st.stamp.cycle < self.next {
+                continue;
+            }
+            // A newer state supersedes one not answered: the plant moved on
+            // (a miss), so that sample was not acted on either.
+            if let Some(old) = self.pending.take() {
+                skip(&mut self.controller, &mut self.iteration, &old);
+            }
+            if st.skipped == 0 {
+                self.pending = Some(st);
+            } else {
+                // Skipped by the plant (an overrun): no command is expected,
+                // and the learning keeps what it had for this sample.
+                skip(&mut self.controller, &mut self.iteration, &st);
+                if let Some(end) = self.done(ctx, st.stamp.cycle) {
+                    return Ok(Some(end));
+                }
+            }
+        }
+        Ok(None)
+    }
+
+    /// Cycle `cycle` is dealt with; the run's end if it was the last.
+    fn done(&mut self, ctx: &mut RoleContext, cycle: u64) -> Option<Ended> {
+        self.next = cycle + 1;
+        ctx.status.cycle = cycle;
+        ctx.status.done = self.next;
+        (self.next == self.total).then_some(Ended::As(RoleState::Finished))
+    }
+
+    /// Runs the law on state `st` and setpoint `sp` and publishes the command
+    /// (with `fault` injected on its cycle). `Some` when the run ends: its last
+    /// cycle, or a law that failed (safe stop).
+    fn answer(
+        &mut self,
+        ctx: &mut RoleContext,
+        ports: &mut Ports,
+        st: &PlantState,
+        sp: &Setpoint,
+        fault: Fault,
+    ) -> Result<Option<Ended>, RoleError> {
+        if st.stamp.iteration != self.iteration {
+            self.iteration = st.stamp.iteration;
+            self.controller.begin_iteration(self.iteration);
+        }
+        let reference = Reference {
+            t: sp.t,
+            q: sp.q.into(),
+            qd: sp.qd.into(),
+            qdd: sp.qdd.into(),
+            x: sp.x.into(),
+        };
+        let joints = JointState {
+            q: st.q.into(),
+            qd: st.qd.into(),
+        };
+        let t0 = monotonic_ns();
+        let result = self
+            .controller
+            .step(st.stamp.sample as usize, &joints, &reference);
+        let compute = monotonic_ns() - t0;
+        let mut tau: Vector3<f64> = match result {
+            Ok(t) => t,
+            Err(e) => {
+                ctx.status.set_stop(
+                    StopCause::own(StopKind::ControlLaw, st.stamp.cycle),
+                    &format!("cycle {}: {e}", st.stamp.cycle),
+                );
+                return Ok(Some(Ended::As(RoleState::SafeStop)));
+            }
+        };
+        match fault {
+            Fault::NanAt(c) if c == st.stamp.cycle => tau.y = f64::NAN,
+            Fault::OverLimitAt(c) if c == st.stamp.cycle => tau.x = 1e6,
+            _ => {}
+        }
+        let sample = match self.loaned.take() {
+            Some(s) => s,
+            None => ports.command_pub.loan_uninit()?,
+        };
+        sample
+            .write_payload(Command {
+                stamp: Stamp {
+                    time_ns: monotonic_ns(),
+                    seq: self.sent,
+                    ..st.stamp
+                },
+                tau: tau.into(),
+                compute_ns: compute,
+            })
+            .send()?;
+        if self.notify_plant {
+            wake(&ports.wake_plant);
+        }
+        self.sent += 1;
+        let end = self.done(ctx, st.stamp.cycle);
+        self.waited_from = monotonic_ns();
+        Ok(end)
+    }
+
+    /// Nothing to answer: control and heartbeat, then sleep, spin or poll as the
+    /// wait strategy and the schedule say. `Some` when a control ends the run.
+    fn wait(
+        &mut self,
+        ctx: &mut RoleContext,
+        ports: &mut Ports,
+    ) -> Result<Option<Ended>, RoleError> {
+        let due = self.schedule.due(self.next);
+        let now = monotonic_ns();
+        // The spin window: from the margin before the state is due until its
+        // slot ends (a plant that wakes late within its slot is still served
+        // at once; later than that, it overran and skips the cycle).
+        let spinning = self.time_triggered
+            && self.pending.is_none()
+            && now + self.margin_ns >= due
+            && now < due + self.schedule.h_ns;
+        // In the spin window the control topic is looked at every SPIN_CHECKS
+        // polls, so that the state poll stays tight.
+        self.polls = self.polls.wrapping_add(1);
+        if !spinning || self.polls.is_multiple_of(SPIN_CHECKS) {
+            if let Some(i) = ctx.interruption()? {
+                if i == Interrupt::Shutdown {
+                    return Ok(Some(Ended::Shutdown));
+                }
+                return Ok(Some(Ended::As(i.end_state())));
+            }
+            ctx.heartbeat();
+        }
+        if !self.time_triggered {
+            ctx.wait_step(self.waited_from, u64::MAX);
+        } else if self.pending.is_none() && now + self.margin_ns < due {
+            // Asleep until the margin before State `next` is due (in
+            // heartbeat-sized steps), then the law's memory is warmed.
+            let wake_at = (due - self.margin_ns).min(now + self.heartbeat_ns);
+            sleep_until_ns(wake_at);
+            if wake_at == due - self.margin_ns && self.warmed != self.next {
+                self.controller.warm((self.next % self.n_samples) as usize);
+                self.warmed = self.next;
+                if self.loaned.is_none() {
+                    self.loaned = Some(ports.command_pub.loan_uninit()?);
+                }
+            }
+        } else if spinning {
+            std::hint::spin_loop();
+        } else {
+            // The plant overran (its skipped states will come), or the state
+            // is here and its setpoint is not: poll without holding the CPU
+            // that the trajectory and logger share.
+            std::thread::sleep(LATE_POLL);
+        }
+        Ok(None)
+    }
 }
 
 /// How often a time-triggered controller polls outside its spin window.
