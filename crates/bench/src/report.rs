@@ -195,98 +195,133 @@ impl Goal {
         }
     }
 
+    /// Every goal of the benchmark, judged on this run's rows, in the report's
+    /// order.
     pub(crate) fn evaluate(rows: &[Row]) -> Vec<Goal> {
-        let mut goals = Vec::new();
-        for r in rows
+        let rows = Rows(rows);
+        let mut goals = rows.cell_against_raw();
+        goals.extend(rows.jitter_against_timer_floor());
+        goals.extend(rows.time_triggered());
+        goals.push(rows.through_the_wire());
+        goals.push(rows.on_time_at_10_khz());
+        goals.extend(rows.worst_compute());
+        goals.push(rows.nothing_lost());
+        goals
+    }
+}
+
+/// Why a goal's value is missing: no such row, its error, or no value in it.
+fn why(r: Option<&Row>, what: &str) -> String {
+    match r {
+        None => format!("no {what} row"),
+        Some(r) => r
+            .error
+            .clone()
+            .unwrap_or_else(|| format!("{what} row has no value")),
+    }
+}
+
+/// A run's rows, and the goals judged on them.
+struct Rows<'a>(&'a [Row]);
+
+impl<'a> Rows<'a> {
+    /// The direct realtime cell (plant and controller over iceoryx2 only) at `hz`
+    /// with `wait` under SCHED_FIFO: the realtime goals are its (the cell behind a
+    /// wire is compared with it).
+    fn realtime(&self, hz: u32, wait: &str) -> Option<&'a Row> {
+        self.0.iter().find(|r| {
+            r.transport == REALTIME
+                && r.rate_hz == Some(hz)
+                && r.wait == wait
+                && is_fifo(&r.load)
+                && !behind_wire(r)
+        })
+    }
+
+    /// Each lockstep cell row's p99 against raw iceoryx2 in the same case.
+    fn cell_against_raw(&self) -> Vec<Goal> {
+        self.0
             .iter()
             .filter(|r| r.transport == "cell" && r.ratio_p99_vs_iceoryx2.is_some())
-        {
-            let ratio = r.ratio_p99_vs_iceoryx2.unwrap_or(f64::INFINITY);
-            goals.push(Goal {
-                goal: format!(
-                    "cell cycle p99 ≤ 1.25 × raw iceoryx2 p99 ({}, {}, {})",
-                    r.wait, r.placement, r.load
-                ),
-                measured: format!("{ratio:.2}×"),
-                met: ratio <= 1.25,
-            });
-        }
-        let why = |r: Option<&Row>, what: &str| match r {
-            None => format!("no {what} row"),
-            Some(r) => r
-                .error
-                .clone()
-                .unwrap_or_else(|| format!("{what} row has no value")),
-        };
-        // The direct cell (plant and controller over iceoryx2 only): the realtime
-        // goals are its; the cell behind a wire is compared with it below.
-        let realtime = |hz: u32, wait: &str| {
-            rows.iter().find(|r| {
-                r.transport == REALTIME
-                    && r.rate_hz == Some(hz)
-                    && r.wait == wait
-                    && is_fifo(&r.load)
-                    && !behind_wire(r)
+            .map(|r| {
+                let ratio = r.ratio_p99_vs_iceoryx2.unwrap_or(f64::INFINITY);
+                Goal {
+                    goal: format!(
+                        "cell cycle p99 ≤ 1.25 × raw iceoryx2 p99 ({}, {}, {})",
+                        r.wait, r.placement, r.load
+                    ),
+                    measured: format!("{ratio:.2}×"),
+                    met: ratio <= 1.25,
+                }
             })
-        };
-        // Every direct 1 kHz realtime row against the timer floor of the plant's own
-        // wake-up (time-triggered: sleep-then-spin; otherwise a plain absolute sleep)
-        // under the same scheduling, measured in this run.
-        for r in rows
-            .iter()
+            .collect()
+    }
+
+    /// Every direct 1 kHz realtime row against the timer floor of the plant's own
+    /// wake-up (time-triggered: sleep-then-spin; otherwise a plain absolute sleep)
+    /// under the same scheduling, measured in this run.
+    fn jitter_against_timer_floor(&self) -> Vec<Goal> {
+        let rows = self.0;
+        rows.iter()
             .filter(|r| r.transport == REALTIME && r.rate_hz == Some(1000) && !behind_wire(r))
-        {
-            let (method, label) = if r.wait == "time_triggered" {
-                ("sleep_then_spin", "sleep-then-spin")
-            } else {
-                ("clock_nanosleep", "plain-sleep")
-            };
-            let floor = rows.iter().find(|t| {
-                t.transport == "timer floor"
-                    && t.wait == method
-                    && t.rate_hz == Some(1000)
-                    && is_fifo(&t.load) == is_fifo(&r.load)
-            });
-            let value = r.p99_ns.zip(floor.and_then(|f| f.p99_ns)).map(|(c, t)| {
-                let ratio = c as f64 / t.max(1) as f64;
-                (format!("{} vs {}: {ratio:.2}×", us(c), us(t)), ratio <= 1.2)
-            });
-            goals.push(Goal::check(
-                format!(
-                    "1 kHz realtime period jitter p99 ≤ 1.2 × {label} timer floor p99 ({}, {}{})",
-                    r.wait,
-                    r.load,
-                    if r.placement.contains("awake") {
-                        ", a core kept awake"
-                    } else {
-                        ""
-                    }
-                ),
-                value,
-                || {
-                    if r.p99_ns.is_none() {
-                        why(Some(r), "realtime")
-                    } else {
-                        why(floor, &format!("{label} timer floor"))
-                    }
-                },
-            ));
-        }
-        // The time-triggered cell (the shipped realtime configs).
-        let tt1 = realtime(1000, "time_triggered");
-        goals.push(Goal::check(
+            .map(|r| {
+                let (method, label) = if r.wait == "time_triggered" {
+                    ("sleep_then_spin", "sleep-then-spin")
+                } else {
+                    ("clock_nanosleep", "plain-sleep")
+                };
+                let floor = rows.iter().find(|t| {
+                    t.transport == "timer floor"
+                        && t.wait == method
+                        && t.rate_hz == Some(1000)
+                        && is_fifo(&t.load) == is_fifo(&r.load)
+                });
+                let value = r.p99_ns.zip(floor.and_then(|f| f.p99_ns)).map(|(c, t)| {
+                    let ratio = c as f64 / t.max(1) as f64;
+                    (format!("{} vs {}: {ratio:.2}×", us(c), us(t)), ratio <= 1.2)
+                });
+                Goal::check(
+                    format!(
+                        "1 kHz realtime period jitter p99 ≤ 1.2 × {label} timer floor p99 ({}, {}{})",
+                        r.wait,
+                        r.load,
+                        if r.placement.contains("awake") {
+                            ", a core kept awake"
+                        } else {
+                            ""
+                        }
+                    ),
+                    value,
+                    || {
+                        if r.p99_ns.is_none() {
+                            why(Some(r), "realtime")
+                        } else {
+                            why(floor, &format!("{label} timer floor"))
+                        }
+                    },
+                )
+            })
+            .collect()
+    }
+
+    /// The time-triggered cell (the shipped realtime configs): jitter p50 at 1
+    /// kHz, then per rate its round trip (absolute, and against raw iceoryx2
+    /// busy-polling one per core) and its controller's compute.
+    fn time_triggered(&self) -> Vec<Goal> {
+        let tt1 = self.realtime(1000, "time_triggered");
+        let mut goals = vec![Goal::check(
             "1 kHz realtime period jitter p50 ≤ 2 µs (time_triggered)".into(),
             tt1.and_then(|r| r.p50_ns).map(|p| (us(p), p <= 2_000)),
             || why(tt1, "1 kHz time_triggered"),
-        ));
-        let busy_poll = rows.iter().find(|r| {
+        )];
+        let busy_poll = self.0.iter().find(|r| {
             r.transport == "iceoryx2"
                 && r.wait == "spin"
                 && r.placement == "one per core"
                 && r.load == "idle"
         });
         for hz in [1000, 10_000] {
-            let tt = realtime(hz, "time_triggered");
+            let tt = self.realtime(hz, "time_triggered");
             let rate = rate_name(hz);
             let rt_p99 = tt.and_then(|r| r.round_trip).map(|s| s.p99_ns);
             goals.push(Goal::check(
@@ -321,17 +356,23 @@ impl Goal {
                 || why(tt, &format!("{rate} time_triggered")),
             ));
         }
-        // The same cell with the plant behind the UDP bridge and the drive emulator,
-        // measured beside the direct one: what the wire adds (reported, no bound).
-        let udp = rows.iter().find(|r| {
+        goals
+    }
+
+    /// The 1 kHz time-triggered cell with the plant behind the UDP bridge and the
+    /// drive emulator, beside the direct one: what the wire adds (reported, no
+    /// bound).
+    fn through_the_wire(&self) -> Goal {
+        let udp = self.0.iter().find(|r| {
             r.transport == REALTIME
                 && r.rate_hz == Some(1000)
                 && r.wait == "time_triggered"
                 && behind_wire(r)
         });
+        let tt1 = self.realtime(1000, "time_triggered");
         let udp_p99 = udp.and_then(|r| r.round_trip).map(|s| s.p99_ns);
         let direct_p99 = tt1.and_then(|r| r.round_trip).map(|s| s.p99_ns);
-        goals.push(Goal::check(
+        Goal::check(
             "1 kHz realtime round trip p99 through the UDP bridge + drive emulator vs direct, side by side: reported (time_triggered)".into(),
             udp_p99.zip(direct_p99).map(|(u, d)| {
                 let ratio = u as f64 / d.max(1) as f64;
@@ -357,9 +398,13 @@ impl Goal {
                     why(tt1, "1 kHz time_triggered")
                 }
             },
-        ));
-        let tt10 = realtime(10_000, "time_triggered");
-        goals.push(Goal::check(
+        )
+    }
+
+    /// The share of cycles on time of the 10 kHz time-triggered cell.
+    fn on_time_at_10_khz(&self) -> Goal {
+        let tt10 = self.realtime(10_000, "time_triggered");
+        Goal::check(
             "10 kHz realtime: ≥ 99 % of cycles on time (time_triggered)".into(),
             tt10.and_then(|r| {
                 let share = r.on_time_share?;
@@ -375,26 +420,32 @@ impl Goal {
                 ))
             }),
             || why(tt10, "10 kHz time_triggered"),
-        ));
-        let compute = rows
+        )
+    }
+
+    /// The controller's compute p99 of the worst row that has one.
+    fn worst_compute(&self) -> Option<Goal> {
+        let (c, r) = self
+            .0
             .iter()
             .filter_map(|r| r.compute_p99_ns.map(|c| (c, r)))
-            .max_by_key(|(c, _)| *c);
-        if let Some((c, r)) = compute {
-            goals.push(Goal {
-                goal: "controller compute time p99 ≤ 2 µs (worst run)".into(),
-                measured: format!("{:.3} µs ({})", c as f64 / 1e3, r.describe()),
-                met: c <= 2_000,
-            });
-        }
-        let lost: u64 = rows.iter().filter_map(|r| r.lost).sum();
-        let runs = rows.iter().filter(|r| r.lost.is_some()).count();
-        goals.push(Goal {
+            .max_by_key(|(c, _)| *c)?;
+        Some(Goal {
+            goal: "controller compute time p99 ≤ 2 µs (worst run)".into(),
+            measured: format!("{:.3} µs ({})", c as f64 / 1e3, r.describe()),
+            met: c <= 2_000,
+        })
+    }
+
+    /// No sample lost by the logger in any cell run (and some ran).
+    fn nothing_lost(&self) -> Goal {
+        let lost: u64 = self.0.iter().filter_map(|r| r.lost).sum();
+        let runs = self.0.iter().filter(|r| r.lost.is_some()).count();
+        Goal {
             goal: "zero samples lost by the logger in every benchmark run".into(),
             measured: format!("{lost} lost over {runs} cell runs"),
             met: lost == 0 && runs > 0,
-        });
-        goals
+        }
     }
 }
 
