@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use common::cell::{Supervisor, assert_all_gone, cell_config, unique};
-use common::{run, sim_mbilc, stderr, summary};
+use common::{mbilc_args, run, sim_mbilc, stderr, summary};
 
 const ENOSPC: &str = "No space left on device (os error 28)";
 
@@ -70,20 +70,8 @@ fn full_disk_for(out: &Path, file: &str) {
 
 /// `deltacell run <cfg> --controller mbilc --iterations N --out <out>`.
 fn start(dir: &Path, cfg: &Path, iterations: u32, out: &Path) -> Supervisor {
-    let n = iterations.to_string();
-    Supervisor::start(
-        dir,
-        &[
-            "run",
-            cfg.to_str().unwrap(),
-            "--controller",
-            "mbilc",
-            "--iterations",
-            &n,
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    )
+    let args = mbilc_args("run", cfg, iterations, out);
+    Supervisor::start(dir, &args.iter().map(String::as_str).collect::<Vec<_>>())
 }
 
 /// The run of a file on a full disk: exit 1, the supervisor names the logger, the

@@ -68,22 +68,26 @@ pub fn sim(dir: &Path, config_name: &str, out: &str, extra: &[&str]) -> (Output,
     (run(dir, &args), out)
 }
 
+/// `<command> <cfg> --controller mbilc --iterations N --out <out>` (`sim` or `run`).
+pub fn mbilc_args(command: &str, cfg: &Path, iterations: u32, out: &Path) -> Vec<String> {
+    [
+        command,
+        cfg.to_str().unwrap(),
+        "--controller",
+        "mbilc",
+        "--iterations",
+        &iterations.to_string(),
+        "--out",
+        out.to_str().unwrap(),
+    ]
+    .map(str::to_string)
+    .to_vec()
+}
+
 /// `deltacell sim <cfg> --controller mbilc --iterations N --out <out>`.
 pub fn sim_mbilc(dir: &Path, cfg: &Path, iterations: u32, out: &Path) -> Output {
-    let n = iterations.to_string();
-    run(
-        dir,
-        &[
-            "sim",
-            cfg.to_str().unwrap(),
-            "--controller",
-            "mbilc",
-            "--iterations",
-            &n,
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    )
+    let args = mbilc_args("sim", cfg, iterations, out);
+    run(dir, &args.iter().map(String::as_str).collect::<Vec<_>>())
 }
 
 /// stderr as text.

@@ -577,12 +577,7 @@ fn cell(c: &Check<'_>, path: &Path, cell: &raw::Cell) -> Result<CellPart, Config
             .unwrap_or("cell")
             .to_string(),
     };
-    if name.is_empty()
-        || name.len() > 64
-        || !name
-            .chars()
-            .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_')
-    {
+    if !is_plain_name(&name) || name.len() > 64 {
         return Err(c.fail(
             "cell.name",
             format!("{name:?}: expected 1 to 64 characters of a-z, A-Z, 0-9, '-', '_' (it names services and files)"),
@@ -816,12 +811,7 @@ fn output(c: &Check<'_>, o: &raw::Output) -> Result<(), ConfigError> {
 /// dictionary and an endpoint of the cell's own.
 fn fleet(c: &Check<'_>, path: &Path, f: &raw::Fleet) -> Result<FleetSpec, ConfigError> {
     let site = f.site.clone().unwrap_or_else(|| DEFAULT_SITE.to_string());
-    if site.is_empty()
-        || site.len() > 64
-        || !site
-            .chars()
-            .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_')
-    {
+    if !is_plain_name(&site) || site.len() > 64 {
         return Err(c.fail(
             "fleet.site",
             format!("{site:?}: expected 1 to 64 characters of a-z, A-Z, 0-9, '-', '_' (it is a Zenoh key's part)"),
@@ -1210,18 +1200,21 @@ fn auxiliary(c: &Check<'_>, name: &str, a: &raw::Auxiliary) -> Result<AuxiliaryS
     })
 }
 
+/// Non-empty, of a-z, A-Z, 0-9, '-', '_' only: a name that can be part of a
+/// service, a file or a Zenoh key as it is.
+fn is_plain_name(s: &str) -> bool {
+    !s.is_empty()
+        && s.chars()
+            .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_')
+}
+
 fn controller(
     c: &Check<'_>,
     n: usize,
     rc: &raw::Controller,
 ) -> Result<ControllerSpec, ConfigError> {
     let key = |k: &str| format!("controller[{n}].{k}");
-    if rc.name.is_empty()
-        || !rc
-            .name
-            .chars()
-            .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_')
-    {
+    if !is_plain_name(&rc.name) {
         return Err(c.fail(
             &key("name"),
             format!(
