@@ -208,14 +208,10 @@ fn session(args: &RunArgs, events: &mut Events) -> Result<(), Failure> {
         )));
     }
     if scenario.fleet.is_some() || !args.fleet.is_empty() {
-        let mode = match mode {
-            Mode::Lockstep => "lockstep",
-            Mode::Realtime => "realtime",
-        };
         events.agent = Some(crate::fleet::Agent::start(
             &args.config,
             &out,
-            mode,
+            mode.name(),
             &args.fleet,
         )?);
     }
@@ -301,10 +297,7 @@ fn session(args: &RunArgs, events: &mut Events) -> Result<(), Failure> {
     }
     text.push_str(&format!(
         "\n{} mode, {:.2} s; wrote {}/{{summary.json, iterations.csv, trace.csv, latency.json{}}}\n",
-        match mode {
-            Mode::Lockstep => "lockstep",
-            Mode::Realtime => "realtime",
-        },
+        mode.name(),
         elapsed.as_secs_f64(),
         out.display(),
         if scenario.mcap { ", run.mcap" } else { "" }

@@ -185,6 +185,17 @@ pub enum Mode {
     Realtime,
 }
 
+impl Mode {
+    /// As configs and files spell it: `lockstep`, `realtime`.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Lockstep => "lockstep",
+            Self::Realtime => "realtime",
+        }
+    }
+}
+
 /// What the supervisor asks of every role (`supervisor/control`).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]

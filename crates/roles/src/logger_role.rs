@@ -344,7 +344,7 @@ impl Logger {
         };
         ctx.status.clear_stop();
         let header = RunHeader {
-            mode: mode_name(start.mode).into(),
+            mode: start.mode.name().into(),
             config: self.scenario.file.display().to_string(),
             cell: self.scenario.name.clone(),
             seed: self.scenario.seed,
@@ -783,13 +783,6 @@ fn latency_run(rec: &mut Recording, safe_stop: bool) -> LatencyRun {
     }
 }
 
-fn mode_name(mode: Mode) -> &'static str {
-    match mode {
-        Mode::Lockstep => "lockstep",
-        Mode::Realtime => "realtime",
-    }
-}
-
 /// Why the logger ended badly.
 #[derive(Debug, thiserror::Error)]
 pub enum LoggerError {
@@ -920,7 +913,7 @@ fn write_latency(
             format: run_folder::FORMAT,
             cell: cell.to_string(),
             safe_stops: runs.iter().filter(|r| r.safe_stop).count() as u64,
-            mode: mode_name(mode).into(),
+            mode: mode.name().into(),
             units: "ns".into(),
             granted,
             runs: runs.to_vec(),
