@@ -8,6 +8,7 @@ use std::time::Instant;
 use clap::Args;
 use deltacell_config::{ControllerSpec, MAX_ITERATIONS, Scenario};
 use deltacell_model::Delta;
+use deltacell_record::{Encoder, Header, Piece, RunEnd, RunStart, Timeline};
 use deltacell_report::{
     ControllerResult, Recorder, SampleRecord, Summary, check_output_dir, iteration_table,
     side_by_side, write_run,
@@ -80,24 +81,140 @@ pub(crate) fn select<'a>(
     }
 }
 
-/// One cycle as the loop saw it, kept for `run.mcap`: the state, the command and
-/// what the plant applied (the reference is the table's, sample `state.i`).
-type Cycle = (deltacell_sim::PlantState, [f64; 3], deltacell_sim::Applied);
+/// What a controller's thread hands the `run.mcap` writer: its run's pieces
+/// (chunks compressed in the thread, metadata records), as each iteration ends.
+type ToRecord = std::io::Result<Vec<Piece>>;
 
-/// What a controller's thread hands the `run.mcap` writer: each iteration's
-/// cycles as it completes, then how the run ended.
-enum ToRecord {
-    Iteration(Vec<Cycle>),
-    End(Option<String>),
+/// The session's description in `run.mcap` (sim: no clock).
+fn record_header(scenario: &Scenario) -> Header<'_> {
+    Header {
+        timeline: Timeline::Sim,
+        cell: &scenario.name,
+        config: &scenario.file,
+        seed: scenario.seed,
+        period_s: scenario.period,
+        samples_per_iteration: scenario.references.len(),
+    }
+}
+
+/// Run `run` of the session in `run.mcap`: the messages a lockstep run of the
+/// process set records (the same stamps, payloads and log times; see
+/// `deltacell_record`), encoded and compressed in the controller's own thread.
+struct RunRecord {
+    encoder: Encoder,
+    tx: Sender<ToRecord>,
+    run: u32,
+    cycles: u64,
+}
+
+impl RunRecord {
+    fn new(
+        scenario: &Scenario,
+        spec: &ControllerSpec,
+        run: u32,
+        tx: Sender<ToRecord>,
+    ) -> std::io::Result<Self> {
+        let mut encoder = Encoder::new(&record_header(scenario))?;
+        let planned_per_run = u64::from(scenario.iterations) * scenario.references.len() as u64;
+        encoder.begin_run_after(
+            &RunStart {
+                run,
+                controller: &spec.name,
+                kind: spec.kind(),
+                iterations: scenario.iterations,
+            },
+            u64::from(run) * planned_per_run,
+        );
+        Ok(Self {
+            encoder,
+            tx,
+            run,
+            cycles: 0,
+        })
+    }
+
+    fn cycle(
+        &mut self,
+        n: usize,
+        r: &deltacell_trajectory::Reference,
+        state: &deltacell_sim::PlantState,
+        command: [f64; 3],
+        applied: &deltacell_sim::Applied,
+    ) {
+        use deltacell_msgs::{Applied, Command, PlantState, Setpoint, Stamp};
+        let cycle = u64::from(state.k - 1) * n as u64 + state.i as u64;
+        // As the plant, trajectory and controller stamp them in lockstep: every
+        // topic's sequence number is the cycle's.
+        let stamp = Stamp {
+            cycle,
+            seq: cycle,
+            time_ns: 0,
+            iteration: state.k,
+            sample: state.i as u32,
+            run: self.run,
+            reserved: 0,
+        };
+        self.cycles += 1;
+        let e = &mut self.encoder;
+        e.state(&PlantState {
+            stamp,
+            t: state.t,
+            q: state.q.into(),
+            qd: state.qd.into(),
+            ..PlantState::default()
+        });
+        e.setpoint(&Setpoint {
+            stamp,
+            t: r.t,
+            q: r.q.into(),
+            qd: r.qd.into(),
+            qdd: r.qdd.into(),
+            x: r.x.into(),
+        });
+        e.command(&Command {
+            stamp,
+            tau: command,
+            compute_ns: 0,
+        });
+        e.applied(&Applied {
+            stamp,
+            tau: applied.torque.into(),
+            limited: u32::from(applied.limited),
+            ..Applied::default()
+        });
+    }
+
+    /// Hands the pieces made so far to the writer (a writer that failed has said
+    /// why; the run goes on).
+    fn send(&mut self) {
+        let _ = self.tx.send(self.encoder.take());
+    }
+
+    fn end_iteration(&mut self, k: u32) {
+        self.encoder.end_iteration(k);
+        self.send();
+    }
+
+    /// The run ended, as far as it ran.
+    fn end(mut self, failure: Option<&str>) {
+        self.encoder.end_run(&RunEnd {
+            cycles_recorded: self.cycles,
+            failure,
+            safe_stop: false,
+            granted: None,
+            backlog_peak: None,
+        });
+        self.send();
+    }
 }
 
 /// Runs one controller of the scenario to completion (or to its first failure);
-/// with `[output] mcap`, hands each iteration's cycles to `record` as it ends.
+/// with `[output] mcap`, records it as run `run` of `run.mcap`.
 fn run_controller(
     scenario: &Scenario,
     spec: &ControllerSpec,
     bar: &ProgressBar,
-    record: Option<Sender<ToRecord>>,
+    record: Option<(u32, Sender<ToRecord>)>,
 ) -> ControllerResult {
     let mut plant = Plant::new(scenario.robot, scenario.plant.clone());
     let mut controller = scenario.build_controller(spec);
@@ -108,7 +225,16 @@ fn run_controller(
         scenario.references.len(),
     );
     let n = scenario.references.len();
-    let mut cycles: Vec<Cycle> = Vec::with_capacity(if record.is_some() { n } else { 0 });
+    let mut record =
+        record.and_then(
+            |(run, tx)| match RunRecord::new(scenario, spec, run, tx.clone()) {
+                Ok(r) => Some(r),
+                Err(e) => {
+                    let _ = tx.send(Err(e));
+                    None
+                }
+            },
+        );
     let outcome = run_iterations(
         &mut controller,
         &mut plant,
@@ -122,8 +248,9 @@ fn run_controller(
                     command,
                     applied,
                 } => {
-                    if record.is_some() {
-                        cycles.push((*state, (*command).into(), *applied));
+                    if let Some(r) = record.as_mut() {
+                        let table = &scenario.references.as_slice()[state.i];
+                        r.cycle(n, table, state, (*command).into(), applied);
                     }
                     recorder.sample(&SampleRecord {
                         k: state.k,
@@ -138,12 +265,8 @@ fn run_controller(
                     })?;
                 }
                 Event::IterationEnd { k } => {
-                    if let Some(tx) = &record {
-                        // A writer that failed has said why; the run goes on.
-                        let _ = tx.send(ToRecord::Iteration(std::mem::replace(
-                            &mut cycles,
-                            Vec::with_capacity(n),
-                        )));
+                    if let Some(r) = record.as_mut() {
+                        r.end_iteration(k);
                     }
                     if let Some(m) = recorder.end_iteration(k) {
                         bar.set_message(format!(
@@ -159,12 +282,9 @@ fn run_controller(
     );
     bar.finish();
     let failure = outcome.err().map(|e| e.to_string());
-    if let Some(tx) = record {
+    if let Some(r) = record {
         // An iteration cut short by a failure is recorded as far as it ran.
-        if !cycles.is_empty() {
-            let _ = tx.send(ToRecord::Iteration(cycles));
-        }
-        let _ = tx.send(ToRecord::End(failure.clone()));
+        r.end(failure.as_deref());
     }
     let (iterations, trace) = recorder.into_parts();
     ControllerResult {
@@ -177,102 +297,19 @@ fn run_controller(
 }
 
 /// Writes `<out>/run.mcap` while the controllers run, as the logger does in a
-/// process set: the messages a lockstep run of the process set records (the
-/// same stamps, payloads and log times; see `deltacell_record`), the
-/// controllers' runs one after the other, in the config's order. The first
-/// controller's iterations are written as they end; the others' wait in their
-/// channels until their turn.
+/// process set: the controllers' runs one after the other, in the config's
+/// order. The first controller's pieces are written as they come; the others'
+/// wait in their channels (compressed) until their turn.
 fn write_mcap(
     out: &std::path::Path,
     scenario: &Scenario,
-    specs: &[&ControllerSpec],
     runs: Vec<Receiver<ToRecord>>,
 ) -> std::io::Result<()> {
-    use deltacell_msgs::{Applied, Command, PlantState, Setpoint, Stamp};
-    use deltacell_record::{Header, Recorder, RunEnd, RunStart, Timeline};
-    let n = scenario.references.len();
-    let mut rec = Recorder::create(
-        out,
-        &Header {
-            timeline: Timeline::Sim,
-            cell: &scenario.name,
-            config: &scenario.file,
-            seed: scenario.seed,
-            period_s: scenario.period,
-            samples_per_iteration: n,
-        },
-    )?;
-    for (run, (spec, rx)) in specs.iter().zip(runs).enumerate() {
-        let run = run as u32;
-        rec.begin_run(&RunStart {
-            run,
-            controller: &spec.name,
-            kind: spec.kind(),
-            iterations: scenario.iterations,
-        });
-        let mut recorded = 0u64;
-        let mut failure = None;
-        for item in rx {
-            let cycles = match item {
-                ToRecord::Iteration(cycles) => cycles,
-                ToRecord::End(f) => {
-                    failure = f;
-                    break;
-                }
-            };
-            recorded += cycles.len() as u64;
-            for (state, command, applied) in &cycles {
-                let cycle = u64::from(state.k - 1) * n as u64 + state.i as u64;
-                // As the plant, trajectory and controller stamp them in lockstep:
-                // every topic's sequence number is the cycle's.
-                let stamp = Stamp {
-                    cycle,
-                    seq: cycle,
-                    time_ns: 0,
-                    iteration: state.k,
-                    sample: state.i as u32,
-                    run,
-                    reserved: 0,
-                };
-                let r = &scenario.references.as_slice()[state.i];
-                rec.state(&PlantState {
-                    stamp,
-                    t: state.t,
-                    q: state.q.into(),
-                    qd: state.qd.into(),
-                    ..PlantState::default()
-                });
-                rec.setpoint(&Setpoint {
-                    stamp,
-                    t: r.t,
-                    q: r.q.into(),
-                    qd: r.qd.into(),
-                    qdd: r.qdd.into(),
-                    x: r.x.into(),
-                });
-                rec.command(&Command {
-                    stamp,
-                    tau: *command,
-                    compute_ns: 0,
-                });
-                rec.applied(&Applied {
-                    stamp,
-                    tau: applied.torque.into(),
-                    limited: u32::from(applied.limited),
-                    ..Applied::default()
-                });
-                if state.i + 1 == n {
-                    rec.end_iteration(state.k)?;
-                }
-            }
+    let mut rec = deltacell_record::Recorder::create(out, &record_header(scenario))?;
+    for rx in runs {
+        for pieces in rx {
+            rec.write(pieces?)?;
         }
-        rec.end_run(&RunEnd {
-            cycles_recorded: recorded,
-            failure: failure.as_deref(),
-            safe_stop: false,
-            granted: None,
-            backlog_peak: None,
-        })?;
     }
     rec.finish()
 }
@@ -294,7 +331,6 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
         .expect("static template")
         .progress_chars("=> ");
     let scenario_ref = &scenario;
-    let specs_ref = &specs;
     let out_ref = &out;
     let (results, recorded): (Vec<ControllerResult>, std::io::Result<()>) =
         std::thread::scope(|scope| {
@@ -305,13 +341,15 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
                     (scenario_ref.mcap.then_some(tx), rx)
                 })
                 .unzip();
-            let writer = scenario_ref.mcap.then(|| {
-                scope.spawn(move || write_mcap(out_ref, scenario_ref, specs_ref, receivers))
-            });
+            let writer = scenario_ref
+                .mcap
+                .then(|| scope.spawn(move || write_mcap(out_ref, scenario_ref, receivers)));
             let handles: Vec<_> = specs
                 .iter()
                 .zip(senders)
-                .map(|(spec, tx)| {
+                .enumerate()
+                .map(|(run, (spec, tx))| {
+                    let tx = tx.map(|tx| (run as u32, tx));
                     let bar = progress.add(ProgressBar::new(u64::from(scenario_ref.iterations)));
                     bar.set_style(style.clone());
                     bar.set_prefix(spec.name.clone());

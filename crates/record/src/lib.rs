@@ -15,21 +15,27 @@
 //!   [`recover`]: cut back to its last complete iteration, summary added.
 //!
 //! The logger of `deltacell run` hands every sample it receives to a writer
-//! thread ([`Session`], which drives a [`Recorder`]); `deltacell sim` feeds a
-//! [`Recorder`] the same samples from its loop after the run. [`read`] reads a
+//! thread ([`Session`], which drives a [`Recorder`]); `deltacell sim` runs an
+//! [`Encoder`] in each controller's thread (the same payloads, times and
+//! sequence numbers, chunks compressed there) and one [`Recorder`] writes their
+//! pieces in order ([`Recorder::write`]). [`read`] reads a
 //! file back (tests, tools; `cargo run -p deltacell-record --example info --
 //! run.mcap` prints one).
 
+mod mcap_file;
 pub mod payload;
 pub mod read;
 mod recover;
 mod session;
 mod writer;
 
+pub use mcap_file::{Chunk, ChunkBuilder};
 pub use read::Recording;
 pub use recover::{RECOVERED_MARK, Recovered, recover};
 pub use session::{FirstError, QUEUE_ITEM_BYTES, RecordMark, Session, granted};
-pub use writer::{CHUNK_SIZE, Header, ITERATION_MARK, Recorder, RunEnd, RunStart, Timeline};
+pub use writer::{
+    CHUNK_SIZE, Encoder, Header, ITERATION_MARK, Piece, Recorder, RunEnd, RunStart, Timeline,
+};
 
 /// The file's name in a run's output folder.
 pub const FILE_NAME: &str = "run.mcap";

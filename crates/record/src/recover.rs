@@ -15,10 +15,11 @@ use std::path::Path;
 
 use mcap::records::{self, Record, op};
 
+use crate::mcap_file::{
+    ChunkPlace, Counts, MAGIC, put, put_channel, put_chunk_index, put_footer, put_metadata,
+    put_schema, put_statistics,
+};
 use crate::writer::ITERATION_MARK;
-
-/// The file's first and last 8 bytes.
-const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 
 /// Name of the metadata record [`recover`] adds: who completed the file, and
 /// where it ends.
@@ -35,19 +36,6 @@ pub struct Recovered {
     pub kept_bytes: u64,
     /// Bytes of an unfinished tail cut away.
     pub cut_bytes: u64,
-}
-
-/// A chunk of the data section, as its index needs it.
-#[derive(Debug, Clone)]
-struct ChunkAt {
-    offset: u64,
-    length: u64,
-    header: records::ChunkHeader,
-    /// (channel, offset of its message index record) after the chunk.
-    indexes: BTreeMap<u16, u64>,
-    indexes_length: u64,
-    /// Messages in it, per channel (from the message indexes).
-    messages: BTreeMap<u16, u64>,
 }
 
 /// Completes the MCAP file at `path` up to its last complete iteration (see the
@@ -114,7 +102,7 @@ struct Scan {
     schemas: BTreeMap<u16, (records::SchemaHeader, Vec<u8>)>,
     channels: BTreeMap<u16, records::Channel>,
     /// The chunks before the cut.
-    chunks: Vec<ChunkAt>,
+    chunks: Vec<ChunkPlace>,
     /// The complete iterations: (run, controller, k).
     iterations: Vec<(u32, String, u32)>,
     /// Metadata and attachment records before the cut.
@@ -215,13 +203,15 @@ impl Scan {
                 self.definition(r.map_err(io::Error::other)?);
             }
         }
-        self.chunks.push(ChunkAt {
+        self.chunks.push(ChunkPlace {
+            start_time: header.message_start_time,
+            end_time: header.message_end_time,
             offset: pos,
             length: end - pos,
-            header,
-            indexes: BTreeMap::new(),
-            indexes_length: 0,
-            messages: BTreeMap::new(),
+            compression: header.compression,
+            compressed_size: header.compressed_size,
+            uncompressed_size: header.uncompressed_size,
+            ..ChunkPlace::default()
         });
         Ok(())
     }
@@ -280,69 +270,46 @@ impl Scan {
         let mut tail = Vec::new();
         put_metadata(
             &mut tail,
-            &records::Metadata {
-                name: RECOVERED_MARK.into(),
-                metadata: BTreeMap::from([
+            RECOVERED_MARK,
+            &BTreeMap::from([
                     ("ends".to_string(), ends),
                     (
                         "by".to_string(),
                         "the supervisor, after the logger was lost: cut back to the last complete iteration, index added".to_string(),
                     ),
-                    ("cut_bytes".to_string(), (len - self.cut).to_string()),
-                ]),
-            },
+                ("cut_bytes".to_string(), (len - self.cut).to_string()),
+            ]),
         );
         put(&mut tail, op::DATA_END, &0u32.to_le_bytes());
         let summary_start = self.cut + tail.len() as u64;
         for (h, data) in self.schemas.values() {
-            put_schema(&mut tail, h, data);
+            put_schema(&mut tail, h.id, &h.name, &h.encoding, data);
         }
         for c in self.channels.values() {
-            put_channel(&mut tail, c);
+            put_channel(
+                &mut tail,
+                c.id,
+                c.schema_id,
+                &c.topic,
+                &c.message_encoding,
+                &c.metadata,
+            );
         }
+        let mut counts = Counts {
+            schemas: self.schemas.len() as u16,
+            channels: self.channels.len() as u32,
+            attachments: self.attachment_count,
+            // The recovered mark is one more.
+            metadata: self.metadata_count + 1,
+            ..Counts::default()
+        };
         for c in &self.chunks {
             put_chunk_index(&mut tail, c);
+            counts.chunk(c);
         }
-        self.put_statistics(&mut tail);
-        let mut footer = Vec::new();
-        footer.extend_from_slice(&summary_start.to_le_bytes());
-        footer.extend_from_slice(&0u64.to_le_bytes());
-        footer.extend_from_slice(&0u32.to_le_bytes());
-        put(&mut tail, op::FOOTER, &footer);
-        tail.extend_from_slice(MAGIC);
+        put_statistics(&mut tail, &counts);
+        put_footer(&mut tail, summary_start, 0);
         tail
-    }
-
-    /// The statistics record: what an indexed reader shows before reading a
-    /// message.
-    fn put_statistics(&self, out: &mut Vec<u8>) {
-        let mut per_channel: BTreeMap<u16, u64> = BTreeMap::new();
-        let (mut start, mut end) = (u64::MAX, 0u64);
-        for c in &self.chunks {
-            for (id, n) in &c.messages {
-                *per_channel.entry(*id).or_default() += n;
-            }
-            if !c.messages.is_empty() {
-                start = start.min(c.header.message_start_time);
-                end = end.max(c.header.message_end_time);
-            }
-        }
-        let mut b = Vec::new();
-        b.extend_from_slice(&per_channel.values().sum::<u64>().to_le_bytes());
-        b.extend_from_slice(&(self.schemas.len() as u16).to_le_bytes());
-        b.extend_from_slice(&(self.channels.len() as u32).to_le_bytes());
-        b.extend_from_slice(&self.attachment_count.to_le_bytes());
-        // The recovered mark is one more.
-        b.extend_from_slice(&(self.metadata_count + 1).to_le_bytes());
-        b.extend_from_slice(&(self.chunks.len() as u32).to_le_bytes());
-        b.extend_from_slice(&(if end == 0 { 0 } else { start }).to_le_bytes());
-        b.extend_from_slice(&end.to_le_bytes());
-        b.extend_from_slice(&((per_channel.len() * 10) as u32).to_le_bytes());
-        for (id, n) in &per_channel {
-            b.extend_from_slice(&id.to_le_bytes());
-            b.extend_from_slice(&n.to_le_bytes());
-        }
-        put(out, op::STATISTICS, &b);
     }
 }
 
@@ -353,80 +320,12 @@ fn read_body(f: &mut impl Read, len: u64) -> io::Result<Vec<u8>> {
     Ok(body)
 }
 
-fn put_schema(out: &mut Vec<u8>, h: &records::SchemaHeader, data: &[u8]) {
-    let mut b = Vec::new();
-    b.extend_from_slice(&h.id.to_le_bytes());
-    put_str(&mut b, &h.name);
-    put_str(&mut b, &h.encoding);
-    b.extend_from_slice(&(data.len() as u32).to_le_bytes());
-    b.extend_from_slice(data);
-    put(out, op::SCHEMA, &b);
-}
-
-fn put_channel(out: &mut Vec<u8>, c: &records::Channel) {
-    let mut b = Vec::new();
-    b.extend_from_slice(&c.id.to_le_bytes());
-    b.extend_from_slice(&c.schema_id.to_le_bytes());
-    put_str(&mut b, &c.topic);
-    put_str(&mut b, &c.message_encoding);
-    put_map(&mut b, &c.metadata);
-    put(out, op::CHANNEL, &b);
-}
-
-fn put_chunk_index(out: &mut Vec<u8>, c: &ChunkAt) {
-    let h = &c.header;
-    let mut b = Vec::new();
-    for v in [h.message_start_time, h.message_end_time, c.offset, c.length] {
-        b.extend_from_slice(&v.to_le_bytes());
-    }
-    b.extend_from_slice(&((c.indexes.len() * 10) as u32).to_le_bytes());
-    for (id, at) in &c.indexes {
-        b.extend_from_slice(&id.to_le_bytes());
-        b.extend_from_slice(&at.to_le_bytes());
-    }
-    b.extend_from_slice(&c.indexes_length.to_le_bytes());
-    put_str(&mut b, &h.compression);
-    b.extend_from_slice(&h.compressed_size.to_le_bytes());
-    b.extend_from_slice(&h.uncompressed_size.to_le_bytes());
-    put(out, op::CHUNK_INDEX, &b);
-}
-
-/// A string map: its byte length, then each key and value.
-fn put_map(out: &mut Vec<u8>, m: &BTreeMap<String, String>) {
-    let mut map = Vec::new();
-    for (k, v) in m {
-        put_str(&mut map, k);
-        put_str(&mut map, v);
-    }
-    out.extend_from_slice(&(map.len() as u32).to_le_bytes());
-    out.extend_from_slice(&map);
-}
-
 fn read_string(r: &mut impl Read) -> io::Result<String> {
     let mut n = [0u8; 4];
     r.read_exact(&mut n)?;
     let mut s = vec![0u8; u32::from_le_bytes(n) as usize];
     r.read_exact(&mut s)?;
     String::from_utf8(s).map_err(|e| io::Error::new(io::ErrorKind::InvalidData, e))
-}
-
-/// A record: opcode, body length, body.
-fn put(out: &mut Vec<u8>, opcode: u8, body: &[u8]) {
-    out.push(opcode);
-    out.extend_from_slice(&(body.len() as u64).to_le_bytes());
-    out.extend_from_slice(body);
-}
-
-fn put_str(out: &mut Vec<u8>, s: &str) {
-    out.extend_from_slice(&(s.len() as u32).to_le_bytes());
-    out.extend_from_slice(s.as_bytes());
-}
-
-fn put_metadata(out: &mut Vec<u8>, m: &records::Metadata) {
-    let mut b = Vec::new();
-    put_str(&mut b, &m.name);
-    put_map(&mut b, &m.metadata);
-    put(out, op::METADATA, &b);
 }
 
 #[cfg(test)]

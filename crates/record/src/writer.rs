@@ -1,19 +1,18 @@
 //! The MCAP writer of a run: one channel per topic, JSON payloads with their JSON
 //! Schema, zstd-compressed chunks, the config file as an attachment and the run's
-//! description as metadata records.
+//! description as metadata records. An [`Encoder`] makes the chunks and records
+//! of the samples; a [`Recorder`] is one with the file it writes them to.
 
-use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{self, BufWriter, Seek, Write};
+use std::io::{self, BufWriter, Write};
 use std::path::Path;
 
 use deltacell_msgs::{Applied, Command, PlantState, Setpoint, Stamp, Status};
-use mcap::records::{MessageHeader, Metadata};
-use mcap::{Attachment, Compression, McapError, WriteOptions};
 use serde::Serialize;
 use serde_json::{Value, json};
 
+use crate::mcap_file::{Chunk, ChunkBuilder, McapFile};
 use crate::payload::{AppliedMsg, CommandMsg, SetpointMsg, StateMsg, StatusMsg, schemas};
 use crate::{FILE_NAME, TOPICS, Topic, topic_name};
 
@@ -131,196 +130,100 @@ struct RunLog {
     boundaries: Vec<Boundary>,
 }
 
-/// Writes `run.mcap` sample by sample.
+/// What an [`Encoder`] hands the file, in the file's order.
+#[derive(Debug)]
+pub enum Piece {
+    /// A closed chunk (its message indexes with it).
+    Chunk(Chunk),
+    /// A metadata record: an iteration's mark ([`ITERATION_MARK`]) or a run's
+    /// description (`deltacell.run`).
+    Metadata(&'static str, BTreeMap<String, String>),
+}
+
+/// Turns the samples of a run into `run.mcap`'s pieces: the payloads, their
+/// times and sequence numbers, the chunks (compressed here) and the metadata
+/// records. It touches no file, so it can run in another thread than the one
+/// that writes ([`Recorder::write`]): `deltacell sim` runs one per controller.
 ///
-/// The sample calls ([`Recorder::state`] …) do not return errors: the first error
-/// is kept (the writer then writes nothing more) and returned by the next call
-/// that returns a result ([`Recorder::check`], [`Recorder::end_run`],
-/// [`Recorder::finish`]), naming the file: `<dir>/run.mcap: No space left on
-/// device (os error 28)`.
-///
-/// MCAP sequence numbers count the messages of each channel over the file, from
-/// 0; each payload has its sample's own (per-run) `seq`.
-pub struct Recorder<W: Write + Seek = BufWriter<File>> {
-    /// The file, as errors name it.
-    name: String,
-    writer: Option<mcap::Writer<W>>,
-    channels: [u16; 5],
-    sequence: [u32; 5],
+/// MCAP sequence numbers of the cycle topics are the cycle's place in the
+/// session's schedule (the cycles planned for the earlier runs, plus the
+/// sample's cycle): contiguous over the file when every cycle is recorded, a gap
+/// where one is not, and known to each run's encoder without the others. A
+/// status counts its channel's messages. Each payload has its sample's own
+/// (per-run) `seq`.
+pub struct Encoder {
     timeline: Timeline,
     period_ns: u64,
     samples_per_iteration: u64,
-    /// Log time of cycle 0 of the current run (schedule timelines).
-    base_ns: u64,
-    /// … of the next run.
-    next_base_ns: u64,
+    /// Cycles planned before the current run, and before the next.
+    base_cycle: u64,
+    next_base_cycle: u64,
     /// The latest log time written (a status's, on a schedule timeline).
     last_log_ns: u64,
+    status_sequence: u32,
     buf: Vec<u8>,
+    chunk: ChunkBuilder,
+    pieces: Vec<Piece>,
     fault: Option<(io::ErrorKind, String)>,
     run: Option<RunLog>,
 }
 
-impl<W: Write + Seek> std::fmt::Debug for Recorder<W> {
+impl std::fmt::Debug for Encoder {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Recorder")
-            .field("name", &self.name)
+        f.debug_struct("Encoder")
             .field("timeline", &self.timeline)
-            .field("sequence", &self.sequence)
-            .field("fault", &self.fault)
+            .field("base_cycle", &self.base_cycle)
+            .field("chunk", &self.chunk)
             .finish_non_exhaustive()
     }
 }
 
-impl Recorder {
-    /// Creates `<dir>/run.mcap` and writes its header, schemas, channels, the
-    /// config file (attachment) and the session's metadata.
+impl Encoder {
+    /// An encoder of the session `header` describes.
     ///
     /// # Errors
-    /// An I/O error naming the file.
-    pub fn create(dir: &Path, header: &Header<'_>) -> io::Result<Self> {
-        let path = dir.join(FILE_NAME);
-        let name = path.display().to_string();
-        let file =
-            File::create(&path).map_err(|e| io::Error::new(e.kind(), format!("{name}: {e}")))?;
-        Self::new(BufWriter::with_capacity(1 << 20, file), name, header)
-    }
-}
-
-impl<W: Write + Seek> Recorder<W> {
-    /// As [`Recorder::create`], into any writer; `name` is what errors call it.
-    ///
-    /// # Errors
-    /// An I/O error, naming `name`.
-    pub fn new(out: W, name: String, header: &Header<'_>) -> io::Result<Self> {
-        let named = |e: McapError| named_error(&name, e);
-        let mut writer = WriteOptions::new()
-            .compression(Some(Compression::Zstd))
-            .chunk_size(Some(CHUNK_SIZE))
-            // Compress in the writer's own thread: no worker threads beside the
-            // cell's processes.
-            .compression_threads(0)
-            // zstd level 1: twice the throughput of the default (3) for the same
-            // size here (Case 1: 53.3 MB against 53.9 from `sim`).
-            .compression_level(1)
-            .profile("")
-            .library(format!("deltacell-record {}", env!("CARGO_PKG_VERSION")))
-            .create(out)
-            .map_err(named)?;
-        let mut channels = [0u16; 5];
-        for (i, (schema_name, schema)) in schemas().into_iter().enumerate() {
-            let data = serde_json::to_vec(&schema).expect("a JSON value serialises");
-            let schema_id = writer
-                .add_schema(&schema_name, "jsonschema", &data)
-                .map_err(named)?;
-            channels[i] = writer
-                .add_channel(
-                    schema_id,
-                    &topic_name(header.cell, TOPICS[i]),
-                    "json",
-                    &BTreeMap::new(),
-                )
-                .map_err(named)?;
-        }
-        let period_ns = (header.period_s * 1e9).round() as u64;
-        let config = std::fs::read(header.config);
-        let mut meta = BTreeMap::from([
-            ("mode".to_string(), header.timeline.mode().to_string()),
-            ("cell".to_string(), header.cell.to_string()),
-            ("config".to_string(), header.config.display().to_string()),
-            ("seed".to_string(), header.seed.to_string()),
-            ("period_s".to_string(), format!("{:?}", header.period_s)),
-            ("period_ns".to_string(), period_ns.to_string()),
-            (
-                "samples_per_iteration".to_string(),
-                header.samples_per_iteration.to_string(),
-            ),
-            (
-                "log_time".to_string(),
-                match header.timeline {
-                    Timeline::Realtime => "the sample's clock (stamp.time_ns, CLOCK_MONOTONIC); status: the role's clock",
-                    _ => "the cycle's time on the schedule, t0 + n·h (ns), t0 of a run the end of the previous runs' planned cycles; status: the latest cycle's",
-                }
-                .to_string(),
-            ),
-            (
-                "publish_time".to_string(),
-                match header.timeline {
-                    Timeline::Sim => "as log_time (sim has no clock)",
-                    _ => "the sample's clock (stamp.time_ns, CLOCK_MONOTONIC)",
-                }
-                .to_string(),
-            ),
-            (
-                "deltacell_version".to_string(),
-                env!("CARGO_PKG_VERSION").to_string(),
-            ),
-        ]);
-        match &config {
-            Ok(data) => {
-                let file_name = header
-                    .config
-                    .file_name()
-                    .map_or_else(|| "config.toml".into(), |n| n.to_string_lossy());
-                writer
-                    .attach(&Attachment {
-                        log_time: 0,
-                        create_time: 0,
-                        name: file_name.into_owned(),
-                        media_type: "application/toml".into(),
-                        data: Cow::Borrowed(data),
-                    })
-                    .map_err(named)?;
-                meta.insert("config_attached".into(), "yes".into());
-            }
-            Err(e) => {
-                meta.insert("config_attached".into(), format!("no: {e}"));
-            }
-        }
-        writer
-            .write_metadata(&Metadata {
-                name: "deltacell".into(),
-                metadata: meta,
-            })
-            .map_err(named)?;
-        // On disk before the first sample: a writer lost in the first iteration
-        // still leaves a file that [`crate::recover`] can complete.
-        writer.flush().map_err(named)?;
+    /// zstd cannot set up its context (out of memory).
+    pub fn new(header: &Header<'_>) -> io::Result<Self> {
         Ok(Self {
-            name,
-            writer: Some(writer),
-            channels,
-            sequence: [0; 5],
             timeline: header.timeline,
-            period_ns,
+            period_ns: (header.period_s * 1e9).round() as u64,
             samples_per_iteration: header.samples_per_iteration as u64,
-            base_ns: 0,
-            next_base_ns: 0,
+            base_cycle: 0,
+            next_base_cycle: 0,
             last_log_ns: 0,
+            status_sequence: 0,
             buf: Vec::with_capacity(1024),
+            chunk: ChunkBuilder::new()?,
+            pieces: Vec::new(),
             fault: None,
             run: None,
         })
     }
 
-    /// A controller run begins: its cycles' times on a schedule timeline follow
-    /// the previous run's planned cycles.
+    /// A controller run begins after the runs so far: its cycles' times on a
+    /// schedule timeline follow the previous run's planned cycles.
     pub fn begin_run(&mut self, start: &RunStart<'_>) {
-        self.base_ns = self.next_base_ns;
-        let cycles = u64::from(start.iterations) * self.samples_per_iteration;
-        self.next_base_ns = self.base_ns + cycles * self.period_ns;
+        self.begin_run_after(start, self.next_base_cycle);
+    }
+
+    /// A controller run begins after `planned_before` cycles of earlier runs
+    /// (`sim`: the runs before it in the config, each of `start.iterations`).
+    pub fn begin_run_after(&mut self, start: &RunStart<'_>, planned_before: u64) {
+        self.base_cycle = planned_before;
+        self.next_base_cycle =
+            planned_before + u64::from(start.iterations) * self.samples_per_iteration;
         self.run = Some(RunLog {
             run: start.run,
             controller: start.controller.to_string(),
             kind: start.kind.to_string(),
             iterations: start.iterations,
-            start_ns: self.base_ns,
+            start_ns: planned_before * self.period_ns,
             boundaries: Vec::new(),
         });
     }
 
     fn times(&mut self, stamp: &Stamp) -> (u64, u64) {
-        let on_schedule = self.base_ns + stamp.cycle * self.period_ns;
+        let on_schedule = (self.base_cycle + stamp.cycle) * self.period_ns;
         let (log, publish) = match self.timeline {
             Timeline::Sim => (on_schedule, on_schedule),
             Timeline::Lockstep => (on_schedule, stamp.time_ns),
@@ -330,73 +233,84 @@ impl<W: Write + Seek> Recorder<W> {
         (log, publish)
     }
 
-    fn put(&mut self, topic: Topic, log_time: u64, publish_time: u64, payload: &impl Serialize) {
+    fn put(
+        &mut self,
+        topic: Topic,
+        sequence: u32,
+        (log_time, publish_time): (u64, u64),
+        payload: &impl Serialize,
+    ) {
         if self.fault.is_some() {
             return;
         }
-        let Some(writer) = self.writer.as_mut() else {
-            return;
-        };
-        let i = topic as usize;
         self.buf.clear();
         serde_json::to_writer(&mut self.buf, payload).expect("a payload serialises");
-        let header = MessageHeader {
-            channel_id: self.channels[i],
-            sequence: self.sequence[i],
-            log_time,
-            publish_time,
-        };
-        self.sequence[i] = self.sequence[i].wrapping_add(1);
-        if let Err(e) = writer.write_to_known_channel(&header, &self.buf) {
-            self.fail(e);
+        self.chunk
+            .message(topic as u16, sequence, log_time, publish_time, &self.buf);
+        if self.chunk.len() as u64 >= CHUNK_SIZE {
+            self.close_chunk();
         }
     }
 
-    fn fail(&mut self, e: McapError) {
-        let e = named_error(&self.name, e);
-        self.fault.get_or_insert((e.kind(), e.to_string()));
+    /// The sequence number of a cycle topic's sample (see [`Encoder`]).
+    fn cycle_sequence(&self, stamp: &Stamp) -> u32 {
+        (self.base_cycle + stamp.cycle) as u32
+    }
+
+    fn close_chunk(&mut self) {
+        if self.chunk.is_empty() {
+            return;
+        }
+        match self.chunk.close() {
+            Ok(c) => self.pieces.push(Piece::Chunk(c)),
+            Err(e) => {
+                self.fault
+                    .get_or_insert((e.kind(), format!("compressing: {e}")));
+            }
+        }
     }
 
     /// Records a `PlantState` sample.
     pub fn state(&mut self, s: &PlantState) {
-        let (log, publish) = self.times(&s.stamp);
+        let times = self.times(&s.stamp);
         if let Some(run) = self.run.as_mut() {
             match run.boundaries.last_mut() {
                 Some(b) if b.k == s.stamp.iteration => {
-                    b.end_ns = log;
+                    b.end_ns = times.0;
                     b.samples += 1;
                 }
                 _ => run.boundaries.push(Boundary {
                     k: s.stamp.iteration,
                     first_cycle: s.stamp.cycle,
-                    start_ns: log,
-                    end_ns: log,
+                    start_ns: times.0,
+                    end_ns: times.0,
                     samples: 1,
                 }),
             }
         }
         let p = StateMsg::of(s, self.timeline.realtime());
-        self.put(Topic::State, log, publish, &p);
+        self.put(Topic::State, self.cycle_sequence(&s.stamp), times, &p);
     }
 
     /// Records a `Setpoint` sample.
     pub fn setpoint(&mut self, s: &Setpoint) {
-        let (log, publish) = self.times(&s.stamp);
-        self.put(Topic::Setpoint, log, publish, &SetpointMsg::of(s));
+        let times = self.times(&s.stamp);
+        let p = SetpointMsg::of(s);
+        self.put(Topic::Setpoint, self.cycle_sequence(&s.stamp), times, &p);
     }
 
     /// Records a `Command` sample.
     pub fn command(&mut self, s: &Command) {
-        let (log, publish) = self.times(&s.stamp);
+        let times = self.times(&s.stamp);
         let p = CommandMsg::of(s, self.timeline.realtime());
-        self.put(Topic::Command, log, publish, &p);
+        self.put(Topic::Command, self.cycle_sequence(&s.stamp), times, &p);
     }
 
     /// Records an `Applied` sample.
     pub fn applied(&mut self, s: &Applied) {
-        let (log, publish) = self.times(&s.stamp);
+        let times = self.times(&s.stamp);
         let p = AppliedMsg::of(s, self.timeline.realtime());
-        self.put(Topic::Applied, log, publish, &p);
+        self.put(Topic::Applied, self.cycle_sequence(&s.stamp), times, &p);
     }
 
     /// Records a `Status` sample (a heartbeat). On a schedule timeline its log
@@ -406,64 +320,40 @@ impl<W: Write + Seek> Recorder<W> {
             Timeline::Realtime => s.time_ns,
             Timeline::Sim | Timeline::Lockstep => self.last_log_ns,
         };
-        self.put(Topic::Status, log, s.time_ns, &StatusMsg::of(s));
-    }
-
-    /// The first error so far, if any.
-    ///
-    /// # Errors
-    /// That error, naming the file.
-    pub fn check(&self) -> io::Result<()> {
-        match &self.fault {
-            Some((kind, text)) => Err(io::Error::new(*kind, text.clone())),
-            None => Ok(()),
-        }
+        let sequence = self.status_sequence;
+        self.status_sequence = sequence.wrapping_add(1);
+        self.put(Topic::Status, sequence, (log, s.time_ns), &StatusMsg::of(s));
     }
 
     /// Iteration `k` of the run is complete: with `FLUSH_PER_ITERATION` (on),
-    /// closes the current chunk, marks the iteration with a
-    /// [`ITERATION_MARK`] metadata record (`run`, `controller`, `k`) and flushes
-    /// the file, so that a complete iteration is on disk in `run.mcap` as in the
-    /// other files, and a file cut short can be completed up to its last mark
-    /// ([`crate::recover`]).
-    ///
-    /// # Errors
-    /// The first error so far, or the flush's.
-    pub fn end_iteration(&mut self, k: u32) -> io::Result<()> {
-        self.check()?;
+    /// closes the current chunk and marks the iteration with a
+    /// [`ITERATION_MARK`] metadata record (`run`, `controller`, `k`).
+    pub fn end_iteration(&mut self, k: u32) {
         if !FLUSH_PER_ITERATION {
-            return Ok(());
+            return;
         }
+        self.close_chunk();
         let (run, controller) = self
             .run
             .as_ref()
             .map_or((0, String::new()), |r| (r.run, r.controller.clone()));
-        if let Some(w) = self.writer.as_mut() {
-            let mark = Metadata {
-                name: ITERATION_MARK.into(),
-                metadata: BTreeMap::from([
-                    ("run".to_string(), run.to_string()),
-                    ("controller".to_string(), controller),
-                    ("k".to_string(), k.to_string()),
-                ]),
-            };
-            if let Err(e) = w.write_metadata(&mark).and_then(|()| w.flush()) {
-                self.fail(e);
-            }
-        }
-        self.check()
+        self.pieces.push(Piece::Metadata(
+            ITERATION_MARK,
+            BTreeMap::from([
+                ("run".to_string(), run.to_string()),
+                ("controller".to_string(), controller),
+                ("k".to_string(), k.to_string()),
+            ]),
+        ));
     }
 
-    /// The run ends: writes its `deltacell.run` metadata record (controller,
-    /// iterations, cycles, the iterations' first cycle and log times, failure,
-    /// grants).
-    ///
-    /// # Errors
-    /// The first error so far, or this record's.
-    pub fn end_run(&mut self, end: &RunEnd<'_>) -> io::Result<()> {
-        self.check()?;
+    /// The run ends: closes its last chunk and describes it in a
+    /// `deltacell.run` metadata record (controller, iterations, cycles, the
+    /// iterations' first cycle and log times, failure, grants).
+    pub fn end_run(&mut self, end: &RunEnd<'_>) {
+        self.close_chunk();
         let Some(run) = self.run.take() else {
-            return Ok(());
+            return;
         };
         let cycles = u64::from(run.iterations) * self.samples_per_iteration;
         let boundaries: Vec<Value> = run
@@ -509,20 +399,287 @@ impl<W: Write + Seek> Recorder<W> {
         if let Some(b) = end.backlog_peak {
             meta.insert("writer_backlog_peak".into(), b.to_string());
         }
-        let written = match self.writer.as_mut() {
-            Some(w) => w.write_metadata(&Metadata {
-                name: "deltacell.run".into(),
-                metadata: meta,
-            }),
-            None => Ok(()),
+        self.pieces.push(Piece::Metadata("deltacell.run", meta));
+    }
+
+    /// The pieces made so far, for the file, in order.
+    ///
+    /// # Errors
+    /// Compressing a chunk failed (out of memory); nothing more is encoded.
+    pub fn take(&mut self) -> io::Result<Vec<Piece>> {
+        match &self.fault {
+            Some((kind, text)) => Err(io::Error::new(*kind, text.clone())),
+            None => Ok(std::mem::take(&mut self.pieces)),
+        }
+    }
+}
+
+/// Writes `run.mcap` sample by sample: an [`Encoder`] and the file it feeds.
+///
+/// The sample calls ([`Recorder::state`] …) do not return errors: the first error
+/// is kept (the writer then writes nothing more) and returned by the next call
+/// that returns a result ([`Recorder::check`], [`Recorder::end_run`],
+/// [`Recorder::finish`]), naming the file: `<dir>/run.mcap: No space left on
+/// device (os error 28)`.
+pub struct Recorder<W: Write = BufWriter<File>> {
+    /// The file, as errors name it.
+    name: String,
+    file: Option<McapFile<W>>,
+    encoder: Encoder,
+    fault: Option<(io::ErrorKind, String)>,
+}
+
+impl<W: Write> std::fmt::Debug for Recorder<W> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recorder")
+            .field("name", &self.name)
+            .field("encoder", &self.encoder)
+            .field("fault", &self.fault)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Recorder {
+    /// Creates `<dir>/run.mcap` and writes its header, schemas, channels, the
+    /// config file (attachment) and the session's metadata.
+    ///
+    /// # Errors
+    /// An I/O error naming the file.
+    pub fn create(dir: &Path, header: &Header<'_>) -> io::Result<Self> {
+        let path = dir.join(FILE_NAME);
+        let name = path.display().to_string();
+        let file =
+            File::create(&path).map_err(|e| io::Error::new(e.kind(), format!("{name}: {e}")))?;
+        Self::new(BufWriter::with_capacity(1 << 20, file), name, header)
+    }
+}
+
+/// The session's description: the `deltacell` metadata record.
+fn session_metadata(header: &Header<'_>, config: &io::Result<Vec<u8>>) -> BTreeMap<String, String> {
+    let period_ns = (header.period_s * 1e9).round() as u64;
+    BTreeMap::from([
+        ("mode".to_string(), header.timeline.mode().to_string()),
+        ("cell".to_string(), header.cell.to_string()),
+        ("config".to_string(), header.config.display().to_string()),
+        ("seed".to_string(), header.seed.to_string()),
+        ("period_s".to_string(), format!("{:?}", header.period_s)),
+        ("period_ns".to_string(), period_ns.to_string()),
+        (
+            "samples_per_iteration".to_string(),
+            header.samples_per_iteration.to_string(),
+        ),
+        (
+            "log_time".to_string(),
+            match header.timeline {
+                Timeline::Realtime => "the sample's clock (stamp.time_ns, CLOCK_MONOTONIC); status: the role's clock",
+                _ => "the cycle's time on the schedule, t0 + n·h (ns), t0 of a run the end of the previous runs' planned cycles; status: the latest cycle's",
+            }
+            .to_string(),
+        ),
+        (
+            "publish_time".to_string(),
+            match header.timeline {
+                Timeline::Sim => "as log_time (sim has no clock)",
+                _ => "the sample's clock (stamp.time_ns, CLOCK_MONOTONIC)",
+            }
+            .to_string(),
+        ),
+        (
+            "deltacell_version".to_string(),
+            env!("CARGO_PKG_VERSION").to_string(),
+        ),
+        (
+            "config_attached".to_string(),
+            match config {
+                Ok(_) => "yes".to_string(),
+                Err(e) => format!("no: {e}"),
+            },
+        ),
+    ])
+}
+
+impl<W: Write> Recorder<W> {
+    /// As [`Recorder::create`], into any writer; `name` is what errors call it.
+    ///
+    /// # Errors
+    /// An I/O error, naming `name`.
+    pub fn new(out: W, name: String, header: &Header<'_>) -> io::Result<Self> {
+        let named = |e: io::Error| io::Error::new(e.kind(), format!("{name}: {e}"));
+        let library = format!("deltacell-record {}", env!("CARGO_PKG_VERSION"));
+        let mut file = McapFile::new(out, &library).map_err(named)?;
+        for (i, (schema_name, schema)) in schemas().into_iter().enumerate() {
+            let data = serde_json::to_vec(&schema).expect("a JSON value serialises");
+            let schema_id = file
+                .schema(&schema_name, "jsonschema", &data)
+                .map_err(named)?;
+            file.channel(
+                i as u16,
+                schema_id,
+                &topic_name(header.cell, TOPICS[i]),
+                "json",
+            )
+            .map_err(named)?;
+        }
+        let config = std::fs::read(header.config);
+        if let Ok(data) = &config {
+            let file_name = header
+                .config
+                .file_name()
+                .map_or_else(|| "config.toml".into(), |n| n.to_string_lossy());
+            file.attachment(&file_name, "application/toml", data)
+                .map_err(named)?;
+        }
+        file.metadata("deltacell", &session_metadata(header, &config))
+            .map_err(named)?;
+        // On disk before the first sample: a writer lost in the first iteration
+        // still leaves a file that [`crate::recover`] can complete.
+        file.flush().map_err(named)?;
+        let encoder = Encoder::new(header).map_err(named)?;
+        Ok(Self {
+            name,
+            file: Some(file),
+            encoder,
+            fault: None,
+        })
+    }
+
+    /// A controller run begins: its cycles' times on a schedule timeline follow
+    /// the previous run's planned cycles.
+    pub fn begin_run(&mut self, start: &RunStart<'_>) {
+        self.encoder.begin_run(start);
+    }
+
+    /// Writes what the encoder made (a chunk that reached [`CHUNK_SIZE`]).
+    fn drain(&mut self) {
+        if self.fault.is_some() {
+            self.encoder.pieces.clear();
+            return;
+        }
+        match self.encoder.take() {
+            // A write that fails keeps its error (named) for the next check.
+            Ok(pieces) => drop(self.write(pieces)),
+            Err(e) => {
+                self.fault
+                    .get_or_insert((e.kind(), format!("{}: {e}", self.name)));
+            }
+        }
+    }
+
+    /// Writes pieces of another thread's [`Encoder`], in order; the file is
+    /// flushed after an iteration's mark (a complete iteration is then on disk,
+    /// and a file cut short can be completed up to its last mark,
+    /// [`crate::recover`]).
+    ///
+    /// # Errors
+    /// The first error so far, or this write's, naming the file.
+    pub fn write(&mut self, pieces: impl IntoIterator<Item = Piece>) -> io::Result<()> {
+        self.check()?;
+        let Some(file) = self.file.as_mut() else {
+            return Err(io::Error::other(format!("{}: already closed", self.name)));
         };
-        if let Err(e) = written {
-            self.fail(e);
+        let r = pieces.into_iter().try_for_each(|p| match p {
+            Piece::Chunk(c) => file.chunk(&c),
+            Piece::Metadata(name, m) => {
+                file.metadata(name, &m)?;
+                if name == ITERATION_MARK {
+                    file.flush()?;
+                }
+                Ok(())
+            }
+        });
+        if let Err(e) = r {
+            self.fault
+                .get_or_insert((e.kind(), format!("{}: {e}", self.name)));
         }
         self.check()
     }
 
-    /// Closes the last chunk and writes the summary (channel and chunk indexes,
+    fn after_sample(&mut self) {
+        if !self.encoder.pieces.is_empty() {
+            self.drain();
+        }
+    }
+
+    /// After the first error nothing more is encoded (the file takes no more).
+    fn taking(&self) -> bool {
+        self.fault.is_none()
+    }
+
+    /// Records a `PlantState` sample.
+    pub fn state(&mut self, s: &PlantState) {
+        if self.taking() {
+            self.encoder.state(s);
+            self.after_sample();
+        }
+    }
+
+    /// Records a `Setpoint` sample.
+    pub fn setpoint(&mut self, s: &Setpoint) {
+        if self.taking() {
+            self.encoder.setpoint(s);
+            self.after_sample();
+        }
+    }
+
+    /// Records a `Command` sample.
+    pub fn command(&mut self, s: &Command) {
+        if self.taking() {
+            self.encoder.command(s);
+            self.after_sample();
+        }
+    }
+
+    /// Records an `Applied` sample.
+    pub fn applied(&mut self, s: &Applied) {
+        if self.taking() {
+            self.encoder.applied(s);
+            self.after_sample();
+        }
+    }
+
+    /// Records a `Status` sample (a heartbeat).
+    pub fn status(&mut self, s: &Status) {
+        if self.taking() {
+            self.encoder.status(s);
+            self.after_sample();
+        }
+    }
+
+    /// The first error so far, if any.
+    ///
+    /// # Errors
+    /// That error, naming the file.
+    pub fn check(&self) -> io::Result<()> {
+        match &self.fault {
+            Some((kind, text)) => Err(io::Error::new(*kind, text.clone())),
+            None => Ok(()),
+        }
+    }
+
+    /// Iteration `k` of the run is complete ([`Encoder::end_iteration`]): its
+    /// chunk and mark are written and the file flushed.
+    ///
+    /// # Errors
+    /// The first error so far, or the flush's.
+    pub fn end_iteration(&mut self, k: u32) -> io::Result<()> {
+        self.check()?;
+        self.encoder.end_iteration(k);
+        self.drain();
+        self.check()
+    }
+
+    /// The run ends ([`Encoder::end_run`]).
+    ///
+    /// # Errors
+    /// The first error so far, or this record's.
+    pub fn end_run(&mut self, end: &RunEnd<'_>) -> io::Result<()> {
+        self.check()?;
+        self.encoder.end_run(end);
+        self.drain();
+        self.check()
+    }
+
+    /// Writes the last chunk, the summary (channel and chunk indexes,
     /// statistics) and the footer.
     ///
     /// # Errors
@@ -536,25 +693,180 @@ impl<W: Write + Seek> Recorder<W> {
     /// # Errors
     /// The first error of the file.
     pub fn close(mut self) -> io::Result<W> {
+        self.encoder.close_chunk();
+        self.drain();
         self.check()?;
-        let Some(mut w) = self.writer.take() else {
+        let Some(file) = self.file.take() else {
             return Err(io::Error::other(format!("{}: already closed", self.name)));
         };
-        if let Err(e) = w.finish() {
-            self.fail(e);
-        }
-        self.check()?;
-        let mut inner = w.into_inner();
-        inner
-            .flush()
-            .map_err(|e| io::Error::new(e.kind(), format!("{}: {e}", self.name)))?;
-        Ok(inner)
+        file.finish()
+            .map_err(|e| io::Error::new(e.kind(), format!("{}: {e}", self.name)))
     }
 }
 
-fn named_error(name: &str, e: McapError) -> io::Error {
-    match e {
-        McapError::Io(e) => io::Error::new(e.kind(), format!("{name}: {e}")),
-        e => io::Error::other(format!("{name}: {e}")),
+#[cfg(test)]
+mod tests {
+    use std::io::Cursor;
+
+    use deltacell_msgs::{Applied, Command, PlantState, Setpoint, Stamp};
+
+    use super::*;
+    use crate::Recording;
+
+    const N: u64 = 40;
+
+    fn header() -> Header<'static> {
+        Header {
+            timeline: Timeline::Sim,
+            cell: "c",
+            config: Path::new("/nonexistent.toml"),
+            seed: 1,
+            period_s: 0.001,
+            samples_per_iteration: N as usize,
+        }
+    }
+
+    fn start(run: u32) -> RunStart<'static> {
+        RunStart {
+            run,
+            controller: "pid",
+            kind: "pid",
+            iterations: 2,
+        }
+    }
+
+    /// Cycle `n` of run `run` into `e`: its four samples (~1 KB of JSON).
+    fn cycle(e: &mut Encoder, run: u32, n: u64) {
+        let stamp = Stamp {
+            cycle: n,
+            seq: n,
+            iteration: (n / N) as u32 + 1,
+            sample: (n % N) as u32,
+            run,
+            ..Stamp::default()
+        };
+        let x = n as f64 / 7.0;
+        e.state(&PlantState {
+            stamp,
+            q: [x, -x, 0.5],
+            qd: [x; 3],
+            ..PlantState::default()
+        });
+        e.setpoint(&Setpoint {
+            stamp,
+            q: [x; 3],
+            qd: [x; 3],
+            qdd: [x; 3],
+            x: [x; 3],
+            ..Setpoint::default()
+        });
+        e.command(&Command {
+            stamp,
+            tau: [x, 1.0, 2.0],
+            compute_ns: 0,
+        });
+        e.applied(&Applied {
+            stamp,
+            tau: [x; 3],
+            ..Applied::default()
+        });
+    }
+
+    /// `cycles` cycles of run `run` (2 iterations planned) into `e`.
+    fn cycles(e: &mut Encoder, run: u32, cycles: u64) {
+        for n in 0..cycles {
+            cycle(e, run, n);
+            if (n + 1) % N == 0 {
+                e.end_iteration((n / N) as u32 + 1);
+            }
+        }
+        e.end_run(&RunEnd {
+            cycles_recorded: cycles,
+            ..RunEnd::default()
+        });
+    }
+
+    /// Run 0 stops after 1.5 of its 2 iterations; run 1 runs whole.
+    const RUN0: u64 = N + N / 2;
+
+    #[test]
+    fn encoders_of_each_run_in_their_own_threads_make_the_file_one_recorder_makes() {
+        // One recorder, the runs one after the other (the logger's way).
+        let mut one = Recorder::new(Cursor::new(Vec::new()), "one".into(), &header()).unwrap();
+        one.begin_run(&start(0));
+        cycles(&mut one.encoder, 0, RUN0);
+        one.begin_run(&start(1));
+        cycles(&mut one.encoder, 1, 2 * N);
+        let one = one.close().unwrap().into_inner();
+        // An encoder per run, each in a thread, placed by the runs planned before
+        // it; their pieces written in run order (`sim`'s way).
+        let pieces: Vec<Vec<Piece>> = std::thread::scope(|s| {
+            let runs: Vec<_> = [(0, RUN0), (1, 2 * N)]
+                .into_iter()
+                .map(|(run, n)| {
+                    s.spawn(move || {
+                        let mut e = Encoder::new(&header()).unwrap();
+                        e.begin_run_after(&start(run), u64::from(run) * 2 * N);
+                        cycles(&mut e, run, n);
+                        e.take().unwrap()
+                    })
+                })
+                .collect();
+            runs.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        let mut apart = Recorder::new(Cursor::new(Vec::new()), "apart".into(), &header()).unwrap();
+        for p in pieces {
+            apart.write(p).unwrap();
+        }
+        let apart = apart.close().unwrap().into_inner();
+
+        let (a, b) = (
+            Recording::from_bytes(&one).unwrap(),
+            Recording::from_bytes(&apart).unwrap(),
+        );
+        assert_eq!(a.damaged, None);
+        assert_eq!(a.messages, b.messages);
+        assert_eq!(a.metadata, b.metadata);
+        assert_eq!(a.message_count, Some(4 * (RUN0 + 2 * N)));
+        assert_eq!(b.message_count, a.message_count);
+        // Sequence numbers: the cycle's place in the schedule. Run 1 starts after
+        // run 0's planned cycles: a gap where run 0 stopped short.
+        let states = a.topic("/deltacell/c/plant/state");
+        let seq: Vec<u64> = states.iter().map(|m| u64::from(m.sequence)).collect();
+        let expected: Vec<u64> = (0..RUN0).chain(2 * N..4 * N).collect();
+        assert_eq!(seq, expected);
+        let log: Vec<u64> = states.iter().map(|m| m.log_time / 1_000_000).collect();
+        assert_eq!(log, expected, "log times on the same schedule");
+        // Each iteration's mark, and run 0's cut-short half iteration in its own
+        // chunk before the run's description.
+        assert_eq!(a.metadata_named(ITERATION_MARK).len(), 3);
+        let runs = a.metadata_named("deltacell.run");
+        assert_eq!(runs[0]["cycles_recorded"], RUN0.to_string());
+        assert_eq!(
+            runs[1]["start_log_time_ns"],
+            (2 * N * 1_000_000).to_string()
+        );
+    }
+
+    #[test]
+    fn a_chunk_is_closed_at_its_size_limit_within_an_iteration() {
+        let mut e = Encoder::new(&Header {
+            samples_per_iteration: 1 << 20,
+            ..header()
+        })
+        .unwrap();
+        e.begin_run(&start(0));
+        // ~1 KB of JSON a cycle: 4 MiB within some 4 000 cycles.
+        let mut n = 0;
+        while e.pieces.is_empty() {
+            cycle(&mut e, 0, n);
+            n += 1;
+        }
+        let Piece::Chunk(c) = &e.take().unwrap()[0] else {
+            panic!("a chunk");
+        };
+        assert!((3_000..6_000).contains(&n), "{n}");
+        // Closed by the message that crossed the limit, within the last cycle.
+        assert!((4 * (n - 1) + 1..=4 * n).contains(&c.messages()));
     }
 }
