@@ -512,6 +512,7 @@ impl<W: Write> Recorder<W> {
             let schema_id = file
                 .schema(&schema_name, "jsonschema", &data)
                 .map_err(named)?;
+            // A channel's id is its topic's index, as an [`Encoder`] writes it.
             file.channel(
                 i as u16,
                 schema_id,
