@@ -7,8 +7,19 @@ mod common;
 
 use common::{config, run, stderr};
 
+/// One test at a time: the quick bench pins busy loops and SCHED_FIFO roles to
+/// both cores, which the stall probes below would count as the host's stalls.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 #[test]
 fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
+    let _one = serial();
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("bench.json");
     let md = dir.path().join("bench.md");
@@ -62,6 +73,26 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
                 }
             }
         }
+    }
+    // The host's stalls of a busy vCPU, one row per core, both cores busy at once.
+    for cpu in [0, 1] {
+        let placement = format!("cpu {cpu} (both busy)");
+        let r = rows
+            .iter()
+            .find(|r| r["transport"] == "host stalls" && r["placement"] == placement.as_str())
+            .unwrap_or_else(|| panic!("no host stalls row on cpu {cpu}"));
+        assert!(r["error"].is_null(), "{r}");
+        if r["count"].as_u64().unwrap() > 0 {
+            assert_ordered(r, r);
+        }
+        let note = r["note"].as_str().unwrap();
+        assert!(
+            note.contains("% of 1.0 s lost") && note.contains("≥ 50 ms"),
+            "{r}"
+        );
+        let granted: serde_json::Value =
+            serde_json::from_str(r["granted"].as_str().unwrap()).unwrap();
+        assert_eq!(granted["affinity"]["Ok"], cpu, "{r}");
     }
     // The timer floor: plain absolute sleeps with and without SCHED_FIFO, and the
     // time-triggered plant's sleep-then-spin at 1 and 10 kHz with its margin.
@@ -320,4 +351,73 @@ fn bench_refuses_zero_round_trips() {
     );
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("--round-trips 0"));
+}
+
+/// `bench-peer stalls`: the busy loop's summary (its JSON line).
+fn stalls(child: std::process::Child) -> serde_json::Value {
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()["summary"].clone()
+}
+
+fn stall_probe(cpu: usize, ms: u64) -> std::process::Child {
+    std::process::Command::new(common::exe())
+        .args([
+            "bench-peer",
+            "stalls",
+            "--cpu",
+            &cpu.to_string(),
+            "--count",
+            &ms.to_string(),
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// The quota's mark is a stall of 50 ms or more: a busy loop stopped (SIGSTOP)
+/// for 150 ms, as a host stops a vCPU, counts one, and the time it lost.
+#[test]
+fn a_busy_loop_stopped_for_150_ms_counts_a_quota_stall() {
+    let _one = serial();
+    let child = stall_probe(0, 1_000);
+    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGSTOP).unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(150));
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGCONT).unwrap();
+    let s = stalls(child);
+    assert!(s["quota_stalls"].as_u64().unwrap() >= 1, "{s}");
+    assert!(s["max_ns"].as_u64().unwrap() >= 140_000_000, "{s}");
+    assert!(s["lost_ns"].as_u64().unwrap() >= 140_000_000, "{s}");
+}
+
+/// A core shared with another busy task is not a quota stall: the scheduler's
+/// slices (milliseconds) are lost time, but none reaches 50 ms. The hog shares
+/// the probe's core only, so the machine is never asked for more than one CPU.
+#[test]
+fn a_busy_loop_sharing_its_core_with_a_hog_counts_no_quota_stall() {
+    let _one = serial();
+    /// Killed and reaped when dropped, a failed assertion included.
+    struct Hog(std::process::Child);
+    impl Drop for Hog {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+    let hog = Hog(std::process::Command::new(common::exe())
+        .args(["bench-peer", "burn", "--cpu", "0"])
+        .spawn()
+        .unwrap());
+    let s = stalls(stall_probe(0, 1_000));
+    drop(hog);
+    assert_eq!(s["quota_stalls"], 0, "{s}");
+    // It did share: a good part of the second went to the hog.
+    assert!(s["lost_ns"].as_u64().unwrap() >= 200_000_000, "{s}");
 }

@@ -41,6 +41,7 @@ pub(crate) enum PeerKindArg {
     Socket,
     Burn,
     Timer,
+    Stalls,
 }
 
 /// Flags of the benchmark's helper process (not for direct use).
@@ -111,6 +112,7 @@ pub(crate) fn peer(a: &PeerCliArgs) -> Result<(), Failure> {
         PeerKindArg::Socket => PeerKind::Socket,
         PeerKindArg::Burn => PeerKind::Burn,
         PeerKindArg::Timer => PeerKind::Timer,
+        PeerKindArg::Stalls => PeerKind::Stalls,
     };
     run_peer(&PeerArgs {
         kind,

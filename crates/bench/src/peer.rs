@@ -25,6 +25,10 @@ pub enum PeerKind {
     /// `clock_nanosleep`, or sleep-then-spin with a margin) and print its summary as
     /// JSON.
     Timer,
+    /// Busy-loop for `count` ms reading the clock, and print as JSON the gaps in
+    /// which it did not run: the host's stalls of a busy vCPU (two at once, one per
+    /// core: whether keeping both cores awake is safe here).
+    Stalls,
 }
 
 /// What the helper is told.
@@ -72,6 +76,14 @@ pub fn run_peer(a: &PeerArgs) -> Result<(), BenchError> {
         PeerKind::Timer => {
             let out = serde_json::json!({
                 "summary": timer_probe(a.count, a.period_ns.max(1), a.margin_ns),
+                "granted": granted,
+            });
+            println!("{out}");
+            Ok(())
+        }
+        PeerKind::Stalls => {
+            let out = serde_json::json!({
+                "summary": stall_probe(a.count.max(1) * 1_000_000),
                 "granted": granted,
             });
             println!("{out}");
@@ -127,6 +139,39 @@ fn timer_probe(count: u64, period_ns: u64, margin_ns: Option<u64>) -> serde_json
         "p50_ns": s.p50_ns, "p99_ns": s.p99_ns, "p999_ns": s.p999_ns,
         "max_ns": s.max_ns, "count": s.count,
         "overruns": overruns, "skipped_deadlines": skipped,
+    })
+}
+
+/// A gap between two clock reads of a busy loop this long or longer is a stall:
+/// the loop did not run (the host took the vCPU, or another task the core).
+const STALL_NS: u64 = 10_000;
+
+/// A stall this long or longer is the host's CPU quota: a host that grants a VM
+/// less than its vCPUs stops one for a whole period (100 ms) when all are busy.
+pub const QUOTA_STALL_NS: u64 = 50_000_000;
+
+/// Stalls of a busy loop over `duration_ns`: their durations (≥ [`STALL_NS`]), the
+/// time they took, and how many reached [`QUOTA_STALL_NS`].
+fn stall_probe(duration_ns: u64) -> serde_json::Value {
+    let mut hist = Latency::new();
+    let (mut lost, mut quota) = (0u64, 0u64);
+    let start = monotonic_ns();
+    let mut last = start;
+    while last - start < duration_ns {
+        let now = monotonic_ns();
+        let gap = now - last;
+        if gap >= STALL_NS {
+            hist.record(gap);
+            lost += gap;
+            quota += u64::from(gap >= QUOTA_STALL_NS);
+        }
+        last = now;
+    }
+    let s = hist.summary();
+    serde_json::json!({
+        "p50_ns": s.p50_ns, "p99_ns": s.p99_ns, "p999_ns": s.p999_ns,
+        "max_ns": s.max_ns, "count": s.count,
+        "lost_ns": lost, "duration_ns": last - start, "quota_stalls": quota,
     })
 }
 

@@ -17,7 +17,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::error::{BenchError, chain};
-use crate::peer::{PAYLOAD, SocketWaiter};
+use crate::peer::{PAYLOAD, QUOTA_STALL_NS, SocketWaiter};
 use crate::report::{Machine, REALTIME, Report, Row, UDP_PLACEMENT, rate_name};
 
 /// How a waiting side waits.
@@ -277,6 +277,8 @@ pub fn run_bench(o: &BenchOptions, progress: &mut dyn FnMut(&str)) -> Result<Rep
             }
         }
     }
+    progress("host stalls: a busy loop on each core at once");
+    rows.extend(stall_rows(o, if o.quick { 1_000 } else { 5_000 }));
     // The timer floor of a plain absolute sleep, with and without SCHED_FIFO.
     let probe_ns = timer_samples * 1_000_000;
     for fifo in [false, true] {
@@ -1060,6 +1062,71 @@ fn timer_row(
         Err(e) => row.error = Some(chain(&e)),
     }
     row
+}
+
+/// The host's stalls of a busy vCPU: a busy loop on each core at once for
+/// `duration_ms`, one row per core (the stalls' durations, how many, the time
+/// they took). A stall of [`QUOTA_STALL_NS`] or more is the host's CPU quota,
+/// where keeping both cores awake (`keep_awake` on plant and controller) stops
+/// the cell for whole 100 ms slices; without one, keeping them awake is what
+/// spares the cell the host's slow wake-ups of a halted vCPU (docs/realtime.md).
+fn stall_rows(o: &BenchOptions, duration_ms: u64) -> Vec<Row> {
+    let args = |cpu: usize| {
+        vec![
+            "stalls".to_string(),
+            "--cpu".into(),
+            cpu.to_string(),
+            "--count".into(),
+            duration_ms.to_string(),
+        ]
+    };
+    // Both started before either is waited for: the two cores busy at once.
+    let children: Vec<_> = (0..2).map(|cpu| (cpu, peer(&o.exe, &args(cpu)))).collect();
+    children
+        .into_iter()
+        .map(|(cpu, child)| {
+            let mut row = Row::new(
+                "host stalls",
+                "busy loop",
+                &format!("cpu {cpu} (both busy)"),
+                "SCHED_OTHER",
+            );
+            let parsed = child
+                .and_then(|c| c.wait_with_output().map_err(BenchError::ProbeOutput))
+                .and_then(|out| {
+                    serde_json::from_slice::<serde_json::Value>(&out.stdout).map_err(|source| {
+                        BenchError::TimerProbe {
+                            stderr: String::from_utf8_lossy(&out.stderr).trim().to_string(),
+                            source,
+                        }
+                    })
+                })
+                .and_then(|v| Ok((summary_of(&v["summary"])?, v)));
+            match parsed {
+                Ok((summary, v)) => {
+                    row.set(&summary);
+                    let s = &v["summary"];
+                    let lost = s["lost_ns"].as_u64().unwrap_or(0);
+                    let over = s["duration_ns"].as_u64().unwrap_or(1).max(1);
+                    let quota = s["quota_stalls"].as_u64().unwrap_or(0);
+                    row.note = Some(format!(
+                        "{:.2} % of {:.1} s lost; {quota} stall(s) ≥ {} ms: {}",
+                        100.0 * lost as f64 / over as f64,
+                        over as f64 / 1e9,
+                        QUOTA_STALL_NS / 1_000_000,
+                        if quota == 0 {
+                            "no CPU quota seen, keeping both cores awake is safe here"
+                        } else {
+                            "the host's CPU quota: keep at most one core awake"
+                        }
+                    ));
+                    row.granted = Some(v["granted"].to_string());
+                }
+                Err(e) => row.error = Some(chain(&e)),
+            }
+            row
+        })
+        .collect()
 }
 
 /// The realtime rows of `rate`: the sleep-then-spin timer floor (the time-triggered
