@@ -1026,18 +1026,7 @@ fn timer_row(
     if fifo {
         args.extend(["--fifo".into(), "80".into()]);
     }
-    let parsed = peer(&o.exe, &args)
-        .and_then(|child| child.wait_with_output().map_err(BenchError::ProbeOutput))
-        .and_then(|out| {
-            serde_json::from_slice::<serde_json::Value>(&out.stdout).map_err(|source| {
-                BenchError::TimerProbe {
-                    stderr: String::from_utf8_lossy(&out.stderr).trim().to_string(),
-                    source,
-                }
-            })
-        })
-        .and_then(|v| Ok((summary_of(&v["summary"])?, v)));
-    match parsed {
+    match probe_output(peer(&o.exe, &args)) {
         Ok((summary, v)) => {
             row.set(&summary);
             row.overruns = v["summary"]["overruns"].as_u64();
@@ -1062,6 +1051,20 @@ fn timer_row(
         Err(e) => row.error = Some(chain(&e)),
     }
     row
+}
+
+/// A probe's JSON line (its summary and what it was granted), once it ends.
+fn probe_output(
+    child: Result<Child, BenchError>,
+) -> Result<(Quantiles, serde_json::Value), BenchError> {
+    let out = child?.wait_with_output().map_err(BenchError::ProbeOutput)?;
+    let v = serde_json::from_slice::<serde_json::Value>(&out.stdout).map_err(|source| {
+        BenchError::TimerProbe {
+            stderr: String::from_utf8_lossy(&out.stderr).trim().to_string(),
+            source,
+        }
+    })?;
+    Ok((summary_of(&v["summary"])?, v))
 }
 
 /// The host's stalls of a busy vCPU: a busy loop on each core at once for
@@ -1091,18 +1094,7 @@ fn stall_rows(o: &BenchOptions, duration_ms: u64) -> Vec<Row> {
                 &format!("cpu {cpu} (both busy)"),
                 "SCHED_OTHER",
             );
-            let parsed = child
-                .and_then(|c| c.wait_with_output().map_err(BenchError::ProbeOutput))
-                .and_then(|out| {
-                    serde_json::from_slice::<serde_json::Value>(&out.stdout).map_err(|source| {
-                        BenchError::TimerProbe {
-                            stderr: String::from_utf8_lossy(&out.stderr).trim().to_string(),
-                            source,
-                        }
-                    })
-                })
-                .and_then(|v| Ok((summary_of(&v["summary"])?, v)));
-            match parsed {
+            match probe_output(child) {
                 Ok((summary, v)) => {
                     row.set(&summary);
                     let s = &v["summary"];
