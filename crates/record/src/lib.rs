@@ -22,6 +22,7 @@
 //! file back (tests, tools; `cargo run -p deltacell-record --example info --
 //! run.mcap` prints one).
 
+mod json;
 mod mcap_file;
 pub mod payload;
 pub mod read;

@@ -9,9 +9,9 @@ use std::io::{self, BufWriter, Write};
 use std::path::Path;
 
 use deltacell_msgs::{Applied, Command, PlantState, Setpoint, Stamp, Status};
-use serde::Serialize;
 use serde_json::{Value, json};
 
+use crate::json::WriteJson;
 use crate::mcap_file::{Chunk, ChunkBuilder, McapFile};
 use crate::payload::{AppliedMsg, CommandMsg, SetpointMsg, StateMsg, StatusMsg, schemas};
 use crate::{FILE_NAME, TOPICS, Topic, topic_name};
@@ -233,18 +233,18 @@ impl Encoder {
         (log, publish)
     }
 
-    fn put(
-        &mut self,
-        topic: Topic,
-        sequence: u32,
-        (log_time, publish_time): (u64, u64),
-        payload: &impl Serialize,
-    ) {
+    /// A message of a cycle topic.
+    fn put(&mut self, topic: Topic, sequence: u32, times: (u64, u64), payload: &impl WriteJson) {
+        self.buf.clear();
+        payload.write_json(&mut self.buf);
+        self.put_buf(topic, sequence, times);
+    }
+
+    /// The message whose payload is in `buf`.
+    fn put_buf(&mut self, topic: Topic, sequence: u32, (log_time, publish_time): (u64, u64)) {
         if self.fault.is_some() {
             return;
         }
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, payload).expect("a payload serialises");
         self.chunk
             .message(topic as u16, sequence, log_time, publish_time, &self.buf);
         if self.chunk.len() as u64 >= CHUNK_SIZE {
@@ -322,7 +322,9 @@ impl Encoder {
         };
         let sequence = self.status_sequence;
         self.status_sequence = sequence.wrapping_add(1);
-        self.put(Topic::Status, sequence, (log, s.time_ns), &StatusMsg::of(s));
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, &StatusMsg::of(s)).expect("a status serialises");
+        self.put_buf(Topic::Status, sequence, (log, s.time_ns));
     }
 
     /// Iteration `k` of the run is complete: with `FLUSH_PER_ITERATION` (on),
