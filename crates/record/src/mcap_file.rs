@@ -203,6 +203,11 @@ impl std::fmt::Debug for ChunkBuilder {
 /// (Case 1: 53.3 MB against 53.9 from `sim`, when the `mcap` crate wrote it).
 const ZSTD_LEVEL: i32 = 1;
 
+/// A 128 KiB window (level 1's own is 512 KiB): a cycle's messages repeat the
+/// previous cycles' keys and digits, not those of a second ago. Case 1's 270
+/// chunks (208 MB): 368 ms against 420–451 ms, 40.6 MB against 39.4.
+const ZSTD_WINDOW_LOG: u32 = 17;
+
 impl ChunkBuilder {
     /// An empty chunk.
     ///
@@ -213,7 +218,11 @@ impl ChunkBuilder {
             records: Vec::new(),
             index: BTreeMap::new(),
             times: None,
-            zstd: zstd::bulk::Compressor::new(ZSTD_LEVEL)?,
+            zstd: {
+                let mut z = zstd::bulk::Compressor::new(ZSTD_LEVEL)?;
+                z.set_parameter(zstd::zstd_safe::CParameter::WindowLog(ZSTD_WINDOW_LOG))?;
+                z
+            },
         })
     }
 
