@@ -218,7 +218,7 @@ mod tests {
 
         /// Any integer: small ones mostly, and the type's whole range.
         fn u(&mut self) -> u64 {
-            if self.next() % 2 == 0 {
+            if self.next().is_multiple_of(2) {
                 self.next() % 1000
             } else {
                 self.next()
@@ -299,7 +299,6 @@ mod tests {
                     command_sent_ns: b.u(),
                     device_round_trip_ns: b.u(),
                     link,
-                    ..Applied::default()
                 },
                 realtime,
             ));
