@@ -15,7 +15,7 @@ use common::cell::{
     Supervisor, assert_all_gone, cell_config, start_long_run, start_run, unique,
     wait_first_iteration,
 };
-use common::{run, stderr};
+use common::{mbilc_args, run, stderr};
 use nix::errno::Errno;
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
@@ -65,20 +65,8 @@ fn assert_no_such_process(pid: u32, what: &str) {
 
 /// `deltacell run <cfg> --controller mbilc --iterations N --out <dir>/out`.
 fn run_cell(dir: &Path, cfg: &Path, iterations: u32) -> Output {
-    let out = dir.join("out");
-    run(
-        dir,
-        &[
-            "run",
-            cfg.to_str().unwrap(),
-            "--controller",
-            "mbilc",
-            "--iterations",
-            &iterations.to_string(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    )
+    let args = mbilc_args("run", cfg, iterations, &dir.join("out"));
+    run(dir, &args.iter().map(String::as_str).collect::<Vec<_>>())
 }
 
 #[test]

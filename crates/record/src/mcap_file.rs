@@ -347,8 +347,9 @@ pub(crate) struct McapFile<W: Write> {
     out: W,
     /// Bytes written so far: the next record's offset.
     pos: u64,
-    /// Schemas and channels (as records), repeated in the summary.
-    definitions: (Vec<u8>, Vec<u8>),
+    /// Schema and channel records, repeated in the summary.
+    schemas: Vec<u8>,
+    channels: Vec<u8>,
     chunks: Vec<ChunkPlace>,
     attachments: Vec<AttachmentAt>,
     /// (offset, length, name) of each metadata record.
@@ -363,7 +364,8 @@ impl<W: Write> McapFile<W> {
         let mut f = Self {
             out,
             pos: 0,
-            definitions: (Vec::new(), Vec::new()),
+            schemas: Vec::new(),
+            channels: Vec::new(),
             chunks: Vec::new(),
             attachments: Vec::new(),
             metadata: Vec::new(),
@@ -391,7 +393,7 @@ impl<W: Write> McapFile<W> {
         self.counts.schemas += 1;
         let id = self.counts.schemas;
         put_schema(&mut self.buf, id, name, encoding, data);
-        self.definitions.0.extend_from_slice(&self.buf);
+        self.schemas.extend_from_slice(&self.buf);
         self.emit()?;
         Ok(id)
     }
@@ -413,7 +415,7 @@ impl<W: Write> McapFile<W> {
             message_encoding,
             &BTreeMap::new(),
         );
-        self.definitions.1.extend_from_slice(&self.buf);
+        self.channels.extend_from_slice(&self.buf);
         self.emit()
     }
 
@@ -478,49 +480,46 @@ impl<W: Write> McapFile<W> {
         // No data section CRC (0: not checked).
         put(&mut self.buf, op::DATA_END, &0u32.to_le_bytes());
         let summary_start = self.pos + self.buf.len() as u64;
-        let mut groups: Vec<(u8, u64, u64)> = Vec::new();
-        let mut group = |buf: &mut Vec<u8>, opcode: u8, write: &mut dyn FnMut(&mut Vec<u8>)| {
-            let start = buf.len();
-            write(buf);
-            if buf.len() > start {
-                groups.push((opcode, start as u64, (buf.len() - start) as u64));
+        let mut chunk_indexes = Vec::new();
+        for c in &self.chunks {
+            put_chunk_index(&mut chunk_indexes, c);
+        }
+        let mut attachment_indexes = Vec::new();
+        for a in &self.attachments {
+            let mut r = Vec::new();
+            for v in [a.offset, a.length, 0, 0, a.data_size] {
+                r.extend_from_slice(&v.to_le_bytes());
             }
-        };
+            put_str(&mut r, &a.name);
+            put_str(&mut r, &a.media_type);
+            put(&mut attachment_indexes, op::ATTACHMENT_INDEX, &r);
+        }
+        let mut metadata_indexes = Vec::new();
+        for (offset, length, name) in &self.metadata {
+            let mut r = Vec::new();
+            r.extend_from_slice(&offset.to_le_bytes());
+            r.extend_from_slice(&length.to_le_bytes());
+            put_str(&mut r, name);
+            put(&mut metadata_indexes, op::METADATA_INDEX, &r);
+        }
+        let mut statistics = Vec::new();
+        put_statistics(&mut statistics, &self.counts);
+        // The summary's groups, each named by a summary offset record.
         let mut summary = Vec::new();
-        group(&mut summary, op::SCHEMA, &mut |b| {
-            b.extend_from_slice(&self.definitions.0);
-        });
-        group(&mut summary, op::CHANNEL, &mut |b| {
-            b.extend_from_slice(&self.definitions.1);
-        });
-        group(&mut summary, op::CHUNK_INDEX, &mut |b| {
-            for c in &self.chunks {
-                put_chunk_index(b, c);
+        let mut groups = Vec::new();
+        for (opcode, group) in [
+            (op::SCHEMA, &self.schemas),
+            (op::CHANNEL, &self.channels),
+            (op::CHUNK_INDEX, &chunk_indexes),
+            (op::ATTACHMENT_INDEX, &attachment_indexes),
+            (op::METADATA_INDEX, &metadata_indexes),
+            (op::STATISTICS, &statistics),
+        ] {
+            if !group.is_empty() {
+                groups.push((opcode, summary.len() as u64, group.len() as u64));
+                summary.extend_from_slice(group);
             }
-        });
-        group(&mut summary, op::ATTACHMENT_INDEX, &mut |b| {
-            for a in &self.attachments {
-                let mut r = Vec::new();
-                for v in [a.offset, a.length, 0, 0, a.data_size] {
-                    r.extend_from_slice(&v.to_le_bytes());
-                }
-                put_str(&mut r, &a.name);
-                put_str(&mut r, &a.media_type);
-                put(b, op::ATTACHMENT_INDEX, &r);
-            }
-        });
-        group(&mut summary, op::METADATA_INDEX, &mut |b| {
-            for (offset, length, name) in &self.metadata {
-                let mut r = Vec::new();
-                r.extend_from_slice(&offset.to_le_bytes());
-                r.extend_from_slice(&length.to_le_bytes());
-                put_str(&mut r, name);
-                put(b, op::METADATA_INDEX, &r);
-            }
-        });
-        group(&mut summary, op::STATISTICS, &mut |b| {
-            put_statistics(b, &self.counts);
-        });
+        }
         let summary_offset_start = summary_start + summary.len() as u64;
         for (opcode, start, length) in groups {
             let mut r = vec![opcode];

@@ -20,6 +20,7 @@ use std::thread::JoinHandle;
 
 use deltacell_config::{ControllerSpec, Scenario};
 use deltacell_msgs::{Applied, Command, Control, Mode, PlantState, Setpoint, Status};
+use deltacell_report::Fault;
 use deltacell_report::run_folder::{Grant, Granted};
 use serde_json::Value;
 
@@ -86,16 +87,15 @@ enum Item {
 /// without waiting for the thread (this crate's `run.mcap` writer, the logger's
 /// run files).
 #[derive(Debug, Clone, Default)]
-pub struct FirstError(Arc<Mutex<Option<(io::ErrorKind, String)>>>);
+pub struct FirstError(Arc<Mutex<Fault>>);
 
 impl FirstError {
     /// Keeps `e` unless an error was kept before.
     pub fn keep(&self, e: &io::Error) {
-        let mut f = self
-            .0
+        self.0
             .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        f.get_or_insert((e.kind(), e.to_string()));
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .keep(e.kind(), e.to_string());
     }
 
     /// The error kept, if any.
@@ -103,14 +103,10 @@ impl FirstError {
     /// # Errors
     /// That error (its kind and text).
     pub fn check(&self) -> io::Result<()> {
-        let f = self
-            .0
+        self.0
             .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        match &*f {
-            Some((kind, text)) => Err(io::Error::new(*kind, text.clone())),
-            None => Ok(()),
-        }
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .check()
     }
 }
 

@@ -9,6 +9,7 @@ use std::io::{self, BufWriter, Write};
 use std::path::Path;
 
 use deltacell_msgs::{Applied, Command, PlantState, Setpoint, Stamp, Status};
+use deltacell_report::Fault;
 use serde_json::{Value, json};
 
 use crate::json::WriteJson;
@@ -164,7 +165,7 @@ pub struct Encoder {
     buf: Vec<u8>,
     chunk: ChunkBuilder,
     pieces: Vec<Piece>,
-    fault: Option<(io::ErrorKind, String)>,
+    fault: Fault,
     run: Option<RunLog>,
 }
 
@@ -195,7 +196,7 @@ impl Encoder {
             buf: Vec::with_capacity(1024),
             chunk: ChunkBuilder::new()?,
             pieces: Vec::new(),
-            fault: None,
+            fault: Fault::default(),
             run: None,
         })
     }
@@ -233,16 +234,18 @@ impl Encoder {
         (log, publish)
     }
 
-    /// A message of a cycle topic.
-    fn put(&mut self, topic: Topic, sequence: u32, times: (u64, u64), payload: &impl WriteJson) {
+    /// A message of a cycle topic, its sequence number the cycle's place in the
+    /// session's schedule (see [`Encoder`]).
+    fn put(&mut self, topic: Topic, stamp: &Stamp, times: (u64, u64), payload: &impl WriteJson) {
         self.buf.clear();
         payload.write_json(&mut self.buf);
+        let sequence = (self.base_cycle + stamp.cycle) as u32;
         self.put_buf(topic, sequence, times);
     }
 
     /// The message whose payload is in `buf`.
     fn put_buf(&mut self, topic: Topic, sequence: u32, (log_time, publish_time): (u64, u64)) {
-        if self.fault.is_some() {
+        if self.fault.is_set() {
             return;
         }
         self.chunk
@@ -252,21 +255,13 @@ impl Encoder {
         }
     }
 
-    /// The sequence number of a cycle topic's sample (see [`Encoder`]).
-    fn cycle_sequence(&self, stamp: &Stamp) -> u32 {
-        (self.base_cycle + stamp.cycle) as u32
-    }
-
     fn close_chunk(&mut self) {
         if self.chunk.is_empty() {
             return;
         }
         match self.chunk.close() {
             Ok(c) => self.pieces.push(Piece::Chunk(c)),
-            Err(e) => {
-                self.fault
-                    .get_or_insert((e.kind(), format!("compressing: {e}")));
-            }
+            Err(e) => self.fault.keep(e.kind(), format!("compressing: {e}")),
         }
     }
 
@@ -289,28 +284,28 @@ impl Encoder {
             }
         }
         let p = StateMsg::of(s, self.timeline.realtime());
-        self.put(Topic::State, self.cycle_sequence(&s.stamp), times, &p);
+        self.put(Topic::State, &s.stamp, times, &p);
     }
 
     /// Records a `Setpoint` sample.
     pub fn setpoint(&mut self, s: &Setpoint) {
         let times = self.times(&s.stamp);
         let p = SetpointMsg::of(s);
-        self.put(Topic::Setpoint, self.cycle_sequence(&s.stamp), times, &p);
+        self.put(Topic::Setpoint, &s.stamp, times, &p);
     }
 
     /// Records a `Command` sample.
     pub fn command(&mut self, s: &Command) {
         let times = self.times(&s.stamp);
         let p = CommandMsg::of(s, self.timeline.realtime());
-        self.put(Topic::Command, self.cycle_sequence(&s.stamp), times, &p);
+        self.put(Topic::Command, &s.stamp, times, &p);
     }
 
     /// Records an `Applied` sample.
     pub fn applied(&mut self, s: &Applied) {
         let times = self.times(&s.stamp);
         let p = AppliedMsg::of(s, self.timeline.realtime());
-        self.put(Topic::Applied, self.cycle_sequence(&s.stamp), times, &p);
+        self.put(Topic::Applied, &s.stamp, times, &p);
     }
 
     /// Records a `Status` sample (a heartbeat). On a schedule timeline its log
@@ -409,10 +404,8 @@ impl Encoder {
     /// # Errors
     /// Compressing a chunk failed (out of memory); nothing more is encoded.
     pub fn take(&mut self) -> io::Result<Vec<Piece>> {
-        match &self.fault {
-            Some((kind, text)) => Err(io::Error::new(*kind, text.clone())),
-            None => Ok(std::mem::take(&mut self.pieces)),
-        }
+        self.fault.check()?;
+        Ok(std::mem::take(&mut self.pieces))
     }
 }
 
@@ -428,7 +421,7 @@ pub struct Recorder<W: Write = BufWriter<File>> {
     name: String,
     file: Option<McapFile<W>>,
     encoder: Encoder,
-    fault: Option<(io::ErrorKind, String)>,
+    fault: Fault,
 }
 
 impl<W: Write> std::fmt::Debug for Recorder<W> {
@@ -542,7 +535,7 @@ impl<W: Write> Recorder<W> {
             name,
             file: Some(file),
             encoder,
-            fault: None,
+            fault: Fault::default(),
         })
     }
 
@@ -554,17 +547,14 @@ impl<W: Write> Recorder<W> {
 
     /// Writes what the encoder made (a chunk that reached [`CHUNK_SIZE`]).
     fn drain(&mut self) {
-        if self.fault.is_some() {
+        if self.fault.is_set() {
             self.encoder.pieces.clear();
             return;
         }
         match self.encoder.take() {
             // A write that fails keeps its error (named) for the next check.
             Ok(pieces) => drop(self.write(pieces)),
-            Err(e) => {
-                self.fault
-                    .get_or_insert((e.kind(), format!("{}: {e}", self.name)));
-            }
+            Err(e) => self.fault.keep(e.kind(), format!("{}: {e}", self.name)),
         }
     }
 
@@ -591,61 +581,46 @@ impl<W: Write> Recorder<W> {
             }
         });
         if let Err(e) = r {
-            self.fault
-                .get_or_insert((e.kind(), format!("{}: {e}", self.name)));
+            self.fault.keep(e.kind(), format!("{}: {e}", self.name));
         }
         self.check()
     }
 
-    fn after_sample(&mut self) {
-        if !self.encoder.pieces.is_empty() {
-            self.drain();
+    /// One sample into the encoder, and to the file what that closed (a chunk
+    /// that reached [`CHUNK_SIZE`]). After the first error nothing more is
+    /// encoded: the file takes no more.
+    fn sample(&mut self, encode: impl FnOnce(&mut Encoder)) {
+        if !self.fault.is_set() {
+            encode(&mut self.encoder);
+            if !self.encoder.pieces.is_empty() {
+                self.drain();
+            }
         }
-    }
-
-    /// After the first error nothing more is encoded (the file takes no more).
-    fn taking(&self) -> bool {
-        self.fault.is_none()
     }
 
     /// Records a `PlantState` sample.
     pub fn state(&mut self, s: &PlantState) {
-        if self.taking() {
-            self.encoder.state(s);
-            self.after_sample();
-        }
+        self.sample(|e| e.state(s));
     }
 
     /// Records a `Setpoint` sample.
     pub fn setpoint(&mut self, s: &Setpoint) {
-        if self.taking() {
-            self.encoder.setpoint(s);
-            self.after_sample();
-        }
+        self.sample(|e| e.setpoint(s));
     }
 
     /// Records a `Command` sample.
     pub fn command(&mut self, s: &Command) {
-        if self.taking() {
-            self.encoder.command(s);
-            self.after_sample();
-        }
+        self.sample(|e| e.command(s));
     }
 
     /// Records an `Applied` sample.
     pub fn applied(&mut self, s: &Applied) {
-        if self.taking() {
-            self.encoder.applied(s);
-            self.after_sample();
-        }
+        self.sample(|e| e.applied(s));
     }
 
     /// Records a `Status` sample (a heartbeat).
     pub fn status(&mut self, s: &Status) {
-        if self.taking() {
-            self.encoder.status(s);
-            self.after_sample();
-        }
+        self.sample(|e| e.status(s));
     }
 
     /// The first error so far, if any.
@@ -653,10 +628,7 @@ impl<W: Write> Recorder<W> {
     /// # Errors
     /// That error, naming the file.
     pub fn check(&self) -> io::Result<()> {
-        match &self.fault {
-            Some((kind, text)) => Err(io::Error::new(*kind, text.clone())),
-            None => Ok(()),
-        }
+        self.fault.check()
     }
 
     /// Iteration `k` of the run is complete ([`Encoder::end_iteration`]): its

@@ -14,6 +14,7 @@ mod tables;
 
 pub use metrics::{Axes, IterationMetrics, Recorder, SampleRecord, TraceRow};
 pub use output::{
-    ControllerResult, METRICS_OVER, RunHeader, RunWriter, Summary, check_output_dir, write_run,
+    ControllerResult, Fault, METRICS_OVER, RunHeader, RunWriter, Summary, check_output_dir,
+    write_run,
 };
 pub use tables::{fmt_value, iteration_table, side_by_side};

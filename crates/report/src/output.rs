@@ -248,6 +248,40 @@ impl Csv {
     }
 }
 
+/// The first error met, kept (its kind and text) for every later check: a
+/// writer that met one writes nothing more and says why at each call that can.
+#[derive(Debug, Clone, Default)]
+pub struct Fault(Option<(io::ErrorKind, String)>);
+
+impl Fault {
+    /// Keeps `text` (of kind `kind`) unless an error was kept before.
+    pub fn keep(&mut self, kind: io::ErrorKind, text: String) {
+        self.0.get_or_insert((kind, text));
+    }
+
+    /// An error was kept.
+    #[must_use]
+    pub fn is_set(&self) -> bool {
+        self.0.is_some()
+    }
+
+    /// The error kept, if any.
+    #[must_use]
+    pub fn error(&self) -> Option<io::Error> {
+        self.0
+            .as_ref()
+            .map(|(kind, text)| io::Error::new(*kind, text.clone()))
+    }
+
+    /// The error kept, if any, as a result.
+    ///
+    /// # Errors
+    /// That error.
+    pub fn check(&self) -> io::Result<()> {
+        self.error().map_or(Ok(()), Err)
+    }
+}
+
 /// Writes a run's files as it goes: after every iteration `iterations.csv` and
 /// `trace.csv` have its rows and `summary.json` is replaced atomically, so a run
 /// that dies leaves every completed iteration on disk.
@@ -274,8 +308,8 @@ pub struct RunWriter {
     summary: Summary,
     iterations: Csv,
     trace: Csv,
-    /// The first write error, as (kind, text): once set, no CSV is written.
-    fault: Option<(io::ErrorKind, String)>,
+    /// The first write error: once set, no CSV is written.
+    fault: Fault,
     line: String,
     block: String,
 }
@@ -303,7 +337,7 @@ impl RunWriter {
                 controllers: Vec::new(),
                 record_ends: None,
             },
-            fault: None,
+            fault: Fault::default(),
             line: String::with_capacity(512),
             block: String::new(),
         };
@@ -389,9 +423,7 @@ impl RunWriter {
     /// The first write error, if one happened (then no CSV is written any more).
     #[must_use]
     pub fn fault(&self) -> Option<io::Error> {
-        self.fault
-            .as_ref()
-            .map(|(kind, text)| io::Error::new(*kind, text.clone()))
+        self.fault.error()
     }
 
     /// Writes what is pending (the headers of a run without controllers, the
@@ -428,9 +460,7 @@ impl RunWriter {
 
     /// Records `e` as the fault if it is the first; returns it.
     fn faulted(&mut self, e: io::Error) -> io::Error {
-        if self.fault.is_none() {
-            self.fault = Some((e.kind(), e.to_string()));
-        }
+        self.fault.keep(e.kind(), e.to_string());
         e
     }
 }
