@@ -164,6 +164,12 @@ fn out_of_range_values_are_refused() {
             "process.trajectory.keep_awake",
         ),
         (
+            "keep_awake_word",
+            "[process.plant]\ncpu = 1\n",
+            "[process.plant]\ncpu = 1\nkeep_awake = \"always\"\n",
+            "keep_awake",
+        ),
+        (
             "time_triggered_trajectory",
             "wait = \"event\"                 # off the critical path: runs setpoint_lead cycles ahead",
             "wait = \"time_triggered\"",

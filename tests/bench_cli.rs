@@ -130,23 +130,24 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
         }
     }
     // The realtime cell per rate and wait strategy: one 0.8 s iteration each; the
-    // time-triggered one as shipped and with the plant's keep_awake flipped (1 kHz
-    // ships it off, 10 kHz on), and at 1 kHz with the plant behind the UDP bridge,
-    // one after the other.
+    // time-triggered one as shipped and with keep_awake flipped (1 kHz ships
+    // "auto" on plant and controller, 10 kHz the plant's on: both flip to none),
+    // and at 1 kHz with the plant behind the UDP bridge, one after the other.
     let realtime: Vec<&serde_json::Value> = rows
         .iter()
         .filter(|r| r["transport"] == "cell realtime")
         .collect();
     assert_eq!(realtime.len(), 10, "{realtime:?}");
     let udp = "UDP bridge + drive emulator, plant cpu 1, controller cpu 0, drive cpu 1";
+    let auto = "plant cpu 1, controller cpu 0 (cpu 0, cpu 1 awake if no quota)";
     let awake = "plant cpu 1, controller cpu 0 (cpu 1 awake)";
-    assert_eq!(realtime[3]["placement"], "plant cpu 1, controller cpu 0");
-    assert_eq!(realtime[4]["placement"], awake, "{}", realtime[4]);
+    assert_eq!(realtime[3]["placement"], auto, "{}", realtime[3]);
+    assert_eq!(realtime[4]["placement"], "plant cpu 1, controller cpu 0");
     assert!(
         realtime[4]["note"]
             .as_str()
             .unwrap()
-            .contains("the plant's keep_awake flipped from the shipped: kept awake"),
+            .contains("keep_awake flipped from the shipped: no core kept awake"),
         "{}",
         realtime[4]
     );
@@ -154,19 +155,14 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
     for (hz, wait, sched, placement) in [
         (1000u32, "event", "SCHED_OTHER", "plant+controller cpu 1"),
         (1000, "event", "SCHED_FIFO 80/79", "plant+controller cpu 1"),
-        (
-            1000,
-            "spin_then_event",
-            "SCHED_FIFO 80/79",
-            "plant cpu 1, controller cpu 0",
-        ),
+        (1000, "spin_then_event", "SCHED_FIFO 80/79", auto),
+        (1000, "time_triggered", "SCHED_FIFO 80/79", auto),
         (
             1000,
             "time_triggered",
             "SCHED_FIFO 80/79",
             "plant cpu 1, controller cpu 0",
         ),
-        (1000, "time_triggered", "SCHED_FIFO 80/79", awake),
         (1000, "time_triggered", "SCHED_FIFO 80/79", udp),
         (
             10_000,

@@ -277,6 +277,28 @@ fn a_time_triggered_cell_runs_and_reports_its_timer_slack_and_grants() {
     assert_eq!(l["granted"]["trajectory"]["timer_slack_ns"], 1, "{l}");
     let fifo = &l["granted"]["controller"]["sched_fifo"];
     assert!(fifo == 79 || fifo == "refused", "{fifo}");
+    // keep_awake = "auto" on plant and controller: the supervisor probed both
+    // cores before the roles started, and what it decided is what they did.
+    let text = sup.text();
+    let probe = text
+        .lines()
+        .find(|l| l.contains("keep_awake = \"auto\": cpu 0, 1 busy at once for 500 ms"))
+        .unwrap_or_else(|| panic!("no probe line: {text}"));
+    let awake = probe.contains("keeping cpu 0, 1 awake");
+    assert!(
+        awake || probe.contains("the host's CPU quota, no core kept awake"),
+        "{probe}"
+    );
+    for (role, cpu) in [("plant", 1), ("controller", 0)] {
+        let granted = &l["granted"][role]["awake_cpu"];
+        if awake {
+            assert_eq!(granted, cpu, "{role}: {probe}: {l}");
+            assert!(text.contains(&format!("keeps cpu {cpu} awake")), "{text}");
+        } else {
+            assert_eq!(granted, "auto: the host's CPU quota", "{role}: {l}");
+        }
+    }
+    assert_eq!(l["granted"]["logger"]["awake_cpu"], "not requested", "{l}");
     // Lockstep with the same config stays exact: time-triggered roles outside the
     // schedule spin, then sleep on their event.
     let lockstep = run(
@@ -306,7 +328,8 @@ fn a_time_triggered_plant_sharing_its_core_with_the_controller_is_answered() {
         "case1-realtime.toml",
         dir.path(),
         &unique("rt_shared"),
-        "[process.controller]\ncpu = 1\nwait = \"event\"\n",
+        // (One busy loop per core: the plant's keeps cpu 1 awake, if any does.)
+        "[process.controller]\ncpu = 1\nwait = \"event\"\nkeep_awake = false\n",
     );
     // (Its own spin margin belongs to the time-triggered wait it no longer has.)
     let mut doc: toml::Table = std::fs::read_to_string(&cfg).unwrap().parse().unwrap();

@@ -6,7 +6,9 @@ use std::os::unix::net::UnixStream;
 use std::time::Duration;
 
 use deltacell_msgs::{Cell, PlantState};
-use deltacell_runtime::{Latency, RtRequest, monotonic_ns, sleep_then_spin_ns, sleep_until_ns};
+use deltacell_runtime::{
+    Latency, RtRequest, busy_stalls, monotonic_ns, sleep_then_spin_ns, sleep_until_ns,
+};
 use iceoryx2::prelude::*;
 
 use crate::error::BenchError;
@@ -142,36 +144,14 @@ fn timer_probe(count: u64, period_ns: u64, margin_ns: Option<u64>) -> serde_json
     })
 }
 
-/// A gap between two clock reads of a busy loop this long or longer is a stall:
-/// the loop did not run (the host took the vCPU, or another task the core).
-const STALL_NS: u64 = 10_000;
-
-/// A stall this long or longer is the host's CPU quota: a host that grants a VM
-/// less than its vCPUs stops one for a whole period (100 ms) when all are busy.
-pub const QUOTA_STALL_NS: u64 = 50_000_000;
-
-/// Stalls of a busy loop over `duration_ns`: their durations (≥ [`STALL_NS`]), the
-/// time they took, and how many reached [`QUOTA_STALL_NS`].
+/// A busy loop's stalls over `duration_ns` ([`busy_stalls`]), as JSON.
 fn stall_probe(duration_ns: u64) -> serde_json::Value {
-    let mut hist = Latency::new();
-    let (mut lost, mut quota) = (0u64, 0u64);
-    let start = monotonic_ns();
-    let mut last = start;
-    while last - start < duration_ns {
-        let now = monotonic_ns();
-        let gap = now - last;
-        if gap >= STALL_NS {
-            hist.record(gap);
-            lost += gap;
-            quota += u64::from(gap >= QUOTA_STALL_NS);
-        }
-        last = now;
-    }
-    let s = hist.summary();
+    let st = busy_stalls(std::time::Duration::from_nanos(duration_ns));
+    let s = st.gaps.summary();
     serde_json::json!({
         "p50_ns": s.p50_ns, "p99_ns": s.p99_ns, "p999_ns": s.p999_ns,
         "max_ns": s.max_ns, "count": s.count,
-        "lost_ns": lost, "duration_ns": last - start, "quota_stalls": quota,
+        "lost_ns": st.lost_ns, "duration_ns": st.duration_ns, "quota_stalls": st.quota_stalls,
     })
 }
 

@@ -10,14 +10,14 @@ use std::time::Duration;
 use deltacell_config::{Scenario, read_table};
 use deltacell_msgs::{Cell, Mode, PlantState};
 use deltacell_report::run_folder::{self, Granted, LatencyFile, LatencyRun, Quantiles};
-use deltacell_runtime::{Latency, RtRequest, monotonic_ns};
+use deltacell_runtime::{Latency, QUOTA_STALL_NS, RtRequest, monotonic_ns};
 use deltacell_supervisor::{Ended, Plan, Progress, supervise};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::error::{BenchError, chain};
-use crate::peer::{PAYLOAD, QUOTA_STALL_NS, SocketWaiter};
+use crate::peer::{PAYLOAD, SocketWaiter};
 use crate::report::{Machine, REALTIME, Report, Row, UDP_PLACEMENT, rate_name};
 
 /// How a waiting side waits.
@@ -713,8 +713,8 @@ enum Placement {
     /// The rate's shipped realtime config's (plant alone on cpu 1, controller on cpu
     /// 0 with trajectory and logger).
     Realtime,
-    /// The same with the plant's `keep_awake` flipped: the A/B of a SCHED_IDLE
-    /// busy loop beside the shipped placement (1 kHz ships it off, 10 kHz on).
+    /// The same with `keep_awake` flipped ([`flip_awake`]): the A/B of SCHED_IDLE
+    /// busy loops beside the shipped placement.
     RealtimeFlipped,
     /// The whole cell of [`UDP_FILE`]: the same realtime placement with the UDP
     /// bridge as the plant and the drive emulator (an auxiliary process) at the
@@ -728,7 +728,7 @@ const UDP_FILE: &str = "case1-udp.toml";
 /// The realtime rows of each rate: wait, placement, SCHED_FIFO 80/79 + mlockall on
 /// plant and controller. Event waits share a core (a cross-core wake-up costs ~80
 /// µs here); busy-polling ones get a core each. The time-triggered cell runs as
-/// shipped and with the plant's `keep_awake` flipped, side by side; at 1 kHz also
+/// shipped and with `keep_awake` flipped ([`flip_awake`]), side by side; at 1 kHz also
 /// with the plant behind the UDP bridge.
 const REALTIME_CASES: [(u32, RtWait, Placement, bool); 10] = [
     (1000, RtWait::Event, Placement::Config, false),
@@ -801,13 +801,16 @@ fn rate_source(o: &BenchOptions, rate: &Rate) -> Result<RateSource, BenchError> 
     })
 }
 
-/// Whether `[process.plant]` keeps its core awake.
-fn plant_awake(processes: &toml::Table) -> bool {
-    processes
-        .get("plant")
-        .and_then(|t| t.get("keep_awake"))
-        .and_then(toml::Value::as_bool)
-        == Some(true)
+/// Whether a `[process.<role>]` table asks for its core kept awake (`true` or
+/// `"auto"`).
+fn asks_awake(t: &toml::Value) -> bool {
+    matches!(t.get("keep_awake"), Some(toml::Value::Boolean(true)))
+        || t.get("keep_awake").and_then(toml::Value::as_str) == Some("auto")
+}
+
+/// Whether any role of `[process]` asks for its core kept awake.
+fn any_awake(processes: &toml::Table) -> bool {
+    processes.values().any(asks_awake)
 }
 
 /// "plant+controller cpu 1" or "plant cpu 1, controller cpu 0" from `[process]`.
@@ -820,12 +823,26 @@ fn placement_label(processes: &toml::Table) -> String {
             .map_or("any cpu".to_string(), |c| format!("cpu {c}"))
     };
     let (p, c) = (cpu("plant"), cpu("controller"));
-    let awake: Vec<String> = processes
+    // Sorted by cpu: "cpu 1 awake", or "cpu 0, cpu 1 awake if no quota" (`auto`).
+    let mut awake: Vec<(i64, bool)> = processes
         .values()
-        .filter_map(toml::Value::as_table)
-        .filter(|t| t.get("keep_awake").and_then(toml::Value::as_bool) == Some(true))
-        .filter_map(|t| t.get("cpu").and_then(toml::Value::as_integer))
-        .map(|c| format!("cpu {c} awake"))
+        .filter(|t| asks_awake(t))
+        .filter_map(|t| {
+            let auto = t.get("keep_awake").and_then(toml::Value::as_str) == Some("auto");
+            Some((t.get("cpu").and_then(toml::Value::as_integer)?, auto))
+        })
+        .collect();
+    awake.sort_unstable();
+    let awake: Vec<String> = [(false, "awake"), (true, "awake if no quota")]
+        .into_iter()
+        .filter_map(|(auto, what)| {
+            let cpus: Vec<String> = awake
+                .iter()
+                .filter(|a| a.1 == auto)
+                .map(|a| format!("cpu {}", a.0))
+                .collect();
+            (!cpus.is_empty()).then(|| format!("{} {what}", cpus.join(", ")))
+        })
         .collect();
     let placed = if p == c {
         format!("plant+controller {p}")
@@ -837,6 +854,23 @@ fn placement_label(processes: &toml::Table) -> String {
     } else {
         format!("{placed} ({})", awake.join(", "))
     }
+}
+
+/// The A/B of keeping cores awake: where the shipped `[process]` keeps some core
+/// awake (`true` or `"auto"`), none; where it keeps none, the plant's.
+fn flip_awake(shipped: &toml::Table) -> toml::Table {
+    let mut p = shipped.clone();
+    let awake = any_awake(&p);
+    for (role, t) in &mut p {
+        if let Some(t) = t.as_table_mut() {
+            if awake {
+                t.insert("keep_awake".into(), false.into());
+            } else if role == "plant" {
+                t.insert("keep_awake".into(), true.into());
+            }
+        }
+    }
+    p
 }
 
 /// Sets the wait of plant and controller, and SCHED_FIFO 80/79 + mlockall on them
@@ -886,14 +920,7 @@ fn realtime_config(
     let mut processes = match placement {
         Placement::Config => table_of(&read_table(&o.config)?, "process", &o.config)?,
         Placement::Realtime => src.realtime_processes.clone(),
-        Placement::RealtimeFlipped => {
-            let mut p = src.realtime_processes.clone();
-            if let Some(t) = p.get_mut("plant").and_then(toml::Value::as_table_mut) {
-                let awake = t.get("keep_awake").and_then(toml::Value::as_bool) == Some(true);
-                t.insert("keep_awake".into(), (!awake).into());
-            }
-            p
-        }
+        Placement::RealtimeFlipped => flip_awake(&src.realtime_processes),
         Placement::Udp => return udp_config(o, name, wait, fifo),
     };
     tune_roles(&mut processes, wait, fifo)?;
@@ -1212,12 +1239,12 @@ fn realtime_rows(
             }
             (Ok(s), Placement::Realtime) => format!("cell from {}", s.from),
             (Ok(s), Placement::RealtimeFlipped) => format!(
-                "cell from {}, the plant's keep_awake flipped from the shipped: {}",
+                "cell from {}, keep_awake flipped from the shipped: {}",
                 s.from,
-                if plant_awake(&s.realtime_processes) {
-                    "not kept awake"
+                if any_awake(&s.realtime_processes) {
+                    "no core kept awake"
                 } else {
-                    "kept awake"
+                    "the plant's core kept awake"
                 }
             ),
             (_, Placement::Udp) => format!("cell from {UDP_FILE}"),

@@ -23,6 +23,6 @@ pub use file::{ConfigFileError, read_table};
 
 pub use scenario::{
     AuxiliarySpec, ConfigError, ControllerGains, ControllerSpec, DEFAULT_LEASE_MS, DEFAULT_SITE,
-    FleetSpec, LoggerLagPolicy, MAX_IPC_DIR_LEN, MAX_ITERATIONS, MAX_SETPOINT_LEAD, OverrunPolicy,
-    ProcessSpec, Scenario, TimingSpec, WaitStrategy, is_tcp_endpoint,
+    FleetSpec, KeepAwake, LoggerLagPolicy, MAX_IPC_DIR_LEN, MAX_ITERATIONS, MAX_SETPOINT_LEAD,
+    OverrunPolicy, ProcessSpec, Scenario, TimingSpec, WaitStrategy, is_tcp_endpoint,
 };

@@ -7,6 +7,8 @@ use nalgebra::Vector3;
 use serde::Deserialize;
 use serde::de::{self, Deserializer, SeqAccess, Visitor};
 
+use crate::KeepAwake;
+
 /// `[cell]`
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -255,7 +257,7 @@ pub(crate) struct Process {
     pub wait: WaitKind,
     pub spin_budget_us: f64,
     pub spin_margin_us: Option<f64>,
-    pub keep_awake: bool,
+    pub keep_awake: KeepAwake,
 }
 
 impl Default for Process {
@@ -268,7 +270,7 @@ impl Default for Process {
             wait: WaitKind::Event,
             spin_budget_us: 0.0,
             spin_margin_us: None,
-            keep_awake: false,
+            keep_awake: KeepAwake::Off,
         }
     }
 }
@@ -376,6 +378,28 @@ pub(crate) struct File {
     pub theorem: Theorem,
     pub output: Output,
     pub fleet: Option<Fleet>,
+}
+
+impl<'de> Deserialize<'de> for KeepAwake {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl Visitor<'_> for V {
+            type Value = KeepAwake;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("true, false or \"auto\"")
+            }
+            fn visit_bool<E: de::Error>(self, v: bool) -> Result<KeepAwake, E> {
+                Ok(if v { KeepAwake::On } else { KeepAwake::Off })
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<KeepAwake, E> {
+                match v {
+                    "auto" => Ok(KeepAwake::Auto),
+                    _ => Err(de::Error::invalid_value(de::Unexpected::Str(v), &self)),
+                }
+            }
+        }
+        d.deserialize_any(V)
+    }
 }
 
 /// A diagonal gain matrix: one number for all joints, or one per joint.

@@ -80,6 +80,35 @@ pub enum WaitStrategy {
     TimeTriggered,
 }
 
+/// `[process.<role>] keep_awake`: whether a SCHED_IDLE busy loop keeps the role's
+/// core from halting for the session.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum KeepAwake {
+    /// No busy loop (`false`).
+    #[default]
+    Off,
+    /// A busy loop (`true`).
+    On,
+    /// A busy loop unless the host has a CPU quota (`"auto"`): before the roles
+    /// start, the supervisor busy-loops on every `auto` core at once for
+    /// [`KeepAwake::PROBE_MS`]; a stall of a quota's size there, and no core is
+    /// kept awake (a host that grants fewer CPUs than it shows stops the cell
+    /// for whole slices when they are all busy).
+    Auto,
+}
+
+impl KeepAwake {
+    /// How long the `auto` probe keeps its cores busy (ms): a quota's period is
+    /// 100 ms, and the first one in which every core is busy shows it.
+    pub const PROBE_MS: u64 = 500;
+
+    /// Whether a busy loop is asked for at all (on, or auto).
+    #[must_use]
+    pub fn asked(self) -> bool {
+        self != Self::Off
+    }
+}
+
 /// `[timing] on_overrun`: what the plant does when it wakes after a cycle's slot has
 /// passed (the machine stalled).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -140,7 +169,7 @@ pub struct ProcessSpec {
     pub spin_margin_ns: Option<u64>,
     /// A SCHED_IDLE busy loop on its `cpu` for the session, so that the vCPU never
     /// halts (waking a halted one costs tens of µs on a VM).
-    pub keep_awake: bool,
+    pub keep_awake: KeepAwake,
 }
 
 /// `[auxiliary.<name>]`: a process the cell needs that is not one of its roles (a
@@ -506,9 +535,9 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
     let [plant_p, controller_p, trajectory_p, logger_p] = processes;
     let processes = [plant_p?, controller_p?, trajectory_p?, logger_p?];
     for (i, p) in processes.iter().enumerate() {
-        if let Some(j) =
-            (0..i).find(|&j| p.keep_awake && processes[j].keep_awake && processes[j].cpu == p.cpu)
-        {
+        if let Some(j) = (0..i).find(|&j| {
+            p.keep_awake.asked() && processes[j].keep_awake.asked() && processes[j].cpu == p.cpu
+        }) {
             return Err(c.fail(
                 &format!("process.{}.keep_awake", ROLES[i]),
                 format!(
@@ -1116,7 +1145,7 @@ fn process(
             ));
         }
     };
-    if p.keep_awake && cpu.is_none() {
+    if p.keep_awake.asked() && cpu.is_none() {
         return Err(c.fail(
             &key("keep_awake"),
             "needs `cpu`: the busy loop keeps the core the process is pinned to awake".into(),

@@ -447,8 +447,9 @@ pub struct Status {
     pub granted_fifo: i32,
     /// mlockall: −1 not requested, 0 refused, 1 granted.
     pub granted_mlock: i32,
-    /// The core this role keeps awake (`[timing] keep_cores_awake`), −1 not
-    /// requested, −2 refused.
+    /// The core this role keeps awake (`[process.<role>] keep_awake`), −1 not
+    /// requested, −2 refused, −3 `auto` declined (the host's CPU quota), −4
+    /// `auto` without the supervisor's probe.
     pub granted_awake: i32,
     /// RMSE x of `last_iteration` (mm).
     pub last_rmse_x_mm: f64,

@@ -226,7 +226,7 @@ pub struct Grant {
     pub mlockall: Granted,
     /// Timer slack (ns).
     pub timer_slack_ns: Granted,
-    /// The core its SCHED_IDLE busy loop keeps awake (`[timing] keep_cores_awake`).
+    /// The core its SCHED_IDLE busy loop keeps awake (`[process.<role>] keep_awake`).
     pub awake_cpu: Granted,
 }
 
@@ -250,13 +250,16 @@ impl Default for Granted {
 }
 
 impl Granted {
-    /// From the code a role's status carries: −1 not requested, −2 refused, else
-    /// the value.
+    /// From the code a role's status carries: −1 not requested, −2 refused (the
+    /// keep-awake core also −3, `auto` declined for the host's CPU quota, and −4,
+    /// `auto` without the supervisor's probe), else the value.
     #[must_use]
     pub fn of_code(code: i64) -> Self {
         match code {
             -1 => Self::Not("not requested".into()),
             -2 => Self::Not("refused".into()),
+            -3 => Self::Not("auto: the host's CPU quota".into()),
+            -4 => Self::Not("auto: no host probe".into()),
             c => Self::Value(c),
         }
     }

@@ -8,10 +8,112 @@
 //! at once; what it costs is the core's power, and 100 % of the core in `top`.
 
 use std::sync::mpsc;
+use std::time::Duration;
 
 use nix::errno::Errno;
+use nix::sched::{CpuSet, sched_setaffinity};
+use nix::unistd::Pid;
 
-use crate::Refused;
+use crate::{Latency, Refused, monotonic_ns};
+
+/// A gap between two clock reads of a busy loop this long or longer is a stall:
+/// the loop did not run (the host took the vCPU, or another task the core).
+pub const STALL_NS: u64 = 10_000;
+
+/// A stall this long or longer is the host's CPU quota: a host that grants a VM
+/// less than its vCPUs stops one for a whole period (100 ms) when all are busy.
+/// Sharing a core with other tasks never makes one: the kernel's slices are a
+/// few ms.
+pub const QUOTA_STALL_NS: u64 = 50_000_000;
+
+/// The environment variable by which the supervisor tells the roles its host
+/// probe's verdict for `keep_awake = "auto"`: `1` keep the cores awake, `0` the
+/// host has a CPU quota.
+pub const AUTO_AWAKE_ENV: &str = "DELTACELL_AUTO_AWAKE";
+
+/// The supervisor's verdict for `keep_awake = "auto"`, if it gave one.
+#[must_use]
+pub fn auto_verdict() -> Option<bool> {
+    match std::env::var(AUTO_AWAKE_ENV).ok()?.as_str() {
+        "1" => Some(true),
+        "0" => Some(false),
+        _ => None,
+    }
+}
+
+/// What a busy loop saw of its core over a probe.
+#[derive(Debug, Clone)]
+pub struct Stalls {
+    /// The stalls' durations (each ≥ [`STALL_NS`]).
+    pub gaps: Latency,
+    /// Their sum (ns).
+    pub lost_ns: u64,
+    /// How long the loop ran (ns).
+    pub duration_ns: u64,
+    /// Stalls of [`QUOTA_STALL_NS`] or more.
+    pub quota_stalls: u64,
+}
+
+impl Stalls {
+    /// The share of the probe the loop did not run, in %.
+    #[must_use]
+    pub fn lost_percent(&self) -> f64 {
+        100.0 * self.lost_ns as f64 / self.duration_ns.max(1) as f64
+    }
+}
+
+/// Busy-loops on the calling thread for `d` reading the clock, and returns the
+/// gaps in which it did not run.
+#[must_use]
+pub fn busy_stalls(d: Duration) -> Stalls {
+    let duration_ns = d.as_nanos() as u64;
+    let mut gaps = Latency::new();
+    let (mut lost_ns, mut quota_stalls) = (0u64, 0u64);
+    let start = monotonic_ns();
+    let mut last = start;
+    while last - start < duration_ns {
+        let now = monotonic_ns();
+        let gap = now - last;
+        if gap >= STALL_NS {
+            gaps.record(gap);
+            lost_ns += gap;
+            quota_stalls += u64::from(gap >= QUOTA_STALL_NS);
+        }
+        last = now;
+    }
+    Stalls {
+        gaps,
+        lost_ns,
+        duration_ns: last - start,
+        quota_stalls,
+    }
+}
+
+/// The host probe of `keep_awake = "auto"`: a busy loop pinned to each of `cpus`,
+/// all at once for `d` (SCHED_OTHER: it is the cell's roles not yet started that
+/// keep-awake loops would run beside). One entry per cpu, in order.
+///
+/// # Errors
+/// A cpu the process may not pin to (the probe would measure another core).
+pub fn probe_host(cpus: &[usize], d: Duration) -> Result<Vec<(usize, Stalls)>, Refused> {
+    std::thread::scope(|s| {
+        let loops: Vec<_> = cpus
+            .iter()
+            .map(|&cpu| {
+                s.spawn(move || {
+                    let mut set = CpuSet::new();
+                    set.set(cpu).map_err(Refused)?;
+                    sched_setaffinity(Pid::from_raw(0), &set).map_err(Refused)?;
+                    Ok((cpu, busy_stalls(d)))
+                })
+            })
+            .collect();
+        loops
+            .into_iter()
+            .map(|l| l.join().unwrap_or(Err(Refused(Errno::ECHILD))))
+            .collect()
+    })
+}
 
 /// Starts a thread that keeps the calling thread's core busy at SCHED_IDLE for
 /// the rest of the process, and waits until it runs there. The thread inherits
@@ -62,6 +164,46 @@ fn set_idle() -> Result<(), Refused> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_busy_loop_counts_no_stall_of_a_quota_beside_a_sleeper_on_its_core() {
+        // A thread that wakes every ms on the same core takes slices of µs from
+        // the loop: stalls perhaps, never one of a quota's size.
+        let stop = std::sync::atomic::AtomicBool::new(false);
+        let probe = std::thread::scope(|s| {
+            s.spawn(|| {
+                pin(0);
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+            });
+            let p = probe_host(&[0], Duration::from_millis(300)).unwrap();
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            p
+        });
+        let (cpu, st) = &probe[0];
+        assert_eq!(*cpu, 0);
+        assert!(st.duration_ns >= 300_000_000, "{}", st.duration_ns);
+        assert_eq!(
+            st.quota_stalls,
+            0,
+            "max gap {} ns",
+            st.gaps.summary().max_ns
+        );
+        assert!(st.lost_ns < st.duration_ns);
+    }
+
+    #[test]
+    fn a_probe_of_a_cpu_the_process_may_not_use_is_refused() {
+        let r = probe_host(&[4096], Duration::from_millis(1));
+        assert!(r.is_err(), "cpu 4096 cannot be pinned to");
+    }
+
+    fn pin(cpu: usize) {
+        let mut set = CpuSet::new();
+        set.set(cpu).unwrap();
+        sched_setaffinity(Pid::from_raw(0), &set).unwrap();
+    }
 
     #[test]
     fn the_keeper_runs_at_sched_idle_and_leaves_the_caller_as_it_was() {

@@ -5,13 +5,24 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use deltacell_config::{Scenario, WaitStrategy};
+use deltacell_config::{KeepAwake, Scenario, WaitStrategy};
 use deltacell_msgs::{Cell, Control, ControlKind, Role, RoleState, Status, Topic};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
 use crate::{Bells, Granted, RoleError, RtRequest, monotonic_ns};
+
+/// `Status::granted_awake` when no busy loop was asked for.
+pub const AWAKE_NOT_ASKED: i32 = -1;
+/// `Status::granted_awake` when the busy loop was refused (SCHED_IDLE, or no pinned core).
+pub const AWAKE_REFUSED: i32 = -2;
+/// `Status::granted_awake` of `keep_awake = "auto"` where the supervisor's host
+/// probe saw the host's CPU quota.
+pub const AWAKE_AUTO_QUOTA: i32 = -3;
+/// `Status::granted_awake` of `keep_awake = "auto"` without a host probe (the
+/// role was not started by the supervisor).
+pub const AWAKE_AUTO_UNPROBED: i32 = -4;
 
 /// While spinning for a sample, control requests and heartbeats are handled every
 /// this many polls (a few µs), not on every poll.
@@ -57,12 +68,16 @@ impl RoleContext {
             mlockall: spec.mlockall,
         }
         .apply();
-        let awake = spec.keep_awake.then(|| match granted.affinity {
-            Some(Ok(cpu)) => crate::keep_core_awake().map(|()| cpu),
-            // Not pinned: a busy loop would keep some core awake, not its own.
-            Some(Err(refused)) => Err(refused),
-            None => Err(crate::Refused(nix::errno::Errno::EINVAL)),
-        });
+        let awake = match (spec.keep_awake, crate::awake::auto_verdict()) {
+            (KeepAwake::Off, _) => AWAKE_NOT_ASKED,
+            (KeepAwake::Auto, Some(false)) => AWAKE_AUTO_QUOTA,
+            (KeepAwake::Auto, None) => AWAKE_AUTO_UNPROBED,
+            (KeepAwake::On | KeepAwake::Auto, _) => match granted.affinity {
+                Some(Ok(cpu)) => crate::keep_core_awake().map_or(AWAKE_REFUSED, |()| cpu as i32),
+                // Not pinned: a busy loop would keep some core awake, not its own.
+                _ => AWAKE_REFUSED,
+            },
+        };
         let wait = spec.wait;
         let cell = crate::cell_of(&scenario);
         let node = cell.node(&format!("deltacell-{}", role.name()))?;
@@ -92,7 +107,7 @@ impl RoleContext {
             Some(Ok(())) => 1,
             Some(Err(_)) => 0,
         };
-        status.granted_awake = code(&awake, |c| *c as i32);
+        status.granted_awake = awake;
         status.granted_slack_ns = match &granted.timer_slack_ns {
             None => -1,
             Some(Ok(ns)) => *ns as i64,

@@ -16,7 +16,9 @@ mod latency;
 pub mod lateness;
 mod rt;
 
-pub use awake::keep_core_awake;
+pub use awake::{
+    AUTO_AWAKE_ENV, QUOTA_STALL_NS, STALL_NS, Stalls, busy_stalls, keep_core_awake, probe_host,
+};
 pub use bell::{Bells, BellsError};
 pub use clock::{monotonic_ns, sleep_then_spin_ns, sleep_until_ns, spin_until_ns};
 pub use error::RoleError;

@@ -49,6 +49,8 @@ pub(crate) fn describe_grant(s: &Status) -> String {
     let awake = match s.granted_awake {
         -1 => String::new(),
         -2 => ", keep-awake REFUSED".to_string(),
+        -3 => ", not kept awake (auto: the host's CPU quota)".to_string(),
+        -4 => ", not kept awake (auto: no host probe, not started by the supervisor)".to_string(),
         c => format!(", keeps cpu {c} awake"),
     };
     format!("pid {}, {cpu}, {fifo}, {mlock}, {slack}{awake}", s.pid)

@@ -29,6 +29,7 @@
 //! lost mid-run leaves files cut back to its last completed iteration, `run.mcap`
 //! included (completed with its index: [`deltacell_record::recover`]).
 
+mod awake;
 mod describe;
 mod error;
 mod findings;

@@ -54,7 +54,11 @@ pub(crate) fn run(
         interrupted,
     };
     if !plan.attach {
-        session.start(live, progress)?;
+        let auto_awake = crate::awake::probe(scenario).map(|(keep, text)| {
+            progress(Progress::Note { text });
+            keep
+        });
+        session.start(live, auto_awake, progress)?;
     }
     if let Some(ended) = session.wait_ready(progress)? {
         return Ok(ended);
@@ -81,10 +85,12 @@ struct Session<'a> {
 
 impl Session<'_> {
     /// Starts the auxiliary processes first (the roles may need them: a bridge
-    /// plant its drive), then the roles. A start that fails kills what was started.
+    /// plant its drive), then the roles, telling them the `keep_awake = "auto"`
+    /// verdict if there is one. A start that fails kills what was started.
     fn start(
         &mut self,
         live: Option<std::net::SocketAddr>,
+        auto_awake: Option<bool>,
         progress: &mut dyn FnMut(Progress),
     ) -> Result<(), SuperviseError> {
         let launches = self
@@ -94,7 +100,7 @@ impl Session<'_> {
             .map(Launch::Auxiliary)
             .chain(Role::ALL.into_iter().map(Launch::Role));
         for what in launches {
-            let p = spawn(self.scenario, self.plan, live, what)?;
+            let p = spawn(self.scenario, self.plan, live, auto_awake, what)?;
             progress(Progress::Started {
                 name: p.name.clone(),
                 pid: p.pid,
