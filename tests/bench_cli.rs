@@ -131,7 +131,8 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
     }
     // The realtime cell per rate and wait strategy: one 0.8 s iteration each; the
     // time-triggered one as shipped and with keep_awake flipped (1 kHz ships
-    // "auto" on plant and controller, 10 kHz the plant's on: both flip to none),
+    // "auto" on plant and controller, 10 kHz the plant's on and the controller's
+    // "auto": both flip to none),
     // and at 1 kHz with the plant behind the UDP bridge, one after the other.
     let realtime: Vec<&serde_json::Value> = rows
         .iter()
@@ -140,7 +141,7 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
     assert_eq!(realtime.len(), 10, "{realtime:?}");
     let udp = "UDP bridge + drive emulator, plant cpu 1, controller cpu 0, drive cpu 1";
     let auto = "plant cpu 1, controller cpu 0 (cpu 0, cpu 1 awake if no quota)";
-    let awake = "plant cpu 1, controller cpu 0 (cpu 1 awake)";
+    let awake = "plant cpu 1, controller cpu 0 (cpu 1 awake, cpu 0 awake if no quota)";
     assert_eq!(realtime[3]["placement"], auto, "{}", realtime[3]);
     assert_eq!(realtime[4]["placement"], "plant cpu 1, controller cpu 0");
     assert!(

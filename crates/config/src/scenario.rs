@@ -90,7 +90,7 @@ pub enum KeepAwake {
     /// A busy loop (`true`).
     On,
     /// A busy loop unless the host has a CPU quota (`"auto"`): before the roles
-    /// start, the supervisor busy-loops on every `auto` core at once for
+    /// start, the supervisor busy-loops on every core it would keep awake (`auto` or `true`) at once for
     /// [`KeepAwake::PROBE_MS`]; a stall of a quota's size there, and no core is
     /// kept awake (a host that grants fewer CPUs than it shows stops the cell
     /// for whole slices when they are all busy).

@@ -14,19 +14,17 @@ use deltacell_config::{KeepAwake, Scenario};
 use deltacell_runtime::{QUOTA_STALL_NS, Stalls, probe_host};
 
 /// The probe's verdict (true: keep the `auto` cores awake) and its account, or
-/// `None` if no role asks for `auto`.
+/// `None` if no role asks for `auto`. It keeps busy every core the cell would
+/// keep awake, `true` ones included: the quota counts them all.
 pub(crate) fn probe(scenario: &Scenario) -> Option<(bool, String)> {
-    let mut cpus: Vec<usize> = scenario
-        .processes
-        .iter()
-        .filter(|p| p.keep_awake == KeepAwake::Auto)
+    let asks = |k: KeepAwake| scenario.processes.iter().filter(move |p| p.keep_awake == k);
+    asks(KeepAwake::Auto).next()?;
+    let mut cpus: Vec<usize> = asks(KeepAwake::Auto)
+        .chain(asks(KeepAwake::On))
         .filter_map(|p| p.cpu)
         .collect();
     cpus.sort_unstable();
     cpus.dedup();
-    if cpus.is_empty() {
-        return None;
-    }
     let d = Duration::from_millis(KeepAwake::PROBE_MS);
     Some(match probe_host(&cpus, d) {
         Ok(stalls) => verdict(&stalls),
