@@ -165,9 +165,9 @@ fn out_of_range_values_are_refused() {
         ),
         (
             "keep_awake_word",
-            "[process.plant]\ncpu = 1\n",
-            "[process.plant]\ncpu = 1\nkeep_awake = \"always\"\n",
-            "keep_awake",
+            "[process.plant]\ncpu = 1\nkeep_awake = \"auto\"",
+            "[process.plant]\ncpu = 1\nkeep_awake = \"always\"",
+            "process.plant.keep_awake",
         ),
         (
             "time_triggered_trajectory",
@@ -187,12 +187,9 @@ fn out_of_range_values_are_refused() {
 #[test]
 fn two_busy_loops_on_one_core_are_refused() {
     let d = tempfile::tempdir().unwrap();
+    // The shipped plant keeps its cpu 1 awake ("auto"); the controller shares it.
     let f = broken(d.path(), "awake_twice", |s| {
-        let s = s.replacen(
-            "[process.plant]\ncpu = 1\n",
-            "[process.plant]\ncpu = 1\nkeep_awake = true\n",
-            1,
-        );
+        assert!(s.contains("[process.plant]\ncpu = 1\nkeep_awake = \"auto\""));
         s.replacen(
             "[process.controller]\ncpu = 1\n",
             "[process.controller]\ncpu = 1\nkeep_awake = true\n",

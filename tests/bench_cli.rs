@@ -141,6 +141,8 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
     assert_eq!(realtime.len(), 10, "{realtime:?}");
     let udp = "UDP bridge + drive emulator, plant cpu 1, controller cpu 0, drive cpu 1";
     let auto = "plant cpu 1, controller cpu 0 (cpu 0, cpu 1 awake if no quota)";
+    // case1.toml's own placement, its plant's and logger's cores "auto".
+    let config = "plant+controller cpu 1 (cpu 0, cpu 1 awake if no quota)";
     let awake = "plant cpu 1, controller cpu 0 (cpu 1 awake, cpu 0 awake if no quota)";
     assert_eq!(realtime[3]["placement"], auto, "{}", realtime[3]);
     assert_eq!(realtime[4]["placement"], "plant cpu 1, controller cpu 0");
@@ -154,8 +156,8 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
     );
     assert_eq!(realtime[5]["placement"], udp, "{}", realtime[5]);
     for (hz, wait, sched, placement) in [
-        (1000u32, "event", "SCHED_OTHER", "plant+controller cpu 1"),
-        (1000, "event", "SCHED_FIFO 80/79", "plant+controller cpu 1"),
+        (1000u32, "event", "SCHED_OTHER", config),
+        (1000, "event", "SCHED_FIFO 80/79", config),
         (1000, "spin_then_event", "SCHED_FIFO 80/79", auto),
         (1000, "time_triggered", "SCHED_FIFO 80/79", auto),
         (
@@ -165,12 +167,7 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
             "plant cpu 1, controller cpu 0",
         ),
         (1000, "time_triggered", "SCHED_FIFO 80/79", udp),
-        (
-            10_000,
-            "event",
-            "SCHED_FIFO 80/79",
-            "plant+controller cpu 1",
-        ),
+        (10_000, "event", "SCHED_FIFO 80/79", config),
         (10_000, "spin_then_event", "SCHED_FIFO 80/79", awake),
         (10_000, "time_triggered", "SCHED_FIFO 80/79", awake),
         (

@@ -282,11 +282,11 @@ fn a_time_triggered_cell_runs_and_reports_its_timer_slack_and_grants() {
     let text = sup.text();
     let probe = text
         .lines()
-        .find(|l| l.contains("keep_awake = \"auto\": cpu 0, 1 busy at once for 500 ms"))
+        .find(|l| l.contains("keep_awake = \"auto\": cpu 0, 1 busy at once for "))
         .unwrap_or_else(|| panic!("no probe line: {text}"));
-    let awake = probe.contains("keeping cpu 0, 1 awake");
+    let awake = probe.contains("no CPU quota seen; cpu 0, 1 kept awake ");
     assert!(
-        awake || probe.contains("the host's CPU quota, no core kept awake"),
+        awake || probe.contains("the host's CPU quota; no core kept awake"),
         "{probe}"
     );
     for (role, cpu) in [("plant", 1), ("controller", 0)] {
@@ -353,12 +353,13 @@ fn a_time_triggered_plant_sharing_its_core_with_the_controller_is_answered() {
 fn a_role_asked_to_keep_its_core_awake_does_and_says_so() {
     let _turn = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
-    // Lockstep (no deadline a busy machine could break), the plant's core awake.
+    // Lockstep (no deadline a busy machine could break), the plant's core awake
+    // and only it: one core of the machine's two, so by the plant's busy loop.
     let cfg = shipped_config(
         "case1.toml",
         dir.path(),
         &unique("awake"),
-        "[process.plant]\nkeep_awake = true\n",
+        "[process.plant]\nkeep_awake = true\n[process.logger]\nkeep_awake = false\n",
     );
     let (mut sup, out) = start_run(dir.path(), &cfg, false, 1);
     assert_eq!(sup.wait(), Some(0), "{}", sup.text());
@@ -373,6 +374,12 @@ fn a_role_asked_to_keep_its_core_awake_does_and_says_so() {
         );
     }
     assert!(sup.text().contains("keeps cpu 1 awake"), "{}", sup.text());
+    assert!(
+        sup.text()
+            .contains("cpu 1 kept awake each by its role's busy loop"),
+        "{}",
+        sup.text()
+    );
 }
 
 #[test]

@@ -80,27 +80,29 @@ pub enum WaitStrategy {
     TimeTriggered,
 }
 
-/// `[process.<role>] keep_awake`: whether a SCHED_IDLE busy loop keeps the role's
-/// core from halting for the session.
+/// `[process.<role>] keep_awake`: whether the role's core is kept from halting for
+/// the session (the kernel's idle poll where the cell's cores are all the
+/// machine's, else a SCHED_IDLE busy loop: `deltacell_runtime`'s `awake`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum KeepAwake {
-    /// No busy loop (`false`).
+    /// Not kept awake (`false`).
     #[default]
     Off,
-    /// A busy loop (`true`).
+    /// Kept awake (`true`).
     On,
-    /// A busy loop unless the host has a CPU quota (`"auto"`): before the roles
-    /// start, the supervisor busy-loops on every core it would keep awake (`auto` or `true`) at once for
-    /// [`KeepAwake::PROBE_MS`]; a stall of a quota's size there, and no core is
-    /// kept awake (a host that grants fewer CPUs than it shows stops the cell
-    /// for whole slices when they are all busy).
+    /// Kept awake unless the host has a CPU quota (`"auto"`): before the roles
+    /// start, the supervisor busy-loops on every core it would keep awake
+    /// (`auto` or `true`) at once for [`KeepAwake::PROBE_MS`]; a stall of a
+    /// quota's size there, and no `auto` core is kept awake (a host that grants
+    /// fewer CPUs than it shows stops the cell for whole slices when they are all
+    /// busy).
     Auto,
 }
 
 impl KeepAwake {
     /// How long the `auto` probe keeps its cores busy (ms): a quota's period is
     /// 100 ms, and the first one in which every core is busy shows it.
-    pub const PROBE_MS: u64 = 500;
+    pub const PROBE_MS: u64 = 300;
 
     /// Whether a busy loop is asked for at all (on, or auto).
     #[must_use]

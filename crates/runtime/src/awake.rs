@@ -1,12 +1,22 @@
-//! Keeping a core awake: a SCHED_IDLE busy loop on it, the user-space form of
-//! `idle=poll`.
+//! Keeping a core awake, two ways.
 //!
 //! On a VM an idle vCPU halts (HLT exits to the host), and waking it for a timer
 //! or an interrupt costs tens of µs with a millisecond tail; a busy vCPU does not
-//! halt. A SCHED_IDLE thread runs only when nothing else on its core wants to, so
-//! the cell's roles (SCHED_FIFO or SCHED_OTHER) and every other program preempt it
-//! at once; what it costs is the core's power, and 100 % of the core in `top`.
+//! halt.
+//!
+//! - **The kernel's idle poll** ([`IdlePoll`]): a PM QoS CPU latency request of
+//!   0 µs (`/dev/cpu_dma_latency`) makes cpuidle choose its polling state on
+//!   every core. A polling core also needs no interrupt to be woken (the waker
+//!   sets a flag the poll loop reads), which a halted or busy one does: the
+//!   lockstep cell's hand-offs to the other core get cheaper too. It needs a
+//!   cpuidle driver with a poll state, and root; it covers every core.
+//! - **A SCHED_IDLE busy loop** ([`keep_core_awake`]), the user-space form of
+//!   `idle=poll`, on one core. It runs only when nothing else on its core wants
+//!   to, so the cell's roles and every other program preempt it at once.
+//!
+//! Either costs the core's power, and 100 % of the core in `top`.
 
+use std::io::Write as _;
 use std::sync::mpsc;
 use std::time::Duration;
 
@@ -26,18 +36,90 @@ pub const STALL_NS: u64 = 10_000;
 /// few ms.
 pub const QUOTA_STALL_NS: u64 = 50_000_000;
 
-/// The environment variable by which the supervisor tells the roles its host
-/// probe's verdict for `keep_awake = "auto"`: `1` keep the cores awake, `0` the
-/// host has a CPU quota.
-pub const AUTO_AWAKE_ENV: &str = "DELTACELL_AUTO_AWAKE";
+/// The environment variable by which the supervisor tells the roles how the
+/// session keeps their cores awake ([`AwakeBy`]).
+pub const AWAKE_ENV: &str = "DELTACELL_KEEP_AWAKE";
 
-/// The supervisor's verdict for `keep_awake = "auto"`, if it gave one.
-#[must_use]
-pub fn auto_verdict() -> Option<bool> {
-    match std::env::var(AUTO_AWAKE_ENV).ok()?.as_str() {
-        "1" => Some(true),
-        "0" => Some(false),
-        _ => None,
+/// How a session keeps the cores of `keep_awake` roles awake, as the supervisor
+/// decided it before starting them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AwakeBy {
+    /// The kernel's idle poll holds every core awake: no role starts a loop.
+    IdlePoll,
+    /// Each role that asks (`true` or `"auto"`) starts its busy loop.
+    Loop,
+    /// The host has a CPU quota: `"auto"` roles keep their cores asleep, `true`
+    /// ones start their loops.
+    Quota,
+}
+
+impl AwakeBy {
+    /// Its value in [`AWAKE_ENV`].
+    #[must_use]
+    pub fn env_value(self) -> &'static str {
+        match self {
+            Self::IdlePoll => "idle-poll",
+            Self::Loop => "loop",
+            Self::Quota => "quota",
+        }
+    }
+
+    /// What the supervisor set in [`AWAKE_ENV`], if it did (a role started by
+    /// hand has none).
+    #[must_use]
+    pub fn from_env() -> Option<Self> {
+        match std::env::var(AWAKE_ENV).ok()?.as_str() {
+            "idle-poll" => Some(Self::IdlePoll),
+            "loop" => Some(Self::Loop),
+            "quota" => Some(Self::Quota),
+            _ => None,
+        }
+    }
+}
+
+/// Why the kernel's idle poll is not to be had here.
+#[derive(Debug, thiserror::Error)]
+pub enum IdlePollUnavailable {
+    /// No cpuidle driver (or none with a poll state): the idle loop halts
+    /// whatever latency is asked for.
+    #[error("no cpuidle driver with a poll state ({0})")]
+    NoDriver(String),
+    /// `/dev/cpu_dma_latency` refused (it is root's).
+    #[error("/dev/cpu_dma_latency: {0}")]
+    Refused(std::io::Error),
+}
+
+/// A PM QoS CPU latency request of 0 µs, held as long as the value lives (the
+/// kernel drops it when the file closes, on any exit of the process): the
+/// kernel's idle loop polls instead of halting on every core meanwhile.
+#[derive(Debug)]
+pub struct IdlePoll {
+    _request: std::fs::File,
+}
+
+impl IdlePoll {
+    /// Asks for it.
+    ///
+    /// # Errors
+    /// No cpuidle driver with a poll state (the request would change nothing),
+    /// or the request refused.
+    pub fn hold() -> Result<Self, IdlePollUnavailable> {
+        let cpuidle = std::path::Path::new("/sys/devices/system/cpu");
+        let driver = std::fs::read_to_string(cpuidle.join("cpuidle/current_driver"))
+            .map(|d| d.trim().to_string())
+            .unwrap_or_else(|_| "none".into());
+        let poll = std::fs::read_to_string(cpuidle.join("cpu0/cpuidle/state0/name"))
+            .is_ok_and(|n| n.trim() == "POLL");
+        if driver == "none" || !poll {
+            return Err(IdlePollUnavailable::NoDriver(format!("driver {driver}")));
+        }
+        let mut f = std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/cpu_dma_latency")
+            .map_err(IdlePollUnavailable::Refused)?;
+        f.write_all(&0i32.to_ne_bytes())
+            .map_err(IdlePollUnavailable::Refused)?;
+        Ok(Self { _request: f })
     }
 }
 
@@ -191,6 +273,42 @@ mod tests {
             st.gaps.summary().max_ns
         );
         assert!(st.lost_ns < st.duration_ns);
+    }
+
+    /// The aggregate CPU latency request the kernel holds now (µs).
+    fn latency_request() -> Option<i32> {
+        let b = std::fs::read("/dev/cpu_dma_latency").ok()?;
+        Some(i32::from_ne_bytes(b.get(..4)?.try_into().ok()?))
+    }
+
+    #[test]
+    fn the_idle_poll_is_a_zero_latency_request_while_it_is_held() {
+        let driver = std::fs::read_to_string("/sys/devices/system/cpu/cpuidle/current_driver")
+            .map(|d| d.trim().to_string())
+            .unwrap_or_default();
+        match IdlePoll::hold() {
+            Ok(p) => {
+                assert_eq!(latency_request(), Some(0));
+                assert!(!driver.is_empty() && driver != "none", "{driver}");
+                drop(p);
+            }
+            // The machine does not allow it, and the error says which way.
+            Err(IdlePollUnavailable::NoDriver(d)) => {
+                assert!(
+                    driver.is_empty() || driver == "none" || d.contains(&driver),
+                    "{d}"
+                );
+            }
+            Err(IdlePollUnavailable::Refused(e)) => {
+                assert!(
+                    std::fs::OpenOptions::new()
+                        .write(true)
+                        .open("/dev/cpu_dma_latency")
+                        .is_err(),
+                    "{e}"
+                );
+            }
+        }
     }
 
     #[test]

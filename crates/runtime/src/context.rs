@@ -11,7 +11,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
-use crate::{Bells, Granted, RoleError, RtRequest, monotonic_ns};
+use crate::{AwakeBy, Bells, Granted, RoleError, RtRequest, monotonic_ns};
 
 /// `Status::granted_awake` when no busy loop was asked for.
 pub const AWAKE_NOT_ASKED: i32 = -1;
@@ -68,11 +68,14 @@ impl RoleContext {
             mlockall: spec.mlockall,
         }
         .apply();
-        let awake = match (spec.keep_awake, crate::awake::auto_verdict()) {
+        let awake = match (spec.keep_awake, AwakeBy::from_env()) {
             (KeepAwake::Off, _) => AWAKE_NOT_ASKED,
-            (KeepAwake::Auto, Some(false)) => AWAKE_AUTO_QUOTA,
+            (KeepAwake::Auto, Some(AwakeBy::Quota)) => AWAKE_AUTO_QUOTA,
             (KeepAwake::Auto, None) => AWAKE_AUTO_UNPROBED,
-            (KeepAwake::On | KeepAwake::Auto, _) => match granted.affinity {
+            (_, by) => match granted.affinity {
+                // The supervisor holds every core awake: a loop would only keep
+                // the core from polling for its wake-ups.
+                Some(Ok(cpu)) if by == Some(AwakeBy::IdlePoll) => cpu as i32,
                 Some(Ok(cpu)) => crate::keep_core_awake().map_or(AWAKE_REFUSED, |()| cpu as i32),
                 // Not pinned: a busy loop would keep some core awake, not its own.
                 _ => AWAKE_REFUSED,

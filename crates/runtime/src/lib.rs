@@ -17,7 +17,8 @@ pub mod lateness;
 mod rt;
 
 pub use awake::{
-    AUTO_AWAKE_ENV, QUOTA_STALL_NS, STALL_NS, Stalls, busy_stalls, keep_core_awake, probe_host,
+    AWAKE_ENV, AwakeBy, IdlePoll, IdlePollUnavailable, QUOTA_STALL_NS, STALL_NS, Stalls,
+    busy_stalls, keep_core_awake, probe_host,
 };
 pub use bell::{Bells, BellsError};
 pub use clock::{monotonic_ns, sleep_then_spin_ns, sleep_until_ns, spin_until_ns};

@@ -8,7 +8,7 @@ use std::time::Duration;
 use deltacell_config::{AuxiliarySpec, Scenario};
 use deltacell_msgs::{Cell, ControlKind, Role};
 use deltacell_runtime::context::role_index;
-use deltacell_runtime::{AUTO_AWAKE_ENV, monotonic_ns};
+use deltacell_runtime::{AWAKE_ENV, AwakeBy, monotonic_ns};
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use nix::sys::signal::{Signal, killpg};
@@ -235,15 +235,15 @@ fn signal_name(sig: i32) -> &'static str {
 
 /// Starts a role (the configured command or `deltacell <role>`) or an auxiliary
 /// process (its command), with `--config <file>` appended (and `--out <dir>`, and
-/// `--live <addr>` if given, for the logger) and the `keep_awake = "auto"`
-/// verdict in [`AUTO_AWAKE_ENV`] if there is one, in its own process group (a
+/// `--live <addr>` if given, for the logger) and how the session keeps cores
+/// awake in [`AWAKE_ENV`] if it does, in its own process group (a
 /// terminal's Ctrl-C goes to the supervisor only) and with SIGTERM as its
 /// parent-death signal (no orphan keeps the robot moving).
 pub(crate) fn spawn(
     scenario: &Scenario,
     plan: &Plan,
     live: Option<std::net::SocketAddr>,
-    auto_awake: Option<bool>,
+    awake: Option<AwakeBy>,
     what: Launch<'_>,
 ) -> Result<Proc, SuperviseError> {
     // A command whose program is `deltacell` runs this executable (configs name
@@ -269,8 +269,8 @@ pub(crate) fn spawn(
         },
     };
     cmd.arg("--config").arg(&plan.config);
-    if let Some(keep) = auto_awake {
-        cmd.env(AUTO_AWAKE_ENV, if keep { "1" } else { "0" });
+    if let Some(by) = awake {
+        cmd.env(AWAKE_ENV, by.env_value());
     }
     if matches!(what, Launch::Role(Role::Logger)) {
         cmd.arg("--out").arg(&plan.out);

@@ -52,13 +52,14 @@ pub(crate) fn run(
         procs: Procs::default(),
         link,
         interrupted,
+        awake: crate::awake::Awake::default(),
     };
     if !plan.attach {
-        let auto_awake = crate::awake::probe(scenario).map(|(keep, text)| {
+        session.awake = crate::awake::keep_awake(scenario);
+        if let Some(text) = session.awake.note.clone() {
             progress(Progress::Note { text });
-            keep
-        });
-        session.start(live, auto_awake, progress)?;
+        }
+        session.start(live, progress)?;
     }
     if let Some(ended) = session.wait_ready(progress)? {
         return Ok(ended);
@@ -81,16 +82,17 @@ struct Session<'a> {
     procs: Procs,
     link: ControlLink,
     interrupted: Arc<AtomicBool>,
+    /// How the cores are kept awake (held to the session's end).
+    awake: crate::awake::Awake,
 }
 
 impl Session<'_> {
     /// Starts the auxiliary processes first (the roles may need them: a bridge
-    /// plant its drive), then the roles, telling them the `keep_awake = "auto"`
-    /// verdict if there is one. A start that fails kills what was started.
+    /// plant its drive), then the roles, telling them how their cores are kept
+    /// awake if any is. A start that fails kills what was started.
     fn start(
         &mut self,
         live: Option<std::net::SocketAddr>,
-        auto_awake: Option<bool>,
         progress: &mut dyn FnMut(Progress),
     ) -> Result<(), SuperviseError> {
         let launches = self
@@ -100,7 +102,7 @@ impl Session<'_> {
             .map(Launch::Auxiliary)
             .chain(Role::ALL.into_iter().map(Launch::Role));
         for what in launches {
-            let p = spawn(self.scenario, self.plan, live, auto_awake, what)?;
+            let p = spawn(self.scenario, self.plan, live, self.awake.by, what)?;
             progress(Progress::Started {
                 name: p.name.clone(),
                 pid: p.pid,
