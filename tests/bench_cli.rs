@@ -139,7 +139,7 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
         .filter(|r| r["transport"] == "cell realtime")
         .collect();
     assert_eq!(realtime.len(), 10, "{realtime:?}");
-    let udp = "UDP bridge + drive emulator, plant cpu 1, controller cpu 0, drive cpu 1";
+    let udp = "UDP bridge + drive emulator, plant cpu 1, controller cpu 0 (cpu 0, cpu 1 awake if no quota), drive cpu 1";
     let auto = "plant cpu 1, controller cpu 0 (cpu 0, cpu 1 awake if no quota)";
     // case1.toml's own placement, its plant's and logger's cores "auto".
     let config = "plant+controller cpu 1 (cpu 0, cpu 1 awake if no quota)";
