@@ -324,9 +324,14 @@ fn roles_started_by_hand_find_each_other() {
             cmd.args([role, "--config", c])
                 .current_dir(dir.path())
                 .stdout(Stdio::null())
-                .stderr(Stdio::null());
+                .stderr(Stdio::null())
+                .env_remove("DELTACELL_KEEP_AWAKE");
             if *role == "logger" {
                 cmd.args(["--out", out.to_str().unwrap()]);
+            }
+            // As a supervisor that saw the host's CPU quota would tell it.
+            if *role == "plant" {
+                cmd.env("DELTACELL_KEEP_AWAKE", "quota");
             }
             cmd.spawn().unwrap()
         })
@@ -344,6 +349,14 @@ fn roles_started_by_hand_find_each_other() {
         ],
     );
     assert!(r.status.success(), "{}", stderr(&r));
+    // case1.toml asks keep_awake = "auto" of the plant and the logger: the plant
+    // was told of a quota and kept its core asleep; the logger, told nothing (no
+    // supervisor started it), did not probe the host on its own.
+    let l = latency(&out);
+    let awake = |role: &str| l["granted"][role]["awake_cpu"].clone();
+    assert_eq!(awake("plant"), "auto: the host's CPU quota", "{l}");
+    assert_eq!(awake("logger"), "auto: no host probe", "{l}");
+    assert_eq!(awake("controller"), "not requested", "{l}");
     // They exit when the supervisor shuts the cell down.
     let start = Instant::now();
     for role in &mut roles {

@@ -1422,9 +1422,10 @@ mod tests {
     fn udp_row_moves_the_drive_to_a_free_port_in_both_commands() {
         let o = options(repo_config("case1.toml"), "udp");
         let (cfg, label) = udp_config(&o, "udp_test", RtWait::TimeTriggered, true).unwrap();
+        // The shipped config keeps both cores awake unless the host has a quota.
         assert_eq!(
             label,
-            "UDP bridge + drive emulator, plant cpu 1, controller cpu 0, drive cpu 1"
+            "UDP bridge + drive emulator, plant cpu 1, controller cpu 0 (cpu 0, cpu 1 awake if no quota), drive cpu 1"
         );
         let doc: toml::Table = std::fs::read_to_string(&cfg).unwrap().parse().unwrap();
         let args = |v: &toml::Value| -> Vec<String> {
