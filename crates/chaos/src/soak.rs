@@ -182,17 +182,6 @@ fn pin(pid: Pid, cpu: usize) -> bool {
         })
 }
 
-/// The cores this process may run on.
-fn my_cpus() -> Vec<usize> {
-    sched_getaffinity(Pid::from_raw(0))
-        .map(|set| {
-            (0..CpuSet::count())
-                .filter(|c| set.is_set(*c).unwrap_or(false))
-                .collect()
-        })
-        .unwrap_or_default()
-}
-
 /// A CPU hog (`deltacell soak-hog`): pinned to `cpu` (if given), dies with the
 /// soak or campaign that started it (`parent`), busy-loops until killed.
 pub fn hog(cpu: Option<usize>, parent: u32) -> ! {
@@ -223,7 +212,10 @@ pub fn soak(opts: &SoakOptions, print: &mut dyn FnMut(&str)) -> Result<SoakRepor
     let plan = Plan::of(opts)?;
     let interrupts = Interrupts::register();
     let mut hogs = if opts.hog {
-        let cpus: Vec<_> = my_cpus().into_iter().map(Some).collect();
+        let cpus: Vec<_> = deltacell_runtime::usable_cpus()
+            .into_iter()
+            .map(Some)
+            .collect();
         Hogs::start(&opts.exe, &cpus)?
     } else {
         Hogs(Vec::new())

@@ -65,6 +65,35 @@ impl Json<'_> {
             .raw(b"]")
     }
 
+    /// `,"key":v` if there is a value (a field `serde` skips when `None`).
+    #[inline]
+    fn opt_u(&mut self, key: &'static [u8], v: Option<u64>) -> &mut Self {
+        if let Some(v) = v {
+            self.raw(key).u(v);
+        }
+        self
+    }
+
+    /// As [`Self::opt_u`], signed.
+    #[inline]
+    fn opt_i(&mut self, key: &'static [u8], v: Option<i64>) -> &mut Self {
+        if let Some(v) = v {
+            self.raw(key).i(v);
+        }
+        self
+    }
+
+    /// The time and joint motion a state and a setpoint carry after their stamp.
+    #[inline]
+    fn motion(&mut self, t: f64, q: &[f64; 3], qd: &[f64; 3]) -> &mut Self {
+        self.raw(b",\"t\":")
+            .f(t)
+            .raw(b",\"q\":")
+            .f3(q)
+            .raw(b",\"qd\":")
+            .f3(qd)
+    }
+
     /// The stamp's fields every cycle payload begins with.
     #[inline]
     fn stamp(&mut self, run: u32, cycle: u64, seq: u64, iteration: u32, sample: u32) -> &mut Self {
@@ -83,21 +112,13 @@ impl Json<'_> {
 
 impl WriteJson for StateMsg {
     fn write_json(&self, out: &mut Vec<u8>) {
-        let mut json = Json(out);
-        let j = json
+        Json(out)
             .stamp(self.run, self.cycle, self.seq, self.iteration, self.sample)
-            .raw(b",\"t\":")
-            .f(self.t)
-            .raw(b",\"q\":")
-            .f3(&self.q)
-            .raw(b",\"qd\":")
-            .f3(&self.qd)
+            .motion(self.t, &self.q, &self.qd)
             .raw(b",\"skipped\":")
-            .u(u64::from(self.skipped));
-        if let Some(v) = self.wake_late_ns {
-            j.raw(b",\"wake_late_ns\":").i(v);
-        }
-        j.raw(b"}");
+            .u(u64::from(self.skipped))
+            .opt_i(b",\"wake_late_ns\":", self.wake_late_ns)
+            .raw(b"}");
     }
 }
 
@@ -105,12 +126,7 @@ impl WriteJson for SetpointMsg {
     fn write_json(&self, out: &mut Vec<u8>) {
         Json(out)
             .stamp(self.run, self.cycle, self.seq, self.iteration, self.sample)
-            .raw(b",\"t\":")
-            .f(self.t)
-            .raw(b",\"q\":")
-            .f3(&self.q)
-            .raw(b",\"qd\":")
-            .f3(&self.qd)
+            .motion(self.t, &self.q, &self.qd)
             .raw(b",\"qdd\":")
             .f3(&self.qdd)
             .raw(b",\"x\":")
@@ -121,15 +137,12 @@ impl WriteJson for SetpointMsg {
 
 impl WriteJson for CommandMsg {
     fn write_json(&self, out: &mut Vec<u8>) {
-        let mut json = Json(out);
-        let j = json
+        Json(out)
             .stamp(self.run, self.cycle, self.seq, self.iteration, self.sample)
             .raw(b",\"tau\":")
-            .f3(&self.tau);
-        if let Some(v) = self.compute_ns {
-            j.raw(b",\"compute_ns\":").u(v);
-        }
-        j.raw(b"}");
+            .f3(&self.tau)
+            .opt_u(b",\"compute_ns\":", self.compute_ns)
+            .raw(b"}");
     }
 }
 
@@ -147,16 +160,10 @@ impl WriteJson for AppliedMsg {
             .raw(b",\"skipped\":")
             .u(u64::from(self.skipped))
             .raw(b",\"device_lost\":")
-            .u(u64::from(self.device_lost));
-        if let Some(v) = self.round_trip_ns {
-            j.raw(b",\"round_trip_ns\":").u(v);
-        }
-        if let Some(v) = self.command_sent_ns {
-            j.raw(b",\"command_sent_ns\":").u(v);
-        }
-        if let Some(v) = self.device_round_trip_ns {
-            j.raw(b",\"device_round_trip_ns\":").u(v);
-        }
+            .u(u64::from(self.device_lost))
+            .opt_u(b",\"round_trip_ns\":", self.round_trip_ns)
+            .opt_u(b",\"command_sent_ns\":", self.command_sent_ns)
+            .opt_u(b",\"device_round_trip_ns\":", self.device_round_trip_ns);
         if let Some(l) = self.link {
             j.raw(b",\"link\":[");
             for (n, v) in l.iter().enumerate() {

@@ -250,16 +250,27 @@ impl Default for Granted {
 }
 
 impl Granted {
-    /// From the code a role's status carries: −1 not requested, −2 refused (the
-    /// keep-awake core also −3, `auto` declined for the host's CPU quota, and −4,
-    /// `auto` without the supervisor's probe), else the value.
+    /// A status code: not requested.
+    pub const NOT_REQUESTED: i64 = -1;
+    /// A status code: refused.
+    pub const REFUSED: i64 = -2;
+    /// The keep-awake core's code: `auto` declined, the supervisor's probe saw
+    /// the host's CPU quota.
+    pub const AUTO_QUOTA: i64 = -3;
+    /// The keep-awake core's code: `auto` without the supervisor's probe (the role
+    /// was not started by it).
+    pub const AUTO_UNPROBED: i64 = -4;
+
+    /// From the code a role's status carries ([`Self::NOT_REQUESTED`],
+    /// [`Self::REFUSED`], for the keep-awake core also [`Self::AUTO_QUOTA`] and
+    /// [`Self::AUTO_UNPROBED`]), else the value.
     #[must_use]
     pub fn of_code(code: i64) -> Self {
         match code {
-            -1 => Self::Not("not requested".into()),
-            -2 => Self::Not("refused".into()),
-            -3 => Self::Not("auto: the host's CPU quota".into()),
-            -4 => Self::Not("auto: no host probe".into()),
+            Self::NOT_REQUESTED => Self::Not("not requested".into()),
+            Self::REFUSED => Self::Not("refused".into()),
+            Self::AUTO_QUOTA => Self::Not("auto: the host's CPU quota".into()),
+            Self::AUTO_UNPROBED => Self::Not("auto: no host probe".into()),
             c => Self::Value(c),
         }
     }

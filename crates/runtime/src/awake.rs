@@ -21,10 +21,8 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use nix::errno::Errno;
-use nix::sched::{CpuSet, sched_setaffinity};
-use nix::unistd::Pid;
 
-use crate::{Latency, Refused, monotonic_ns};
+use crate::{Latency, Refused, monotonic_ns, pin_to};
 
 /// A gap between two clock reads of a busy loop this long or longer is a stall:
 /// the loop did not run (the host took the vCPU, or another task the core).
@@ -68,12 +66,10 @@ impl AwakeBy {
     /// hand has none).
     #[must_use]
     pub fn from_env() -> Option<Self> {
-        match std::env::var(AWAKE_ENV).ok()?.as_str() {
-            "idle-poll" => Some(Self::IdlePoll),
-            "loop" => Some(Self::Loop),
-            "quota" => Some(Self::Quota),
-            _ => None,
-        }
+        let v = std::env::var(AWAKE_ENV).ok()?;
+        [Self::IdlePoll, Self::Loop, Self::Quota]
+            .into_iter()
+            .find(|by| by.env_value() == v)
     }
 }
 
@@ -183,9 +179,7 @@ pub fn probe_host(cpus: &[usize], d: Duration) -> Result<Vec<(usize, Stalls)>, R
             .iter()
             .map(|&cpu| {
                 s.spawn(move || {
-                    let mut set = CpuSet::new();
-                    set.set(cpu).map_err(Refused)?;
-                    sched_setaffinity(Pid::from_raw(0), &set).map_err(Refused)?;
+                    pin_to(cpu)?;
                     Ok((cpu, busy_stalls(d)))
                 })
             })
@@ -254,7 +248,7 @@ mod tests {
         let stop = std::sync::atomic::AtomicBool::new(false);
         let probe = std::thread::scope(|s| {
             s.spawn(|| {
-                pin(0);
+                pin_to(0).unwrap();
                 while !stop.load(std::sync::atomic::Ordering::Relaxed) {
                     std::thread::sleep(Duration::from_millis(1));
                 }
@@ -273,6 +267,44 @@ mod tests {
             st.gaps.summary().max_ns
         );
         assert!(st.lost_ns < st.duration_ns);
+    }
+
+    #[test]
+    fn the_probe_beside_a_busy_loop_per_core_counts_no_quota_stall_the_loops_did_not_see() {
+        // A healthy, busy machine: a SCHED_OTHER busy loop on every core the probe
+        // uses, measuring its own gaps the same way. Sharing a core halves the
+        // probe's time in slices of a few ms, never one of a quota's size; a stall
+        // the host makes (it stops the whole vCPU) the loop beside it sees too.
+        let cpus = crate::usable_cpus();
+        let d = Duration::from_millis(300);
+        let (probe, hogs) = std::thread::scope(|s| {
+            let hogs: Vec<_> = cpus
+                .iter()
+                .map(|&cpu| {
+                    s.spawn(move || {
+                        pin_to(cpu).unwrap();
+                        busy_stalls(d + Duration::from_millis(100))
+                    })
+                })
+                .collect();
+            let probe = probe_host(&cpus, d).unwrap();
+            let hogs: Vec<Stalls> = hogs.into_iter().map(|h| h.join().unwrap()).collect();
+            (probe, hogs)
+        });
+        for ((cpu, st), hog) in probe.iter().zip(&hogs) {
+            // The load was real: the probe lost a good part of its core to it.
+            assert!(
+                st.lost_percent() > 20.0,
+                "cpu {cpu}: {:.1} % lost",
+                st.lost_percent()
+            );
+            assert!(
+                st.quota_stalls == 0 || hog.quota_stalls > 0,
+                "cpu {cpu}: {} quota stall(s), longest {} ns, none beside it",
+                st.quota_stalls,
+                st.gaps.summary().max_ns
+            );
+        }
     }
 
     /// The aggregate CPU latency request the kernel holds now (µs).
@@ -315,12 +347,6 @@ mod tests {
     fn a_probe_of_a_cpu_the_process_may_not_use_is_refused() {
         let r = probe_host(&[4096], Duration::from_millis(1));
         assert!(r.is_err(), "cpu 4096 cannot be pinned to");
-    }
-
-    fn pin(cpu: usize) {
-        let mut set = CpuSet::new();
-        set.set(cpu).unwrap();
-        sched_setaffinity(Pid::from_raw(0), &set).unwrap();
     }
 
     #[test]

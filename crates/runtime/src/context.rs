@@ -11,18 +11,9 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
-use crate::{AwakeBy, Bells, Granted, RoleError, RtRequest, monotonic_ns};
+use deltacell_report::run_folder::Granted as Code;
 
-/// `Status::granted_awake` when no busy loop was asked for.
-pub const AWAKE_NOT_ASKED: i32 = -1;
-/// `Status::granted_awake` when the busy loop was refused (SCHED_IDLE, or no pinned core).
-pub const AWAKE_REFUSED: i32 = -2;
-/// `Status::granted_awake` of `keep_awake = "auto"` where the supervisor's host
-/// probe saw the host's CPU quota.
-pub const AWAKE_AUTO_QUOTA: i32 = -3;
-/// `Status::granted_awake` of `keep_awake = "auto"` without a host probe (the
-/// role was not started by the supervisor).
-pub const AWAKE_AUTO_UNPROBED: i32 = -4;
+use crate::{AwakeBy, Bells, Granted, RoleError, RtRequest, monotonic_ns};
 
 /// While spinning for a sample, control requests and heartbeats are handled every
 /// this many polls (a few µs), not on every poll.
@@ -69,16 +60,16 @@ impl RoleContext {
         }
         .apply();
         let awake = match (spec.keep_awake, AwakeBy::from_env()) {
-            (KeepAwake::Off, _) => AWAKE_NOT_ASKED,
-            (KeepAwake::Auto, Some(AwakeBy::Quota)) => AWAKE_AUTO_QUOTA,
-            (KeepAwake::Auto, None) => AWAKE_AUTO_UNPROBED,
+            (KeepAwake::Off, _) => Code::NOT_REQUESTED,
+            (KeepAwake::Auto, Some(AwakeBy::Quota)) => Code::AUTO_QUOTA,
+            (KeepAwake::Auto, None) => Code::AUTO_UNPROBED,
             (_, by) => match granted.affinity {
                 // The supervisor holds every core awake: a loop would only keep
                 // the core from polling for its wake-ups.
-                Some(Ok(cpu)) if by == Some(AwakeBy::IdlePoll) => cpu as i32,
-                Some(Ok(cpu)) => crate::keep_core_awake().map_or(AWAKE_REFUSED, |()| cpu as i32),
+                Some(Ok(cpu)) if by == Some(AwakeBy::IdlePoll) => cpu as i64,
+                Some(Ok(cpu)) => crate::keep_core_awake().map_or(Code::REFUSED, |()| cpu as i64),
                 // Not pinned: a busy loop would keep some core awake, not its own.
-                _ => AWAKE_REFUSED,
+                _ => Code::REFUSED,
             },
         };
         let wait = spec.wait;
@@ -110,7 +101,7 @@ impl RoleContext {
             Some(Ok(())) => 1,
             Some(Err(_)) => 0,
         };
-        status.granted_awake = awake;
+        status.granted_awake = awake as i32;
         status.granted_slack_ns = match &granted.timer_slack_ns {
             None => -1,
             Some(Ok(ns)) => *ns as i64,

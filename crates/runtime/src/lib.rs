@@ -25,7 +25,7 @@ pub use clock::{monotonic_ns, sleep_then_spin_ns, sleep_until_ns, spin_until_ns}
 pub use error::RoleError;
 pub use halt::Halt;
 pub use latency::Latency;
-pub use rt::{Granted, Refused, RtRequest};
+pub use rt::{Granted, Refused, RtRequest, pin_to, usable_cpus};
 
 /// The cell of a scenario, as every process of it derives it: its name, its
 /// subscriber buffer and its place (`[cell] ipc_dir`, else the user's own).

@@ -1,5 +1,5 @@
 use nix::errno::Errno;
-use nix::sched::{CpuSet, sched_setaffinity};
+use nix::sched::{CpuSet, sched_getaffinity, sched_setaffinity};
 use nix::sys::mman::{MlockAllFlags, mlockall};
 use nix::unistd::Pid;
 use serde::{Serialize, Serializer};
@@ -80,13 +80,7 @@ impl RtRequest {
     pub fn apply(&self) -> Granted {
         let mut g = Granted::default();
         if let Some(cpu) = self.cpu {
-            let mut set = CpuSet::new();
-            g.affinity = Some(
-                set.set(cpu)
-                    .and_then(|()| sched_setaffinity(Pid::from_raw(0), &set))
-                    .map(|()| cpu)
-                    .map_err(Refused),
-            );
+            g.affinity = Some(pin_to(cpu).map(|()| cpu));
         }
         if self.mlockall {
             g.mlockall = Some(
@@ -99,6 +93,29 @@ impl RtRequest {
         g.timer_slack_ns = Some(set_timer_slack(TIMER_SLACK_NS));
         g
     }
+}
+
+/// Pins the calling thread (and the threads it starts after) to `cpu` alone.
+///
+/// # Errors
+/// A cpu out of range or not allowed to this process.
+pub fn pin_to(cpu: usize) -> Result<(), Refused> {
+    let mut set = CpuSet::new();
+    set.set(cpu)
+        .and_then(|()| sched_setaffinity(Pid::from_raw(0), &set))
+        .map_err(Refused)
+}
+
+/// The cpus the calling thread may run on (none if the kernel will not say).
+#[must_use]
+pub fn usable_cpus() -> Vec<usize> {
+    sched_getaffinity(Pid::from_raw(0))
+        .map(|set| {
+            (0..CpuSet::count())
+                .filter(|&c| set.is_set(c).unwrap_or(false))
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 /// The timer slack every role asks for (ns).

@@ -12,9 +12,7 @@
 use std::time::Duration;
 
 use deltacell_config::{KeepAwake, Scenario};
-use deltacell_runtime::{AwakeBy, IdlePoll, QUOTA_STALL_NS, Stalls, probe_host};
-use nix::sched::sched_getaffinity;
-use nix::unistd::Pid;
+use deltacell_runtime::{AwakeBy, IdlePoll, QUOTA_STALL_NS, Stalls, probe_host, usable_cpus};
 
 /// How this session keeps its cores awake, decided before the roles start.
 #[derive(Debug, Default)]
@@ -100,18 +98,6 @@ pub(crate) fn keep_awake(scenario: &Scenario) -> Awake {
     }
 }
 
-/// The cpus this process may run on.
-fn usable_cpus() -> Vec<usize> {
-    sched_getaffinity(Pid::from_raw(0)).map_or_else(
-        |_| Vec::new(),
-        |set| {
-            (0..nix::sched::CpuSet::count())
-                .filter(|&c| set.is_set(c).unwrap_or(false))
-                .collect()
-        },
-    )
-}
-
 fn list(cpus: &[usize]) -> String {
     cpus.iter()
         .map(ToString::to_string)
@@ -148,7 +134,7 @@ pub(crate) fn verdict(stalls: &[(usize, Stalls)]) -> (bool, String) {
             )
         })
         .collect();
-    let cpus: Vec<String> = stalls.iter().map(|(c, _)| c.to_string()).collect();
+    let cpus: Vec<usize> = stalls.iter().map(|(c, _)| *c).collect();
     let what = if quota {
         format!(
             "a stall of {} ms or more: the host's CPU quota",
@@ -161,7 +147,7 @@ pub(crate) fn verdict(stalls: &[(usize, Stalls)]) -> (bool, String) {
         !quota,
         format!(
             "keep_awake = \"auto\": cpu {} busy at once for {} ms: {}; {what}",
-            cpus.join(", "),
+            list(&cpus),
             KeepAwake::PROBE_MS,
             seen.join("; ")
         ),

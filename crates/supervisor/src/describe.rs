@@ -1,6 +1,7 @@
 //! The supervisor's words: how a run's health went, what each role was granted.
 
 use deltacell_msgs::{Role, Status};
+use deltacell_report::run_folder::Granted;
 
 use crate::Progress;
 use crate::health::Health;
@@ -46,11 +47,13 @@ pub(crate) fn describe_grant(s: &Status) -> String {
         -2 => "timer slack REFUSED".to_string(),
         ns => format!("timer slack {ns} ns"),
     };
-    let awake = match s.granted_awake {
-        -1 => String::new(),
-        -2 => ", keep-awake REFUSED".to_string(),
-        -3 => ", not kept awake (auto: the host's CPU quota)".to_string(),
-        -4 => ", not kept awake (auto: no host probe, not started by the supervisor)".to_string(),
+    let awake = match i64::from(s.granted_awake) {
+        Granted::NOT_REQUESTED => String::new(),
+        Granted::REFUSED => ", keep-awake REFUSED".to_string(),
+        Granted::AUTO_QUOTA => ", not kept awake (auto: the host's CPU quota)".to_string(),
+        Granted::AUTO_UNPROBED => {
+            ", not kept awake (auto: no host probe, not started by the supervisor)".to_string()
+        }
         c => format!(", keeps cpu {c} awake"),
     };
     format!("pid {}, {cpu}, {fifo}, {mlock}, {slack}{awake}", s.pid)
