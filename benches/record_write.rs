@@ -1,4 +1,4 @@
-//! Throughput of `run.mcap`'s writer (JSON payloads, zstd chunks, one chunk per
+//! Throughput of `run.mcap`'s writer (CDR payloads, zstd chunks, one chunk per
 //! iteration): samples per second into the [`Recorder`], against the 10 kHz cell's
 //! sample rate (5 topics × 10 000 cycles/s = 50 000 samples/s).
 //!

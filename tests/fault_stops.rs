@@ -24,6 +24,7 @@ use common::cell::{
     shipped_config, start_run, unique, wait_first_iteration,
 };
 use common::summary;
+use deltacell_record::cdr::{Field, Layout};
 use deltacell_supervisor::CauseKind;
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
@@ -245,8 +246,14 @@ fn assert_record_holds_the_completed_iterations(out: &Path) {
             if m.channel.topic.ends_with("/status") {
                 continue;
             }
-            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
-            let k = v["iteration"].as_u64().unwrap();
+            // Read by its channel's definition, as a viewer reads it.
+            let schema = m.channel.schema.as_ref().expect("a schema");
+            let layout = Layout::parse(&String::from_utf8_lossy(&schema.data)).unwrap();
+            let fields = layout.decode(&m.data).unwrap();
+            let k = match fields.iter().find(|(name, _)| name == "iteration") {
+                Some((_, Field::U(k))) => *k,
+                other => panic!("{}: iteration {other:?}", m.channel.topic),
+            };
             *per.entry((m.channel.topic.clone(), k)).or_default() += 1;
         }
     }

@@ -34,7 +34,7 @@ fn open(dir: &Path) -> Recording {
 
 /// The payload `seq` and `cycle` of a cycle topic's message, and its run.
 fn stamp(m: &Recorded) -> (u32, u64, u64) {
-    let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+    let v = m.fields().unwrap();
     (
         v["run"].as_u64().unwrap() as u32,
         v["cycle"].as_u64().unwrap(),
@@ -133,30 +133,46 @@ fn assert_values_are_the_trace(rec: &Recording, cell: &str, dir: &Path, traced: 
     assert_eq!(checked, rows.len());
 }
 
-/// The channels: one per topic, `json` with a `jsonschema` schema of that topic
-/// that its messages conform to.
+/// The channels: one per topic; the cycle topics `cdr` with a `ros2msg`
+/// definition (a ROS 2 type name), `status` `json` with a `jsonschema`; every
+/// message is what its payload type's JSON Schema says once read by its channel's
+/// schema.
 fn assert_channels(rec: &Recording, cell: &str) {
     let topics: Vec<String> = rec.channels.iter().map(|c| c.topic.clone()).collect();
     let expected: Vec<String> = (0..5).map(|t| topic(cell, t)).collect();
     assert_eq!(topics, expected);
-    for (c, name) in rec.channels.iter().zip([
-        "deltacell.PlantState",
-        "deltacell.Setpoint",
-        "deltacell.Command",
-        "deltacell.Applied",
-        "deltacell.Status",
-    ]) {
-        assert_eq!(c.message_encoding, "json");
-        assert_eq!(c.schema_encoding, "jsonschema");
+    let schemas = deltacell_record::payload::schemas();
+    for ((c, name), (title, schema)) in rec
+        .channels
+        .iter()
+        .zip([
+            "deltacell/msg/PlantState",
+            "deltacell/msg/Setpoint",
+            "deltacell/msg/Command",
+            "deltacell/msg/Applied",
+            "deltacell.Status",
+        ])
+        .zip(&schemas)
+    {
+        let encodings = if name == "deltacell.Status" {
+            ("json", "jsonschema")
+        } else {
+            ("cdr", "ros2msg")
+        };
+        assert_eq!(
+            (c.message_encoding.as_str(), c.schema_encoding.as_str()),
+            encodings
+        );
         assert_eq!(c.schema_name, name);
-        let schema: serde_json::Value = serde_json::from_slice(&c.schema).unwrap();
-        assert_eq!(schema["type"], "object");
-        assert_eq!(schema["title"], name);
+        assert_eq!(
+            title.replacen('.', "/msg/", 1),
+            name.replacen('.', "/msg/", 1)
+        );
         // The messages are what the schema says: every required field, every
         // field listed, of its type and shape.
         for m in rec.topic(&c.topic).iter().take(50) {
-            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
-            if let Some(d) = deltacell_schema::departure(&schema, &v) {
+            let v = m.fields().unwrap();
+            if let Some(d) = deltacell_schema::departure(schema, &v) {
                 panic!("{}: {d}: {v}", c.topic);
             }
         }

@@ -1,6 +1,6 @@
 //! The cell's channels on the server and what the display thread logs to them:
-//! JSON, with JSON schemas derived from the message types below as run.mcap's are
-//! (`deltacell_schema::of`; a field's doc comment is its description).
+//! JSON, with JSON schemas derived from the message types below, as run.mcap's
+//! schemas are (`deltacell_schema::of`; a field's doc comment is its description).
 //!
 //! The messages are the live view's own, not run.mcap's payloads
 //! (`deltacell_record::payload`), on purpose: each is part of one joined row of a

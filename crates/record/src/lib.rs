@@ -3,11 +3,12 @@
 //!
 //! - One channel per topic, `/deltacell/<cell>/<topic>` (the cell's service names:
 //!   `plant/state`, `trajectory/setpoint`, `controller/command`, `plant/applied`,
-//!   `status`), message encoding `json`, schema encoding `jsonschema` (see
-//!   [`payload`] for what a payload holds and why the wall clock is not in it).
+//!   `status`): the cycle topics CDR with a `ros2msg` definition (as ROS 2
+//!   writes them), `status` JSON with a JSON Schema (see [`payload`] for what a
+//!   payload holds and why the wall clock is not in it).
 //! - zstd-compressed chunks, one per iteration (at most [`CHUNK_SIZE`] bytes of
-//!   JSON), with message indexes and the summary (statistics, chunk index) at the
-//!   end.
+//!   messages), with message indexes and the summary (statistics, chunk index) at
+//!   the end.
 //! - The config file as an attachment; the session (`deltacell`), each complete
 //!   iteration (`deltacell.iteration`, after its chunk) and each controller run
 //!   (`deltacell.run`) as metadata records.
@@ -22,7 +23,7 @@
 //! file back (tests, tools; `cargo run -p deltacell-record --example info --
 //! run.mcap` prints one).
 
-mod json;
+pub mod cdr;
 mod mcap_file;
 pub mod payload;
 pub mod read;

@@ -177,10 +177,6 @@ pub(crate) fn put_footer(out: &mut Vec<u8>, summary_start: u64, summary_offset_s
     out.extend_from_slice(MAGIC);
 }
 
-/// Bytes of a message record before its payload: opcode, length, channel,
-/// sequence, log time, publish time.
-const MESSAGE_HEAD: usize = 1 + 8 + 2 + 4 + 8 + 8;
-
 /// The messages of one chunk, framed and indexed, not yet compressed. Its
 /// buffers are kept from chunk to chunk.
 pub struct ChunkBuilder {
@@ -189,6 +185,8 @@ pub struct ChunkBuilder {
     index: BTreeMap<u16, Vec<(u64, u64)>>,
     times: Option<(u64, u64)>,
     zstd: zstd::bulk::Compressor<'static>,
+    /// The last chunk's compressed bytes (kept: no fresh pages per chunk).
+    compressed: Vec<u8>,
 }
 
 impl std::fmt::Debug for ChunkBuilder {
@@ -200,12 +198,16 @@ impl std::fmt::Debug for ChunkBuilder {
 }
 
 /// zstd level 1: twice the throughput of the default (3) for the same size here
-/// (Case 1: 53.3 MB against 53.9 from `sim`, when the `mcap` crate wrote it).
+/// (Case 1: 53.3 MB against 53.9 from `sim`, when the `mcap` crate wrote it and
+/// the payloads were JSON). With CDR payloads, levels −1 and −3 and a 16 KiB hash
+/// table were level with it in `sim`'s wall and CPU time (3 rounds, 2026-12-21)
+/// and made the file 2–10 % larger.
 const ZSTD_LEVEL: i32 = 1;
 
-/// A 128 KiB window (level 1's own is 512 KiB): a cycle's messages repeat the
-/// previous cycles' keys and digits, not those of a second ago. Case 1's 270
-/// chunks (208 MB): 368 ms against 420–451 ms, 40.6 MB against 39.4.
+/// A 128 KiB window (level 1's own is 512 KiB): chosen for JSON, whose cycles
+/// repeated the previous cycles' keys and digits (Case 1's 208 MB of chunks: 368
+/// ms against 420–451 ms, 40.6 MB against 39.4). For CDR's 107 MB it is level
+/// with the default: 201–257 ms against 216 ms, 32.5 MB against 31.7.
 const ZSTD_WINDOW_LOG: u32 = 17;
 
 impl ChunkBuilder {
@@ -223,6 +225,7 @@ impl ChunkBuilder {
                 z.set_parameter(zstd::zstd_safe::CParameter::WindowLog(ZSTD_WINDOW_LOG))?;
                 z
             },
+            compressed: Vec::new(),
         })
     }
 
@@ -235,23 +238,39 @@ impl ChunkBuilder {
         publish_time: u64,
         data: &[u8],
     ) {
-        let offset = self.records.len() as u64;
+        self.message_with(channel, sequence, log_time, publish_time, |out| {
+            out.extend_from_slice(data);
+        });
+    }
+
+    /// Appends a message whose payload `write` appends to the chunk's buffer
+    /// itself (no copy through a buffer of its own).
+    pub fn message_with(
+        &mut self,
+        channel: u16,
+        sequence: u32,
+        log_time: u64,
+        publish_time: u64,
+        write: impl FnOnce(&mut Vec<u8>),
+    ) {
+        let offset = self.records.len();
         self.index
             .entry(channel)
             .or_default()
-            .push((log_time, offset));
+            .push((log_time, offset as u64));
         self.times = Some(self.times.map_or((log_time, log_time), |(s, e)| {
             (s.min(log_time), e.max(log_time))
         }));
         let r = &mut self.records;
-        r.reserve(MESSAGE_HEAD + data.len());
         r.push(op::MESSAGE);
-        r.extend_from_slice(&((MESSAGE_HEAD - 9 + data.len()) as u64).to_le_bytes());
+        r.extend_from_slice(&[0; 8]);
         r.extend_from_slice(&channel.to_le_bytes());
         r.extend_from_slice(&sequence.to_le_bytes());
         r.extend_from_slice(&log_time.to_le_bytes());
         r.extend_from_slice(&publish_time.to_le_bytes());
-        r.extend_from_slice(data);
+        write(r);
+        let length = (r.len() - offset - 9) as u64;
+        r[offset + 1..offset + 9].copy_from_slice(&length.to_le_bytes());
     }
 
     /// Bytes framed so far (the chunk's uncompressed size).
@@ -272,18 +291,25 @@ impl ChunkBuilder {
     /// # Errors
     /// zstd's (out of memory).
     pub fn close(&mut self) -> io::Result<Chunk> {
-        let compressed = self.zstd.compress(&self.records)?;
+        self.compressed.clear();
+        self.compressed
+            .reserve(zstd::zstd_safe::compress_bound(self.records.len()));
+        self.zstd
+            .compress_to_buffer(&self.records, &mut self.compressed)?;
+        let compressed = &self.compressed;
         let (start_time, end_time) = self.times.take().unwrap_or((0, 0));
-        let mut body = Vec::with_capacity(compressed.len() + 64);
-        body.extend_from_slice(&start_time.to_le_bytes());
-        body.extend_from_slice(&end_time.to_le_bytes());
-        body.extend_from_slice(&(self.records.len() as u64).to_le_bytes());
-        body.extend_from_slice(&crc32fast::hash(&self.records).to_le_bytes());
-        put_str(&mut body, "zstd");
-        body.extend_from_slice(&(compressed.len() as u64).to_le_bytes());
-        body.extend_from_slice(&compressed);
-        let mut bytes = Vec::with_capacity(body.len() + 9 + self.index.len() * 64);
-        put(&mut bytes, op::CHUNK, &body);
+        let body_len = 8 + 8 + 8 + 4 + (4 + 4) + 8 + compressed.len();
+        let mut bytes = Vec::with_capacity(9 + body_len + self.index.len() * 64);
+        bytes.push(op::CHUNK);
+        bytes.extend_from_slice(&(body_len as u64).to_le_bytes());
+        bytes.extend_from_slice(&start_time.to_le_bytes());
+        bytes.extend_from_slice(&end_time.to_le_bytes());
+        bytes.extend_from_slice(&(self.records.len() as u64).to_le_bytes());
+        bytes.extend_from_slice(&crc32fast::hash(&self.records).to_le_bytes());
+        put_str(&mut bytes, "zstd");
+        bytes.extend_from_slice(&(compressed.len() as u64).to_le_bytes());
+        bytes.extend_from_slice(compressed);
+        debug_assert_eq!(bytes.len(), 9 + body_len);
         let length = bytes.len() as u64;
         let mut place = ChunkPlace {
             start_time,

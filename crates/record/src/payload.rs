@@ -1,7 +1,11 @@
-//! What one MCAP message holds: the JSON payload of each topic (mirroring the wire
-//! sample, less its clock) and the JSON Schema a viewer decodes it with, derived
-//! from the payload's type ([`deltacell_schema::of`]): a field's doc comment is its
-//! description in the schema, so each is written once, here.
+//! What one MCAP message holds: the payload of each topic (mirroring the wire
+//! sample, less its clock) and the schema a viewer decodes it with, derived from
+//! the payload's type: a field's doc comment is its description in the schema, so
+//! each is written once, here. The four cycle topics are CDR with a `ros2msg`
+//! definition ([`crate::cdr`]: half JSON's bytes, 0.4 × its CPU), derived from the
+//! type's JSON Schema ([`deltacell_schema::of`]) and field order; `status` (a
+//! heartbeat per role every 10 ms, with words in it) is JSON with that JSON
+//! Schema. [`channel_schemas`] gives each channel's.
 //!
 //! A payload holds what the sample says about the robot and the cycle. The wall
 //! clock goes into the MCAP message's times instead: `stamp.time_ns` is its
@@ -16,8 +20,11 @@
 
 use deltacell_msgs::{Applied, Command, PlantState, Role, RoleState, Setpoint, Status};
 use schemars::JsonSchema;
-use serde::{Deserialize, Serialize};
+use serde::de::{IgnoredAny, MapAccess, Visitor};
+use serde::{Deserialize, Deserializer, Serialize};
 use serde_json::Value;
+
+use crate::cdr;
 
 // The doc comments of the payloads' types and fields below are the schemas' text
 // (titles from `schemars(rename)`): plain prose, no links.
@@ -334,6 +341,73 @@ pub fn schemas() -> [(String, Value); 5] {
     ]
 }
 
+/// A channel's schema as `run.mcap` declares it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChannelSchema {
+    /// The schema's name: `deltacell/msg/PlantState` … (a ROS 2 type name),
+    /// `deltacell.Status`.
+    pub name: String,
+    /// `ros2msg` or `jsonschema`.
+    pub encoding: &'static str,
+    /// The definition's or JSON Schema's text.
+    pub data: Vec<u8>,
+    /// Its messages' encoding: `cdr` or `json`.
+    pub message_encoding: &'static str,
+}
+
+/// Each topic's channel schema, in [`crate::TOPICS`] order. `realtime` puts the
+/// per-cycle timing in the cycle topics' definitions (their payloads carry it
+/// then only: [`StateMsg::of`] …).
+#[must_use]
+pub fn channel_schemas(realtime: bool) -> [ChannelSchema; 5] {
+    fn cdr_of<T: JsonSchema + Serialize>(full: &T, realtime: bool) -> ChannelSchema {
+        let schema = deltacell_schema::of::<T>();
+        let text = cdr::definition(&schema, &field_order(full), realtime);
+        ChannelSchema {
+            name: T::schema_name().replacen('.', "/msg/", 1),
+            encoding: cdr::SCHEMA_ENCODING,
+            data: text.into_bytes(),
+            message_encoding: cdr::MESSAGE_ENCODING,
+        }
+    }
+    let [_, _, _, _, (status, status_schema)] = schemas();
+    [
+        cdr_of(&StateMsg::of(&PlantState::default(), true), realtime),
+        cdr_of(&SetpointMsg::of(&Setpoint::default()), realtime),
+        cdr_of(&CommandMsg::of(&Command::default(), true), realtime),
+        cdr_of(&AppliedMsg::of(&Applied::default(), true), realtime),
+        ChannelSchema {
+            name: status,
+            encoding: "jsonschema",
+            data: serde_json::to_vec(&status_schema).expect("a JSON value serialises"),
+            message_encoding: "json",
+        },
+    ]
+}
+
+/// The fields of `full` (every optional one set) in the order serde writes them:
+/// the payload type's declaration order, which a JSON Schema does not keep.
+fn field_order<T: Serialize>(full: &T) -> Vec<String> {
+    struct Keys;
+    impl<'de> Visitor<'de> for Keys {
+        type Value = Vec<String>;
+        fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str("a payload object")
+        }
+        fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+            let mut keys = Vec::new();
+            while let Some((k, IgnoredAny)) = map.next_entry::<String, IgnoredAny>()? {
+                keys.push(k);
+            }
+            Ok(keys)
+        }
+    }
+    let text = serde_json::to_string(full).expect("a payload serialises");
+    serde_json::Deserializer::from_str(&text)
+        .deserialize_map(Keys)
+        .expect("a payload is an object")
+}
+
 #[cfg(test)]
 mod tests {
     use std::collections::BTreeSet;
@@ -475,6 +549,52 @@ mod tests {
                 assert!(p["type"].is_string(), "{name}.{field}: {p}");
                 assert!(p["description"].is_string(), "{name}.{field}: {p}");
             }
+        }
+    }
+
+    #[test]
+    fn a_definition_has_the_timing_in_realtime_only_and_says_what_each_field_is() {
+        for realtime in [false, true] {
+            let channels = channel_schemas(realtime);
+            for (c, (title, schema)) in channels.iter().zip(schemas()).take(4) {
+                assert_eq!(c.name, title.replacen('.', "/msg/", 1));
+                assert_eq!((c.encoding, c.message_encoding), ("ros2msg", "cdr"));
+                let text = std::str::from_utf8(&c.data).unwrap();
+                let lines: Vec<&str> = text.lines().collect();
+                let mut fields = BTreeSet::new();
+                for (n, line) in lines
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, l)| !l.starts_with('#'))
+                {
+                    let name = line.split_whitespace().nth(1).unwrap();
+                    let description = schema["properties"][name]["description"].as_str().unwrap();
+                    assert_eq!(lines[n - 1], format!("# {description}"), "{}", c.name);
+                    fields.insert(name.to_string());
+                }
+                let required: BTreeSet<String> = schema["required"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|v| v.as_str().unwrap().to_string())
+                    .collect();
+                let all: BTreeSet<String> = schema["properties"]
+                    .as_object()
+                    .unwrap()
+                    .keys()
+                    .cloned()
+                    .collect();
+                assert_eq!(fields, if realtime { all } else { required }, "{}", c.name);
+            }
+            let status = &channels[4];
+            assert_eq!(
+                (
+                    status.name.as_str(),
+                    status.encoding,
+                    status.message_encoding
+                ),
+                ("deltacell.Status", "jsonschema", "json")
+            );
         }
     }
 }

@@ -10,6 +10,9 @@ use std::io;
 use std::path::Path;
 
 use serde::de::DeserializeOwned;
+use serde_json::Value;
+
+use crate::cdr::{self, Layout};
 
 /// A channel and its schema.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -18,14 +21,40 @@ pub struct ChannelInfo {
     pub id: u16,
     /// Topic (`/deltacell/<cell>/<topic>`).
     pub topic: String,
-    /// Message encoding (`json`).
+    /// Message encoding (`cdr`; `json` for `status`).
     pub message_encoding: String,
-    /// Schema name (`deltacell.PlantState` …).
+    /// Schema name (`deltacell/msg/PlantState` …, `deltacell.Status`).
     pub schema_name: String,
-    /// Schema encoding (`jsonschema`).
+    /// Schema encoding (`ros2msg`; `jsonschema` for `status`).
     pub schema_encoding: String,
     /// The schema.
     pub schema: Vec<u8>,
+}
+
+/// How a channel's payloads are read.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Decoding {
+    /// CDR, by the channel's `ros2msg` definition.
+    Cdr(Layout),
+    /// JSON.
+    Json,
+    /// Neither, or a definition this reader cannot read: why.
+    Unknown(String),
+}
+
+impl Decoding {
+    fn of(message_encoding: &str, schema_encoding: &str, schema: &[u8]) -> Self {
+        match (message_encoding, schema_encoding) {
+            (cdr::MESSAGE_ENCODING, cdr::SCHEMA_ENCODING) => {
+                match Layout::parse(&String::from_utf8_lossy(schema)) {
+                    Ok(l) => Self::Cdr(l),
+                    Err(e) => Self::Unknown(e),
+                }
+            }
+            ("json", _) => Self::Json,
+            (m, s) => Self::Unknown(format!("message encoding {m:?}, schema {s:?}")),
+        }
+    }
 }
 
 /// One message.
@@ -39,15 +68,42 @@ pub struct Recorded {
     pub publish_time: u64,
     /// The payload.
     pub data: Vec<u8>,
+    /// How its channel's payloads are read.
+    pub decoding: Decoding,
+}
+
+fn bad_payload(e: impl std::fmt::Display) -> io::Error {
+    io::Error::new(io::ErrorKind::InvalidData, e.to_string())
 }
 
 impl Recorded {
     /// The payload decoded (e.g. into [`crate::payload::StateMsg`]).
     ///
     /// # Errors
-    /// Not JSON of that shape.
-    pub fn decode<T: DeserializeOwned>(&self) -> serde_json::Result<T> {
-        serde_json::from_slice(&self.data)
+    /// Not a payload of that shape in its channel's encoding.
+    pub fn decode<T: DeserializeOwned>(&self) -> io::Result<T> {
+        match &self.decoding {
+            Decoding::Cdr(l) => l.decode_into(&self.data).map_err(bad_payload),
+            Decoding::Json => serde_json::from_slice(&self.data).map_err(bad_payload),
+            Decoding::Unknown(why) => Err(bad_payload(why)),
+        }
+    }
+
+    /// The payload as a JSON object, whatever its encoding (a NaN or an infinity
+    /// as null).
+    ///
+    /// # Errors
+    /// As [`Recorded::decode`].
+    pub fn fields(&self) -> io::Result<Value> {
+        match &self.decoding {
+            Decoding::Cdr(l) => {
+                let fields = l.decode(&self.data).map_err(bad_payload)?;
+                Ok(Value::Object(
+                    fields.into_iter().map(|(k, v)| (k, v.to_json())).collect(),
+                ))
+            }
+            _ => self.decode(),
+        }
     }
 }
 
@@ -102,6 +158,7 @@ impl Recording {
     pub fn from_bytes(bytes: &[u8]) -> io::Result<Self> {
         let mut r = Self::default();
         let mut channels: BTreeMap<u16, ChannelInfo> = BTreeMap::new();
+        let mut decodings: BTreeMap<u16, Decoding> = BTreeMap::new();
         let lenient = mcap::read::Options::IgnoreEndMagic.into();
         for m in mcap::MessageStream::new_with_options(bytes, lenient).map_err(invalid)? {
             let m = match m {
@@ -111,7 +168,7 @@ impl Recording {
                     break;
                 }
             };
-            channels.entry(m.channel.id).or_insert_with(|| ChannelInfo {
+            let info = channels.entry(m.channel.id).or_insert_with(|| ChannelInfo {
                 id: m.channel.id,
                 topic: m.channel.topic.clone(),
                 message_encoding: m.channel.message_encoding.clone(),
@@ -134,6 +191,12 @@ impl Recording {
                     .map(|s| s.data.to_vec())
                     .unwrap_or_default(),
             });
+            let decoding = decodings
+                .entry(info.id)
+                .or_insert_with(|| {
+                    Decoding::of(&info.message_encoding, &info.schema_encoding, &info.schema)
+                })
+                .clone();
             r.messages
                 .entry(m.channel.topic.clone())
                 .or_default()
@@ -142,6 +205,7 @@ impl Recording {
                     log_time: m.log_time,
                     publish_time: m.publish_time,
                     data: m.data.to_vec(),
+                    decoding,
                 });
         }
         if let Ok(Some(summary)) = mcap::Summary::read(bytes) {
@@ -314,11 +378,11 @@ mod tests {
             }
             let a: AppliedMsg = r.topic("/deltacell/c/plant/applied")[0].decode().unwrap();
             assert_eq!(a.link.is_some(), timeline == Timeline::Realtime);
-            // A NaN is written as null (JSON has none).
+            // A NaN is kept (CDR has it); JSON, which has none, says null.
             let c = &r.topic("/deltacell/c/controller/command")[0];
-            let v: serde_json::Value = serde_json::from_slice(&c.data).unwrap();
-            assert!(v["tau"][0].is_null());
-            assert!(c.decode::<CommandMsg>().is_err());
+            assert!(c.decode::<CommandMsg>().unwrap().tau[0].is_nan());
+            assert!(c.fields().unwrap()["tau"][0].is_null());
+            assert_eq!(c.fields().unwrap()["tau"][1], 1.0);
             assert_eq!(r.metadata_named("deltacell.run").len(), 2);
             assert_eq!(
                 r.metadata_named("deltacell")[0]["config_attached"].get(..3),

@@ -1,5 +1,5 @@
-//! The MCAP writer of a run: one channel per topic, JSON payloads with their JSON
-//! Schema, zstd-compressed chunks, the config file as an attachment and the run's
+//! The MCAP writer of a run: one channel per topic, payloads with their schema
+//! ([`crate::payload::channel_schemas`]), zstd-compressed chunks, the config file as an attachment and the run's
 //! description as metadata records. An [`Encoder`] makes the chunks and records
 //! of the samples; a [`Recorder`] is one with the file it writes them to.
 
@@ -12,14 +12,14 @@ use deltacell_msgs::{Applied, Command, PlantState, Setpoint, Stamp, Status};
 use deltacell_report::Fault;
 use serde_json::{Value, json};
 
-use crate::json::WriteJson;
+use crate::cdr::WriteCdr;
 use crate::mcap_file::{Chunk, ChunkBuilder, McapFile};
-use crate::payload::{AppliedMsg, CommandMsg, SetpointMsg, StateMsg, StatusMsg, schemas};
+use crate::payload::{AppliedMsg, CommandMsg, SetpointMsg, StateMsg, StatusMsg, channel_schemas};
 use crate::{FILE_NAME, TOPICS, Topic, topic_name};
 
 /// Uncompressed size at which a chunk is closed, compressed and written, if the
-/// iteration has not ended before (at 1 kHz an iteration is ~0.7 MB of JSON, at
-/// 10 kHz ~7 MB: two chunks).
+/// iteration has not ended before (at 1 kHz an iteration is ~0.4 MB of messages,
+/// at 10 kHz ~4.4 MB: two chunks).
 pub const CHUNK_SIZE: u64 = 4 << 20;
 
 /// Whether [`Recorder::end_iteration`] closes the chunk: then a complete
@@ -236,11 +236,16 @@ impl Encoder {
 
     /// A message of a cycle topic, its sequence number the cycle's place in the
     /// session's schedule (see [`Encoder`]).
-    fn put(&mut self, topic: Topic, stamp: &Stamp, times: (u64, u64), payload: &impl WriteJson) {
-        self.buf.clear();
-        payload.write_json(&mut self.buf);
+    fn put(&mut self, topic: Topic, stamp: &Stamp, times: (u64, u64), payload: &impl WriteCdr) {
+        if self.fault.is_set() {
+            return;
+        }
         let sequence = (self.base_cycle + stamp.cycle) as u32;
-        self.put_buf(topic, sequence, times);
+        self.chunk
+            .message_with(topic as u16, sequence, times.0, times.1, |out| {
+                payload.write_cdr(out);
+            });
+        self.close_if_full();
     }
 
     /// The message whose payload is in `buf`.
@@ -250,6 +255,10 @@ impl Encoder {
         }
         self.chunk
             .message(topic as u16, sequence, log_time, publish_time, &self.buf);
+        self.close_if_full();
+    }
+
+    fn close_if_full(&mut self) {
         if self.chunk.len() as u64 >= CHUNK_SIZE {
             self.close_chunk();
         }
@@ -502,17 +511,17 @@ impl<W: Write> Recorder<W> {
         let named = |e: io::Error| io::Error::new(e.kind(), format!("{name}: {e}"));
         let library = format!("deltacell-record {}", env!("CARGO_PKG_VERSION"));
         let mut file = McapFile::new(out, &library).map_err(named)?;
-        for (i, (schema_name, schema)) in schemas().into_iter().enumerate() {
-            let data = serde_json::to_vec(&schema).expect("a JSON value serialises");
-            let schema_id = file
-                .schema(&schema_name, "jsonschema", &data)
-                .map_err(named)?;
+        for (i, c) in channel_schemas(header.timeline.realtime())
+            .into_iter()
+            .enumerate()
+        {
+            let schema_id = file.schema(&c.name, c.encoding, &c.data).map_err(named)?;
             // A channel's id is its topic's index, as an [`Encoder`] writes it.
             file.channel(
                 i as u16,
                 schema_id,
                 &topic_name(header.cell, TOPICS[i]),
-                "json",
+                c.message_encoding,
             )
             .map_err(named)?;
         }
@@ -710,7 +719,8 @@ mod tests {
         }
     }
 
-    /// Cycle `n` of run `run` into `e`: its four samples (~1 KB of JSON).
+    /// Cycle `n` of run `run` into `e`: its four samples (496 bytes of messages:
+    /// 372 of CDR, 4 × 31 of message records).
     fn cycle(e: &mut Encoder, run: u32, n: u64) {
         let stamp = Stamp {
             cycle: n,
@@ -831,7 +841,7 @@ mod tests {
         })
         .unwrap();
         e.begin_run(&start(0));
-        // ~1 KB of JSON a cycle: 4 MiB within some 4 000 cycles.
+        // 496 bytes a cycle: 4 MiB within 8 457 cycles.
         let mut n = 0;
         while e.pieces.is_empty() {
             cycle(&mut e, 0, n);
@@ -840,7 +850,7 @@ mod tests {
         let Piece::Chunk(c) = &e.take().unwrap()[0] else {
             panic!("a chunk");
         };
-        assert!((3_000..6_000).contains(&n), "{n}");
+        assert_eq!(n, CHUNK_SIZE.div_ceil(496), "{n}");
         // Closed by the message that crossed the limit, within the last cycle.
         assert!((4 * (n - 1) + 1..=4 * n).contains(&c.messages()));
     }
