@@ -1,8 +1,9 @@
 //! The cycle topics' payloads in CDR, as ROS 2 writes them (little-endian,
 //! XCDR1: each primitive aligned to its size from the end of the 4-byte
 //! encapsulation header), each described by a `ros2msg` definition derived from
-//! the payload's type ([`definition`]). Foxglove, PlotJuggler, the `mcap` CLI
-//! and Python's `mcap-ros2-support` decode them by that definition alone.
+//! the payload's type ([`definition`]): what Foxglove and PlotJuggler decode a
+//! ROS 2 channel of an MCAP file by, and Python's `mcap-ros2-support` (which read
+//! every message of a Case 1 file by it, 2026-12-21).
 //!
 //! Why not JSON, which the cycle topics were until 2026-12: Case 1 writes 864 000
 //! of these payloads, and in `deltacell sim` (whose controllers already fill both
