@@ -14,10 +14,9 @@ use std::collections::BTreeMap;
 use std::io;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
-use std::time::Duration;
 
 use deltacell_config::{ControllerSpec, Scenario};
 use deltacell_msgs::{Applied, Command, Control, Mode, PlantState, Setpoint, Status};
@@ -146,24 +145,6 @@ impl std::fmt::Debug for Session {
     }
 }
 
-/// How long the writer lets items gather once it has emptied the queue, before
-/// it waits on the queue. Woken for every item instead, it cost the logger's core
-/// a futex wake and two context switches per sample, four samples a cycle.
-const GATHER: Duration = Duration::from_millis(1);
-
-/// The next item, or `None` once the queue is closed and empty: what is there,
-/// else what gathered in [`GATHER`], else the next to come.
-fn next(rx: &Receiver<Item>) -> Option<Item> {
-    match rx.try_recv() {
-        Ok(item) => Some(item),
-        Err(TryRecvError::Disconnected) => None,
-        Err(TryRecvError::Empty) => {
-            std::thread::sleep(GATHER);
-            rx.recv().ok()
-        }
-    }
-}
-
 /// The writer thread: writes what comes until the queue closes, then finishes
 /// the file.
 fn write_all(
@@ -175,7 +156,7 @@ fn write_all(
     let mut done = 0u64;
     // The most items waiting behind the one being written, this run.
     let mut backlog = 0u64;
-    while let Some(item) = next(rx) {
+    for item in rx {
         done += 1;
         backlog = backlog.max(counts.queued.load(Ordering::Relaxed).saturating_sub(done));
         let r = match item {
