@@ -560,4 +560,37 @@ mod tests {
             );
         }
     }
+
+    #[test]
+    fn a_payload_that_is_not_its_definitions_is_refused_with_the_reason() {
+        let [state, ..] = &layouts()[0][..] else {
+            panic!("four layouts");
+        };
+        let mut ok = Vec::new();
+        StateMsg::of(&PlantState::default(), false).write_cdr(&mut ok);
+        assert!(state.1.decode(&ok).is_ok());
+        let cut = state.1.decode(&ok[..ok.len() - 1]).unwrap_err();
+        assert_eq!(cut, "the payload ends in skipped");
+        let mut long = ok.clone();
+        long.extend_from_slice(&[0; 8]);
+        assert_eq!(
+            state.1.decode(&long).unwrap_err(),
+            "8 bytes beyond the last field"
+        );
+        let mut big_endian = ok.clone();
+        big_endian[1] = 0x00;
+        assert_eq!(
+            state.1.decode(&big_endian).unwrap_err(),
+            "not a little-endian CDR payload"
+        );
+        // A field of another type in the same bytes: the payload type refuses it.
+        let wrong = Layout::parse("float64 run\nuint64 cycle").unwrap();
+        assert!(wrong.decode_into::<StateMsg>(&ok[..20]).is_err());
+        assert!(
+            Layout::parse("string name")
+                .unwrap_err()
+                .contains("string name")
+        );
+        assert!(Layout::parse("float64[x] q").is_err());
+    }
 }
