@@ -289,6 +289,8 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
         ),
         ("controller compute time p99 ≤ 2 µs (worst run)", 1),
         ("zero samples lost", 1),
+        ("sim ≤ 1.2 × sim, [output] mcap = false (wall time", 1),
+        ("lockstep run ≤ 2.5 × sim (wall time", 1),
     ] {
         assert_eq!(count(prefix), n, "{prefix}: {goals:?}");
     }
@@ -299,6 +301,24 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
             !g["measured"].as_str().unwrap().starts_with("not measured"),
             "{goal}: {g}"
         );
+    }
+    // The throughput rows: each command run to its end once, one iteration.
+    let wall = v["wall"].as_array().unwrap();
+    let commands: Vec<&str> = wall
+        .iter()
+        .map(|w| w["command"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        commands,
+        ["sim", "sim, [output] mcap = false", "run, lockstep"]
+    );
+    for w in wall {
+        assert!(w["error"].is_null(), "{w}");
+        assert_eq!(w["iterations"], 1, "{w}");
+        let s = w["seconds"].as_array().unwrap();
+        assert_eq!(s.len(), 1, "{w}");
+        assert!(s[0].as_f64().unwrap() > 0.0, "{w}");
+        assert!(w["cpu_seconds"][0].as_f64().unwrap() > 0.0, "{w}");
     }
     let table = std::fs::read_to_string(&md).unwrap();
     assert!(
@@ -316,6 +336,11 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
     );
     assert!(table.contains("wire p50/p99 "), "{table}");
     assert!(table.contains("| goal | measured | met |"));
+    assert!(
+        table.contains("| command | iterations | wall per round (s) |"),
+        "{table}"
+    );
+    assert!(table.contains("| run, lockstep | 1 | "), "{table}");
 }
 
 /// p50 ≤ p99 ≤ p99.9 ≤ max in the summary `s` (of row `r`).

@@ -20,6 +20,10 @@
 //! - beside the 1 kHz time-triggered cell, the same cell with the plant behind a
 //!   wire (the shipped `case1-udp.toml`: the UDP bridge as the plant, the drive
 //!   emulator on a free loopback port), with the wire's round trip and lost answers;
+//! - what a user's commands take: `sim` with and without its record and the lockstep
+//!   `run` of the scenario as it is, child processes in alternating rounds, with
+//!   their wall and CPU time (the throughput goals: `sim` ≤ 1.2 × `sim` without its
+//!   record, lockstep ≤ 2.5 × `sim`);
 //!
 //! The ping-pongs and the lockstep cell run for each wait strategy (spin, event,
 //! spin-then-event) and placement (both on one core, one per core), idle and with a
@@ -33,7 +37,7 @@ mod run;
 
 pub use error::BenchError;
 pub use peer::{PeerArgs, PeerKind, run_peer};
-pub use report::{Report, Row};
+pub use report::{Report, Row, WallRow};
 pub use run::{BenchOptions, Wait, run_bench};
 
 /// The wait strategy named `s` (`spin`, `event`, `spin_then_event`).

@@ -150,6 +150,90 @@ pub struct Goal {
     pub met: bool,
 }
 
+/// A command a user runs, timed over alternating rounds: the throughput rows
+/// (`sim` with and without its record, the lockstep cell).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct WallRow {
+    /// What ran: [`WALL_SIM`], [`WALL_SIM_BARE`] or [`WALL_RUN`].
+    pub command: String,
+    /// Iterations per controller, if not the config's.
+    pub iterations: Option<u32>,
+    /// Wall time of each round (s), in round order.
+    pub seconds: Vec<f64>,
+    /// CPU time of each round (s): user + sys of the command and its children.
+    pub cpu_seconds: Vec<f64>,
+    /// Why a round failed, if one did (the rounds after it were not run).
+    pub error: Option<String>,
+}
+
+/// `deltacell sim` on the scenario as given.
+pub const WALL_SIM: &str = "sim";
+/// The same with `[output] mcap = false`.
+pub const WALL_SIM_BARE: &str = "sim, [output] mcap = false";
+/// `deltacell run` on the scenario as given, in lockstep.
+pub const WALL_RUN: &str = "run, lockstep";
+
+/// The median of `v` (the mean of the middle two if even); `None` if empty.
+fn median(v: &[f64]) -> Option<f64> {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(v[n / 2]),
+        _ => Some(f64::midpoint(v[n / 2 - 1], v[n / 2])),
+    }
+}
+
+impl WallRow {
+    /// Its round-by-round ratio to `base` (rounds alternate, so a pair shares
+    /// the host's mood), if both completed the same rounds.
+    fn ratios(&self, base: &Self) -> Option<Vec<f64>> {
+        (self.error.is_none()
+            && base.error.is_none()
+            && !self.seconds.is_empty()
+            && self.seconds.len() == base.seconds.len())
+        .then(|| {
+            self.seconds
+                .iter()
+                .zip(&base.seconds)
+                .map(|(a, b)| a / b)
+                .collect()
+        })
+    }
+}
+
+/// The throughput goals (#16): `sim` ≤ 1.2 × `sim` without its record, lockstep
+/// ≤ 2.5 × `sim`, each the median of the round-by-round ratios.
+fn wall_goals(wall: &[WallRow]) -> Vec<Goal> {
+    let find = |c: &str| wall.iter().find(|w| w.command == c);
+    let goal = |what: &str, of: &str, base: &str, limit: f64| {
+        let value = match (find(of), find(base)) {
+            (Some(a), Some(b)) => a.ratios(b).and_then(|r| {
+                let m = median(&r)?;
+                let each: Vec<String> = r.iter().map(|x| format!("{x:.2}")).collect();
+                Some((format!("{m:.2} (rounds {})", each.join(", ")), m <= limit))
+            }),
+            _ => None,
+        };
+        Goal::check(
+            format!("{what} ≤ {limit} × {base} (wall time, median of alternating rounds)"),
+            value,
+            || {
+                [find(of), find(base)]
+                    .into_iter()
+                    .flatten()
+                    .find_map(|w| w.error.clone())
+                    .unwrap_or_else(|| format!("no {of} and {base} rows of the same rounds"))
+            },
+        )
+    };
+    vec![
+        goal(WALL_SIM, WALL_SIM, WALL_SIM_BARE, 1.2),
+        goal("lockstep run", WALL_RUN, WALL_SIM, 2.5),
+    ]
+}
+
 /// Transport of the realtime cell rows.
 pub(crate) const REALTIME: &str = "cell realtime";
 
@@ -458,6 +542,8 @@ pub struct Report {
     pub round_trips: u64,
     /// Every case.
     pub rows: Vec<Row>,
+    /// The throughput rows.
+    pub wall: Vec<WallRow>,
     /// The goals, checked.
     pub goals: Vec<Goal>,
 }
@@ -493,6 +579,7 @@ impl Report {
             }
         }
         self.goals = Goal::evaluate(&self.rows);
+        self.goals.extend(wall_goals(&self.wall));
     }
 
     /// The report as markdown tables (µs): the ping-pong, lockstep cell and timer
@@ -612,6 +699,29 @@ impl Report {
                 );
             }
         }
+        if !self.wall.is_empty() {
+            s.push_str(
+                "\n| command | iterations | wall per round (s) | median (s) | CPU median (s) | note |\n|---|---|---|---|---|---|\n",
+            );
+            let list = |v: &[f64]| {
+                let each: Vec<String> = v.iter().map(|x| format!("{x:.2}")).collect();
+                each.join(", ")
+            };
+            let med = |v: &[f64]| median(v).map_or("-".into(), |m| format!("{m:.2}"));
+            for w in &self.wall {
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {} | {} | {} | {} |",
+                    w.command,
+                    w.iterations
+                        .map_or("as configured".into(), |n| n.to_string()),
+                    list(&w.seconds),
+                    med(&w.seconds),
+                    med(&w.cpu_seconds),
+                    w.error.as_deref().unwrap_or("").replace('|', "/")
+                );
+            }
+        }
         s.push_str("\n| goal | measured | met |\n|---|---|---|\n");
         for g in &self.goals {
             let _ = writeln!(
@@ -623,5 +733,75 @@ impl Report {
             );
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(command: &str, seconds: &[f64]) -> WallRow {
+        WallRow {
+            command: command.into(),
+            seconds: seconds.to_vec(),
+            cpu_seconds: vec![1.0; seconds.len()],
+            ..WallRow::default()
+        }
+    }
+
+    #[test]
+    fn the_throughput_goals_are_the_median_of_the_round_by_round_ratios() {
+        // sim / bare: 1.11, 1.38, 1.06; run / sim: 2.50, 3.18, 2.22. The medians
+        // of the per-round ratios, not the ratio of the medians (1.18 and 2.5).
+        let wall = [
+            row(WALL_SIM, &[2.0, 2.2, 1.8]),
+            row(WALL_SIM_BARE, &[1.8, 1.6, 1.7]),
+            row(WALL_RUN, &[5.0, 7.0, 4.0]),
+        ];
+        let goals = wall_goals(&wall);
+        assert_eq!(goals.len(), 2);
+        assert!(
+            goals[0]
+                .goal
+                .starts_with("sim ≤ 1.2 × sim, [output] mcap = false")
+        );
+        assert_eq!(goals[0].measured, "1.11 (rounds 1.11, 1.38, 1.06)");
+        assert!(goals[0].met);
+        assert!(goals[1].goal.starts_with("lockstep run ≤ 2.5 × sim"));
+        assert_eq!(goals[1].measured, "2.50 (rounds 2.50, 3.18, 2.22)");
+        assert!(goals[1].met);
+        let slower = [
+            row(WALL_SIM, &[2.0]),
+            row(WALL_SIM_BARE, &[1.0]),
+            row(WALL_RUN, &[9.0]),
+        ];
+        assert!(wall_goals(&slower).iter().all(|g| !g.met));
+    }
+
+    #[test]
+    fn a_failed_or_missing_round_leaves_the_goal_unmeasured_with_the_reason() {
+        let mut failed = row(WALL_RUN, &[]);
+        failed.error = Some("round 1: exit status: 1: fault".into());
+        let goals = wall_goals(&[row(WALL_SIM, &[1.1]), row(WALL_SIM_BARE, &[1.0]), failed]);
+        assert!(goals[0].met);
+        assert!(!goals[1].met);
+        assert_eq!(
+            goals[1].measured,
+            "not measured: round 1: exit status: 1: fault"
+        );
+        let goals = wall_goals(&[row(WALL_SIM, &[2.0, 2.0]), row(WALL_SIM_BARE, &[1.0])]);
+        assert!(goals[0].measured.starts_with("not measured: no sim"));
+        assert!(
+            goals[1]
+                .measured
+                .starts_with("not measured: no run, lockstep")
+        );
+    }
+
+    #[test]
+    fn median_of_odd_and_even_counts() {
+        assert_eq!(median(&[]), None);
+        assert_eq!(median(&[3.0, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), Some(2.5));
     }
 }

@@ -5,7 +5,7 @@ use std::net::UdpSocket;
 use std::os::unix::net::UnixListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use deltacell_config::{Scenario, read_table};
 use deltacell_msgs::{Cell, Mode, PlantState};
@@ -18,7 +18,10 @@ use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::error::{BenchError, chain};
 use crate::peer::{PAYLOAD, SocketWaiter};
-use crate::report::{Machine, REALTIME, Report, Row, UDP_PLACEMENT, rate_name};
+use crate::report::{
+    Machine, REALTIME, Report, Row, UDP_PLACEMENT, WALL_RUN, WALL_SIM, WALL_SIM_BARE, WallRow,
+    rate_name,
+};
 
 /// How a waiting side waits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -308,10 +311,20 @@ pub fn run_bench(o: &BenchOptions, progress: &mut dyn FnMut(&str)) -> Result<Rep
     if let Some(row) = cyclictest(timer_samples) {
         rows.push(row);
     }
+    // What a user's commands take: 3 alternating rounds of the scenario as given
+    // (1 with --quick; 1 of one iteration with --round-trips, which only shows
+    // the rows work: the cell's 0.5 s start is most of such a run).
+    let (rounds, iterations) = match o.round_trips {
+        Some(_) => (1, Some(1)),
+        None if o.quick => (1, None),
+        None => (3, None),
+    };
+    let wall = wall_rows(o, &tag, rounds, iterations, progress);
     let mut report = Report {
         machine,
         round_trips: n,
         rows,
+        wall,
         goals: Vec::new(),
     };
     report.compute_ratios();
@@ -477,6 +490,8 @@ enum Layout {
     /// Realtime cases: the base's rate and `[timing]`, its `[process]` tables replaced
     /// by these; the overlay's keys merge over it all.
     Realtime(toml::Table),
+    /// The throughput rows: the base as it is, the overlay merged over it.
+    AsGiven,
 }
 
 /// Merges `from` into `into`: tables key by key (recursively), other values replace.
@@ -531,6 +546,7 @@ fn cell_config(
         Layout::Realtime(processes) => {
             doc.insert("process".into(), processes.into());
         }
+        Layout::AsGiven => {}
     }
     merge(&mut doc, overlay);
     let mut cell = toml::Table::new();
@@ -627,6 +643,114 @@ fn cell_row(
         Err(e) => row.error = Some(chain(&e)),
     }
     row
+}
+
+/// User + sys CPU time of this process's waited-for children so far (s).
+fn children_cpu_s() -> f64 {
+    use nix::sys::resource::{UsageWho, getrusage};
+    getrusage(UsageWho::RUSAGE_CHILDREN).map_or(0.0, |u| {
+        let s = |t: nix::sys::time::TimeVal| t.tv_sec() as f64 + t.tv_usec() as f64 * 1e-6;
+        s(u.user_time()) + s(u.system_time())
+    })
+}
+
+/// Runs `exe args…` to its end, as a user would: its wall and CPU time (s), or
+/// why it failed (its exit status and last line of stderr).
+fn timed(exe: &Path, args: &[&std::ffi::OsStr]) -> Result<(f64, f64), String> {
+    let cpu = children_cpu_s();
+    let start = Instant::now();
+    let out = Command::new(exe)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .output()
+        .map_err(|e| format!("{}: {e}", exe.display()))?;
+    let wall = start.elapsed().as_secs_f64();
+    if out.status.success() {
+        Ok((wall, children_cpu_s() - cpu))
+    } else {
+        let text = String::from_utf8_lossy(&out.stderr);
+        let last = text.lines().rfind(|l| !l.trim().is_empty()).unwrap_or("");
+        Err(format!("{}: {last}", out.status))
+    }
+}
+
+/// The throughput rows: `sim` with and without its record and the lockstep `run`
+/// of `--config`, each a child process as a user starts it, `rounds` alternating
+/// rounds (a round runs each once, so a pair shares the host's mood).
+fn wall_rows(
+    o: &BenchOptions,
+    tag: &str,
+    rounds: usize,
+    iterations: Option<u32>,
+    progress: &mut dyn FnMut(&str),
+) -> Vec<WallRow> {
+    unpin();
+    let cases = [
+        (WALL_SIM, "sim", "sim", ""),
+        (WALL_SIM_BARE, "sim", "bare", "[output]\nmcap = false\n"),
+        (WALL_RUN, "run", "run", ""),
+    ];
+    let mut rows: Vec<(WallRow, Result<PathBuf, String>, &str)> = cases
+        .iter()
+        .map(|(command, verb, short, overlay)| {
+            let cfg = built_in(overlay)
+                .and_then(|extra| {
+                    cell_config(
+                        o,
+                        &o.config,
+                        &format!("{tag}_{short}"),
+                        Layout::AsGiven,
+                        extra,
+                    )
+                })
+                .map_err(|e| chain(&e));
+            let row = WallRow {
+                command: (*command).to_string(),
+                iterations,
+                ..WallRow::default()
+            };
+            (row, cfg, *verb)
+        })
+        .collect();
+    let count = iterations.map(|n| n.to_string());
+    for round in 1..=rounds {
+        progress(&format!(
+            "wall time, round {round} of {rounds}: sim, sim without its record, run"
+        ));
+        for (row, cfg, verb) in &mut rows {
+            if row.error.is_some() {
+                continue;
+            }
+            let cfg = match cfg {
+                Ok(cfg) => cfg,
+                Err(e) => {
+                    row.error = Some(e.clone());
+                    continue;
+                }
+            };
+            let out = cfg.with_extension("out");
+            let mut args: Vec<&std::ffi::OsStr> = vec![
+                verb.as_ref(),
+                cfg.as_os_str(),
+                "--out".as_ref(),
+                out.as_os_str(),
+            ];
+            if let Some(n) = &count {
+                args.push("--iterations".as_ref());
+                args.push(n.as_ref());
+            }
+            match timed(&o.exe, &args) {
+                Ok((wall, cpu)) => {
+                    row.seconds.push(wall);
+                    row.cpu_seconds.push(cpu);
+                }
+                Err(e) => row.error = Some(format!("round {round}: {e}")),
+            }
+        }
+    }
+    rows.into_iter().map(|(row, _, _)| row).collect()
 }
 
 /// What a row says when its cell's `latency.json` holds no run.
