@@ -173,6 +173,12 @@ pub const WALL_SIM_BARE: &str = "sim, [output] mcap = false";
 /// `deltacell run` on the scenario as given, in lockstep.
 pub const WALL_RUN: &str = "run, lockstep";
 
+/// `v` to two decimals, comma-separated.
+fn two_decimals(v: &[f64]) -> String {
+    let each: Vec<String> = v.iter().map(|x| format!("{x:.2}")).collect();
+    each.join(", ")
+}
+
 /// The median of `v` (the mean of the middle two if even); `None` if empty.
 fn median(v: &[f64]) -> Option<f64> {
     let mut v = v.to_vec();
@@ -211,8 +217,7 @@ fn wall_goals(wall: &[WallRow]) -> Vec<Goal> {
         let value = match (find(of), find(base)) {
             (Some(a), Some(b)) => a.ratios(b).and_then(|r| {
                 let m = median(&r)?;
-                let each: Vec<String> = r.iter().map(|x| format!("{x:.2}")).collect();
-                Some((format!("{m:.2} (rounds {})", each.join(", ")), m <= limit))
+                Some((format!("{m:.2} (rounds {})", two_decimals(&r)), m <= limit))
             }),
             _ => None,
         };
@@ -703,10 +708,6 @@ impl Report {
             s.push_str(
                 "\n| command | iterations | wall per round (s) | median (s) | CPU median (s) | note |\n|---|---|---|---|---|---|\n",
             );
-            let list = |v: &[f64]| {
-                let each: Vec<String> = v.iter().map(|x| format!("{x:.2}")).collect();
-                each.join(", ")
-            };
             let med = |v: &[f64]| median(v).map_or("-".into(), |m| format!("{m:.2}"));
             for w in &self.wall {
                 let _ = writeln!(
@@ -715,7 +716,7 @@ impl Report {
                     w.command,
                     w.iterations
                         .map_or("as configured".into(), |n| n.to_string()),
-                    list(&w.seconds),
+                    two_decimals(&w.seconds),
                     med(&w.seconds),
                     med(&w.cpu_seconds),
                     w.error.as_deref().unwrap_or("").replace('|', "/")

@@ -656,7 +656,7 @@ fn children_cpu_s() -> f64 {
 
 /// Runs `exe args…` to its end, as a user would: its wall and CPU time (s), or
 /// why it failed (its exit status and last line of stderr).
-fn timed(exe: &Path, args: &[&std::ffi::OsStr]) -> Result<(f64, f64), String> {
+fn timed(exe: &Path, args: &[std::ffi::OsString]) -> Result<(f64, f64), String> {
     let cpu = children_cpu_s();
     let start = Instant::now();
     let out = Command::new(exe)
@@ -692,56 +692,40 @@ fn wall_rows(
         (WALL_SIM_BARE, "sim", "bare", "[output]\nmcap = false\n"),
         (WALL_RUN, "run", "run", ""),
     ];
-    let mut rows: Vec<(WallRow, Result<PathBuf, String>, &str)> = cases
+    // Each case's row and command line; a config that cannot be written is the
+    // row's error, and the case is not run.
+    let mut cases: Vec<(WallRow, Vec<std::ffi::OsString>)> = cases
         .iter()
         .map(|(command, verb, short, overlay)| {
-            let cfg = built_in(overlay)
-                .and_then(|extra| {
-                    cell_config(
-                        o,
-                        &o.config,
-                        &format!("{tag}_{short}"),
-                        Layout::AsGiven,
-                        extra,
-                    )
-                })
-                .map_err(|e| chain(&e));
-            let row = WallRow {
+            let mut row = WallRow {
                 command: (*command).to_string(),
                 iterations,
                 ..WallRow::default()
             };
-            (row, cfg, *verb)
+            let cfg = built_in(overlay).and_then(|extra| {
+                let name = format!("{tag}_{short}");
+                cell_config(o, &o.config, &name, Layout::AsGiven, extra)
+            });
+            let mut args = Vec::new();
+            match cfg {
+                Ok(cfg) => {
+                    let out = cfg.with_extension("out");
+                    args.extend([(*verb).into(), cfg.into(), "--out".into(), out.into()]);
+                    if let Some(n) = iterations {
+                        args.extend(["--iterations".into(), n.to_string().into()]);
+                    }
+                }
+                Err(e) => row.error = Some(chain(&e)),
+            }
+            (row, args)
         })
         .collect();
-    let count = iterations.map(|n| n.to_string());
     for round in 1..=rounds {
         progress(&format!(
             "wall time, round {round} of {rounds}: sim, sim without its record, run"
         ));
-        for (row, cfg, verb) in &mut rows {
-            if row.error.is_some() {
-                continue;
-            }
-            let cfg = match cfg {
-                Ok(cfg) => cfg,
-                Err(e) => {
-                    row.error = Some(e.clone());
-                    continue;
-                }
-            };
-            let out = cfg.with_extension("out");
-            let mut args: Vec<&std::ffi::OsStr> = vec![
-                verb.as_ref(),
-                cfg.as_os_str(),
-                "--out".as_ref(),
-                out.as_os_str(),
-            ];
-            if let Some(n) = &count {
-                args.push("--iterations".as_ref());
-                args.push(n.as_ref());
-            }
-            match timed(&o.exe, &args) {
+        for (row, args) in cases.iter_mut().filter(|(row, _)| row.error.is_none()) {
+            match timed(&o.exe, args) {
                 Ok((wall, cpu)) => {
                     row.seconds.push(wall);
                     row.cpu_seconds.push(cpu);
@@ -750,7 +734,7 @@ fn wall_rows(
             }
         }
     }
-    rows.into_iter().map(|(row, _, _)| row).collect()
+    cases.into_iter().map(|(row, _)| row).collect()
 }
 
 /// What a row says when its cell's `latency.json` holds no run.

@@ -223,7 +223,9 @@ pub fn definition(schema: &Value, fields: &[String], optional: bool) -> String {
     let mut text = String::new();
     let comment = |text: &mut String, s: &Value| {
         for line in s.as_str().unwrap_or_default().lines() {
-            text.push_str(&format!("# {line}\n").replace("# \n", "#\n"));
+            text.push_str(if line.is_empty() { "#" } else { "# " });
+            text.push_str(line);
+            text.push('\n');
         }
     };
     comment(&mut text, &schema["description"]);

@@ -26,9 +26,18 @@ pub(crate) const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 
 /// A record: opcode, body length, body.
 pub(crate) fn put(out: &mut Vec<u8>, opcode: u8, body: &[u8]) {
+    put_with(out, opcode, |out| out.extend_from_slice(body));
+}
+
+/// A record whose body `write` appends to `out` itself (no copy through a buffer
+/// of its own); its length is filled in after.
+pub(crate) fn put_with(out: &mut Vec<u8>, opcode: u8, write: impl FnOnce(&mut Vec<u8>)) {
+    let start = out.len();
     out.push(opcode);
-    out.extend_from_slice(&(body.len() as u64).to_le_bytes());
-    out.extend_from_slice(body);
+    out.extend_from_slice(&[0; 8]);
+    write(out);
+    let length = (out.len() - start - 9) as u64;
+    out[start + 1..start + 9].copy_from_slice(&length.to_le_bytes());
 }
 
 /// A string: its byte length, then its bytes.
@@ -253,24 +262,21 @@ impl ChunkBuilder {
         publish_time: u64,
         write: impl FnOnce(&mut Vec<u8>),
     ) {
-        let offset = self.records.len();
+        let offset = self.records.len() as u64;
         self.index
             .entry(channel)
             .or_default()
-            .push((log_time, offset as u64));
+            .push((log_time, offset));
         self.times = Some(self.times.map_or((log_time, log_time), |(s, e)| {
             (s.min(log_time), e.max(log_time))
         }));
-        let r = &mut self.records;
-        r.push(op::MESSAGE);
-        r.extend_from_slice(&[0; 8]);
-        r.extend_from_slice(&channel.to_le_bytes());
-        r.extend_from_slice(&sequence.to_le_bytes());
-        r.extend_from_slice(&log_time.to_le_bytes());
-        r.extend_from_slice(&publish_time.to_le_bytes());
-        write(r);
-        let length = (r.len() - offset - 9) as u64;
-        r[offset + 1..offset + 9].copy_from_slice(&length.to_le_bytes());
+        put_with(&mut self.records, op::MESSAGE, |r| {
+            r.extend_from_slice(&channel.to_le_bytes());
+            r.extend_from_slice(&sequence.to_le_bytes());
+            r.extend_from_slice(&log_time.to_le_bytes());
+            r.extend_from_slice(&publish_time.to_le_bytes());
+            write(r);
+        });
     }
 
     /// Bytes framed so far (the chunk's uncompressed size).
@@ -298,18 +304,16 @@ impl ChunkBuilder {
             .compress_to_buffer(&self.records, &mut self.compressed)?;
         let compressed = &self.compressed;
         let (start_time, end_time) = self.times.take().unwrap_or((0, 0));
-        let body_len = 8 + 8 + 8 + 4 + (4 + 4) + 8 + compressed.len();
-        let mut bytes = Vec::with_capacity(9 + body_len + self.index.len() * 64);
-        bytes.push(op::CHUNK);
-        bytes.extend_from_slice(&(body_len as u64).to_le_bytes());
-        bytes.extend_from_slice(&start_time.to_le_bytes());
-        bytes.extend_from_slice(&end_time.to_le_bytes());
-        bytes.extend_from_slice(&(self.records.len() as u64).to_le_bytes());
-        bytes.extend_from_slice(&crc32fast::hash(&self.records).to_le_bytes());
-        put_str(&mut bytes, "zstd");
-        bytes.extend_from_slice(&(compressed.len() as u64).to_le_bytes());
-        bytes.extend_from_slice(compressed);
-        debug_assert_eq!(bytes.len(), 9 + body_len);
+        let mut bytes = Vec::with_capacity(compressed.len() + 64 + self.index.len() * 64);
+        put_with(&mut bytes, op::CHUNK, |b| {
+            b.extend_from_slice(&start_time.to_le_bytes());
+            b.extend_from_slice(&end_time.to_le_bytes());
+            b.extend_from_slice(&(self.records.len() as u64).to_le_bytes());
+            b.extend_from_slice(&crc32fast::hash(&self.records).to_le_bytes());
+            put_str(b, "zstd");
+            b.extend_from_slice(&(compressed.len() as u64).to_le_bytes());
+            b.extend_from_slice(compressed);
+        });
         let length = bytes.len() as u64;
         let mut place = ChunkPlace {
             start_time,

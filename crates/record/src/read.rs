@@ -31,6 +31,27 @@ pub struct ChannelInfo {
     pub schema: Vec<u8>,
 }
 
+impl ChannelInfo {
+    fn of(c: &mcap::Channel<'_>) -> Self {
+        let schema = c.schema.as_deref();
+        Self {
+            id: c.id,
+            topic: c.topic.clone(),
+            message_encoding: c.message_encoding.clone(),
+            schema_name: schema.map(|s| s.name.clone()).unwrap_or_default(),
+            schema_encoding: schema.map(|s| s.encoding.clone()).unwrap_or_default(),
+            schema: schema.map(|s| s.data.to_vec()).unwrap_or_default(),
+        }
+    }
+
+    /// The channel, with how its payloads are read (worked out once per channel).
+    fn with_decoding(c: &mcap::Channel<'_>) -> (Self, Decoding) {
+        let info = Self::of(c);
+        let decoding = Decoding::of(&info.message_encoding, &info.schema_encoding, &info.schema);
+        (info, decoding)
+    }
+}
+
 /// How a channel's payloads are read.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Decoding {
@@ -157,8 +178,7 @@ impl Recording {
     /// Not valid MCAP.
     pub fn from_bytes(bytes: &[u8]) -> io::Result<Self> {
         let mut r = Self::default();
-        let mut channels: BTreeMap<u16, ChannelInfo> = BTreeMap::new();
-        let mut decodings: BTreeMap<u16, Decoding> = BTreeMap::new();
+        let mut channels: BTreeMap<u16, (ChannelInfo, Decoding)> = BTreeMap::new();
         let lenient = mcap::read::Options::IgnoreEndMagic.into();
         for m in mcap::MessageStream::new_with_options(bytes, lenient).map_err(invalid)? {
             let m = match m {
@@ -168,35 +188,10 @@ impl Recording {
                     break;
                 }
             };
-            let info = channels.entry(m.channel.id).or_insert_with(|| ChannelInfo {
-                id: m.channel.id,
-                topic: m.channel.topic.clone(),
-                message_encoding: m.channel.message_encoding.clone(),
-                schema_name: m
-                    .channel
-                    .schema
-                    .as_ref()
-                    .map(|s| s.name.clone())
-                    .unwrap_or_default(),
-                schema_encoding: m
-                    .channel
-                    .schema
-                    .as_ref()
-                    .map(|s| s.encoding.clone())
-                    .unwrap_or_default(),
-                schema: m
-                    .channel
-                    .schema
-                    .as_ref()
-                    .map(|s| s.data.to_vec())
-                    .unwrap_or_default(),
-            });
-            let decoding = decodings
-                .entry(info.id)
-                .or_insert_with(|| {
-                    Decoding::of(&info.message_encoding, &info.schema_encoding, &info.schema)
-                })
-                .clone();
+            let (_, decoding) = channels
+                .entry(m.channel.id)
+                .or_insert_with(|| ChannelInfo::with_decoding(&m.channel));
+            let decoding = decoding.clone();
             r.messages
                 .entry(m.channel.topic.clone())
                 .or_default()
@@ -211,26 +206,9 @@ impl Recording {
         if let Ok(Some(summary)) = mcap::Summary::read(bytes) {
             r.message_count = summary.stats.as_ref().map(|s| s.message_count);
             for c in summary.channels.values() {
-                channels.entry(c.id).or_insert_with(|| ChannelInfo {
-                    id: c.id,
-                    topic: c.topic.clone(),
-                    message_encoding: c.message_encoding.clone(),
-                    schema_name: c
-                        .schema
-                        .as_ref()
-                        .map(|s| s.name.clone())
-                        .unwrap_or_default(),
-                    schema_encoding: c
-                        .schema
-                        .as_ref()
-                        .map(|s| s.encoding.clone())
-                        .unwrap_or_default(),
-                    schema: c
-                        .schema
-                        .as_ref()
-                        .map(|s| s.data.to_vec())
-                        .unwrap_or_default(),
-                });
+                channels
+                    .entry(c.id)
+                    .or_insert_with(|| ChannelInfo::with_decoding(c));
             }
         }
         for rec in mcap::read::LinearReader::new_with_options(bytes, lenient).map_err(invalid)? {
@@ -249,7 +227,7 @@ impl Recording {
                 _ => {}
             }
         }
-        r.channels = channels.into_values().collect();
+        r.channels = channels.into_values().map(|(c, _)| c).collect();
         Ok(r)
     }
 

@@ -1,6 +1,6 @@
 //! The MCAP writer of a run: one channel per topic, payloads with their schema
-//! ([`crate::payload::channel_schemas`]), zstd-compressed chunks, the config file as an attachment and the run's
-//! description as metadata records. An [`Encoder`] makes the chunks and records
+//! ([`crate::payload::channel_schemas`]), zstd-compressed chunks, the config file
+//! as an attachment and the run's description as metadata records. An [`Encoder`] makes the chunks and records
 //! of the samples; a [`Recorder`] is one with the file it writes them to.
 
 use std::collections::BTreeMap;
