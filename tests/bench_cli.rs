@@ -47,8 +47,18 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
     // One round trip asked, rounded up to one 200-sample cell iteration.
     assert_eq!(v["round_trips"], 200);
     let rows = v["rows"].as_array().unwrap();
-    for transport in ["iceoryx2", "socket", "cell"] {
+    for transport in ["iceoryx2", "iceoryx2 + bell", "socket", "cell"] {
         for wait in ["spin", "event", "spin_then_event"] {
+            // A bell only wakes a wait that sleeps: no spin row.
+            if transport == "iceoryx2 + bell" && wait == "spin" {
+                assert!(
+                    !rows
+                        .iter()
+                        .any(|r| r["transport"] == transport && r["wait"] == wait),
+                    "a spinning bell row"
+                );
+                continue;
+            }
             for placement in ["one core", "one per core"] {
                 for load in ["idle", "load on cpu 1"] {
                     let r = rows
@@ -320,7 +330,18 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
         assert!(s[0].as_f64().unwrap() > 0.0, "{w}");
         assert!(w["cpu_seconds"][0].as_f64().unwrap() > 0.0, "{w}");
     }
+    // The lockstep floor: case1's 3 controllers × 1 iteration × 800 samples, a
+    // plant period timed and the bell row's hand-off.
+    let floor = &v["floor"];
+    assert!(floor["error"].is_null(), "{floor}");
+    assert_eq!(floor["cycles"], 3 * 800, "{floor}");
+    assert!(floor["plant_period_ns"].as_u64().unwrap() > 0, "{floor}");
+    assert!(floor["hand_off_ns"].as_u64().unwrap() > 0, "{floor}");
     let table = std::fs::read_to_string(&md).unwrap();
+    assert!(
+        table.contains("Lockstep floor here: 2400 cycles × ("),
+        "{table}"
+    );
     assert!(
         table.contains("| transport | wait | placement | load | p50 µs |"),
         "{table}"

@@ -38,6 +38,7 @@ pub(crate) struct BenchArgs {
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub(crate) enum PeerKindArg {
     Iceoryx2,
+    Bell,
     Socket,
     Burn,
     Timer,
@@ -109,6 +110,7 @@ pub(crate) fn peer(a: &PeerCliArgs) -> Result<(), Failure> {
     })?;
     let kind = match a.kind {
         PeerKindArg::Iceoryx2 => PeerKind::Iceoryx2,
+        PeerKindArg::Bell => PeerKind::Bell,
         PeerKindArg::Socket => PeerKind::Socket,
         PeerKindArg::Burn => PeerKind::Burn,
         PeerKindArg::Timer => PeerKind::Timer,

@@ -93,6 +93,9 @@ pub enum BenchError {
     /// A ping-pong's event notifier cannot be created.
     #[error("cannot create the iceoryx2 notifier")]
     Notifier(#[from] NotifierCreateError),
+    /// A ping-pong's bells (the cell's wake-up segment) cannot be opened.
+    #[error(transparent)]
+    Bells(#[from] deltacell_runtime::BellsError),
     /// A ping or pong sample cannot be sent.
     #[error("cannot send an iceoryx2 sample")]
     Send(#[from] SendError),

@@ -37,7 +37,7 @@ mod run;
 
 pub use error::BenchError;
 pub use peer::{PeerArgs, PeerKind, run_peer};
-pub use report::{Report, Row, WallRow};
+pub use report::{LockstepFloor, Report, Row, WallRow};
 pub use run::{BenchOptions, Wait, run_bench};
 
 /// The wait strategy named `s` (`spin`, `event`, `spin_then_event`).

@@ -12,13 +12,15 @@ use deltacell_runtime::{
 use iceoryx2::prelude::*;
 
 use crate::error::BenchError;
-use crate::run::{Wait, iox_node, iox_services, wait_until};
+use crate::run::{Raw, Wait, iox_node, iox_services, wait_until};
 
 /// Which helper process to be.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PeerKind {
-    /// Echo iceoryx2 pings.
+    /// Echo iceoryx2 pings, woken by iceoryx2's event.
     Iceoryx2,
+    /// Echo iceoryx2 pings, woken by the cell's bells.
+    Bell,
     /// Echo Unix-socket pings.
     Socket,
     /// Burn a CPU until killed.
@@ -91,7 +93,8 @@ pub fn run_peer(a: &PeerArgs) -> Result<(), BenchError> {
             println!("{out}");
             Ok(())
         }
-        PeerKind::Iceoryx2 => iox_pong(a),
+        PeerKind::Iceoryx2 => iox_pong(a, Raw::Event),
+        PeerKind::Bell => iox_pong(a, Raw::Bell),
         PeerKind::Socket => {
             let stream = UnixStream::connect(&a.name).map_err(|source| BenchError::Connect {
                 path: a.name.clone().into(),
@@ -155,26 +158,25 @@ fn stall_probe(duration_ns: u64) -> serde_json::Value {
     })
 }
 
-fn iox_pong(a: &PeerArgs) -> Result<(), BenchError> {
+fn iox_pong(a: &PeerArgs, raw: Raw) -> Result<(), BenchError> {
     let cell = Cell::new(&a.name, 16);
     let node = iox_node(&cell, "bench-pong")?;
     let (ping, pong, ping_ev, pong_ev) = iox_services(&node, &a.name)?;
     let sub = ping.subscriber_builder().create()?;
     let publisher = pong.publisher_builder().create()?;
-    let listener = ping_ev.listener_builder().create()?;
-    let notifier = pong_ev.notifier_builder().create()?;
+    let mut wake = raw.wakeup(&cell, (&ping_ev, &pong_ev), true)?;
     while ping.dynamic_config().number_of_publishers() < 1 {
         std::thread::sleep(Duration::from_millis(1));
     }
     for _ in 0..a.count {
-        let got = wait_until(a.wait, &listener, u64::MAX, || {
+        let got = wait_until(a.wait, &mut wake, u64::MAX, || {
             sub.receive().ok().flatten().map(|s| *s.payload())
         });
         let Some(v) = got else {
             return Err(BenchError::PingGone);
         };
         publisher.send_copy(v)?;
-        let _ = notifier.notify();
+        wake.notify();
     }
     // Let the last pong be read before the node goes.
     std::thread::sleep(Duration::from_millis(20));

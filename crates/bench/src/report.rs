@@ -8,7 +8,8 @@ use serde::Serialize;
 /// One measured case.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Row {
-    /// `iceoryx2`, `socket`, `cell`, `timer floor`, `cell realtime`, `cyclictest`.
+    /// `iceoryx2`, `iceoryx2 + bell`, `socket`, `cell`, `timer floor`, `cell
+    /// realtime`, `cyclictest`.
     pub transport: String,
     /// Wait strategy of the plant and the controller (or how the timer sleeps:
     /// `clock_nanosleep`, `sleep_then_spin`).
@@ -209,6 +210,67 @@ impl WallRow {
     }
 }
 
+/// The least a lockstep run of `--config` can take on this machine: per cycle,
+/// one period of the plant's model and one hand-off round trip between two
+/// processes on one core (the `iceoryx2 + bell` event row, one core, idle), and
+/// nothing else. What the lockstep run takes above it is the cell's own work per
+/// cycle (its other topics, its checks, its start), which sets how near to `sim`
+/// a lockstep run can come here.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct LockstepFloor {
+    /// Cycles of the lockstep row: controllers × iterations × samples.
+    pub cycles: u64,
+    /// Median of one plant period (all its substeps), timed in the bench.
+    pub plant_period_ns: Option<u64>,
+    /// Median of the hand-off round trip (the bell row).
+    pub hand_off_ns: Option<u64>,
+    /// Why it could not be had.
+    pub error: Option<String>,
+}
+
+impl LockstepFloor {
+    /// The floor: cycles × (plant period + hand-off), if both were measured.
+    #[must_use]
+    pub fn seconds(&self) -> Option<f64> {
+        Some(self.cycles as f64 * (self.plant_period_ns? + self.hand_off_ns?) as f64 * 1e-9)
+    }
+
+    /// The markdown line: the floor against `sim` and the lockstep run of `wall`.
+    fn line(&self, wall: &[WallRow]) -> String {
+        let Some(floor) = self.seconds() else {
+            return format!(
+                "Lockstep floor: not measured ({}).\n",
+                self.error
+                    .as_deref()
+                    .unwrap_or("no plant period or bell row")
+            );
+        };
+        let med = |c: &str| {
+            wall.iter()
+                .find(|w| w.command == c && w.error.is_none())
+                .and_then(|w| median(&w.seconds))
+        };
+        let mut s = format!(
+            "Lockstep floor here: {} cycles × ({:.2} µs plant period + {:.2} µs hand-off round trip) = {floor:.2} s",
+            self.cycles,
+            self.plant_period_ns.unwrap_or(0) as f64 / 1e3,
+            self.hand_off_ns.unwrap_or(0) as f64 / 1e3,
+        );
+        if let Some(sim) = med(WALL_SIM) {
+            let _ = write!(s, ", {:.2} × `sim` ({sim:.2} s)", floor / sim);
+        }
+        if let Some(run) = med(WALL_RUN) {
+            let _ = write!(
+                s,
+                "; the lockstep run took {run:.2} s, {:.1} µs a cycle above it",
+                (run - floor) / self.cycles.max(1) as f64 * 1e6
+            );
+        }
+        s.push_str(".\n");
+        s
+    }
+}
+
 /// The throughput goals (#16): `sim` ≤ 1.2 × `sim` without its record, lockstep
 /// ≤ 2.5 × `sim`, each the median of the round-by-round ratios.
 fn wall_goals(wall: &[WallRow]) -> Vec<Goal> {
@@ -241,6 +303,10 @@ fn wall_goals(wall: &[WallRow]) -> Vec<Goal> {
 
 /// Transport of the realtime cell rows.
 pub(crate) const REALTIME: &str = "cell realtime";
+
+/// Transport of the raw ping-pong woken by the cell's bells instead of iceoryx2's
+/// event: the cell's own transport, without the cell.
+pub(crate) const BELL: &str = "iceoryx2 + bell";
 
 /// How the placement of the realtime row with the plant behind a wire begins.
 pub(crate) const UDP_PLACEMENT: &str = "UDP bridge + drive emulator";
@@ -549,13 +615,15 @@ pub struct Report {
     pub rows: Vec<Row>,
     /// The throughput rows.
     pub wall: Vec<WallRow>,
+    /// The least the lockstep row could take here.
+    pub floor: LockstepFloor,
     /// The goals, checked.
     pub goals: Vec<Goal>,
 }
 
 impl Report {
-    /// Fills the ratio columns: each cell and socket row against the raw iceoryx2
-    /// row of the same strategy, placement and load.
+    /// Fills the ratio columns: each cell, bell and socket row against the raw
+    /// iceoryx2 row of the same strategy, placement and load.
     pub fn compute_ratios(&mut self) {
         let raw: Vec<(String, String, String, Option<u64>)> = self
             .rows
@@ -573,7 +641,7 @@ impl Report {
         for r in self
             .rows
             .iter_mut()
-            .filter(|r| r.transport == "cell" || r.transport == "socket")
+            .filter(|r| ["cell", BELL, "socket"].contains(&r.transport.as_str()))
         {
             if let Some((_, _, _, Some(base))) = raw
                 .iter()
@@ -722,6 +790,8 @@ impl Report {
                     w.error.as_deref().unwrap_or("").replace('|', "/")
                 );
             }
+            s.push('\n');
+            s.push_str(&self.floor.line(&self.wall));
         }
         s.push_str("\n| goal | measured | met |\n|---|---|---|\n");
         for g in &self.goals {
@@ -796,6 +866,38 @@ mod tests {
             goals[1]
                 .measured
                 .starts_with("not measured: no run, lockstep")
+        );
+    }
+
+    #[test]
+    fn the_lockstep_floor_is_cycles_times_a_period_and_a_hand_off_and_says_what_is_missing() {
+        let floor = LockstepFloor {
+            cycles: 200_000,
+            plant_period_ns: Some(11_000),
+            hand_off_ns: Some(7_000),
+            error: None,
+        };
+        // 200 000 × 18 µs.
+        assert!((floor.seconds().unwrap() - 3.6).abs() < 1e-9);
+        let line = floor.line(&[
+            row(WALL_SIM, &[1.9, 1.8, 2.0]),
+            row(WALL_RUN, &[6.0, 6.1, 5.9]),
+        ]);
+        assert!(line.contains("= 3.60 s, 1.89 × `sim` (1.90 s)"), "{line}");
+        // (6.0 − 3.6) s over 200 000 cycles.
+        assert!(
+            line.contains("took 6.00 s, 12.0 µs a cycle above it"),
+            "{line}"
+        );
+        let none = LockstepFloor {
+            hand_off_ns: None,
+            error: Some("no iceoryx2 + bell row (event, one core, idle)".into()),
+            ..floor
+        };
+        assert_eq!(none.seconds(), None);
+        assert!(
+            none.line(&[])
+                .contains("not measured (no iceoryx2 + bell row")
         );
     }
 

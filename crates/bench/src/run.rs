@@ -8,19 +8,24 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use deltacell_config::{Scenario, read_table};
+use deltacell_model::Delta;
+use deltacell_msgs::Role;
 use deltacell_msgs::{Cell, Mode, PlantState};
 use deltacell_report::run_folder::{self, Granted, LatencyFile, LatencyRun, Quantiles};
-use deltacell_runtime::{Latency, QUOTA_STALL_NS, RtRequest, monotonic_ns};
+use deltacell_runtime::{Bells, Latency, QUOTA_STALL_NS, RtRequest, monotonic_ns};
+use deltacell_sim::Plant;
 use deltacell_supervisor::{Ended, Plan, Progress, supervise};
 use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
+use nalgebra::Vector3;
 
 use crate::error::{BenchError, chain};
 use crate::peer::{PAYLOAD, SocketWaiter};
 use crate::report::{
-    Machine, REALTIME, Report, Row, UDP_PLACEMENT, WALL_RUN, WALL_SIM, WALL_SIM_BARE, WallRow,
-    rate_name,
+    BELL, LockstepFloor, Machine, REALTIME, Report, Row, UDP_PLACEMENT, WALL_RUN, WALL_SIM,
+    WALL_SIM_BARE, WallRow, rate_name,
 };
 
 /// How a waiting side waits.
@@ -68,11 +73,74 @@ impl Wait {
     }
 }
 
-/// Polls `poll` with strategy `wait` (events on `listener`) until it yields or
+/// How a side of a raw ping-pong is woken when its wait sleeps: iceoryx2's own
+/// event (a Unix datagram socket), or the cell's bell (a futex word in shared
+/// memory: what the cell's roles sleep on, [`Bells`]).
+pub(crate) enum Wakeup {
+    /// iceoryx2's event service, one per direction.
+    Event {
+        /// Wakes the other side.
+        notifier: Box<Notifier<ipc::Service>>,
+        /// Where this side sleeps.
+        listener: Box<Listener<ipc::Service>>,
+    },
+    /// The cell's bells: this side sleeps on `mine` and rings `theirs`.
+    Bell {
+        /// The cell's wake-up segment.
+        bells: Bells,
+        /// The bell this side sleeps on.
+        mine: Role,
+        /// The bell of the other side.
+        theirs: Role,
+        /// `mine`'s rings as the last wait saw them.
+        seen: u32,
+    },
+}
+
+impl Wakeup {
+    /// The bell side `mine` of `cell` (the other side's is `theirs`).
+    ///
+    /// # Errors
+    /// [`BenchError::Bells`].
+    pub(crate) fn bell(cell: &Cell, mine: Role, theirs: Role) -> Result<Self, BenchError> {
+        let bells = Bells::open(cell)?;
+        let seen = bells.rung(mine);
+        Ok(Self::Bell {
+            bells,
+            mine,
+            theirs,
+            seen,
+        })
+    }
+
+    /// Wakes the other side (the bell: a syscall only if it sleeps).
+    pub(crate) fn notify(&self) {
+        match self {
+            Self::Event { notifier, .. } => {
+                let _ = notifier.notify();
+            }
+            Self::Bell { bells, theirs, .. } => bells.ring(*theirs),
+        }
+    }
+
+    /// Sleeps until woken or `d` has passed.
+    fn sleep(&mut self, d: Duration) {
+        match self {
+            Self::Event { listener, .. } => {
+                let _ = listener.timed_wait(|_| {}, d);
+            }
+            Self::Bell {
+                bells, mine, seen, ..
+            } => *seen = bells.wait(*mine, *seen, d),
+        }
+    }
+}
+
+/// Polls `poll` with strategy `wait` (sleeping on `wake`) until it yields or
 /// `deadline_ns` passes.
-pub fn wait_until<T>(
+pub(crate) fn wait_until<T>(
     wait: Wait,
-    listener: &Listener<ipc::Service>,
+    wake: &mut Wakeup,
     deadline_ns: u64,
     mut poll: impl FnMut() -> Option<T>,
 ) -> Option<T> {
@@ -93,10 +161,7 @@ pub fn wait_until<T>(
         if spin {
             std::hint::spin_loop();
         } else {
-            let _ = listener.timed_wait(
-                |_| {},
-                Duration::from_millis(10).min(Duration::from_nanos(deadline_ns - now)),
-            );
+            wake.sleep(Duration::from_millis(10).min(Duration::from_nanos(deadline_ns - now)));
         }
     }
 }
@@ -254,14 +319,21 @@ pub fn run_bench(o: &BenchOptions, progress: &mut dyn FnMut(&str)) -> Result<Rep
             for wait in Wait::ALL {
                 let case = format!("{tag}_{}_{}_{}", u8::from(loaded), pong_cpu, wait.name());
                 progress(&format!(
-                    "{load}, {placement}, {}: iceoryx2, socket, cell",
+                    "{load}, {placement}, {}: iceoryx2, iceoryx2 + bell, socket, cell",
                     wait.name()
                 ));
-                let base = Row::new("iceoryx2", wait.name(), placement, load);
-                rows.push(fill(
-                    base,
-                    iox_ping(&o.exe, &case, wait, ping_cpu, pong_cpu, n),
-                ));
+                for raw in [Raw::Event, Raw::Bell] {
+                    // Spinning never sleeps: woken by a bell, it is the event row.
+                    if raw == Raw::Bell && wait == Wait::Spin {
+                        continue;
+                    }
+                    let base = Row::new(raw.transport(), wait.name(), placement, load);
+                    let case = format!("{case}_{}", raw.peer_kind());
+                    rows.push(fill(
+                        base,
+                        iox_ping(&o.exe, &case, (raw, wait), ping_cpu, pong_cpu, n),
+                    ));
+                }
                 let base = Row::new("socket", wait.name(), placement, load);
                 rows.push(fill(
                     base,
@@ -319,12 +391,15 @@ pub fn run_bench(o: &BenchOptions, progress: &mut dyn FnMut(&str)) -> Result<Rep
         None if o.quick => (1, None),
         None => (3, None),
     };
+    progress("lockstep floor: the plant's period");
+    let floor = lockstep_floor(o, &rows, iterations);
     let wall = wall_rows(o, &tag, rounds, iterations, progress);
     let mut report = Report {
         machine,
         round_trips: n,
         rows,
         wall,
+        floor,
         goals: Vec::new(),
     };
     report.compute_ratios();
@@ -384,12 +459,64 @@ fn unpin() {
     let _ = nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set);
 }
 
-/// Raw iceoryx2 ping-pong: this process pings from `ping_cpu`, a helper on
-/// `pong_cpu` echoes.
+/// The raw iceoryx2 ping-pongs: woken by iceoryx2's own event, or by the cell's
+/// bells (the cell's transport without the cell).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Raw {
+    /// iceoryx2's event service (a Unix datagram socket).
+    Event,
+    /// The cell's bells (a futex in shared memory).
+    Bell,
+}
+
+impl Raw {
+    /// Its transport name in the report.
+    pub(crate) fn transport(self) -> &'static str {
+        match self {
+            Self::Event => "iceoryx2",
+            Self::Bell => BELL,
+        }
+    }
+
+    /// Its helper's kind (`deltacell bench-peer <kind>`).
+    fn peer_kind(self) -> &'static str {
+        match self {
+            Self::Event => "iceoryx2",
+            Self::Bell => "bell",
+        }
+    }
+
+    /// The waking side of the ping-pong `name` in `cell`: the ping (`pong =
+    /// false`) or the pong.
+    pub(crate) fn wakeup(
+        self,
+        cell: &Cell,
+        (ping_ev, pong_ev): (&Event, &Event),
+        pong: bool,
+    ) -> Result<Wakeup, BenchError> {
+        // As in the cell: the plant (pong) sleeps on its bell, the controller
+        // (ping) on its own.
+        let (mine, theirs, sleep_on, notify) = if pong {
+            (Role::Plant, Role::Controller, ping_ev, pong_ev)
+        } else {
+            (Role::Controller, Role::Plant, pong_ev, ping_ev)
+        };
+        match self {
+            Self::Event => Ok(Wakeup::Event {
+                notifier: Box::new(notify.notifier_builder().create()?),
+                listener: Box::new(sleep_on.listener_builder().create()?),
+            }),
+            Self::Bell => Wakeup::bell(cell, mine, theirs),
+        }
+    }
+}
+
+/// Raw iceoryx2 ping-pong, woken as `raw` says: this process pings from
+/// `ping_cpu`, a helper on `pong_cpu` echoes.
 fn iox_ping(
     exe: &Path,
     name: &str,
-    wait: Wait,
+    (raw, wait): (Raw, Wait),
     ping_cpu: usize,
     pong_cpu: usize,
     n: u64,
@@ -400,9 +527,8 @@ fn iox_ping(
     let (ping, pong, ping_ev, pong_ev) = iox_services(&node, name)?;
     let publisher = ping.publisher_builder().create()?;
     let sub = pong.subscriber_builder().create()?;
-    let notifier = ping_ev.notifier_builder().create()?;
-    let listener = pong_ev.listener_builder().create()?;
-    let mut child = peer(exe, &peer_args("iceoryx2", name, wait, pong_cpu, n))?;
+    let mut wake = raw.wakeup(&cell, (&ping_ev, &pong_ev), false)?;
+    let mut child = peer(exe, &peer_args(raw.peer_kind(), name, wait, pong_cpu, n))?;
     let start = monotonic_ns();
     while ping.dynamic_config().number_of_subscribers() < 1
         || pong.dynamic_config().number_of_publishers() < 1
@@ -410,7 +536,7 @@ fn iox_ping(
         if monotonic_ns() - start > 10_000_000_000 {
             let _ = child.kill();
             return Err(BenchError::NotConnected {
-                transport: "iceoryx2",
+                transport: raw.transport(),
             });
         }
         std::thread::sleep(Duration::from_millis(1));
@@ -421,8 +547,8 @@ fn iox_ping(
         let mut s = PlantState::default();
         s.stamp.seq = k;
         publisher.send_copy(s)?;
-        let _ = notifier.notify();
-        let got = wait_until(wait, &listener, t0 + 5_000_000_000, || {
+        wake.notify();
+        let got = wait_until(wait, &mut wake, t0 + 5_000_000_000, || {
             sub.receive().ok().flatten().map(|s| s.stamp.seq)
         });
         if got != Some(k) {
@@ -432,9 +558,7 @@ fn iox_ping(
         hist.record(monotonic_ns() - t0);
     }
     let _ = child.wait();
-    drop((
-        publisher, sub, notifier, listener, ping, pong, ping_ev, pong_ev, node,
-    ));
+    drop((publisher, sub, wake, ping, pong, ping_ev, pong_ev, node));
     let _ = cell.remove_leftovers();
     Ok(hist.summary())
 }
@@ -735,6 +859,72 @@ fn wall_rows(
         }
     }
     cases.into_iter().map(|(row, _)| row).collect()
+}
+
+/// Plant periods timed for the lockstep floor.
+const FLOOR_PERIODS: usize = 4_000;
+
+/// The lockstep floor of `--config` ([`LockstepFloor`]): its cycles (`iterations`
+/// per controller if given), a plant period timed here, and the hand-off of the
+/// bell row (event, one core, idle).
+fn lockstep_floor(o: &BenchOptions, rows: &[Row], iterations: Option<u32>) -> LockstepFloor {
+    let hand_off_ns = rows
+        .iter()
+        .find(|r| {
+            r.transport == BELL
+                && r.wait == "event"
+                && r.placement == "one core"
+                && r.load == "idle"
+        })
+        .and_then(|r| r.p50_ns);
+    let mut floor = LockstepFloor {
+        hand_off_ns,
+        ..LockstepFloor::default()
+    };
+    match Scenario::load(&o.config) {
+        Ok(sc) => {
+            floor.cycles = sc.controllers.len() as u64
+                * u64::from(iterations.unwrap_or(sc.iterations))
+                * sc.references.len() as u64;
+            match plant_period_ns(&sc, FLOOR_PERIODS) {
+                Ok(ns) => floor.plant_period_ns = Some(ns),
+                Err(e) => floor.error = Some(format!("the plant's period: {e}")),
+            }
+        }
+        Err(e) => floor.error = Some(chain(&e)),
+    }
+    if floor.error.is_none() && hand_off_ns.is_none() {
+        floor.error = Some(format!("no {BELL} row (event, one core, idle)"));
+    }
+    floor
+}
+
+/// The median of `n` periods (all substeps) of `scenario`'s simulated Delta,
+/// held near the path's start by its gravity torque and restarted every
+/// iteration, as the plant runs them.
+fn plant_period_ns(scenario: &Scenario, n: usize) -> Result<u64, String> {
+    let robot = Delta::new(scenario.robot);
+    let q0 = scenario
+        .references
+        .as_slice()
+        .first()
+        .ok_or("the path has no sample")?
+        .q;
+    let hold = robot.gravity(&robot.pose(&q0).map_err(|e| e.to_string())?);
+    let mut plant = Plant::new(scenario.robot, scenario.plant.clone());
+    let samples = scenario.references.len().max(1);
+    let mut hist = Latency::new();
+    let mut k = 0;
+    for i in 0..n {
+        if i % samples == 0 {
+            k += 1;
+            plant.begin_iteration(k, q0, Vector3::zeros());
+        }
+        let t0 = monotonic_ns();
+        plant.step(&hold).map_err(|e| e.to_string())?;
+        hist.record(monotonic_ns() - t0);
+    }
+    Ok(hist.summary().p50_ns)
 }
 
 /// What a row says when its cell's `latency.json` holds no run.
