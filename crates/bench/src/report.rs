@@ -211,18 +211,19 @@ impl WallRow {
 }
 
 /// The least a lockstep run of `--config` can take on this machine: per cycle,
-/// one period of the plant's model and one hand-off round trip between two
-/// processes on one core (the `iceoryx2 + bell` event row, one core, idle), and
-/// nothing else. What the lockstep run takes above it is the cell's own work per
-/// cycle (its other topics, its checks, its start), which sets how near to `sim`
-/// a lockstep run can come here.
+/// one period of the plant's model and one hand-off round trip of the cell's
+/// transport between two processes on one core (iceoryx2 + bell, event), each
+/// the mean of a long run here (the host's stalls included), and nothing else.
+/// What the lockstep run takes above it is the cell's own work per cycle (its
+/// other topics, its checks, its start), which sets how near to `sim` a
+/// lockstep run can come here.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct LockstepFloor {
     /// Cycles of the lockstep row: controllers × iterations × samples.
     pub cycles: u64,
-    /// Median of one plant period (all its substeps), timed in the bench.
+    /// Mean of one plant period (all its substeps).
     pub plant_period_ns: Option<u64>,
-    /// Median of the hand-off round trip (the bell row).
+    /// Mean of the hand-off round trip.
     pub hand_off_ns: Option<u64>,
     /// Why it could not be had.
     pub error: Option<String>,
@@ -251,7 +252,7 @@ impl LockstepFloor {
                 .and_then(|w| median(&w.seconds))
         };
         let mut s = format!(
-            "Lockstep floor here: {} cycles × ({:.2} µs plant period + {:.2} µs hand-off round trip) = {floor:.2} s",
+            "Lockstep floor here: {} cycles × ({:.2} µs plant period + {:.2} µs hand-off round trip, means) = {floor:.2} s",
             self.cycles,
             self.plant_period_ns.unwrap_or(0) as f64 / 1e3,
             self.hand_off_ns.unwrap_or(0) as f64 / 1e3,
@@ -883,7 +884,10 @@ mod tests {
             row(WALL_SIM, &[1.9, 1.8, 2.0]),
             row(WALL_RUN, &[6.0, 6.1, 5.9]),
         ]);
-        assert!(line.contains("= 3.60 s, 1.89 × `sim` (1.90 s)"), "{line}");
+        assert!(
+            line.contains("means) = 3.60 s, 1.89 × `sim` (1.90 s)"),
+            "{line}"
+        );
         // (6.0 − 3.6) s over 200 000 cycles.
         assert!(
             line.contains("took 6.00 s, 12.0 µs a cycle above it"),
@@ -891,13 +895,13 @@ mod tests {
         );
         let none = LockstepFloor {
             hand_off_ns: None,
-            error: Some("no iceoryx2 + bell row (event, one core, idle)".into()),
+            error: Some("the hand-off: round trip 7 lost".into()),
             ..floor
         };
         assert_eq!(none.seconds(), None);
         assert!(
             none.line(&[])
-                .contains("not measured (no iceoryx2 + bell row")
+                .contains("not measured (the hand-off: round trip 7 lost)")
         );
     }
 

@@ -331,7 +331,8 @@ pub fn run_bench(o: &BenchOptions, progress: &mut dyn FnMut(&str)) -> Result<Rep
                     let case = format!("{case}_{}", raw.peer_kind());
                     rows.push(fill(
                         base,
-                        iox_ping(&o.exe, &case, (raw, wait), ping_cpu, pong_cpu, n),
+                        iox_ping(&o.exe, &case, (raw, wait), ping_cpu, pong_cpu, n)
+                            .map(|h| h.summary()),
                     ));
                 }
                 let base = Row::new("socket", wait.name(), placement, load);
@@ -391,8 +392,8 @@ pub fn run_bench(o: &BenchOptions, progress: &mut dyn FnMut(&str)) -> Result<Rep
         None if o.quick => (1, None),
         None => (3, None),
     };
-    progress("lockstep floor: the plant's period");
-    let floor = lockstep_floor(o, &rows, iterations);
+    progress("lockstep floor: the plant's period and the hand-off, on one core");
+    let floor = lockstep_floor(o, &tag, iterations);
     let wall = wall_rows(o, &tag, rounds, iterations, progress);
     let mut report = Report {
         machine,
@@ -520,7 +521,7 @@ fn iox_ping(
     ping_cpu: usize,
     pong_cpu: usize,
     n: u64,
-) -> Result<Quantiles, BenchError> {
+) -> Result<Latency, BenchError> {
     pin(ping_cpu);
     let cell = Cell::new(name, 16);
     let node = iox_node(&cell, "bench-ping")?;
@@ -560,7 +561,7 @@ fn iox_ping(
     let _ = child.wait();
     drop((publisher, sub, wake, ping, pong, ping_ev, pong_ev, node));
     let _ = cell.remove_leftovers();
-    Ok(hist.summary())
+    Ok(hist)
 }
 
 /// Unix-domain-socket ping-pong with the same payload.
@@ -861,48 +862,49 @@ fn wall_rows(
     cases.into_iter().map(|(row, _)| row).collect()
 }
 
-/// Plant periods timed for the lockstep floor.
-const FLOOR_PERIODS: usize = 4_000;
+/// Plant periods and hand-offs timed for the lockstep floor: long enough that
+/// the host's stalls are in their means.
+const FLOOR_SAMPLES: u64 = 50_000;
+
+/// The CPU of the floor's measurements: the plant's in the shipped placement
+/// (plant and controller share it).
+const FLOOR_CPU: usize = 1;
 
 /// The lockstep floor of `--config` ([`LockstepFloor`]): its cycles (`iterations`
-/// per controller if given), a plant period timed here, and the hand-off of the
-/// bell row (event, one core, idle).
-fn lockstep_floor(o: &BenchOptions, rows: &[Row], iterations: Option<u32>) -> LockstepFloor {
-    let hand_off_ns = rows
-        .iter()
-        .find(|r| {
-            r.transport == BELL
-                && r.wait == "event"
-                && r.placement == "one core"
-                && r.load == "idle"
-        })
-        .and_then(|r| r.p50_ns);
-    let mut floor = LockstepFloor {
-        hand_off_ns,
-        ..LockstepFloor::default()
-    };
-    match Scenario::load(&o.config) {
-        Ok(sc) => {
-            floor.cycles = sc.controllers.len() as u64
-                * u64::from(iterations.unwrap_or(sc.iterations))
-                * sc.references.len() as u64;
-            match plant_period_ns(&sc, FLOOR_PERIODS) {
-                Ok(ns) => floor.plant_period_ns = Some(ns),
-                Err(e) => floor.error = Some(format!("the plant's period: {e}")),
-            }
+/// per controller if given), the mean plant period and the mean hand-off round
+/// trip of the cell's transport (iceoryx2 + bell, event, both sides on one
+/// core), each timed here.
+fn lockstep_floor(o: &BenchOptions, tag: &str, iterations: Option<u32>) -> LockstepFloor {
+    let mut floor = LockstepFloor::default();
+    let sc = match Scenario::load(&o.config) {
+        Ok(sc) => sc,
+        Err(e) => {
+            floor.error = Some(chain(&e));
+            return floor;
         }
-        Err(e) => floor.error = Some(chain(&e)),
+    };
+    floor.cycles = sc.controllers.len() as u64
+        * u64::from(iterations.unwrap_or(sc.iterations))
+        * sc.references.len() as u64;
+    pin(FLOOR_CPU);
+    match plant_period(&sc, FLOOR_SAMPLES) {
+        Ok(h) => floor.plant_period_ns = Some(h.mean_ns().round() as u64),
+        Err(e) => floor.error = Some(format!("the plant's period: {e}")),
     }
-    if floor.error.is_none() && hand_off_ns.is_none() {
-        floor.error = Some(format!("no {BELL} row (event, one core, idle)"));
+    let case = format!("{tag}_floor");
+    let raw = (Raw::Bell, Wait::Event);
+    match iox_ping(&o.exe, &case, raw, FLOOR_CPU, FLOOR_CPU, FLOOR_SAMPLES) {
+        Ok(h) => floor.hand_off_ns = Some(h.mean_ns().round() as u64),
+        Err(e) => floor.error = Some(format!("the hand-off: {}", chain(&e))),
     }
+    unpin();
     floor
 }
 
-/// The median of `n` periods (all substeps) of `scenario`'s simulated Delta,
-/// held near the path's start by its gravity torque and restarted every
-/// iteration, as the plant runs them.
-fn plant_period_ns(scenario: &Scenario, n: usize) -> Result<u64, String> {
+/// `n` periods (all substeps) of `scenario`'s simulated Delta, held near the
+/// path's start by its gravity torque and restarted every iteration, as the
+/// plant runs them.
+fn plant_period(scenario: &Scenario, n: u64) -> Result<Latency, String> {
     let robot = Delta::new(scenario.robot);
     let q0 = scenario
         .references
@@ -912,7 +914,7 @@ fn plant_period_ns(scenario: &Scenario, n: usize) -> Result<u64, String> {
         .q;
     let hold = robot.gravity(&robot.pose(&q0).map_err(|e| e.to_string())?);
     let mut plant = Plant::new(scenario.robot, scenario.plant.clone());
-    let samples = scenario.references.len().max(1);
+    let samples = scenario.references.len().max(1) as u64;
     let mut hist = Latency::new();
     let mut k = 0;
     for i in 0..n {
@@ -924,7 +926,7 @@ fn plant_period_ns(scenario: &Scenario, n: usize) -> Result<u64, String> {
         plant.step(&hold).map_err(|e| e.to_string())?;
         hist.record(monotonic_ns() - t0);
     }
-    Ok(hist.summary().p50_ns)
+    Ok(hist)
 }
 
 /// What a row says when its cell's `latency.json` holds no run.

@@ -50,6 +50,17 @@ impl Latency {
         self.hist.len()
     }
 
+    /// The mean (ns, to the histogram's 3 digits): what a sum of these values
+    /// takes per value, stalls included; 0 if empty.
+    #[must_use]
+    pub fn mean_ns(&self) -> f64 {
+        if self.hist.is_empty() {
+            0.0
+        } else {
+            self.hist.mean()
+        }
+    }
+
     /// p50, p99, p99.9, max and count, in the run folder's form (`latency.json`
     /// holds them as they are).
     #[must_use]
