@@ -243,7 +243,7 @@ impl LockstepFloor {
                 "Lockstep floor: not measured ({}).\n",
                 self.error
                     .as_deref()
-                    .unwrap_or("no plant period or bell row")
+                    .unwrap_or("no plant period or hand-off")
             );
         };
         let med = |c: &str| {

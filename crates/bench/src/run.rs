@@ -9,8 +9,7 @@ use std::time::{Duration, Instant};
 
 use deltacell_config::{Scenario, read_table};
 use deltacell_model::Delta;
-use deltacell_msgs::Role;
-use deltacell_msgs::{Cell, Mode, PlantState};
+use deltacell_msgs::{Cell, Mode, PlantState, Role};
 use deltacell_report::run_folder::{self, Granted, LatencyFile, LatencyRun, Quantiles};
 use deltacell_runtime::{Bells, Latency, QUOTA_STALL_NS, RtRequest, monotonic_ns};
 use deltacell_sim::Plant;
@@ -895,7 +894,13 @@ fn lockstep_floor(o: &BenchOptions, tag: &str, iterations: Option<u32>) -> Locks
     let raw = (Raw::Bell, Wait::Event);
     match iox_ping(&o.exe, &case, raw, FLOOR_CPU, FLOOR_CPU, FLOOR_SAMPLES) {
         Ok(h) => floor.hand_off_ns = Some(h.mean_ns().round() as u64),
-        Err(e) => floor.error = Some(format!("the hand-off: {}", chain(&e))),
+        Err(e) => {
+            let e = format!("the hand-off: {}", chain(&e));
+            floor.error = Some(match floor.error.take() {
+                Some(first) => format!("{first}; {e}"),
+                None => e,
+            });
+        }
     }
     unpin();
     floor
