@@ -12,13 +12,12 @@ use deltacell_model::Delta;
 use deltacell_msgs::{Cell, Mode, PlantState, Role};
 use deltacell_report::run_folder::{self, Granted, LatencyFile, LatencyRun, Quantiles};
 use deltacell_runtime::{Bells, Latency, QUOTA_STALL_NS, RtRequest, monotonic_ns};
-use deltacell_sim::Plant;
+use deltacell_sim::{Plant, period_times};
 use deltacell_supervisor::{Ended, Plan, Progress, supervise};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
-use nalgebra::Vector3;
 
 use crate::error::{BenchError, chain};
 use crate::peer::{PAYLOAD, SocketWaiter};
@@ -908,7 +907,7 @@ fn lockstep_floor(o: &BenchOptions, tag: &str, iterations: Option<u32>) -> Locks
 
 /// `n` periods (all substeps) of `scenario`'s simulated Delta, held near the
 /// path's start by its gravity torque and restarted every iteration, as the
-/// plant runs them.
+/// plant runs them ([`period_times`]).
 fn plant_period(scenario: &Scenario, n: u64) -> Result<Latency, String> {
     let robot = Delta::new(scenario.robot);
     let q0 = scenario
@@ -919,17 +918,14 @@ fn plant_period(scenario: &Scenario, n: u64) -> Result<Latency, String> {
         .q;
     let hold = robot.gravity(&robot.pose(&q0).map_err(|e| e.to_string())?);
     let mut plant = Plant::new(scenario.robot, scenario.plant.clone());
-    let samples = scenario.references.len().max(1) as u64;
+    let every = scenario.references.len();
+    let (times, refused) = period_times(&mut plant, q0, &hold, n as usize, every);
+    if let Some(e) = refused {
+        return Err(e.to_string());
+    }
     let mut hist = Latency::new();
-    let mut k = 0;
-    for i in 0..n {
-        if i % samples == 0 {
-            k += 1;
-            plant.begin_iteration(k, q0, Vector3::zeros());
-        }
-        let t0 = monotonic_ns();
-        plant.step(&hold).map_err(|e| e.to_string())?;
-        hist.record(monotonic_ns() - t0);
+    for ns in times {
+        hist.record(ns);
     }
     Ok(hist)
 }

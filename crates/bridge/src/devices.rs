@@ -2,11 +2,10 @@
 
 use deltacell_config::Scenario;
 use deltacell_model::DeltaParams;
-use deltacell_sim::{IdealPlant, Plant, PlantConfig, PlantModel};
+use deltacell_sim::{IdealPlant, Plant, PlantConfig, PlantModel, period_times};
 use nalgebra::Vector3;
 
 use crate::device::{CycleCost, Device, DeviceFault, Exchange, Joints};
-use crate::monotonic_ns;
 
 /// Steps timed at open to know what one period of a model costs.
 const STEP_PROBES: usize = 400;
@@ -91,14 +90,8 @@ impl<M: PlantModel> Device for ModelDevice<M> {
     /// once in a loaded test run, the median stays ~8 µs).
     fn cycle_cost(&mut self) -> CycleCost {
         let mut model = (self.build)();
-        model.begin_iteration(1, self.model.state().q, Vector3::zeros());
-        let mut t: Vec<u64> = (0..STEP_PROBES)
-            .map(|_| {
-                let a = monotonic_ns();
-                let _ = model.step(&Vector3::zeros());
-                monotonic_ns() - a
-            })
-            .collect();
+        let q = self.model.state().q;
+        let (mut t, _) = period_times(&mut model, q, &Vector3::zeros(), STEP_PROBES, STEP_PROBES);
         t.sort_unstable();
         let ns = t[STEP_PROBES / 2];
         CycleCost {

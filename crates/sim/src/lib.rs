@@ -13,5 +13,5 @@ mod plant;
 pub use experiment::{Event, RunError, RunErrorKind, run_iterations};
 pub use plant::{
     Applied, Disturbance, IdealPlant, PayloadStep, Plant, PlantConfig, PlantError, PlantModel,
-    PlantState, check_command,
+    PlantState, check_command, period_times,
 };

@@ -274,6 +274,39 @@ pub trait PlantModel {
     fn step(&mut self, command: &Vector3<f64>) -> Result<Applied, PlantError>;
 }
 
+/// How long each of `n` periods of `model` takes here (ns), under the constant
+/// command `tau` from `q0` at rest, restarted there every `restart_every`
+/// periods so that a long probe stays near `q0`; and the first refusal, if a
+/// period was refused (it is timed all the same). What one period of a model
+/// costs: the cell's start-up check of its period and the bench's lockstep floor
+/// both time it so.
+pub fn period_times<M: PlantModel + ?Sized>(
+    model: &mut M,
+    q0: Vector3<f64>,
+    tau: &Vector3<f64>,
+    n: usize,
+    restart_every: usize,
+) -> (Vec<u64>, Option<PlantError>) {
+    let mut refused = None;
+    let mut k = 0;
+    let times = (0..n)
+        .map(|i| {
+            if i % restart_every.max(1) == 0 {
+                k += 1;
+                model.begin_iteration(k, q0, Vector3::zeros());
+            }
+            let t0 = std::time::Instant::now();
+            let stepped = model.step(tau);
+            let ns = t0.elapsed().as_nanos() as u64;
+            if let Err(e) = stepped {
+                refused.get_or_insert(e);
+            }
+            ns
+        })
+        .collect();
+    (times, refused)
+}
+
 impl PlantModel for Plant {
     fn begin_iteration(&mut self, k: u32, q0: Vector3<f64>, qd0: Vector3<f64>) {
         Plant::begin_iteration(self, k, q0, qd0);

@@ -1,7 +1,7 @@
 //! The plant: energy, limits, refusals, payload and the seeded disturbance.
 
 use deltacell_model::{Delta, DeltaParams};
-use deltacell_sim::{PayloadStep, Plant, PlantConfig, PlantError};
+use deltacell_sim::{PayloadStep, Plant, PlantConfig, PlantError, period_times};
 use nalgebra::Vector3;
 
 fn config() -> PlantConfig {
@@ -131,4 +131,27 @@ fn disturbance_is_drawn_per_iteration_from_the_seed() {
     let rho = plant.disturbance_scale();
     assert!((plant.disturbance(0.25) - 0.2 * rho).abs() < 1e-15);
     assert!(plant.disturbance(0.5).abs() < 1e-15);
+}
+
+#[test]
+fn a_period_probe_times_every_period_restarts_at_q0_and_names_the_first_refusal() {
+    let params = DeltaParams::default();
+    let robot = Delta::new(params);
+    let q0 = start(&robot);
+    let hold = robot.gravity(&robot.pose(&q0).unwrap());
+    let mut plant = Plant::new(params, config());
+    // 7 periods, restarted every 3: iterations 1, 2, 3; the last one 1 period in.
+    let (times, refused) = period_times(&mut plant, q0, &hold, 7, 3);
+    assert_eq!(times.len(), 7);
+    assert!(times.iter().all(|&ns| ns > 0), "{times:?}");
+    assert!(refused.is_none(), "{refused:?}");
+    assert_eq!((plant.state().k, plant.state().i), (3, 1));
+    // A command the plant refuses: every period is still timed, the first refusal
+    // is the one named.
+    let (times, refused) = period_times(&mut plant, q0, &Vector3::new(f64::NAN, 0.0, 0.0), 4, 4);
+    assert_eq!(times.len(), 4);
+    assert!(
+        matches!(refused, Some(PlantError::NonFiniteCommand(_))),
+        "{refused:?}"
+    );
 }
