@@ -247,8 +247,8 @@ impl LockstepFloor {
             );
         };
         let med = |c: &str| {
-            wall.iter()
-                .find(|w| w.command == c && w.error.is_none())
+            wall_row(wall, c)
+                .filter(|w| w.error.is_none())
                 .and_then(|w| median(&w.seconds))
         };
         let mut s = format!(
@@ -272,10 +272,15 @@ impl LockstepFloor {
     }
 }
 
+/// The row of `command` in `wall`, if it is there.
+fn wall_row<'a>(wall: &'a [WallRow], command: &str) -> Option<&'a WallRow> {
+    wall.iter().find(|w| w.command == command)
+}
+
 /// The throughput goals (#16): `sim` ≤ 1.2 × `sim` without its record, lockstep
 /// ≤ 2.5 × `sim`, each the median of the round-by-round ratios.
 fn wall_goals(wall: &[WallRow]) -> Vec<Goal> {
-    let find = |c: &str| wall.iter().find(|w| w.command == c);
+    let find = |c: &str| wall_row(wall, c);
     let goal = |what: &str, of: &str, base: &str, limit: f64| {
         let value = match (find(of), find(base)) {
             (Some(a), Some(b)) => a.ratios(b).and_then(|r| {
