@@ -24,5 +24,6 @@ pub use file::{ConfigFileError, read_table};
 pub use scenario::{
     AuxiliarySpec, ConfigError, ControllerGains, ControllerSpec, DEFAULT_LEASE_MS, DEFAULT_SITE,
     FleetSpec, KeepAwake, LoggerLagPolicy, MAX_IPC_DIR_LEN, MAX_ITERATIONS, MAX_SETPOINT_LEAD,
-    OverrunPolicy, ProcessSpec, Scenario, TimingSpec, WaitStrategy, is_tcp_endpoint,
+    ModelErrorScope, OverrunPolicy, ProcessSpec, Scenario, TimingSpec, WaitStrategy,
+    is_tcp_endpoint,
 };

@@ -74,12 +74,24 @@ impl Default for Robot {
 #[serde(deny_unknown_fields, default)]
 pub(crate) struct ModelError {
     pub fraction: f64,
+    pub on: ModelErrorOn,
 }
 
 impl Default for ModelError {
     fn default() -> Self {
-        Self { fraction: 0.1 }
+        Self {
+            fraction: 0.1,
+            on: ModelErrorOn::Mcg,
+        }
     }
+}
+
+/// `[model_error] on`: which terms of the nominal model carry the error.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub(crate) enum ModelErrorOn {
+    Mcg,
+    M,
 }
 
 /// `[disturbance]`
@@ -88,6 +100,7 @@ impl Default for ModelError {
 pub(crate) struct Disturbance {
     pub amplitude_nm: f64,
     pub frequency_hz: f64,
+    pub draw: DrawKind,
 }
 
 impl Default for Disturbance {
@@ -96,8 +109,17 @@ impl Default for Disturbance {
         Self {
             amplitude_nm: d.amplitude,
             frequency_hz: d.frequency,
+            draw: DrawKind::Iteration,
         }
     }
+}
+
+/// `[disturbance] draw`
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub(crate) enum DrawKind {
+    Iteration,
+    Sample,
 }
 
 /// `[[payload]]`
@@ -117,6 +139,9 @@ pub(crate) struct Trajectory {
     pub end_m: [f64; 3],
     pub transit_height_m: f64,
     pub leg_duration_s: f64,
+    pub out_duration_s: Option<f64>,
+    pub back_duration_s: Option<f64>,
+    pub transit: TransitKind,
     pub max_condition: f64,
 }
 
@@ -127,10 +152,38 @@ impl Default for Trajectory {
             start_m: p.start.into(),
             end_m: p.end.into(),
             transit_height_m: p.transit_height,
-            leg_duration_s: p.leg_duration,
+            leg_duration_s: p.out_duration,
+            out_duration_s: None,
+            back_duration_s: None,
+            transit: TransitKind::Halves,
             max_condition: 100.0,
         }
     }
+}
+
+/// `[trajectory] transit`
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub(crate) enum TransitKind {
+    Halves,
+    Bump,
+    Sequential,
+}
+
+/// `[[controller]] gain_unit` of a baseline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub(crate) enum GainUnit {
+    Rad,
+    Deg,
+}
+
+/// `[[controller]] learn_from` of a PD-ILC.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub(crate) enum LearnFromKind {
+    Previous,
+    Current,
 }
 
 /// The controller kinds.
@@ -166,6 +219,9 @@ pub(crate) struct Controller {
     pub mu: Option<f64>,
     pub robust: Option<RobustKind>,
     pub sat_width: Option<f64>,
+    pub gain_unit: Option<GainUnit>,
+    pub gravity: Option<bool>,
+    pub learn_from: Option<LearnFromKind>,
 }
 
 /// `[theorem]`

@@ -2,15 +2,15 @@ use std::path::{Path, PathBuf};
 
 use deltacell_control::gains::TheoremConstants;
 use deltacell_control::{
-    AnyController, MbIlc, MbIlcGains, PdIlc, PdIlcGains, Pid, PidGains, Robust,
+    AnyController, LearnFrom, MbIlc, MbIlcGains, PdIlc, PdIlcGains, Pid, PidGains, Robust,
 };
 use deltacell_model::{Delta, DeltaParams, Geometry, Masses};
-use deltacell_sim::{Disturbance, PayloadStep, PlantConfig};
-use deltacell_trajectory::{PickPlacePath, ReferenceTable};
+use deltacell_sim::{Disturbance, Draw, PayloadStep, PlantConfig};
+use deltacell_trajectory::{PickPlacePath, ReferenceTable, Transit};
 use nalgebra::Vector3;
 use thiserror::Error;
 
-use crate::raw::{self, Diag, Kind, RobustKind};
+use crate::raw::{self, Diag, GainUnit, Kind, RobustKind};
 
 /// Most cycles the trajectory may publish ahead (`[timing] setpoint_lead`).
 pub const MAX_SETPOINT_LEAD: u32 = 1000;
@@ -46,8 +46,22 @@ pub enum ControllerGains {
 pub struct ControllerSpec {
     /// Its name, unique in the file.
     pub name: String,
-    /// Its gains (and so its kind).
+    /// Its gains (and so its kind), per radian whatever `gain_unit` the file used.
     pub gains: ControllerGains,
+    /// A baseline that adds the nominal gravity torque G_n(q) (`gravity = true`).
+    pub gravity: bool,
+}
+
+/// `[model_error] on`: which terms of the controllers' nominal model carry the
+/// model error. The paper: "ΔM(q_k) = 0.1 * M(q_k), ΔC(q_k, q̇_k) = 0.1 * C(q_k, q̇_k),
+/// ΔG(q_k) = 0.1 * G(q_k)".
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ModelErrorScope {
+    /// M, C and G (`"mcg"`): the paper's sentence as written.
+    #[default]
+    Mcg,
+    /// M only (`"m"`): the nominal C and G are exact.
+    M,
 }
 
 impl ControllerSpec {
@@ -312,6 +326,8 @@ pub struct Scenario {
     pub robot: DeltaParams,
     /// Share of the model the controllers do not know: M_n = (1 − f)M.
     pub model_error: f64,
+    /// Which terms carry it.
+    pub model_error_on: ModelErrorScope,
     /// The plant's integration, limits, disturbance and payload.
     pub plant: PlantConfig,
     /// The task-space path.
@@ -430,22 +446,46 @@ impl Scenario {
         validate(path, file)
     }
 
-    /// The controllers' nominal model: the actual robot scaled by 1 − model error.
+    /// The controllers' nominal model of the inertia M_n: the actual robot scaled
+    /// by 1 − model error.
     #[must_use]
     pub fn nominal_robot(&self) -> Delta {
         Delta::new(self.robot.scaled(1.0 - self.model_error))
+    }
+
+    /// The controllers' nominal model of C and G: the nominal robot, or the actual
+    /// one where the model error sits on M only.
+    #[must_use]
+    pub fn nominal_gravity_robot(&self) -> Delta {
+        match self.model_error_on {
+            ModelErrorScope::Mcg => self.nominal_robot(),
+            ModelErrorScope::M => Delta::new(self.robot),
+        }
     }
 
     /// A fresh instance of `spec`, sized for this scenario's iterations.
     #[must_use]
     pub fn build_controller(&self, spec: &ControllerSpec) -> AnyController {
         let n = self.references.len();
+        let gravity = spec.gravity.then(|| self.nominal_gravity_robot());
         match spec.gains {
             ControllerGains::MbIlc(g) => {
                 AnyController::MbIlc(MbIlc::new(g, self.nominal_robot(), n))
             }
-            ControllerGains::Pid(g) => AnyController::Pid(Pid::new(g, self.period)),
-            ControllerGains::PdIlc(g) => AnyController::PdIlc(PdIlc::new(g, n)),
+            ControllerGains::Pid(g) => {
+                let pid = Pid::new(g, self.period);
+                AnyController::Pid(match gravity {
+                    Some(robot) => pid.with_gravity(robot),
+                    None => pid,
+                })
+            }
+            ControllerGains::PdIlc(g) => {
+                let pdilc = PdIlc::new(g, n);
+                AnyController::PdIlc(match gravity {
+                    Some(robot) => pdilc.with_gravity(robot),
+                    None => pdilc,
+                })
+            }
         }
     }
 
@@ -571,6 +611,10 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
         seed: f.cell.seed,
         robot,
         model_error,
+        model_error_on: match f.model_error.on {
+            raw::ModelErrorOn::Mcg => ModelErrorScope::Mcg,
+            raw::ModelErrorOn::M => ModelErrorScope::M,
+        },
         plant: PlantConfig {
             period,
             substeps: f.cell.substeps,
@@ -602,11 +646,7 @@ struct CellPart {
 fn cell(c: &Check<'_>, path: &Path, cell: &raw::Cell) -> Result<CellPart, ConfigError> {
     let name = match cell.name.clone() {
         Some(n) => n,
-        None => path
-            .file_stem()
-            .and_then(|s| s.to_str())
-            .unwrap_or("cell")
-            .to_string(),
+        None => name_from_stem(path),
     };
     if !is_plain_name(&name) || name.len() > 64 {
         return Err(c.fail(
@@ -694,6 +734,10 @@ fn disturbance(
             0.5 / period,
             "Hz, below Nyquist",
         )?,
+        draw: match d.draw {
+            raw::DrawKind::Iteration => Draw::PerIteration,
+            raw::DrawKind::Sample => Draw::PerSample,
+        },
     })
 }
 
@@ -751,6 +795,8 @@ fn trajectory(
         10.0,
         "m",
     )?;
+    // Each leg's own duration, where given, else the one of both.
+    let leg = c.positive("trajectory.leg_duration_s", t.leg_duration_s, 3600.0, "s")?;
     let path_spec = PickPlacePath {
         start,
         end,
@@ -760,7 +806,23 @@ fn trajectory(
             10.0,
             "m",
         )?,
-        leg_duration: c.positive("trajectory.leg_duration_s", t.leg_duration_s, 3600.0, "s")?,
+        out_duration: c.positive(
+            "trajectory.out_duration_s",
+            t.out_duration_s.unwrap_or(leg),
+            3600.0,
+            "s",
+        )?,
+        back_duration: c.positive(
+            "trajectory.back_duration_s",
+            t.back_duration_s.unwrap_or(leg),
+            3600.0,
+            "s",
+        )?,
+        transit: match t.transit {
+            raw::TransitKind::Halves => Transit::Halves,
+            raw::TransitKind::Bump => Transit::Bump,
+            raw::TransitKind::Sequential => Transit::Sequential,
+        },
     };
     let max_condition = c.range(
         "trajectory.max_condition",
@@ -1231,6 +1293,32 @@ fn auxiliary(c: &Check<'_>, name: &str, a: &raw::Auxiliary) -> Result<AuxiliaryS
     })
 }
 
+/// The cell name of a config without `[cell] name`: its file's stem, every
+/// character a name cannot hold replaced by '_' and cut to 64 (`case1.v2.toml`
+/// runs as `case1_v2`).
+fn name_from_stem(path: &Path) -> String {
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let name: String = stem
+        .chars()
+        .map(|ch| {
+            if ch.is_ascii_alphanumeric() || ch == '-' || ch == '_' {
+                ch
+            } else {
+                '_'
+            }
+        })
+        .take(64)
+        .collect();
+    if name.is_empty() {
+        "cell".to_string()
+    } else {
+        name
+    }
+}
+
 /// Non-empty, of a-z, A-Z, 0-9, '-', '_' only: a name that can be part of a
 /// service, a file or a Zenoh key as it is.
 fn is_plain_name(s: &str) -> bool {
@@ -1268,8 +1356,19 @@ fn controller(
                 "sat_width",
             ],
         ),
-        Kind::Pid => ("pid", &["kp", "kd", "ki"]),
-        Kind::Pdilc => ("pdilc", &["kp", "kd", "lambda", "gamma"]),
+        Kind::Pid => ("pid", &["kp", "kd", "ki", "gain_unit", "gravity"]),
+        Kind::Pdilc => (
+            "pdilc",
+            &[
+                "kp",
+                "kd",
+                "lambda",
+                "gamma",
+                "gain_unit",
+                "gravity",
+                "learn_from",
+            ],
+        ),
     };
     let given = [
         ("kp", rc.kp.is_some()),
@@ -1281,6 +1380,9 @@ fn controller(
         ("mu", rc.mu.is_some()),
         ("robust", rc.robust.is_some()),
         ("sat_width", rc.sat_width.is_some()),
+        ("gain_unit", rc.gain_unit.is_some()),
+        ("gravity", rc.gravity.is_some()),
+        ("learn_from", rc.learn_from.is_some()),
     ];
     if let Some((k, _)) = given.iter().find(|(k, set)| *set && !accepted.contains(k)) {
         return Err(c.fail(
@@ -1291,6 +1393,12 @@ fn controller(
             ),
         ));
     }
+    // A baseline's gains as written may be per degree of error (`gain_unit =
+    // "deg"`): converted to per radian here, once.
+    let per_rad = match rc.gain_unit {
+        Some(GainUnit::Deg) => 180.0 / std::f64::consts::PI,
+        Some(GainUnit::Rad) | None => 1.0,
+    };
     let gain = |k: &str, v: Option<Diag>, default: Vector3<f64>, unit: &str| {
         c.vector(
             &key(k),
@@ -1300,6 +1408,7 @@ fn controller(
             MAX_GAIN,
             unit,
         )
+        .map(|g| g * per_rad)
     };
     let gains = match rc.kind {
         Kind::Mbilc => {
@@ -1351,11 +1460,16 @@ fn controller(
                 kd: gain("kd", rc.kd, d.kd, "N·m·s/rad")?,
                 lambda: gain("lambda", rc.lambda, d.lambda, "N·m/rad")?,
                 gamma: gain("gamma", rc.gamma, d.gamma, "N·m·s/rad")?,
+                learn_from: match rc.learn_from {
+                    Some(raw::LearnFromKind::Current) => LearnFrom::Current,
+                    Some(raw::LearnFromKind::Previous) | None => LearnFrom::Previous,
+                },
             })
         }
     };
     Ok(ControllerSpec {
         name: rc.name.clone(),
         gains,
+        gravity: rc.gravity.unwrap_or(false),
     })
 }

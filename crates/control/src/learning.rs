@@ -97,4 +97,36 @@ impl LearningMemory {
         self.current_len = self.current_len.max(i + 1);
         Ok(u)
     }
+
+    /// The current-iteration update at sample `i`:
+    /// u_k(i) = u_{k−1}(i) + Λq̃_k(i) + Γq̃̇_k(i), with u_0 = 0 where the previous
+    /// iteration did not reach `i`. Stores (u_k, q̃_k, q̃̇_k) and returns u_k(i).
+    ///
+    /// # Errors
+    /// [`ControlError::SampleOutOfRange`] if `i` exceeds the capacity.
+    pub(crate) fn learn_current(
+        &mut self,
+        i: usize,
+        lambda: &Vector3<f64>,
+        gamma: &Vector3<f64>,
+        e: Vector3<f64>,
+        ed: Vector3<f64>,
+    ) -> Result<Vector3<f64>, ControlError> {
+        let capacity = self.slots.len();
+        let reached = i < self.previous_len;
+        let slot = self
+            .slots
+            .get_mut(i)
+            .ok_or(ControlError::SampleOutOfRange { index: i, capacity })?;
+        let before = if reached { slot.u } else { Vector3::zeros() };
+        let u = before + lambda.component_mul(&e) + gamma.component_mul(&ed);
+        *slot = Slot {
+            u,
+            e,
+            ed,
+            z: Vector3::zeros(),
+        };
+        self.current_len = self.current_len.max(i + 1);
+        Ok(u)
+    }
 }

@@ -18,13 +18,13 @@ mod mbilc;
 mod pdilc;
 mod pid;
 
-use deltacell_model::KinematicsError;
+use deltacell_model::{Delta, KinematicsError};
 use deltacell_trajectory::Reference;
 use nalgebra::Vector3;
 use thiserror::Error;
 
 pub use mbilc::{MbIlc, MbIlcGains, Robust};
-pub use pdilc::{PdIlc, PdIlcGains};
+pub use pdilc::{LearnFrom, PdIlc, PdIlcGains};
 pub use pid::{Pid, PidGains};
 
 /// What the controller measures of the robot at one sample.
@@ -157,5 +157,14 @@ fn tracking_errors(
         Ok((e, ed))
     } else {
         Err(ControlError::NonFinite)
+    }
+}
+
+/// The gravity torque G_n(q) of `nominal` at `q`, or zero without one: what a
+/// gravity-compensating baseline adds to its command.
+fn gravity_of(nominal: Option<&Delta>, q: &Vector3<f64>) -> Result<Vector3<f64>, ControlError> {
+    match nominal {
+        Some(robot) => Ok(robot.gravity(&robot.pose(q)?)),
+        None => Ok(Vector3::zeros()),
     }
 }

@@ -1,7 +1,8 @@
+use deltacell_model::Delta;
 use deltacell_trajectory::Reference;
 use nalgebra::Vector3;
 
-use crate::{ControlError, Controller, JointState, tracking_errors};
+use crate::{ControlError, Controller, JointState, gravity_of, tracking_errors};
 
 /// Gains of the PID baseline.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -26,14 +27,16 @@ impl PidGains {
     }
 }
 
-/// Joint PID: τ = K_p q̃ + K_d q̃̇ + K_i ∫q̃ dt, the integral taken by the rectangle
-/// rule at the control period and reset at every iteration (the robot restarts
-/// from the path's start). It remembers nothing across iterations: it does not learn.
+/// Joint PID: τ = K_p q̃ + K_d q̃̇ + K_i ∫q̃ dt (+ G_n(q) with gravity compensation),
+/// the integral taken by the rectangle rule at the control period and reset at
+/// every iteration (the robot restarts from the path's start). It remembers
+/// nothing across iterations: it does not learn.
 #[derive(Debug, Clone)]
 pub struct Pid {
     gains: PidGains,
     period: f64,
     integral: Vector3<f64>,
+    gravity: Option<Delta>,
 }
 
 impl Pid {
@@ -44,7 +47,17 @@ impl Pid {
             gains,
             period,
             integral: Vector3::zeros(),
+            gravity: None,
         }
+    }
+
+    /// The same PID adding the gravity torque G_n(q) of `nominal` at the measured
+    /// joints (a reading of the paper, which does not say whether its baselines
+    /// compensate gravity).
+    #[must_use]
+    pub fn with_gravity(mut self, nominal: Delta) -> Self {
+        self.gravity = Some(nominal);
+        self
     }
 }
 
@@ -62,6 +75,8 @@ impl Controller for Pid {
         let g = &self.gains;
         let (e, ed) = tracking_errors(state, reference)?;
         self.integral += e * self.period;
-        Ok(g.kp.component_mul(&e) + g.kd.component_mul(&ed) + g.ki.component_mul(&self.integral))
+        let pid =
+            g.kp.component_mul(&e) + g.kd.component_mul(&ed) + g.ki.component_mul(&self.integral);
+        Ok(pid + gravity_of(self.gravity.as_ref(), &state.q)?)
     }
 }

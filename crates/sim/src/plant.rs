@@ -6,14 +6,27 @@ use rand_chacha::ChaCha8Rng;
 use rand_core::{Rng, SeedableRng};
 use thiserror::Error;
 
-/// The paper's external disturbance d_j(t) = amplitude · ρ_k · sin(2π f t) on every
-/// joint, ρ_k uniform in [0, 1) and drawn once per iteration.
+/// The paper's external disturbance d_j(t) = amplitude · ρ · sin(2π f t) on every
+/// joint, ρ uniform in [0, 1) from the seeded generator, drawn as [`Draw`] says.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Disturbance {
     /// Amplitude (N·m).
     pub amplitude: f64,
     /// Frequency f (Hz).
     pub frequency: f64,
+    /// When ρ is drawn.
+    pub draw: Draw,
+}
+
+/// When the disturbance's ρ is drawn: the paper's "rand(k) is a random function
+/// taking its values between 0 and 1" can be read per iteration k or per sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Draw {
+    /// Once per iteration, at its start: ρ_k (delta-model.md's reading).
+    #[default]
+    PerIteration,
+    /// Afresh at every control period, held over it.
+    PerSample,
 }
 
 /// A payload carried from iteration `from_iteration` to `to_iteration`, inclusive.
@@ -59,6 +72,7 @@ impl Default for PlantConfig {
             disturbance: Disturbance {
                 amplitude: 0.2,
                 frequency: 1.0,
+                draw: Draw::PerIteration,
             },
             payload: Vec::new(),
             seed: 1,
@@ -210,6 +224,10 @@ impl Plant {
     /// [`PlantError`]; the state is left at the last good sample.
     pub fn step(&mut self, command: &Vector3<f64>) -> Result<Applied, PlantError> {
         check_command(command, self.config.command_limit)?;
+        if self.config.disturbance.draw == Draw::PerSample && self.state.i > 0 {
+            // Sample 0's draw is the one begin_iteration made.
+            self.rho = uniform01(&mut self.rng);
+        }
         let limit = self.config.torque_limit;
         let torque = command.map(|v| v.clamp(-limit, limit));
         let limited = torque != *command;

@@ -7,7 +7,7 @@
 //!
 //! ```
 //! use deltacell_model::{Delta, DeltaParams};
-//! use deltacell_trajectory::{PickPlacePath, ReferenceTable};
+//! use deltacell_trajectory::{PickPlacePath, ReferenceTable, Transit};
 //! use nalgebra::Vector3;
 //!
 //! let robot = Delta::new(DeltaParams::default());
@@ -15,7 +15,9 @@
 //!     start: Vector3::new(-0.15, 0.0, -0.37),
 //!     end: Vector3::new(0.15, 0.0, -0.37),
 //!     transit_height: 0.04,
-//!     leg_duration: 0.4,
+//!     out_duration: 0.4,
+//!     back_duration: 0.4,
+//!     transit: Transit::Halves,
 //! };
 //! let table = ReferenceTable::sample(&robot, &path, 1e-3, 100.0).unwrap();
 //! assert_eq!(table.len(), 800);
@@ -25,6 +27,6 @@ mod path;
 mod quintic;
 mod table;
 
-pub use path::{PickPlacePath, Waypoint};
+pub use path::{PickPlacePath, Transit, Waypoint};
 pub use quintic::Quintic;
 pub use table::{PathError, Reference, ReferenceTable};
