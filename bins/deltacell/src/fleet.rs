@@ -51,6 +51,7 @@ impl Agent {
         out: &Path,
         mode: &str,
         connect: &[String],
+        settings: &[deltacell_config::Setting],
     ) -> Result<Self, Failure> {
         let mut cmd = Command::new(exe()?);
         cmd.arg("publish")
@@ -62,6 +63,9 @@ impl Agent {
             .args(["--supervisor", &std::process::id().to_string()]);
         for e in connect {
             cmd.args(["--connect", e]);
+        }
+        for s in settings {
+            cmd.arg("--set").arg(s.to_string());
         }
         // Its own process group: a terminal's Ctrl-C is for the supervisor, which
         // stops the cell and then closes the agent's input.

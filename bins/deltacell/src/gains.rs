@@ -19,6 +19,11 @@ use crate::{Failure, print_out};
 pub(crate) struct GainsArgs {
     /// Scenario file (TOML).
     config: PathBuf,
+    /// Set KEY to VALUE over the config (repeatable): a dotted key of the file,
+    /// e.g. trajectory.leg_duration_s=0.6 or controller.pid.kp=12, validated as
+    /// the file is (docs/configuration.md).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<deltacell_config::Setting>,
     /// The model-based ILC to check (its `name`) [default: the first of kind mbilc].
     #[arg(long)]
     controller: Option<String>,
@@ -32,7 +37,7 @@ pub(crate) struct GainsArgs {
 }
 
 pub(crate) fn run(args: &GainsArgs) -> Result<(), Failure> {
-    let scenario = Scenario::load(&args.config)?;
+    let scenario = Scenario::load_with(&args.config, &args.set)?;
     let candidates: Vec<_> = scenario
         .controllers
         .iter()

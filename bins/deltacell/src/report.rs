@@ -22,6 +22,10 @@ pub(crate) struct ReportArgs {
     /// Run folder written by `deltacell sim` or `deltacell run`.
     #[arg(required_unless_present = "mu_sweep")]
     run_dir: Option<PathBuf>,
+    /// With --mu-sweep: set KEY to VALUE over its config (repeatable), e.g.
+    /// trajectory.leg_duration_s=0.6 (docs/configuration.md).
+    #[arg(long = "set", value_name = "KEY=VALUE", requires = "mu_sweep")]
+    set: Vec<deltacell_config::Setting>,
     /// Print the tables as markdown (as the README has them) instead of text.
     #[arg(long)]
     markdown: bool,
@@ -248,7 +252,7 @@ fn phi(case: &Case) -> String {
 }
 
 fn sweep(args: &ReportArgs, cfg: &Path) -> Result<(), Failure> {
-    let mut scenario = Scenario::load(cfg)?;
+    let mut scenario = Scenario::load_with(cfg, &args.set)?;
     apply_overrides(&mut scenario, args.iterations, None)?;
     let spec = sweep_spec(&scenario, args.controller.as_deref())?;
     let cases = parse_cases(&args.mu, &args.width)?;

@@ -23,6 +23,11 @@ pub(crate) struct RoleArgs {
     /// Cell name [default: `[cell] name` of the config].
     #[arg(long)]
     cell: Option<String>,
+    /// Set KEY to VALUE over the config (repeatable): a dotted key of the file,
+    /// e.g. trajectory.leg_duration_s=0.6 or controller.pid.kp=12, validated as
+    /// the file is (docs/configuration.md).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<deltacell_config::Setting>,
 }
 
 /// Flags of `deltacell plant`.
@@ -82,7 +87,7 @@ pub(crate) struct LoggerArgs {
 }
 
 fn context(args: &RoleArgs, role: Role) -> Result<RoleContext, Failure> {
-    let mut scenario = Scenario::load(&args.config)?;
+    let mut scenario = Scenario::load_with(&args.config, &args.set)?;
     if let Some(c) = &args.cell {
         scenario.name.clone_from(c);
     }
@@ -126,7 +131,7 @@ pub(crate) fn serve_plant<D: Device>(
     open: impl FnOnce(&Scenario) -> Result<D, deltacell_bridge::OpenError>,
 ) -> Result<(), Failure> {
     // The plant loads the config itself; its place is checked here first.
-    let mut scenario = Scenario::load(&args.config)?;
+    let mut scenario = Scenario::load_with(&args.config, &args.set)?;
     if let Some(c) = &args.cell {
         scenario.name.clone_from(c);
     }

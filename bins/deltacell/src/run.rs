@@ -31,6 +31,11 @@ pub(crate) struct RunArgs {
     /// Override `[cell] iterations`.
     #[arg(long)]
     iterations: Option<u32>,
+    /// Set KEY to VALUE over the config (repeatable): a dotted key of the file,
+    /// e.g. trajectory.leg_duration_s=0.6 or controller.pid.kp=12, validated as
+    /// the file is (docs/configuration.md).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<deltacell_config::Setting>,
     /// Use roles already started by hand (`deltacell plant --config ...` etc.)
     /// instead of starting them.
     #[arg(long)]
@@ -160,7 +165,7 @@ impl Events {
 }
 
 fn session(args: &RunArgs, events: &mut Events) -> Result<(), Failure> {
-    let mut scenario = Scenario::load(&args.config)?;
+    let mut scenario = Scenario::load_with(&args.config, &args.set)?;
     apply_overrides(&mut scenario, args.iterations, None)?;
     // `--fleet` endpoints are checked before anything is made or started.
     if let Some(e) = args
@@ -213,6 +218,7 @@ fn session(args: &RunArgs, events: &mut Events) -> Result<(), Failure> {
             &out,
             mode.name(),
             &args.fleet,
+            &scenario.settings,
         )?);
     }
     let exe = std::env::current_exe()

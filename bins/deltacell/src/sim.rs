@@ -35,6 +35,16 @@ pub(crate) struct SimArgs {
     /// Override `[cell] seed`.
     #[arg(long)]
     seed: Option<u64>,
+    /// Exit 1 when a controller diverges (leaves the workspace or passes the
+    /// command limit). Without it a divergence is a result: marked in the files,
+    /// the other controllers go on, exit 0.
+    #[arg(long)]
+    strict: bool,
+    /// Set KEY to VALUE over the config (repeatable): a dotted key of the file,
+    /// e.g. trajectory.leg_duration_s=0.6 or controller.pid.kp=12, validated as
+    /// the file is (docs/configuration.md).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<deltacell_config::Setting>,
 }
 
 /// Applies the flags shared by the commands that run the cell to a loaded scenario.
@@ -281,6 +291,12 @@ fn run_controller(
         },
     );
     bar.finish();
+    if let Err(e) = &outcome
+        && e.is_divergence()
+    {
+        // The iteration it diverged in, over the samples it ran.
+        recorder.end_diverged(e.k);
+    }
     let failure = outcome.err().map(|e| e.to_string());
     if let Some(r) = record {
         // An iteration cut short by a failure is recorded as far as it ran.
@@ -315,7 +331,7 @@ fn write_mcap(
 }
 
 pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
-    let mut scenario = Scenario::load(&args.config)?;
+    let mut scenario = Scenario::load_with(&args.config, &args.set)?;
     apply_overrides(&mut scenario, args.iterations, args.seed)?;
     let specs = select(&scenario, &args.controller)?;
     let out = args
@@ -384,6 +400,7 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
         metrics_over: deltacell_report::METRICS_OVER.to_string(),
         controllers: results,
         record_ends: None,
+        settings: scenario.settings.iter().map(ToString::to_string).collect(),
     };
     // A write that fails (disk full) is a run fault: the files keep what was
     // complete and summary.json, if it can be written, says which file and why.
@@ -398,9 +415,18 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
         out.display(),
         if scenario.mcap { ", run.mcap" } else { "" }
     ));
+    let diverged = |c: &ControllerResult| c.iterations.last().is_some_and(|m| m.diverged);
+    for c in summary.controllers.iter().filter(|c| diverged(c)) {
+        print_out(&format!(
+            "{} diverged in {} (a result of the experiment; --strict makes it exit 1)\n",
+            c.name,
+            c.failure.as_deref().unwrap_or("its last iteration")
+        ));
+    }
     let failed: Vec<String> = summary
         .controllers
         .iter()
+        .filter(|c| args.strict || !diverged(c))
         .filter_map(|c| c.failure.as_ref().map(|f| format!("{}: {f}", c.name)))
         .collect();
     if failed.is_empty() {

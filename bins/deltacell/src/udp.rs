@@ -37,6 +37,11 @@ pub(crate) struct EmulatorArgs {
     /// and where its path starts (the drive's home).
     #[arg(long)]
     config: std::path::PathBuf,
+    /// Set KEY to VALUE over the config (repeatable): a dotted key of the file,
+    /// e.g. trajectory.leg_duration_s=0.6 or controller.pid.kp=12, validated as
+    /// the file is (docs/configuration.md).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<deltacell_config::Setting>,
     /// Address to listen on (IP:PORT), e.g. 127.0.0.1:47401.
     #[arg(long, value_name = "ADDR")]
     listen: SocketAddr,
@@ -91,7 +96,7 @@ pub(crate) fn bridge(a: &BridgeArgs) -> Result<(), Failure> {
 }
 
 pub(crate) fn emulator(a: &EmulatorArgs) -> Result<(), Failure> {
-    let scenario = Scenario::load(&a.config)?;
+    let scenario = Scenario::load_with(&a.config, &a.set)?;
     let socket = emulator::bind(a.listen).map_err(Failure::input)?;
     let granted = RtRequest {
         cpu: a.cpu,

@@ -21,6 +21,11 @@ pub struct PlantArgs {
     /// Cell name [default: `[cell] name` of the config].
     #[arg(long)]
     pub cell: Option<String>,
+    /// Set KEY to VALUE over the config (repeatable): a dotted key of the file,
+    /// e.g. trajectory.leg_duration_s=0.6 or controller.pid.kp=12, validated as
+    /// the file is (docs/configuration.md).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<deltacell_config::Setting>,
 }
 
 /// Why a device could not be opened: the device's own error, whatever its type
@@ -92,7 +97,7 @@ pub fn run_plant<D: Device>(
     args: &PlantArgs,
     open: impl FnOnce(&Scenario) -> Result<D, OpenError>,
 ) -> Result<(), ServeError> {
-    let mut scenario = Scenario::load(&args.config)?;
+    let mut scenario = Scenario::load_with(&args.config, &args.set)?;
     if let Some(c) = &args.cell {
         scenario.name.clone_from(c);
     }

@@ -16,10 +16,12 @@
 //! ```
 
 mod file;
+mod overlay;
 mod raw;
 mod scenario;
 
 pub use file::{ConfigFileError, read_table};
+pub use overlay::{Setting, SettingError};
 
 pub use scenario::{
     AuxiliarySpec, ConfigError, ControllerGains, ControllerSpec, DEFAULT_LEASE_MS, DEFAULT_SITE,

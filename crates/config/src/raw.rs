@@ -195,6 +195,53 @@ pub(crate) enum Kind {
     Pdilc,
 }
 
+impl Kind {
+    /// The kind by its name in the file.
+    pub(crate) fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "mbilc" => Some(Self::Mbilc),
+            "pid" => Some(Self::Pid),
+            "pdilc" => Some(Self::Pdilc),
+            _ => None,
+        }
+    }
+
+    /// Its name in the file.
+    pub(crate) fn name(self) -> &'static str {
+        match self {
+            Self::Mbilc => "mbilc",
+            Self::Pid => "pid",
+            Self::Pdilc => "pdilc",
+        }
+    }
+
+    /// The keys of a `[[controller]]` of this kind besides `name` and `kind`.
+    pub(crate) fn accepted(self) -> &'static [&'static str] {
+        match self {
+            Self::Mbilc => &[
+                "kp",
+                "kd",
+                "lambda",
+                "gamma",
+                "zeta",
+                "mu",
+                "robust",
+                "sat_width",
+            ],
+            Self::Pid => &["kp", "kd", "ki", "gain_unit", "gravity"],
+            Self::Pdilc => &[
+                "kp",
+                "kd",
+                "lambda",
+                "gamma",
+                "gain_unit",
+                "gravity",
+                "learn_from",
+            ],
+        }
+    }
+}
+
 /// The robust term's switching function.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]

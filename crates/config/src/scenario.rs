@@ -10,6 +10,7 @@ use deltacell_trajectory::{PickPlacePath, ReferenceTable, Transit};
 use nalgebra::Vector3;
 use thiserror::Error;
 
+use crate::overlay::{self, Setting};
 use crate::raw::{self, Diag, GainUnit, Kind, RobustKind};
 
 /// Most cycles the trajectory may publish ahead (`[timing] setpoint_lead`).
@@ -353,6 +354,9 @@ pub struct Scenario {
     pub timing: TimingSpec,
     /// `[fleet]`, if the cell reports to a line.
     pub fleet: Option<FleetSpec>,
+    /// The `--set` settings applied over the file, in order (empty: the file as
+    /// it is). A role started for this scenario is given them too.
+    pub settings: Vec<Setting>,
 }
 
 /// Range checks that name the key.
@@ -429,12 +433,21 @@ impl Scenario {
     /// # Errors
     /// [`ConfigError`] naming the file, the key and the expected range.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        Self::load_with(path, &[])
+    }
+
+    /// Reads `path`, applies `settings` (`--set`) over it and validates the result.
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming the file, the key (or the setting) and the expected
+    /// range.
+    pub fn load_with(path: &Path, settings: &[Setting]) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
             file: path.to_path_buf(),
             key: None,
             detail: format!("cannot read: {e}"),
         })?;
-        Self::from_toml_str(path, &text)
+        Self::from_toml_str_with(path, &text, settings)
     }
 
     /// Validates `text` as if read from `path` (which names the cell by default).
@@ -442,8 +455,72 @@ impl Scenario {
     /// # Errors
     /// [`ConfigError`] naming the file, the key and the expected range.
     pub fn from_toml_str(path: &Path, text: &str) -> Result<Self, ConfigError> {
-        let file = parse(path, text)?;
-        validate(path, file)
+        Self::from_toml_str_with(path, text, &[])
+    }
+
+    /// Validates `text` with `settings` applied over it, as if read from `path`.
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming the file, the key (or the setting) and the expected
+    /// range.
+    pub fn from_toml_str_with(
+        path: &Path,
+        text: &str,
+        settings: &[Setting],
+    ) -> Result<Self, ConfigError> {
+        if settings.is_empty() {
+            // The text itself, so that an error can name its line.
+            return validate(path, parse(path, text)?);
+        }
+        let doc = text.parse::<toml::Table>().map_err(|e| ConfigError {
+            file: path.to_path_buf(),
+            key: None,
+            detail: format!("not valid TOML: {}", one_line(e.message())),
+        })?;
+        Self::from_table(path, doc, settings)
+    }
+
+    /// Validates the config table `doc` (a file read as a table, see
+    /// [`crate::read_table`]) with `settings` applied over it, as if read from
+    /// `path`: how a tool makes variants of one file without writing TOML.
+    ///
+    /// # Errors
+    /// [`ConfigError`] naming the file and the key, or the setting that is wrong.
+    pub fn from_table(
+        path: &Path,
+        mut doc: toml::Table,
+        settings: &[Setting],
+    ) -> Result<Self, ConfigError> {
+        let fail = |key: Option<String>, detail: String| ConfigError {
+            file: path.to_path_buf(),
+            key,
+            detail,
+        };
+        let landed = overlay::apply(&mut doc, settings).map_err(|d| fail(None, d))?;
+        let blame = |key: &str, message: &str| {
+            landed
+                .iter()
+                .find(|l| l.owns(key, message))
+                .map(|l| l.setting.clone())
+        };
+        let file: raw::File =
+            serde_path_to_error::deserialize(toml::Value::Table(doc)).map_err(|e| {
+                let key = e.path().to_string();
+                let message = one_line(e.inner().message());
+                let detail = match blame(&key, &message) {
+                    Some(s) => format!("--set {s}: {message}"),
+                    None => format!("`{key}`: {message}"),
+                };
+                fail(Some(key), detail)
+            })?;
+        let mut scenario = validate(path, file).map_err(|mut e| {
+            if let Some(s) = e.key.as_deref().and_then(|k| blame(k, &e.detail)) {
+                e.detail = format!("--set {s}: {}", e.detail);
+            }
+            e
+        })?;
+        scenario.settings = settings.to_vec();
+        Ok(scenario)
     }
 
     /// The controllers' nominal model of the inertia M_n: the actual robot scaled
@@ -631,6 +708,7 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
         trace_iterations: f.output.trace_iterations,
         mcap: f.output.mcap,
         record_queue: f.output.record_queue,
+        settings: Vec::new(),
     })
 }
 
@@ -1342,34 +1420,7 @@ fn controller(
             ),
         ));
     }
-    let (kind, accepted): (&str, &[&str]) = match rc.kind {
-        Kind::Mbilc => (
-            "mbilc",
-            &[
-                "kp",
-                "kd",
-                "lambda",
-                "gamma",
-                "zeta",
-                "mu",
-                "robust",
-                "sat_width",
-            ],
-        ),
-        Kind::Pid => ("pid", &["kp", "kd", "ki", "gain_unit", "gravity"]),
-        Kind::Pdilc => (
-            "pdilc",
-            &[
-                "kp",
-                "kd",
-                "lambda",
-                "gamma",
-                "gain_unit",
-                "gravity",
-                "learn_from",
-            ],
-        ),
-    };
+    let (kind, accepted) = (rc.kind.name(), rc.kind.accepted());
     let given = [
         ("kp", rc.kp.is_some()),
         ("kd", rc.kd.is_some()),
@@ -1388,7 +1439,7 @@ fn controller(
         return Err(c.fail(
             &key(k),
             format!(
-                "not a gain of kind `{kind}`: expected one of {}",
+                "not a key of kind `{kind}`: expected one of {}",
                 accepted.join(", ")
             ),
         ));

@@ -34,8 +34,9 @@ pub fn index(run: &Run, figures: &[Figure], figures_dir: &str, notes: &[String])
         if let Some(f) = &c.failure {
             let _ = writeln!(
                 h,
-                "<p class=\"failure\">{} stopped after {} iteration(s): {}</p>",
+                "<p class=\"failure\">{} {} after {} iteration(s): {}</p>",
                 escape(&c.name),
+                c.ended(),
                 c.iterations.len(),
                 escape(f)
             );

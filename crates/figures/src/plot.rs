@@ -638,7 +638,7 @@ fn stopped_note(c: &ControllerRun) -> String {
         Some(f) => {
             let short: String = f.chars().take(90).collect();
             let more = if f.chars().count() > 90 { "…" } else { "" };
-            format!(" · stopped: {short}{more}")
+            format!(" · {}: {short}{more}", c.ended())
         }
         None => String::new(),
     }

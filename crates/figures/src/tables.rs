@@ -184,7 +184,7 @@ pub fn table2(run: &Run) -> Vec<Table> {
                 notes.push("no iteration completed".to_string());
             }
             if let Some(f) = &c.failure {
-                notes.push(format!("stopped: {f}"));
+                notes.push(format!("{}: {f}", c.ended()));
             }
             Table {
                 title: String::new(),
@@ -234,7 +234,7 @@ pub fn side_by_side(run: &Run) -> Table {
             ]);
         }
         if let Some(f) = &c.failure {
-            notes.push(format!("{} stopped: {f}", c.name));
+            notes.push(format!("{} {}: {f}", c.name, c.ended()));
         }
     }
     notes.push(

@@ -43,6 +43,8 @@ pub struct AgentArgs {
     pub supervisor: u32,
     /// Endpoints to connect to besides `[fleet] connect` (`run --fleet`).
     pub connect: Vec<String>,
+    /// The run's `--set` settings over the config.
+    pub settings: Vec<deltacell_config::Setting>,
 }
 
 /// The fleet settings of a cell: its `[fleet]`, with `run --fleet`'s endpoints
@@ -88,7 +90,8 @@ pub fn host_name() -> String {
 /// The config cannot be read, or a session cannot be opened (a control endpoint
 /// in use).
 pub fn run(args: &AgentArgs, input: impl BufRead + Send + 'static) -> Result<(), FleetError> {
-    let scenario = Scenario::load(&args.config).map_err(|e| FleetError::Input(e.to_string()))?;
+    let scenario = Scenario::load_with(&args.config, &args.settings)
+        .map_err(|e| FleetError::Input(e.to_string()))?;
     let spec = settings(&scenario, &args.connect)?;
     let (site, cell) = (spec.site.clone(), scenario.name.clone());
     let samples = scenario.references.len() as u64;

@@ -60,6 +60,9 @@ enum Command {
         supervisor: u32,
         #[arg(long = "connect")]
         connect: Vec<String>,
+        /// The run's `--set` settings over the config.
+        #[arg(long = "set")]
+        set: Vec<deltacell_config::Setting>,
     },
 }
 
@@ -146,6 +149,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             mode,
             supervisor,
             connect,
+            set,
         } => {
             let args = AgentArgs {
                 config,
@@ -153,6 +157,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 mode,
                 supervisor,
                 connect,
+                settings: set,
             };
             agent::run(&args, std::io::BufReader::new(std::io::stdin()))?;
             Ok(ExitCode::SUCCESS)

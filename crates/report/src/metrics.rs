@@ -49,6 +49,12 @@ pub struct IterationMetrics {
     /// not measure them and its learning kept the previous iteration's term.
     #[serde(default)]
     pub skipped_samples: u32,
+    /// The controller diverged in this iteration (the robot left its workspace,
+    /// or a command passed the limit): a result of the experiment, its metrics
+    /// over the `samples` it ran before it stopped. Only the last iteration of a
+    /// controller can be one.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub diverged: bool,
 }
 
 impl IterationMetrics {
@@ -77,6 +83,7 @@ impl IterationMetrics {
             torque_limit_hits: 0,
             samples: 100,
             skipped_samples: 0,
+            diverged: false,
         }
     }
 }
@@ -205,9 +212,23 @@ impl Recorder {
             torque_limit_hits: m.limit_hits,
             samples: m.n,
             skipped_samples: m.skipped,
+            diverged: false,
         };
         self.iterations.push(out);
         Some(out)
+    }
+
+    /// Closes iteration `k`, in which the controller diverged, and returns its
+    /// metrics over the samples it ran (`None` if it ran none), marked
+    /// [`IterationMetrics::diverged`].
+    pub fn end_diverged(&mut self, k: u32) -> Option<IterationMetrics> {
+        let m = self.end_iteration(k)?;
+        let last = self.iterations.last_mut()?;
+        last.diverged = true;
+        Some(IterationMetrics {
+            diverged: true,
+            ..m
+        })
     }
 
     /// Metrics of every completed iteration.

@@ -25,10 +25,28 @@ pub struct ControllerResult {
 }
 
 impl ControllerResult {
-    /// `name`, with `(stopped after k = N)` when it stopped early.
+    /// The iteration it diverged in, if it did (its last).
+    #[must_use]
+    pub fn diverged_in(&self) -> Option<u32> {
+        self.iterations.last().filter(|m| m.diverged).map(|m| m.k)
+    }
+
+    /// How a run that ended early ended: `diverged` (a result) or `stopped`.
+    #[must_use]
+    pub fn ended(&self) -> &'static str {
+        if self.diverged_in().is_some() {
+            "diverged"
+        } else {
+            "stopped"
+        }
+    }
+
+    /// `name`, with `(diverged in k = N)` or `(stopped after k = N)` when it
+    /// stopped early.
     #[must_use]
     pub fn label(&self) -> String {
         match (&self.failure, self.iterations.last()) {
+            (_, Some(m)) if m.diverged => format!("{} (diverged in k = {})", self.name, m.k),
             (None, _) => self.name.clone(),
             (Some(_), Some(m)) => format!("{} (stopped after k = {})", self.name, m.k),
             (Some(_), None) => format!("{} (stopped in k = 1)", self.name),
@@ -62,6 +80,9 @@ pub struct Summary {
     /// supervisor when it cuts them back to the last complete iteration).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub record_ends: Option<String>,
+    /// The `--set KEY=VALUE` settings the run applied over `config`, in order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub settings: Vec<String>,
 }
 
 /// What [`Summary::metrics_over`] says.
@@ -73,6 +94,10 @@ const TRACE_HEADER: &str =
 
 /// Header of `iterations.csv`.
 pub(crate) const ITERATIONS_HEADER: &str = "controller,kind,k,rmse_x_mm,rmse_y_mm,rmse_z_mm,maxae_x_mm,maxae_y_mm,maxae_z_mm,\
+rmse_q1_rad,rmse_q2_rad,rmse_q3_rad,torque_rms_1_nm,torque_rms_2_nm,torque_rms_3_nm,torque_max_nm,torque_limit_hits,samples,skipped,diverged";
+
+/// Header of `iterations.csv` in format 1 and before (no `diverged` column).
+pub(crate) const ITERATIONS_HEADER_1: &str = "controller,kind,k,rmse_x_mm,rmse_y_mm,rmse_z_mm,maxae_x_mm,maxae_y_mm,maxae_z_mm,\
 rmse_q1_rad,rmse_q2_rad,rmse_q3_rad,torque_rms_1_nm,torque_rms_2_nm,torque_rms_3_nm,torque_max_nm,torque_limit_hits,samples,skipped";
 
 /// Makes sure `dir` can take a run's files before anything runs: creates it (and
@@ -148,6 +173,8 @@ pub struct RunHeader {
     pub seed: u64,
     /// Control period (s).
     pub period_s: f64,
+    /// The `--set` settings over the config.
+    pub settings: Vec<String>,
 }
 
 impl RunHeader {
@@ -158,6 +185,7 @@ impl RunHeader {
             cell: s.cell.clone(),
             seed: s.seed,
             period_s: s.period_s,
+            settings: s.settings.clone(),
         }
     }
 }
@@ -336,6 +364,7 @@ impl RunWriter {
                 metrics_over: METRICS_OVER.to_string(),
                 controllers: Vec::new(),
                 record_ends: None,
+                settings: header.settings,
             },
             fault: Fault::default(),
             line: String::with_capacity(512),
@@ -482,7 +511,7 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
 fn iterations_row(s: &mut String, name: &str, kind: &str, m: &IterationMetrics) {
     let _ = writeln!(
         s,
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         name,
         kind,
         m.k,
@@ -501,7 +530,8 @@ fn iterations_row(s: &mut String, name: &str, kind: &str, m: &IterationMetrics) 
         m.torque_max_nm,
         m.torque_limit_hits,
         m.samples,
-        m.skipped_samples
+        m.skipped_samples,
+        u8::from(m.diverged)
     );
 }
 
@@ -540,6 +570,7 @@ mod tests {
             cell: "case".into(),
             seed: 1,
             period_s: 0.001,
+            settings: Vec::new(),
         }
     }
 
@@ -672,6 +703,7 @@ mod tests {
             metrics_over: METRICS_OVER.into(),
             controllers: vec![c],
             record_ends: None,
+            settings: Vec::new(),
         };
         let e = write_run(&d, &summary).unwrap_err();
         assert!(

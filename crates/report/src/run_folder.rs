@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 pub use crate::output::{ControllerResult, Summary};
 
 /// The format of `summary.json` and `latency.json` this build writes.
-pub const FORMAT: u32 = 1;
+pub const FORMAT: u32 = 2;
 
 /// `summary.json`.
 pub const SUMMARY: &str = "summary.json";
@@ -155,7 +155,10 @@ pub fn iteration_rows(dir: &Path) -> Result<Vec<(String, u32)>, RunFolderError> 
         source,
     })?;
     let mut lines = text.lines();
-    if lines.next() != Some(crate::output::ITERATIONS_HEADER) {
+    let header = lines.next();
+    if header != Some(crate::output::ITERATIONS_HEADER)
+        && header != Some(crate::output::ITERATIONS_HEADER_1)
+    {
         return Err(RunFolderError::Invalid {
             file,
             detail: "not the header of iterations.csv".into(),

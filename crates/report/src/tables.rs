@@ -79,7 +79,7 @@ pub fn side_by_side(results: &[ControllerResult]) -> String {
             );
         }
         if let Some(f) = &r.failure {
-            let _ = writeln!(s, "{:<12} stopped: {f}", r.name);
+            let _ = writeln!(s, "{:<12} {}: {f}", r.name, r.ended());
         }
     }
     s.push_str("(errors in mm, torques in N·m; τ hits = samples clipped at the torque limit)\n");

@@ -349,6 +349,12 @@ impl Logger {
             cell: self.scenario.name.clone(),
             seed: self.scenario.seed,
             period_s: self.scenario.period,
+            settings: self
+                .scenario
+                .settings
+                .iter()
+                .map(ToString::to_string)
+                .collect(),
         };
         let began = self
             .files

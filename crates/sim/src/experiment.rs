@@ -55,6 +55,20 @@ pub struct RunError {
     pub kind: RunErrorKind,
 }
 
+impl RunError {
+    /// Whether the closed loop diverged: the robot left its workspace (or the
+    /// nominal model could not follow it there), the state or the command went
+    /// non-finite, or a command passed the limit. A result of the experiment
+    /// (a controller that cannot hold this robot), not a fault of the program.
+    #[must_use]
+    pub fn is_divergence(&self) -> bool {
+        match self.kind {
+            RunErrorKind::Plant(_) | RunErrorKind::Record(_) => true,
+            RunErrorKind::Control(e) => !matches!(e, ControlError::SampleOutOfRange { .. }),
+        }
+    }
+}
+
 /// Runs iterations `1..=iterations` of `controller` on `plant` along `references`,
 /// one cycle at a time in the order of the process set: the plant publishes its
 /// state, the controller computes the command from state and setpoint, the plant

@@ -269,6 +269,11 @@ pub(crate) fn spawn(
         },
     };
     cmd.arg("--config").arg(&plan.config);
+    // The run's `--set` settings: every process reads the config as the
+    // supervisor did.
+    for s in &scenario.settings {
+        cmd.arg("--set").arg(s.to_string());
+    }
     if let Some(by) = awake {
         cmd.env(AWAKE_ENV, by.env_value());
     }

@@ -93,6 +93,7 @@ mod tests {
         let summary = serde_json::to_string(&run_folder::Summary {
             format: run_folder::FORMAT,
             mode: "lockstep".into(),
+            settings: Vec::new(),
             config: "c.toml".into(),
             cell: "c".into(),
             seed: 1,
