@@ -31,7 +31,7 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
             "--round-trips",
             "1",
             "--config",
-            config("case1.toml").to_str().unwrap(),
+            config("case1-delta-model.toml").to_str().unwrap(),
             "--json",
             json.to_str().unwrap(),
             "--markdown",
@@ -386,7 +386,7 @@ fn bench_refuses_zero_round_trips() {
             "--round-trips",
             "0",
             "--config",
-            config("case1.toml").to_str().unwrap(),
+            config("case1-delta-model.toml").to_str().unwrap(),
         ],
     );
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));

@@ -62,7 +62,7 @@ fn lost(out: &Path) -> u64 {
 fn the_shipped_lockstep_cell_beside_a_busy_loop_per_core_completes_equal_to_sim() {
     let _turn = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
-    let cfg = shipped_config("case1.toml", dir.path(), &unique("busy_ls"), "");
+    let cfg = shipped_config("case1-delta-model.toml", dir.path(), &unique("busy_ls"), "");
     let (r, out) = {
         let _load = Load::per_core();
         run_config(dir.path(), "run", &cfg, 10, "out")

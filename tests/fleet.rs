@@ -184,7 +184,7 @@ fn a_viewer_sees_two_cells_side_by_side_each_iteration_once_and_a_killed_cell_lo
     // A long cell, killed mid-run; a short one that completes beside it.
     let long_dir = tempfile::tempdir().unwrap();
     let long_name = unique("fleet_long");
-    let long_cfg = shipped_config("case1.toml", long_dir.path(), &long_name, "");
+    let long_cfg = shipped_config("case1-delta-model.toml", long_dir.path(), &long_name, "");
     let (mut long, _) = start_cell(long_dir.path(), &long_cfg, 500, &["--fleet", &fl]);
     let long_id = format!("line/{long_name}");
     viewer.wait_for(Duration::from_secs(30), "iteration of the long cell", |v| {
@@ -194,7 +194,7 @@ fn a_viewer_sees_two_cells_side_by_side_each_iteration_once_and_a_killed_cell_lo
     let short_dir = tempfile::tempdir().unwrap();
     let short_name = unique("fleet_short");
     let short_cfg = shipped_config(
-        "case1.toml",
+        "case1-delta-model.toml",
         short_dir.path(),
         &short_name,
         "[fleet]\nsite = \"line2\"\n",
@@ -241,7 +241,7 @@ fn a_viewer_sees_two_cells_side_by_side_each_iteration_once_and_a_killed_cell_lo
 fn a_router_killed_mid_run_changes_nothing_and_the_cell_reconnects_when_it_returns() {
     let dir = tempfile::tempdir().unwrap();
     let name = unique("fleet_router");
-    let cfg = shipped_config("case1.toml", dir.path(), &name, "");
+    let cfg = shipped_config("case1-delta-model.toml", dir.path(), &name, "");
     let port = free_port();
     let first = Viewer::start(port);
     let iterations = 90;
@@ -282,7 +282,7 @@ fn a_router_killed_mid_run_changes_nothing_and_the_cell_reconnects_when_it_retur
 fn a_cell_answers_a_summary_query_and_refuses_a_remote_stop_without_consent() {
     let dir = tempfile::tempdir().unwrap();
     let name = unique("fleet_refuse");
-    let cfg = shipped_config("case1.toml", dir.path(), &name, "");
+    let cfg = shipped_config("case1-delta-model.toml", dir.path(), &name, "");
     let port = free_port();
     let viewer = Viewer::start(port);
     let fl = endpoint(port);
@@ -331,7 +331,7 @@ fn a_remote_stop_is_taken_only_on_the_control_endpoint_from_an_authenticated_use
         "[fleet]\nsite = \"l1\"\nconnect = [\"{}\"]\nremote_stop = true\ncontrol = [\"{control}\"]\nusers_file = \"users.txt\"\n",
         endpoint(port)
     );
-    let cfg = shipped_config("case1.toml", d, &name, &fleet_section);
+    let cfg = shipped_config("case1-delta-model.toml", d, &name, &fleet_section);
     let viewer = Viewer::start(port);
     let (mut cell, out) = start_cell(d, &cfg, 500, &[]);
     let id = format!("l1/{name}");
@@ -491,7 +491,7 @@ fn a_cell_in_one_network_namespace_reports_to_a_fleet_in_another_over_a_veth_pai
     let dir = tempfile::tempdir().unwrap();
     let name = unique("fleet_netns");
     let cfg = shipped_config(
-        "case1.toml",
+        "case1-delta-model.toml",
         dir.path(),
         &name,
         &format!("[fleet]\nsite = \"ns\"\nconnect = [\"{router}\"]\n"),
@@ -543,14 +543,14 @@ fn sixteen_cells_into_one_view() {
         let d = dir.path().join(format!("c{n}"));
         std::fs::create_dir_all(&d).unwrap();
         let name = unique(&format!("fleet16_{n}"));
-        let cfg = shipped_config("case1.toml", &d, &name, "");
+        let cfg = shipped_config("case1-delta-model.toml", &d, &name, "");
         let (sup, _) = start_cell(&d, &cfg, iterations, &["--fleet", &fl]);
         cells.push((format!("line/{name}"), sup));
     }
     let vd = dir.path().join("victim");
     std::fs::create_dir_all(&vd).unwrap();
     let victim_name = unique("fleet16_victim");
-    let vcfg = shipped_config("case1.toml", &vd, &victim_name, "");
+    let vcfg = shipped_config("case1-delta-model.toml", &vd, &victim_name, "");
     let (mut victim, _) = start_cell(&vd, &vcfg, 500, &["--fleet", &fl]);
     let victim_id = format!("line/{victim_name}");
     for (id, sup) in &mut cells {
@@ -591,7 +591,7 @@ fn sixteen_cells_into_one_view() {
 fn the_table_shows_each_cell_with_its_state_and_figures() {
     let dir = tempfile::tempdir().unwrap();
     let name = unique("fleet_table");
-    let cfg = shipped_config("case1.toml", dir.path(), &name, "");
+    let cfg = shipped_config("case1-delta-model.toml", dir.path(), &name, "");
     let port = free_port();
     let view = Command::new(common::exe())
         .args(["fleet", "--listen", &endpoint(port), "--seconds", "6"])
@@ -632,7 +632,7 @@ fn a_fleet_that_cannot_start_leaves_the_cell_running() {
         "[fleet]\nconnect = [\"{}\"]\nremote_stop = true\ncontrol = [\"{control}\"]\nusers_file = \"users.txt\"\n",
         endpoint(free_port())
     );
-    let cfg = shipped_config("case1.toml", d, &name, &fleet_section);
+    let cfg = shipped_config("case1-delta-model.toml", d, &name, &fleet_section);
     let (mut cell, out) = start_cell(d, &cfg, 5, &[]);
     assert_eq!(cell.wait(), Some(0), "{}", cell.text());
     let text = cell.text();
@@ -673,12 +673,12 @@ fn a_router_with_users_sees_only_the_cells_that_authenticate() {
     let ok_name = unique("fleet_auth_ok");
     let no_name = unique("fleet_auth_no");
     let ok_cfg = shipped_config(
-        "case1.toml",
+        "case1-delta-model.toml",
         &ok_dir,
         &ok_name,
         &section("user = \"cell\"\npassword_file = \"pw.txt\"\n"),
     );
-    let no_cfg = shipped_config("case1.toml", &no_dir, &no_name, &section(""));
+    let no_cfg = shipped_config("case1-delta-model.toml", &no_dir, &no_name, &section(""));
     let (mut no, _) = start_cell(&no_dir, &no_cfg, 5, &[]);
     let (mut ok, _) = start_cell(&ok_dir, &ok_cfg, 5, &[]);
     assert_eq!(ok.wait(), Some(0), "{}", ok.text());
@@ -703,7 +703,7 @@ fn a_healthy_cell_beside_a_busy_loop_per_core_is_never_marked_lost() {
     let _load = common::load::Load::per_core();
     let dir = tempfile::tempdir().unwrap();
     let name = unique("fleet_load");
-    let cfg = shipped_config("case1.toml", dir.path(), &name, "");
+    let cfg = shipped_config("case1-delta-model.toml", dir.path(), &name, "");
     let port = free_port();
     let viewer = Viewer::start(port);
     let (mut cell, out) = start_cell(dir.path(), &cfg, 20, &["--fleet", &endpoint(port)]);

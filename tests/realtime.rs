@@ -50,7 +50,7 @@ struct Stalled {
 
 /// Case 1 exactly as shipped (its 80 ms hang timeout included), with `extra`.
 fn shipped(dir: &Path, name: &str, extra: &str) -> std::path::PathBuf {
-    shipped_config("case1.toml", dir, name, extra)
+    shipped_config("case1-delta-model.toml", dir, name, extra)
 }
 
 /// Runs `iterations` realtime iterations of cell `tag` (`config` of it with
@@ -356,7 +356,7 @@ fn a_role_asked_to_keep_its_core_awake_does_and_says_so() {
     // Lockstep (no deadline a busy machine could break), the plant's core awake
     // and only it: one core of the machine's two, so by the plant's busy loop.
     let cfg = shipped_config(
-        "case1.toml",
+        "case1-delta-model.toml",
         dir.path(),
         &unique("awake"),
         "[process.plant]\nkeep_awake = true\n[process.logger]\nkeep_awake = false\n",

@@ -17,13 +17,51 @@ fn controller<'a>(s: &'a serde_json::Value, name: &str) -> &'a serde_json::Value
 }
 
 #[test]
-fn case1_model_based_ilc_converges_and_beats_both_baselines() {
+fn case1_in_the_fitted_reading_comes_within_its_score_of_the_paper_and_pid_does_not_learn() {
     let dir = tempfile::tempdir().unwrap();
     let (o, out) = sim(dir.path(), "case1.toml", "case1", &[]);
     assert!(o.status.success(), "{}", stderr(&o));
     let s = summary(&out);
-    assert_eq!(s["mode"], "sim");
     assert_eq!(s["cell"], "case1");
+    // The paper's fitted Case 1 numbers, ours beside them: the geometric mean of
+    // the ratios (≥ 1) is the score `deltacell fit` found for this reading.
+    let metric = |c: &str, k: u32, m: deltacell_fit::Metric| {
+        let it = &controller(&s, c)["iterations"][k as usize - 1];
+        let (key, axis) = match m {
+            deltacell_fit::Metric::RmseX => ("rmse_mm", "x"),
+            deltacell_fit::Metric::MaxaeX => ("maxae_mm", "x"),
+            deltacell_fit::Metric::RmseZ => ("rmse_mm", "z"),
+            deltacell_fit::Metric::MaxaeZ => ("maxae_mm", "z"),
+        };
+        it[key][axis].as_f64().unwrap()
+    };
+    let logs: Vec<f64> = deltacell_fit::target::paper()
+        .iter()
+        .filter(|t| t.fitted)
+        .map(|t| (metric(&t.kind, t.k, t.metric) / t.value).ln().abs())
+        .collect();
+    assert_eq!(logs.len(), 11);
+    let score = (logs.iter().sum::<f64>() / 11.0).exp();
+    assert!(score < 1.7, "{score:.3}× off the paper's Case 1");
+    for axis in ["x", "z"] {
+        let first = rmse(&s, "mbilc", 1, axis);
+        let last = rmse(&s, "mbilc", 90, axis);
+        assert!(first / last > 10.0, "mbilc {axis}: {first} -> {last} mm");
+        for k in 1..=90 {
+            let r = rmse(&s, "pid", k, axis);
+            assert!((r / first - 1.0).abs() < 0.1, "pid {axis} at {k}: {r} vs {first}");
+        }
+    }
+}
+
+#[test]
+fn the_delta_model_reading_model_based_ilc_converges_and_beats_both_baselines() {
+    let dir = tempfile::tempdir().unwrap();
+    let (o, out) = sim(dir.path(), "case1-delta-model.toml", "case1", &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = summary(&out);
+    assert_eq!(s["mode"], "sim");
+    assert_eq!(s["cell"], "case1-delta-model");
     for axis in ["x", "z"] {
         let first = rmse(&s, "mbilc", 1, axis);
         let last = rmse(&s, "mbilc", 90, axis);
@@ -74,7 +112,7 @@ fn trace_holds_the_traced_iterations_at_full_precision() {
     let dir = tempfile::tempdir().unwrap();
     let (o, out) = sim(
         dir.path(),
-        "case1.toml",
+        "case1-delta-model.toml",
         "t",
         &["--controller", "mbilc", "--iterations", "12"],
     );
@@ -149,18 +187,130 @@ fn same_seed_gives_identical_files_and_another_seed_another_disturbance() {
 }
 
 #[test]
-fn a_controller_that_drives_the_robot_out_of_its_workspace_is_reported_with_its_results() {
+fn a_diverging_controller_is_a_result_marked_in_every_file_and_the_others_go_on() {
     // Case 2 with the paper's PD-ILC gains and I_m = 0.3: the baseline diverges and
-    // the plant stops it when the arms can no longer be assembled.
+    // the plant stops it when the arms can no longer be assembled. That is the
+    // experiment's finding: exit 0, its last iteration marked, the others run on.
     let dir = tempfile::tempdir().unwrap();
-    let (o, out) = sim(dir.path(), "case2.toml", "c2", &["--controller", "pdilc"]);
-    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    assert!(stderr(&o).contains("pdilc: iteration"), "{}", stderr(&o));
+    let (o, out) = sim(dir.path(), "case2.toml", "c2", &["--iterations", "60"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(text.contains("pdilc diverged in iteration"), "{text}");
     let s = summary(&out);
     let c = controller(&s, "pdilc");
-    let done = c["iterations"].as_array().unwrap().len();
-    assert!(done > 1 && done < 90);
+    let its = c["iterations"].as_array().unwrap();
+    let last = its.last().unwrap();
+    assert_eq!(last["diverged"], true, "{last}");
+    assert!(its[..its.len() - 1].iter().all(|m| m.get("diverged").is_none()));
+    let k = last["k"].as_u64().unwrap();
+    assert!(k > 1 && k < 60, "diverged in {k}");
+    assert!(last["samples"].as_u64().unwrap() < 800, "{last}");
     assert!(c["failure"].as_str().unwrap().contains("workspace"));
+    for other in ["mbilc", "pid"] {
+        assert_eq!(controller(&s, other)["iterations"].as_array().unwrap().len(), 60);
+    }
+    // iterations.csv: the same row, its `diverged` column 1, every other 0.
+    let csv = std::fs::read_to_string(out.join("iterations.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == "diverged").unwrap();
+    let marked: Vec<(String, String)> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|f| f[col] == "1")
+        .map(|f| (f[0].to_string(), f[2].to_string()))
+        .collect();
+    assert_eq!(marked, [("pdilc".to_string(), k.to_string())]);
+    // The report names it.
+    let r = run(dir.path(), &["report", out.to_str().unwrap()]);
+    assert!(r.status.success(), "{}", stderr(&r));
+    assert!(String::from_utf8_lossy(&r.stdout).contains("pdilc        diverged:"));
+    // --strict makes it a failure again.
+    let (o, _) = sim(
+        dir.path(),
+        "case2.toml",
+        "c2s",
+        &["--iterations", "60", "--controller", "pdilc", "--strict"],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("pdilc: iteration"), "{}", stderr(&o));
+}
+
+#[test]
+fn set_overlays_the_config_and_refuses_a_bad_key_or_value_in_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let refused = |args: &[&str], want: &str| {
+        let (o, _) = sim(dir.path(), "case1.toml", "bad", args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert_eq!(e.trim_end().lines().count(), 1, "{e}");
+        assert!(e.contains(want), "{args:?}: {e}");
+    };
+    refused(
+        &["--set", "trajectory.leg_duraton_s=0.6"],
+        "--set trajectory.leg_duraton_s=0.6: unknown field `leg_duraton_s`",
+    );
+    refused(
+        &["--set", "trajectory.leg_duration_s=abc"],
+        "--set trajectory.leg_duration_s=abc: invalid type: string \"abc\", expected f64",
+    );
+    refused(
+        &["--set", "controller.pid.kp=-1"],
+        "--set controller.pid.kp=-1: `controller[1].kp`: -1 is out of range",
+    );
+    refused(
+        &["--set", "controller.nope.kp=1"],
+        "--set controller.nope.kp=1: no [[controller]] named \"nope\"",
+    );
+    // A setting runs as the file would: the legs' durations make the samples.
+    let (o, out) = sim(
+        dir.path(),
+        "case1.toml",
+        "set",
+        &[
+            "--iterations",
+            "2",
+            "--controller",
+            "pid",
+            "--set",
+            "trajectory.out_duration_s=0.5",
+            "--set",
+            "controller.*.gain_unit=deg",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = summary(&out);
+    assert_eq!(
+        s["settings"],
+        serde_json::json!(["trajectory.out_duration_s=0.5", "controller.*.gain_unit=deg"])
+    );
+    let m = &controller(&s, "pid")["iterations"][0];
+    assert_eq!(m["samples"], 900);
+    // Gains per degree: 57× stiffer than the paper's per radian, far better.
+    assert!(m["rmse_mm"]["x"].as_f64().unwrap() < 10.0, "{m}");
+}
+
+#[test]
+fn a_config_whose_stem_is_not_a_cell_name_runs_under_one_made_from_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("case1.v2.toml");
+    std::fs::copy(config("case1.toml"), &cfg).unwrap();
+    let out = dir.path().join("out");
+    let o = run(
+        dir.path(),
+        &[
+            "sim",
+            cfg.to_str().unwrap(),
+            "--iterations",
+            "1",
+            "--controller",
+            "pid",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(summary(&out)["cell"], "case1_v2");
 }
 
 #[test]

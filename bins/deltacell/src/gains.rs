@@ -8,8 +8,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Args;
 use deltacell_config::{ControllerGains, Scenario};
-use deltacell_control::gains::{self, DeriveInputs, GainReport, TheoremConstants};
-use deltacell_model::Delta;
+use deltacell_control::gains::{self, GainReport, TheoremConstants};
 use serde_json::{Value, json};
 
 use crate::{Failure, print_out};
@@ -74,8 +73,9 @@ pub(crate) fn run(args: &GainsArgs) -> Result<(), Failure> {
 
     let configured = gains::check(&mbilc, &scenario.theorem);
     let derived = if args.derive {
-        let constants =
-            derive(&scenario).context("deriving the theorem's constants from the model")?;
+        let constants = scenario
+            .derive_theorem_constants()
+            .context("deriving the theorem's constants from the model")?;
         Some(gains::check(&mbilc, &constants))
     } else {
         None
@@ -116,24 +116,6 @@ pub(crate) fn run(args: &GainsArgs) -> Result<(), Failure> {
         print_out(&text);
     }
     Ok(())
-}
-
-/// The bounds of the nominal model along the configured path, with the largest
-/// payload of the schedule on the actual robot.
-fn derive(scenario: &Scenario) -> Result<TheoremConstants, deltacell_model::KinematicsError> {
-    let nominal = scenario.nominal_robot();
-    let mut actual = Delta::new(scenario.robot);
-    let max_payload = (1..=scenario.iterations)
-        .map(|k| scenario.plant.payload_at(k))
-        .fold(0.0, f64::max);
-    actual.set_payload(max_payload);
-    gains::derive_constants(&DeriveInputs {
-        nominal: &nominal,
-        actual: &actual,
-        references: &scenario.references,
-        disturbance_amplitude: scenario.plant.disturbance.amplitude,
-        gamma_margin: scenario.theorem.gamma_margin,
-    })
 }
 
 fn constants_json(c: &TheoremConstants) -> Value {

@@ -3,6 +3,7 @@
 
 mod bench;
 mod chaos;
+mod fit;
 mod fleet;
 mod gains;
 mod plot;
@@ -69,6 +70,11 @@ enum Command {
     /// Draw the paper's figures from a run folder (SVG or PNG): errors per
     /// iteration, tracking error, torques, path, and the loop timing of a realtime run.
     Plot(plot::PlotArgs),
+    /// Which reading of the paper's gaps reproduces its numbers: a seeded search
+    /// over config keys (knobs) against its Case 1 numbers, with Table 2 from
+    /// k = 30 and the Case 2 claims held out; writes fit.json, fit.md,
+    /// best.toml and profiles.svg.
+    Fit(fit::FitArgs),
     /// Print a run folder's tables (the paper's Table 2 layout, the controllers side
     /// by side, the timing) and write its index.html; or sweep the robust term μ.
     Report(report::ReportArgs),
@@ -128,6 +134,7 @@ fn main() -> ExitCode {
         Command::SoakHog(args) => chaos::hog(&args),
         Command::Plot(args) => plot::run(&args),
         Command::Report(args) => report::run(&args),
+        Command::Fit(args) => fit::run(&args),
         Command::Fleet(args) => fleet::run(&args),
     };
     match result {

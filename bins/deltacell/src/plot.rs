@@ -3,8 +3,10 @@
 use std::path::{Path, PathBuf};
 
 use clap::{Args, ValueEnum};
-use deltacell_config::Scenario;
-use deltacell_figures::{Figure, Format, Options, PayloadMark, Run, render, write_figures};
+use deltacell_config::{Scenario, Setting};
+use deltacell_figures::{
+    Figure, Format, Options, PaperPoint, PayloadMark, Run, render, write_figures,
+};
 use deltacell_report::check_output_dir;
 
 use crate::{Failure, print_out};
@@ -41,7 +43,13 @@ pub(crate) fn load_run(dir: &Path) -> Result<Run, Failure> {
 /// The payload schedule of the config the run names in `summary.json`, or `None`
 /// (said on stderr) if that config cannot be read as a scenario any more.
 pub(crate) fn payload_of(run: &Run) -> Option<Vec<PayloadMark>> {
-    match Scenario::load(Path::new(&run.summary.config)) {
+    let settings: Vec<Setting> = run
+        .summary
+        .settings
+        .iter()
+        .filter_map(|s| s.parse().ok())
+        .collect();
+    match Scenario::load_with(Path::new(&run.summary.config), &settings) {
         Ok(s) => Some(
             s.plant
                 .payload
@@ -61,6 +69,37 @@ pub(crate) fn payload_of(run: &Run) -> Option<Vec<PayloadMark>> {
             None
         }
     }
+}
+
+/// The paper's numbers that belong on a run with this payload schedule: Case 1's
+/// (and Table 2's before the payload) on a run without one, Table 2's on a run
+/// with one; none where the schedule is unknown.
+pub(crate) fn paper_points(payload: Option<&[PayloadMark]>) -> Vec<PaperPoint> {
+    use deltacell_fit::{Case, Metric};
+    let Some(payload) = payload else {
+        return Vec::new();
+    };
+    deltacell_fit::target::paper()
+        .into_iter()
+        .filter(|t| {
+            if payload.is_empty() {
+                t.case == Case::Case1
+            } else {
+                t.case == Case::Case2 || (t.kind == "mbilc" && t.k < 30)
+            }
+        })
+        .map(|t| PaperPoint {
+            panel: match t.metric {
+                Metric::RmseX => 0,
+                Metric::RmseZ => 1,
+                Metric::MaxaeX => 2,
+                Metric::MaxaeZ => 3,
+            },
+            kind: t.kind,
+            k: t.k,
+            value: t.value,
+        })
+        .collect()
 }
 
 /// Draws every figure of `run` in memory, then writes each into `out` atomically;
@@ -83,9 +122,11 @@ pub(crate) fn run(args: &PlotArgs) -> Result<(), Failure> {
         FormatArg::Svg => Format::Svg,
         FormatArg::Png => Format::Png,
     };
+    let payload = payload_of(&run);
     let options = Options {
         format,
-        payload: payload_of(&run),
+        paper: paper_points(payload.as_deref()),
+        payload,
     };
     let written = draw(&run, &options, &out)?;
     let names: Vec<&str> = written.iter().map(|f| f.file.as_str()).collect();

@@ -9,9 +9,7 @@ use deltacell_config::{ControllerGains, ControllerSpec, Scenario};
 use deltacell_control::Robust;
 use deltacell_figures::tables::{self, Table};
 use deltacell_figures::{Format, write_atomic};
-use deltacell_model::Delta;
-use deltacell_report::{IterationMetrics, Recorder, SampleRecord, check_output_dir};
-use deltacell_sim::{Event, Plant, run_iterations};
+use deltacell_report::{IterationMetrics, check_output_dir};
 
 use crate::sim::{apply_overrides, select};
 use crate::{Failure, plot, print_out};
@@ -75,9 +73,11 @@ fn report(dir: &Path, markdown: bool) -> Result<(), Failure> {
     let figures_dir = dir.join("figures");
     check_output_dir(&figures_dir).map_err(|e| Failure::Input(e.to_string()))?;
     print_out(&tables::report(&run, markdown));
+    let payload = plot::payload_of(&run);
     let options = deltacell_figures::Options {
         format: Format::Svg,
-        payload: plot::payload_of(&run),
+        paper: plot::paper_points(payload.as_deref()),
+        payload,
     };
     let payload_known = options.payload.is_some();
     let figures = plot::draw(&run, &options, &figures_dir)?;
@@ -88,7 +88,7 @@ fn report(dir: &Path, markdown: bool) -> Result<(), Failure> {
             run.summary.config
         ));
     }
-    let html = deltacell_figures::html::index(&run, &figures, "figures", &notes);
+    let html = deltacell_figures::html::index(&run, &figures, "figures", &notes, &options.paper);
     let index = dir.join("index.html");
     write_atomic(&index, html.as_bytes()).map_err(|e| Failure::Run(e.into()))?;
     eprintln!(
@@ -187,46 +187,12 @@ fn run_case(scenario: &Scenario, spec: &ControllerSpec, case: Case) -> Outcome {
         g.robust = case.robust;
     }
     let last = scenario.iterations;
-    let mut plant = Plant::new(scenario.robot, scenario.plant.clone());
-    let mut controller = scenario.build_controller(&spec);
-    let mut recorder = Recorder::new(
-        Delta::new(scenario.robot),
-        &[last],
-        last,
-        scenario.references.len(),
-    );
-    let outcome = run_iterations(
-        &mut controller,
-        &mut plant,
-        &scenario.references,
-        last,
-        |event| {
-            match event {
-                Event::Sample {
-                    reference,
-                    state,
-                    applied,
-                    ..
-                } => recorder.sample(&SampleRecord {
-                    k: state.k,
-                    i: state.i,
-                    t: state.t,
-                    q_ref: reference.q,
-                    x_ref: reference.x,
-                    q: state.q,
-                    tau: applied.torque,
-                    limited: applied.limited,
-                    skipped: false,
-                })?,
-                Event::IterationEnd { k } => {
-                    recorder.end_iteration(k);
-                }
-            }
-            Ok(())
-        },
-    );
-    let (iterations, trace) = recorder.into_parts();
-    let completed = iterations.last().is_some_and(|m| m.k == last);
+    // The loop `sim` runs, tracing the last iteration for its chatter.
+    let run = deltacell_fit::eval::run_controller(scenario, &spec, &[last]);
+    let (iterations, trace) = (run.iterations, run.trace);
+    let completed = iterations
+        .last()
+        .is_some_and(|m| m.k == last && !m.diverged);
     let chatter = (completed && trace.len() > 1).then(|| {
         let steps: f64 = trace
             .windows(2)
@@ -237,7 +203,7 @@ fn run_case(scenario: &Scenario, spec: &ControllerSpec, case: Case) -> Outcome {
     Outcome {
         iterations,
         chatter,
-        failure: outcome.err().map(|e| e.to_string()),
+        failure: run.failure,
     }
 }
 
@@ -293,7 +259,7 @@ fn sweep(args: &ReportArgs, cfg: &Path) -> Result<(), Failure> {
     let at = |o: &Outcome, k: u32, f: fn(&IterationMetrics) -> f64| {
         o.iterations
             .iter()
-            .find(|m| m.k == k)
+            .find(|m| m.k == k && !m.diverged)
             .map_or("-".to_string(), |m| format!("{:.3}", f(m)))
     };
     let mut rows = Vec::new();

@@ -21,7 +21,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use deltacell_config::Scenario;
+use deltacell_config::{Scenario, Setting};
 use deltacell_report::run_folder;
 use deltacell_runtime::monotonic_ns;
 use deltacell_supervisor::{Cause, CauseKind};
@@ -383,6 +383,8 @@ pub struct CampaignReport {
 struct Ctx<'a> {
     opts: &'a CampaignOptions,
     config: PathBuf,
+    /// `--set` arguments of every run of the campaign (`--cell`'s name).
+    settings: Vec<String>,
     cell: String,
     prefix: String,
     root: PathBuf,
@@ -467,34 +469,17 @@ pub fn campaign(
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(format!("{cell}-chaos")));
-    // Another cell name: a copy of the config with `[cell] name` set, validated
-    // before anything is written.
-    let (config, scenario) = match &opts.cell {
-        None => (opts.config.clone(), original),
+    // Another cell name: the config with `--set cell.name=<name>`, which the
+    // supervisor hands every role it starts; validated before anything is written.
+    let config = opts.config.clone();
+    let scenario = match &opts.cell {
+        None => original,
         Some(name) => {
-            let mut doc = deltacell_config::read_table(&opts.config)?;
-            let cell_table = doc
-                .entry("cell")
-                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-            if let toml::Value::Table(t) = cell_table {
-                t.insert("name".into(), toml::Value::String(name.clone()));
-            }
-            let copy_text = toml::to_string(&doc).map_err(|source| ChaosError::SerializeCopy {
+            let rename = Setting::new("cell.name", toml::Value::String(name.clone()));
+            Scenario::load_with(&opts.config, &[rename]).map_err(|source| ChaosError::Cell {
                 cell: name.clone(),
                 source,
-            })?;
-            let copy = out.join(format!("{name}.toml"));
-            let s =
-                Scenario::from_toml_str(&copy, &copy_text).map_err(|source| ChaosError::Cell {
-                    cell: name.clone(),
-                    source,
-                })?;
-            create_dir(&out)?;
-            std::fs::write(&copy, copy_text).map_err(|source| ChaosError::Write {
-                path: copy.clone(),
-                source,
-            })?;
-            (copy, s)
+            })?
         }
     };
     create_dir(&out)?;
@@ -511,6 +496,11 @@ pub fn campaign(
         root,
         cell,
         config,
+        settings: scenario
+            .settings
+            .iter()
+            .flat_map(|s| ["--set".to_string(), s.to_string()])
+            .collect(),
         out,
         timing: scenario.timing,
         ready_timeout: Duration::from_nanos(scenario.timing.ready_timeout_ns),
@@ -652,7 +642,9 @@ impl<'a> Trial<'a> {
             &d.controller,
         ]
         .map(str::to_string)
-        .to_vec();
+        .into_iter()
+        .chain(ctx.settings.iter().cloned())
+        .collect();
         let stdout =
             File::create(dir.join("stdout.txt")).map_or_else(|_| Stdio::null(), Stdio::from);
         let events = dir.join("events.jsonl");
@@ -1280,7 +1272,9 @@ fn rerun(ctx: &Ctx<'_>, controller: &str, dir: &Path) -> (bool, f64, String) {
         &out.display().to_string(),
     ]
     .map(str::to_string)
-    .to_vec();
+    .into_iter()
+    .chain(ctx.settings.iter().cloned())
+    .collect();
     let started = Instant::now();
     let stdout =
         File::create(dir.join("rerun-stdout.txt")).map_or_else(|_| Stdio::null(), Stdio::from);

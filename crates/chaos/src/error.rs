@@ -7,7 +7,7 @@
 use std::io;
 use std::path::PathBuf;
 
-use deltacell_config::{ConfigError, ConfigFileError, MAX_ITERATIONS};
+use deltacell_config::{ConfigError, MAX_ITERATIONS};
 use thiserror::Error;
 
 use crate::campaign::ROLES;
@@ -58,18 +58,6 @@ pub enum ChaosError {
         config: PathBuf,
         /// The names it could be, as a list.
         expected: String,
-    },
-    /// The config cannot be read, or is not TOML (read to make the `--cell` copy).
-    #[error(transparent)]
-    ConfigFile(#[from] ConfigFileError),
-    /// The `--cell` copy of the config cannot be serialized.
-    #[error("--cell {cell:?}: cannot serialize the copy of the config")]
-    SerializeCopy {
-        /// The cell name.
-        cell: String,
-        /// Why.
-        #[source]
-        source: toml::ser::Error,
     },
     /// The config with `[cell] name = --cell` is not valid (a bad cell name).
     #[error("--cell {cell:?}")]
@@ -141,8 +129,6 @@ impl ChaosError {
             | Self::StallInLockstep
             | Self::StallOfAnotherRole
             | Self::UnknownController { .. }
-            | Self::ConfigFile(_)
-            | Self::SerializeCopy { .. }
             | Self::Cell { .. }
             | Self::TooLong { .. } => 2,
             Self::CreateDir { .. }

@@ -21,7 +21,7 @@ mod raw;
 mod scenario;
 
 pub use file::{ConfigFileError, read_table};
-pub use overlay::{Setting, SettingError};
+pub use overlay::{Setting, SettingError, apply_settings};
 
 pub use scenario::{
     AuxiliarySpec, ConfigError, ControllerGains, ControllerSpec, DEFAULT_LEASE_MS, DEFAULT_SITE,

@@ -107,9 +107,22 @@ impl Landed {
             k == key
                 || key.starts_with(&format!("{k}."))
                 || key.starts_with(&format!("{k}["))
+                // At a table above it: it made that table, or is the unknown key.
+                || k.starts_with(&format!("{key}."))
                 || (k.starts_with(key) && message.contains(&format!("`{last}`")))
         })
     }
+}
+
+/// Applies `settings` in order to the config table `doc`, as `--set` does, for
+/// a tool that writes the result as a file of its own (it is validated when
+/// that file is read).
+///
+/// # Errors
+/// The first setting that cannot land (a controller or payload that is not
+/// there, a key through a value that is not a table).
+pub fn apply_settings(doc: &mut toml::Table, settings: &[Setting]) -> Result<(), SettingError> {
+    apply(doc, settings).map(|_| ())
 }
 
 /// Applies `settings` in order to `doc`, the file's table.
@@ -117,11 +130,17 @@ impl Landed {
 /// # Errors
 /// One line naming the setting: a controller or payload that is not there, a
 /// key that runs through a value that is not a table.
-pub(crate) fn apply(doc: &mut toml::Table, settings: &[Setting]) -> Result<Vec<Landed>, String> {
+pub(crate) fn apply(
+    doc: &mut toml::Table,
+    settings: &[Setting],
+) -> Result<Vec<Landed>, SettingError> {
     settings
         .iter()
         .map(|s| {
-            let keys = apply_one(doc, s).map_err(|why| format!("--set {s}: {why}"))?;
+            let keys = apply_one(doc, s).map_err(|why| SettingError {
+                text: s.to_string(),
+                why,
+            })?;
             Ok(Landed {
                 setting: s.clone(),
                 keys,
@@ -274,13 +293,18 @@ mod tests {
         assert_eq!(doc["payload"][0]["mass_kg"].as_float(), Some(0.3));
         assert_eq!(doc["trajectory"]["transit"].as_str(), Some("bump"));
         let e = apply(&mut doc, &[set("controller.zz.kp=1")]).unwrap_err();
+        assert_eq!(e.text, "controller.zz.kp=1");
         assert_eq!(
-            e,
-            "--set controller.zz.kp=1: no [[controller]] named \"zz\": expected one of a, b, c or *"
+            e.to_string(),
+            "no [[controller]] named \"zz\": expected one of a, b, c or *"
         );
         let e = apply(&mut doc, &[set("payload.5.mass_kg=1")]).unwrap_err();
-        assert!(e.contains("1 [[payload]] entries"), "{e}");
+        assert!(e.to_string().contains("1 [[payload]] entries"), "{e}");
         let e = apply(&mut doc, &[set("trajectory.transit.x=1")]).unwrap_err();
-        assert!(e.contains("`trajectory.transit` is not a table"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("`trajectory.transit` is not a table"),
+            "{e}"
+        );
     }
 }

@@ -496,7 +496,8 @@ impl Scenario {
             key,
             detail,
         };
-        let landed = overlay::apply(&mut doc, settings).map_err(|d| fail(None, d))?;
+        let landed = overlay::apply(&mut doc, settings)
+            .map_err(|e| fail(None, format!("--set {}: {e}", e.text)))?;
         let blame = |key: &str, message: &str| {
             landed
                 .iter()
@@ -538,6 +539,31 @@ impl Scenario {
             ModelErrorScope::Mcg => self.nominal_robot(),
             ModelErrorScope::M => Delta::new(self.robot),
         }
+    }
+
+    /// The theorem's constants α, K_M, K_c1, K_c2, K_g, K_G, V_m and l_d estimated
+    /// from the nominal model along the configured path, with the largest payload
+    /// of the schedule on the actual robot (`gains --derive`).
+    ///
+    /// # Errors
+    /// A [`deltacell_model::KinematicsError`] if the model cannot be evaluated on
+    /// or next to the path.
+    pub fn derive_theorem_constants(
+        &self,
+    ) -> Result<TheoremConstants, deltacell_model::KinematicsError> {
+        let nominal = self.nominal_robot();
+        let mut actual = Delta::new(self.robot);
+        let max_payload = (1..=self.iterations)
+            .map(|k| self.plant.payload_at(k))
+            .fold(0.0, f64::max);
+        actual.set_payload(max_payload);
+        deltacell_control::gains::derive_constants(&deltacell_control::gains::DeriveInputs {
+            nominal: &nominal,
+            actual: &actual,
+            references: &self.references,
+            disturbance_amplitude: self.plant.disturbance.amplitude,
+            gamma_margin: self.theorem.gamma_margin,
+        })
     }
 
     /// A fresh instance of `spec`, sized for this scenario's iterations.

@@ -267,3 +267,54 @@ fn a_skipped_sample_keeps_the_last_measured_iterations_learning() {
         assert_ne!(measured.step(1, &s3, &r).unwrap(), after_skip, "{name}");
     }
 }
+
+#[test]
+fn pdilc_learning_from_the_current_error_adds_it_at_once_and_keeps_it() {
+    use deltacell_control::LearnFrom;
+    let robot = Delta::new(DeltaParams::default());
+    let g = PdIlcGains {
+        learn_from: LearnFrom::Current,
+        ..PdIlcGains::paper()
+    };
+    let mut c = PdIlc::new(g, 4);
+    let r = reference(&robot);
+    let (s1, s2) = (state(&r, 0.01, 0.2), state(&r, -0.004, 0.05));
+    let pd = |s: &JointState| {
+        let (e, ed) = (r.q - s.q, r.qd - s.qd);
+        (
+            g.kp.component_mul(&e) + g.kd.component_mul(&ed),
+            g.lambda.component_mul(&e) + g.gamma.component_mul(&ed),
+        )
+    };
+    // k = 1: u_1 = u_0 + Λq̃_1 + Γq̃̇_1 with u_0 = 0, in this very sample.
+    c.begin_iteration(1);
+    let tau1 = c.step(0, &s1, &r).unwrap();
+    let (fb1, learn1) = pd(&s1);
+    assert!((tau1 - (fb1 + learn1)).norm() < 1e-12);
+    // k = 2: u_2 = u_1 + Λq̃_2 + Γq̃̇_2.
+    c.begin_iteration(2);
+    let tau2 = c.step(0, &s2, &r).unwrap();
+    let (fb2, learn2) = pd(&s2);
+    assert!((tau2 - (fb2 + learn1 + learn2)).norm() < 1e-12);
+}
+
+#[test]
+fn baselines_with_gravity_compensation_add_the_nominal_gravity_torque() {
+    let nominal = Delta::new(DeltaParams::default().scaled(0.9));
+    let r = reference(&nominal);
+    let s = state(&r, 0.01, 0.2);
+    let g_n = nominal.gravity(&nominal.pose(&s.q).unwrap());
+    assert!(g_n.norm() > 0.1, "{g_n}");
+    let mut plain = Pid::new(PidGains::paper(), 1e-3);
+    let mut comp = Pid::new(PidGains::paper(), 1e-3).with_gravity(nominal);
+    plain.begin_iteration(1);
+    comp.begin_iteration(1);
+    let d = comp.step(0, &s, &r).unwrap() - plain.step(0, &s, &r).unwrap();
+    assert!((d - g_n).norm() < 1e-12, "{d} vs {g_n}");
+    let mut plain = PdIlc::new(PdIlcGains::paper(), 2);
+    let mut comp = PdIlc::new(PdIlcGains::paper(), 2).with_gravity(nominal);
+    plain.begin_iteration(1);
+    comp.begin_iteration(1);
+    let d = comp.step(0, &s, &r).unwrap() - plain.step(0, &s, &r).unwrap();
+    assert!((d - g_n).norm() < 1e-12, "{d} vs {g_n}");
+}

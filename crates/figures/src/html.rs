@@ -5,7 +5,7 @@
 use std::fmt::Write as _;
 
 use crate::data::Run;
-use crate::plot::Figure;
+use crate::plot::{Figure, PaperPoint};
 use crate::tables::{self, escape};
 
 const STYLE: &str = "body{font-family:sans-serif;margin:2em auto;max-width:1250px;color:#222;padding:0 1em}\
@@ -16,10 +16,16 @@ thead th{background:#f2f2f2}tbody th{text-align:left;font-weight:normal}\
 .note{color:#555;margin:.2em 0}.failure{color:#a00}\
 figure{margin:1.5em 0}figure img{max-width:100%;border:1px solid #ddd}figcaption{color:#555}";
 
-/// The page: a heading naming the run, the tables, then every figure of
-/// `figures` (linked as `<figures_dir>/<file>`).
+/// The page: a heading naming the run, the tables, the paper's numbers beside
+/// ours, then every figure of `figures` (linked as `<figures_dir>/<file>`).
 #[must_use]
-pub fn index(run: &Run, figures: &[Figure], figures_dir: &str, notes: &[String]) -> String {
+pub fn index(
+    run: &Run,
+    figures: &[Figure],
+    figures_dir: &str,
+    notes: &[String],
+    paper: &[PaperPoint],
+) -> String {
     let s = &run.summary;
     let mut h = String::new();
     let _ = write!(
@@ -49,6 +55,7 @@ pub fn index(run: &Run, figures: &[Figure], figures_dir: &str, notes: &[String])
     for t in tables::all(run) {
         h.push_str(&t.html());
     }
+    h.push_str(&beside_the_paper(run, paper));
     h.push_str("<h2>Figures</h2>\n");
     for f in figures {
         let src = format!("{figures_dir}/{}", f.file);
@@ -62,4 +69,38 @@ pub fn index(run: &Run, figures: &[Figure], figures_dir: &str, notes: &[String])
     }
     h.push_str("</body>\n</html>\n");
     h
+}
+
+/// The paper's numbers that this run's controllers have, ours and the ratio.
+fn beside_the_paper(run: &Run, paper: &[PaperPoint]) -> String {
+    const PANELS: [&str; 4] = ["RMSE x", "RMSE z", "MaxAE x", "MaxAE z"];
+    let mut rows = String::new();
+    for p in paper {
+        let Some(c) = run.summary.controllers.iter().find(|c| c.kind == p.kind) else {
+            continue;
+        };
+        let ours = c
+            .iterations
+            .iter()
+            .find(|m| m.k == p.k && !m.diverged)
+            .map(|m| [m.rmse_mm.x, m.rmse_mm.z, m.maxae_mm.x, m.maxae_mm.z][p.panel.min(3)]);
+        let (o, r) = ours.map_or_else(
+            || ("not reached".to_string(), "–".to_string()),
+            |v| (tables::fmt_value(v), format!("{:.2}×", v / p.value)),
+        );
+        let _ = writeln!(
+            rows,
+            "<tr><th>{} {} k = {}</th><td>{}</td><td>{o}</td><td>{r}</td></tr>",
+            escape(&c.name),
+            PANELS[p.panel.min(3)],
+            p.k,
+            p.value
+        );
+    }
+    if rows.is_empty() {
+        return String::new();
+    }
+    format!(
+        "<h2>Beside the paper</h2>\n<table><thead><tr><th>number (mm)</th><th>paper</th><th>ours</th><th>ours / paper</th></tr></thead><tbody>\n{rows}</tbody></table>\n"
+    )
 }

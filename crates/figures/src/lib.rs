@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 
 pub use data::{InputError, Run, load};
 pub use error::{BitmapError, DrawError, FigureError};
-pub use plot::{Figure, Format, Options, PayloadMark, render};
+pub use plot::{Figure, Format, Options, PaperPoint, PayloadMark, ProfilePanel, profiles, render};
 
 /// Writes `path` whole or not at all: `bytes` go to a temporary file beside it,
 /// which is then renamed over it.

@@ -53,6 +53,19 @@ pub struct PayloadMark {
     pub mass_kg: f64,
 }
 
+/// A number the paper reports, drawn beside a controller of its kind.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PaperPoint {
+    /// The controller kind (`mbilc`, `pid`, `pdilc`).
+    pub kind: String,
+    /// The iteration.
+    pub k: u32,
+    /// The panel: 0 RMSE x, 1 RMSE z, 2 MaxAE x, 3 MaxAE z.
+    pub panel: usize,
+    /// The value (mm).
+    pub value: f64,
+}
+
 /// What the figures are drawn with beyond the run's own files.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Options {
@@ -61,6 +74,8 @@ pub struct Options {
     /// The payload schedule of the run's config, or `None` if the config could not
     /// be read (the iteration figure then says so).
     pub payload: Option<Vec<PayloadMark>>,
+    /// The paper's numbers to mark on the iteration figure (triangles).
+    pub paper: Vec<PaperPoint>,
 }
 
 /// One drawn figure, not yet written.
@@ -526,6 +541,18 @@ fn errors<DB: DrawingBackend>(
     if options.payload.as_ref().is_some_and(|p| !p.is_empty()) {
         entries.push(("payload step".into(), GREY, true));
     }
+    // The paper's numbers, on the controllers of their kind.
+    let paper: Vec<(usize, usize, (f64, f64))> = options
+        .paper
+        .iter()
+        .filter_map(|p| {
+            let ci = cs.iter().position(|c| c.kind == p.kind)?;
+            Some((p.panel, ci, (f64::from(p.k), p.value)))
+        })
+        .collect();
+    if !paper.is_empty() {
+        entries.push(("▲ the paper's".into(), BLACK, false));
+    }
     legend_row(&legend, &entries)?;
     let panels = body.split_evenly((2, 2));
     let metrics: [Metric; 4] = [
@@ -545,8 +572,17 @@ fn errors<DB: DrawingBackend>(
     } else {
         (1.0 - 0.5, f64::from(kmax) + 0.5)
     };
-    for (panel, (name, desc, f)) in panels.iter().zip(metrics) {
-        let (ylo, yhi) = log_range(cs.iter().flat_map(|c| c.iterations.iter().map(f)));
+    for (pi, (panel, (name, desc, f))) in panels.iter().zip(metrics).enumerate() {
+        let marks: Vec<(usize, (f64, f64))> = paper
+            .iter()
+            .filter(|(p, _, _)| *p == pi)
+            .map(|(_, ci, xy)| (*ci, *xy))
+            .collect();
+        let (ylo, yhi) = log_range(
+            cs.iter()
+                .flat_map(|c| c.iterations.iter().map(f))
+                .chain(marks.iter().map(|(_, (_, y))| *y)),
+        );
         let mut chart = ChartBuilder::on(panel)
             .caption(name, (FONT, 18))
             .margin(10)
@@ -590,6 +626,16 @@ fn errors<DB: DrawingBackend>(
                 chart.draw_series(std::iter::once(Cross::new(*p, 6, color.stroke_width(2))))?;
             }
         }
+        chart.draw_series(
+            marks
+                .iter()
+                .map(|(ci, xy)| TriangleMarker::new(*xy, 7, controller_color(*ci).filled())),
+        )?;
+        chart.draw_series(
+            marks
+                .iter()
+                .map(|(_, xy)| TriangleMarker::new(*xy, 7, BLACK.stroke_width(1))),
+        )?;
         for m in options.payload.iter().flatten() {
             // The step comes between iterations from − 1 and from (and back after to).
             let mut edges = vec![(
@@ -1174,6 +1220,7 @@ mod tests {
                     controller("b/c", 1, Some("stopped")),
                 ],
                 record_ends: None,
+                settings: Vec::new(),
             },
             traces: vec![trace(1), trace(3)],
             latency: Some(Latency {
@@ -1201,8 +1248,18 @@ mod tests {
             let options = Options {
                 format,
                 payload: Some(payload.clone()),
+                paper: vec![PaperPoint {
+                    kind: "mbilc".into(),
+                    k: 1,
+                    panel: 0,
+                    value: 3.0,
+                }],
             };
             let figures = render(&run, &options).unwrap();
+            if format == Format::Svg {
+                let errors = String::from_utf8(figures[0].bytes.clone()).unwrap();
+                assert!(errors.contains("▲ the paper"), "the paper's numbers marked");
+            }
             let names: Vec<&str> = figures.iter().map(|f| f.file.as_str()).collect();
             let ext = format.extension();
             let want: Vec<String> = [
@@ -1233,6 +1290,7 @@ mod tests {
                 &Options {
                     format: Format::Svg,
                     payload,
+                    paper: Vec::new(),
                 },
             )
             .unwrap();
@@ -1252,4 +1310,122 @@ mod tests {
         let (lo, hi) = log_range(std::iter::empty());
         assert!(lo > 0.0 && hi > lo);
     }
+}
+
+/// One knob's profile for [`profiles`]: the objective at each of its values,
+/// in order (a number knob's values as numbers, a choice knob's as labels).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProfilePanel {
+    /// The knob's key.
+    pub key: String,
+    /// (label of the value, the value as x, the objective there).
+    pub points: Vec<(String, f64, f64)>,
+    /// The best reading's x on this knob.
+    pub best: f64,
+    /// Whether x is the knob's own number (else the index of a choice).
+    pub numeric: bool,
+}
+
+/// `deltacell fit`'s profiles as one SVG: a panel per knob, the objective (log
+/// scale) along it with the others at the best, the best marked.
+///
+/// # Errors
+/// [`FigureError::Draw`] if the figure cannot be drawn.
+pub fn profiles(panels: &[ProfilePanel], subtitle: &str) -> Result<Figure, FigureError> {
+    fonts();
+    let file = "profiles.svg".to_string();
+    let cols = 3usize;
+    let rows = panels.len().div_ceil(cols).max(1);
+    let size = (1260u32, 80 + 300 * u32::try_from(rows).unwrap_or(8));
+    let mut text = String::new();
+    {
+        let root = SVGBackend::with_string(&mut text, size).into_drawing_area();
+        draw_profiles(&root, panels, subtitle, cols, rows)
+            .and_then(|()| root.present())
+            .map_err(|e| FigureError::Draw {
+                figure: file.clone(),
+                source: DrawError::Svg(e),
+            })?;
+    }
+    Ok(Figure {
+        file,
+        caption: "the fit's objective along each knob, the others at the best (log scale)".into(),
+        bytes: text.into_bytes(),
+    })
+}
+
+fn draw_profiles<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    panels: &[ProfilePanel],
+    subtitle: &str,
+    cols: usize,
+    rows: usize,
+) -> DrawResult<DB> {
+    root.fill(&WHITE)?;
+    let body = titled(
+        root,
+        "Mean squared log ratio to the paper's numbers along each knob",
+        subtitle,
+    )?;
+    for (p, area) in panels.iter().zip(body.split_evenly((rows, cols))) {
+        let (ylo, yhi) = log_range(p.points.iter().map(|q| q.2));
+        let (xlo, xhi) = if p.numeric {
+            let lo = p.points.iter().map(|q| q.1).fold(f64::INFINITY, f64::min);
+            let hi = p
+                .points
+                .iter()
+                .map(|q| q.1)
+                .fold(f64::NEG_INFINITY, f64::max);
+            let pad = 0.05 * (hi - lo).max(1e-9);
+            (lo - pad, hi + pad)
+        } else {
+            (-0.5, p.points.len() as f64 - 0.5)
+        };
+        let labels: Vec<String> = p.points.iter().map(|q| q.0.clone()).collect();
+        let mut chart = ChartBuilder::on(&area)
+            .caption(&p.key, (FONT, 15))
+            .margin(8)
+            .x_label_area_size(28)
+            .y_label_area_size(52)
+            .build_cartesian_2d(xlo..xhi, (ylo..yhi).log_scale())?;
+        let numeric = p.numeric;
+        let fmt_x = move |x: &f64| {
+            if numeric {
+                tick(x)
+            } else {
+                let i = x.round();
+                if (x - i).abs() < 1e-6 && i >= 0.0 {
+                    labels.get(i as usize).cloned().unwrap_or_default()
+                } else {
+                    String::new()
+                }
+            }
+        };
+        chart
+            .configure_mesh()
+            .x_labels(if p.numeric {
+                6
+            } else {
+                p.points.len().max(2) * 2 + 1
+            })
+            .x_label_formatter(&fmt_x)
+            .y_label_formatter(&tick)
+            .label_style((FONT, 12))
+            .draw()?;
+        let pts: Vec<(f64, f64)> = p
+            .points
+            .iter()
+            .filter(|q| q.2.is_finite() && q.2 > 0.0)
+            .map(|q| (q.1, q.2))
+            .collect();
+        let color = controller_color(0);
+        if p.numeric {
+            chart.draw_series(LineSeries::new(pts.clone(), color.stroke_width(2)))?;
+        }
+        chart.draw_series(pts.iter().map(|q| Circle::new(*q, 3, color.filled())))?;
+        if let Some(b) = pts.iter().find(|q| (q.0 - p.best).abs() < 1e-9) {
+            chart.draw_series(std::iter::once(Cross::new(*b, 7, RED.stroke_width(2))))?;
+        }
+    }
+    Ok(())
 }

@@ -155,3 +155,35 @@ fn a_period_probe_times_every_period_restarts_at_q0_and_names_the_first_refusal(
         "{refused:?}"
     );
 }
+
+#[test]
+fn the_disturbance_is_drawn_once_per_iteration_or_afresh_every_sample() {
+    use deltacell_sim::Draw;
+    let params = DeltaParams::default();
+    let robot = Delta::new(params);
+    let scales = |draw: Draw| {
+        let mut cfg = config();
+        cfg.disturbance.draw = draw;
+        let mut plant = Plant::new(params, cfg);
+        let mut seen = Vec::new();
+        for k in 1..=2 {
+            plant.begin_iteration(k, start(&robot), Vector3::zeros());
+            for _ in 0..5 {
+                seen.push(plant.disturbance_scale());
+                plant.step(&Vector3::zeros()).unwrap();
+            }
+        }
+        seen
+    };
+    let per_iteration = scales(Draw::PerIteration);
+    assert!(per_iteration[..5].iter().all(|r| *r == per_iteration[0]));
+    assert!(per_iteration[5..].iter().all(|r| *r == per_iteration[5]));
+    assert_ne!(per_iteration[0], per_iteration[5]);
+    let per_sample = scales(Draw::PerSample);
+    // Sample 0 of iteration 1 is the same draw; after it, a new one each period.
+    assert_eq!(per_sample[0], per_iteration[0]);
+    for w in per_sample.windows(2) {
+        assert_ne!(w[0], w[1]);
+    }
+    assert!(per_sample.iter().all(|r| (0.0..1.0).contains(r)));
+}

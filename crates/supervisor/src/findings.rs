@@ -191,7 +191,7 @@ mod tests {
             1_638_400_000
         );
         assert_eq!(
-            logger_timeout_ns(&shipped("case1.toml"), false),
+            logger_timeout_ns(&shipped("case1-delta-model.toml"), false),
             2_000_000_000
         );
     }
