@@ -299,7 +299,12 @@ fn plot_and_report_a_run_that_stopped_early() {
 /// A sim folder of 2 iterations to spoil, in its own temporary folder.
 fn spoilable() -> (tempfile::TempDir, PathBuf) {
     let dir = tempfile::tempdir().unwrap();
-    let (o, out) = sim(dir.path(), "case1.toml", "case1", &["--iterations", "2"]);
+    let (o, out) = sim(
+        dir.path(),
+        "case1-delta-model.toml",
+        "case1",
+        &["--iterations", "2"],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     (dir, out)
 }

@@ -176,7 +176,12 @@ fn a_stalled_plant_is_an_overrun_counted_and_marked_and_the_run_goes_on() {
         }
     }
     let csv = std::fs::read_to_string(out.join("iterations.csv")).unwrap();
-    assert!(csv.lines().next().unwrap().ends_with(",samples,skipped"));
+    assert!(
+        csv.lines()
+            .next()
+            .unwrap()
+            .ends_with(",samples,skipped,diverged")
+    );
 }
 
 #[test]

@@ -47,9 +47,13 @@ fn case1_in_the_fitted_reading_comes_within_its_score_of_the_paper_and_pid_does_
         let first = rmse(&s, "mbilc", 1, axis);
         let last = rmse(&s, "mbilc", 90, axis);
         assert!(first / last > 10.0, "mbilc {axis}: {first} -> {last} mm");
+        let pid_first = rmse(&s, "pid", 1, axis);
         for k in 1..=90 {
             let r = rmse(&s, "pid", k, axis);
-            assert!((r / first - 1.0).abs() < 0.1, "pid {axis} at {k}: {r} vs {first}");
+            assert!(
+                (r / pid_first - 1.0).abs() < 0.1,
+                "pid {axis} at {k}: {r} vs {pid_first}"
+            );
         }
     }
 }
@@ -188,11 +192,16 @@ fn same_seed_gives_identical_files_and_another_seed_another_disturbance() {
 
 #[test]
 fn a_diverging_controller_is_a_result_marked_in_every_file_and_the_others_go_on() {
-    // Case 2 with the paper's PD-ILC gains and I_m = 0.3: the baseline diverges and
+    // Case 2 in delta-model.md's reading (the paper's PD-ILC gains per radian, I_m = 0.3): the baseline diverges and
     // the plant stops it when the arms can no longer be assembled. That is the
     // experiment's finding: exit 0, its last iteration marked, the others run on.
     let dir = tempfile::tempdir().unwrap();
-    let (o, out) = sim(dir.path(), "case2.toml", "c2", &["--iterations", "60"]);
+    let (o, out) = sim(
+        dir.path(),
+        "case2-delta-model.toml",
+        "c2",
+        &["--iterations", "60"],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let text = String::from_utf8_lossy(&o.stdout).into_owned();
     assert!(text.contains("pdilc diverged in iteration"), "{text}");
@@ -201,13 +210,23 @@ fn a_diverging_controller_is_a_result_marked_in_every_file_and_the_others_go_on(
     let its = c["iterations"].as_array().unwrap();
     let last = its.last().unwrap();
     assert_eq!(last["diverged"], true, "{last}");
-    assert!(its[..its.len() - 1].iter().all(|m| m.get("diverged").is_none()));
+    assert!(
+        its[..its.len() - 1]
+            .iter()
+            .all(|m| m.get("diverged").is_none())
+    );
     let k = last["k"].as_u64().unwrap();
     assert!(k > 1 && k < 60, "diverged in {k}");
     assert!(last["samples"].as_u64().unwrap() < 800, "{last}");
     assert!(c["failure"].as_str().unwrap().contains("workspace"));
     for other in ["mbilc", "pid"] {
-        assert_eq!(controller(&s, other)["iterations"].as_array().unwrap().len(), 60);
+        assert_eq!(
+            controller(&s, other)["iterations"]
+                .as_array()
+                .unwrap()
+                .len(),
+            60
+        );
     }
     // iterations.csv: the same row, its `diverged` column 1, every other 0.
     let csv = std::fs::read_to_string(out.join("iterations.csv")).unwrap();
@@ -224,11 +243,11 @@ fn a_diverging_controller_is_a_result_marked_in_every_file_and_the_others_go_on(
     // The report names it.
     let r = run(dir.path(), &["report", out.to_str().unwrap()]);
     assert!(r.status.success(), "{}", stderr(&r));
-    assert!(String::from_utf8_lossy(&r.stdout).contains("pdilc        diverged:"));
+    assert!(String::from_utf8_lossy(&r.stdout).contains("pdilc diverged: iteration"));
     // --strict makes it a failure again.
     let (o, _) = sim(
         dir.path(),
-        "case2.toml",
+        "case2-delta-model.toml",
         "c2s",
         &["--iterations", "60", "--controller", "pdilc", "--strict"],
     );
@@ -265,7 +284,7 @@ fn set_overlays_the_config_and_refuses_a_bad_key_or_value_in_one_line() {
     // A setting runs as the file would: the legs' durations make the samples.
     let (o, out) = sim(
         dir.path(),
-        "case1.toml",
+        "case1-delta-model.toml",
         "set",
         &[
             "--iterations",
@@ -282,7 +301,10 @@ fn set_overlays_the_config_and_refuses_a_bad_key_or_value_in_one_line() {
     let s = summary(&out);
     assert_eq!(
         s["settings"],
-        serde_json::json!(["trajectory.out_duration_s=0.5", "controller.*.gain_unit=deg"])
+        serde_json::json!([
+            "trajectory.out_duration_s=0.5",
+            "controller.*.gain_unit=deg"
+        ])
     );
     let m = &controller(&s, "pid")["iterations"][0];
     assert_eq!(m["samples"], 900);

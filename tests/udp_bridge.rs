@@ -199,10 +199,12 @@ fn realtime_over_the_wire_holds_the_command_for_each_lost_answer() {
     );
     // The cycle after each loss had no state: published as such, no command.
     let iterations = std::fs::read_to_string(out.join("iterations.csv")).unwrap();
+    let header: Vec<&str> = iterations.lines().next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == "skipped").unwrap();
     let skipped: u64 = iterations
         .lines()
         .skip(1)
-        .map(|row| row.rsplit(',').next().unwrap().parse::<u64>().unwrap())
+        .map(|row| row.split(',').nth(col).unwrap().parse::<u64>().unwrap())
         .sum();
     // (A loss at the last sample of an iteration is followed by a home, whose
     // state is known: at most one per iteration of the 3 runs.)

@@ -13,7 +13,9 @@ use super::{config, exe, summary};
 /// returns the file. Its health bounds are the shipped ones: a loaded CI machine
 /// is what they are made for.
 pub fn cell_config(dir: &Path, name: &str, extra: &str) -> PathBuf {
-    cell_config_from("case1.toml", dir, name, extra)
+    // delta-model.md's reading: the process set's tests need any Case 1, and its
+    // 0.8 s iteration is 2.5× shorter than the fitted reading's.
+    cell_config_from("case1-delta-model.toml", dir, name, extra)
 }
 
 /// As [`cell_config`], from another scenario file of `configs/`.

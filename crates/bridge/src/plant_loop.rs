@@ -866,7 +866,8 @@ mod tests {
 
     fn scenario() -> deltacell_config::Scenario {
         deltacell_config::Scenario::load(
-            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/case1-delta-model.toml"),
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../configs/case1-delta-model.toml"),
         )
         .unwrap()
     }

@@ -47,7 +47,10 @@ fn each_leg_has_its_own_duration_and_the_iteration_is_their_sum() {
     let s = with(&["trajectory.out_duration_s=0.6"]);
     assert_eq!((s.path.out_duration, s.path.back_duration), (0.6, 0.4));
     assert_eq!(s.references.len(), 1000);
-    let s = with(&["trajectory.leg_duration_s=0.5", "trajectory.back_duration_s=0.3"]);
+    let s = with(&[
+        "trajectory.leg_duration_s=0.5",
+        "trajectory.back_duration_s=0.3",
+    ]);
     assert_eq!((s.path.out_duration, s.path.back_duration), (0.5, 0.3));
     assert_eq!(s.references.len(), 800);
     // A duration that is not whole periods is refused, naming the path.
@@ -96,7 +99,10 @@ fn gravity_learning_model_error_and_disturbance_readings_land() {
         "disturbance.draw=sample",
     ]);
     assert!(s.controllers[1].gravity && s.controllers[2].gravity);
-    assert!(!s.controllers[0].gravity, "mbilc has no gravity key: `*` skips it");
+    assert!(
+        !s.controllers[0].gravity,
+        "mbilc has no gravity key: `*` skips it"
+    );
     let ControllerGains::PdIlc(g) = s.controllers[2].gains else {
         panic!()
     };
@@ -106,7 +112,10 @@ fn gravity_learning_model_error_and_disturbance_readings_land() {
     assert_eq!(s.nominal_gravity_robot().params(), &s.robot);
     assert_ne!(s.nominal_robot().params(), &s.robot);
     let mcg = with(&[]);
-    assert_eq!(mcg.nominal_gravity_robot().params(), mcg.nominal_robot().params());
+    assert_eq!(
+        mcg.nominal_gravity_robot().params(),
+        mcg.nominal_robot().params()
+    );
 }
 
 #[test]
@@ -114,8 +123,54 @@ fn a_setting_on_a_controller_that_is_not_there_or_of_a_section_that_is_not_a_tab
     assert!(refused(&["controller.zz.kp=1"]).contains("no [[controller]] named \"zz\""));
     // Through a value that is not a table, or making one where a value belongs.
     let e = refused(&["cell.seed=3", "cell.seed.x=1"]);
-    assert!(e.contains("--set cell.seed.x=1: `cell.seed` is not a table"), "{e}");
+    assert!(
+        e.contains("--set cell.seed.x=1: `cell.seed` is not a table"),
+        "{e}"
+    );
     let e = refused(&["cell.seed.x=1"]);
     assert!(e.contains("--set cell.seed.x=1: invalid type: map"), "{e}");
     assert!(refused(&["payload.0.mass_kg=1"]).contains("0 [[payload]] entries"));
+}
+
+/// The shipped file of `name`.
+fn shipped(name: &str) -> Scenario {
+    Scenario::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../configs")
+            .join(name),
+    )
+    .unwrap()
+}
+
+/// What makes two scenarios the same experiment (names, files and the process
+/// set aside).
+fn same_experiment(a: &Scenario, b: &Scenario) {
+    assert_eq!(a.path, b.path);
+    assert_eq!(a.robot, b.robot);
+    assert_eq!(a.plant, b.plant);
+    assert_eq!(a.controllers, b.controllers);
+    assert_eq!(
+        (a.model_error, a.model_error_on),
+        (b.model_error, b.model_error_on)
+    );
+    assert_eq!(
+        (a.iterations, a.period, a.seed),
+        (b.iterations, b.period, b.seed)
+    );
+    assert_eq!(a.references.as_slice(), b.references.as_slice());
+}
+
+#[test]
+fn the_main_job_holds_the_reading_the_fit_wrote_and_case2_adds_the_paper_s_payload() {
+    let (c1, c2) = (shipped("case1.toml"), shipped("case2.toml"));
+    same_experiment(&c1, &shipped("case1-paper.toml"));
+    same_experiment(&c2, &shipped("case2-paper.toml"));
+    let mut c1_with_payload = c1.clone();
+    c1_with_payload.plant.payload = c2.plant.payload.clone();
+    same_experiment(&c1_with_payload, &c2);
+    assert_eq!(c2.plant.payload.len(), 1);
+    // And it is not delta-model.md's reading, which stays beside it.
+    let old = shipped("case1-delta-model.toml");
+    assert_eq!((old.path.out_duration, old.path.back_duration), (0.4, 0.4));
+    assert_ne!(old.path, c1.path);
 }

@@ -485,7 +485,11 @@ mod tests {
         write_latency(&dir, &l).unwrap();
         let e = read_latency(&dir).unwrap_err();
         assert!(matches!(e, RunFolderError::Newer { found, .. } if found == FORMAT + 1));
-        assert!(e.to_string().contains("latency.json: format 2"), "{e}");
+        let newer = format!(
+            "latency.json: format {}, this build reads up to {FORMAT}",
+            FORMAT + 1
+        );
+        assert!(e.to_string().contains(&newer), "{e}");
         std::fs::write(dir.join(LATENCY), "{\"runs\": [").unwrap();
         assert!(matches!(
             read_latency(&dir).unwrap_err(),

@@ -124,7 +124,8 @@ fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
 fn the_lateness_bookkeeping_and_the_time_triggered_wait_allocate_nothing() {
     use deltacell_runtime::lateness::{Lateness, Schedule, Wake};
     let scenario = deltacell_config::Scenario::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/case1-delta-model.toml"),
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../configs/case1-delta-model.toml"),
     )
     .unwrap();
     let h = 1_000_000;

@@ -189,7 +189,8 @@ impl Plant {
         &self.state
     }
 
-    /// ρ_k of the current iteration.
+    /// ρ of the current iteration (drawn per iteration), or of the period last
+    /// integrated (drawn per sample; before the first, the iteration's draw).
     #[must_use]
     pub fn disturbance_scale(&self) -> f64 {
         self.rho

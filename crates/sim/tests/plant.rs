@@ -169,8 +169,9 @@ fn the_disturbance_is_drawn_once_per_iteration_or_afresh_every_sample() {
         for k in 1..=2 {
             plant.begin_iteration(k, start(&robot), Vector3::zeros());
             for _ in 0..5 {
-                seen.push(plant.disturbance_scale());
                 plant.step(&Vector3::zeros()).unwrap();
+                // The ρ the period just integrated was disturbed with.
+                seen.push(plant.disturbance_scale());
             }
         }
         seen
@@ -180,7 +181,7 @@ fn the_disturbance_is_drawn_once_per_iteration_or_afresh_every_sample() {
     assert!(per_iteration[5..].iter().all(|r| *r == per_iteration[5]));
     assert_ne!(per_iteration[0], per_iteration[5]);
     let per_sample = scales(Draw::PerSample);
-    // Sample 0 of iteration 1 is the same draw; after it, a new one each period.
+    // Period 0 of iteration 1 has the iteration's draw; after it, a new one each.
     assert_eq!(per_sample[0], per_iteration[0]);
     for w in per_sample.windows(2) {
         assert_ne!(w[0], w[1]);

@@ -162,7 +162,8 @@ mod tests {
 
     /// `case1.toml` with its `keep_awake` lines replaced by `processes`' own.
     fn case1_with(processes: &[(&str, &str)]) -> Scenario {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/case1-delta-model.toml");
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/case1-delta-model.toml");
         let mut doc: toml::Table = std::fs::read_to_string(&path).unwrap().parse().unwrap();
         for (_, t) in doc["process"].as_table_mut().unwrap().iter_mut() {
             t.as_table_mut().unwrap().remove("keep_awake");

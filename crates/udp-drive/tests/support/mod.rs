@@ -12,7 +12,8 @@ use deltacell_udp_drive::{EmulatorOptions, EmulatorReport, emulator};
 /// Case 1's scenario (`configs/case1.toml`).
 pub fn case1() -> Scenario {
     Scenario::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/case1.toml"),
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../configs/case1-delta-model.toml"),
     )
     .unwrap()
 }
