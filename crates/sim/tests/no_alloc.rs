@@ -35,16 +35,30 @@ fn controller_and_plant_steps_allocate_nothing() {
         )),
         AnyController::Pid(Pid::new(PidGains::paper(), 1e-3)),
         AnyController::PdIlc(PdIlc::new(PdIlcGains::paper(), n)),
+        // The readings: gravity-compensating baselines, the current-iteration
+        // update (the plant below draws its disturbance every period).
+        AnyController::Pid(Pid::new(PidGains::paper(), 1e-3).with_gravity(nominal)),
+        AnyController::PdIlc(
+            PdIlc::new(
+                PdIlcGains {
+                    learn_from: deltacell_control::LearnFrom::Current,
+                    ..PdIlcGains::paper()
+                },
+                n,
+            )
+            .with_gravity(nominal),
+        ),
     ];
     // Sanity check of the counter itself: it sees an allocation.
     let (_, seen) = counted(|| vec![1u8; 16]);
     assert_eq!(seen, 1);
 
     for mut controller in controllers {
-        let cfg = PlantConfig {
+        let mut cfg = PlantConfig {
             seed: 3,
             ..PlantConfig::default()
         };
+        cfg.disturbance.draw = deltacell_sim::Draw::PerSample;
         let mut plant = Plant::new(params, cfg);
         let mut recorder = deltacell_report::Recorder::new(robot, &[2], 3, n);
         for k in 1..=3u32 {
