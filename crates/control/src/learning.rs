@@ -83,19 +83,13 @@ impl LearningMemory {
         z: Vector3<f64>,
         extra: impl FnOnce(&Slot) -> Vector3<f64>,
     ) -> Result<Vector3<f64>, ControlError> {
-        let capacity = self.slots.len();
-        let slot = self
-            .slots
-            .get_mut(i)
-            .ok_or(ControlError::SampleOutOfRange { index: i, capacity })?;
-        let u = if i < self.previous_len {
-            slot.u + lambda.component_mul(&slot.e) + gamma.component_mul(&slot.ed) + extra(slot)
-        } else {
-            Vector3::zeros()
-        };
-        *slot = Slot { u, e, ed, z };
-        self.current_len = self.current_len.max(i + 1);
-        Ok(u)
+        self.replace(i, |slot| {
+            let u = match slot {
+                Some(s) => s.u + lambda.component_mul(&s.e) + gamma.component_mul(&s.ed) + extra(s),
+                None => Vector3::zeros(),
+            };
+            Slot { u, e, ed, z }
+        })
     }
 
     /// The current-iteration update at sample `i`:
@@ -112,20 +106,31 @@ impl LearningMemory {
         e: Vector3<f64>,
         ed: Vector3<f64>,
     ) -> Result<Vector3<f64>, ControlError> {
+        self.replace(i, |slot| Slot {
+            u: slot.map_or_else(Vector3::zeros, |s| s.u)
+                + lambda.component_mul(&e)
+                + gamma.component_mul(&ed),
+            e,
+            ed,
+            z: Vector3::zeros(),
+        })
+    }
+
+    /// Replaces slot `i` with what `update` makes of it (`None` where the previous
+    /// iteration did not reach `i`), marks `i` reached and returns the new u.
+    fn replace(
+        &mut self,
+        i: usize,
+        update: impl FnOnce(Option<&Slot>) -> Slot,
+    ) -> Result<Vector3<f64>, ControlError> {
         let capacity = self.slots.len();
         let reached = i < self.previous_len;
         let slot = self
             .slots
             .get_mut(i)
             .ok_or(ControlError::SampleOutOfRange { index: i, capacity })?;
-        let before = if reached { slot.u } else { Vector3::zeros() };
-        let u = before + lambda.component_mul(&e) + gamma.component_mul(&ed);
-        *slot = Slot {
-            u,
-            e,
-            ed,
-            z: Vector3::zeros(),
-        };
+        *slot = update(reached.then_some(&*slot));
+        let u = slot.u;
         self.current_len = self.current_len.max(i + 1);
         Ok(u)
     }
