@@ -31,7 +31,9 @@ pub(crate) struct BenchArgs {
     /// `case1-realtime.toml` and `case1-10khz.toml` next to it (built-in equivalents
     /// if absent) and its placement for the `event` rows; the row behind the UDP
     /// bridge uses `case1-udp.toml` next to it (an error in that row if absent).
-    #[arg(long, default_value = "configs/case1.toml")]
+    /// The default is Case 1 in delta-model.md's reading (0.8 s iterations), on
+    /// which docs/benchmarks.md was measured.
+    #[arg(long, default_value = "configs/case1-delta-model.toml")]
     config: PathBuf,
 }
 
