@@ -7,13 +7,11 @@ use std::time::Instant;
 
 use clap::Args;
 use deltacell_config::{ControllerSpec, MAX_ITERATIONS, Scenario};
-use deltacell_model::Delta;
 use deltacell_record::{Encoder, Header, Piece, RunEnd, RunStart, Timeline};
 use deltacell_report::{
-    ControllerResult, Recorder, SampleRecord, Summary, check_output_dir, iteration_table,
-    side_by_side, write_run,
+    ControllerResult, Summary, check_output_dir, iteration_table, side_by_side, write_run,
 };
-use deltacell_sim::{Event, Plant, run_iterations};
+use deltacell_sim::Event;
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use crate::{Failure, default_out_dir, print_out};
@@ -226,14 +224,6 @@ fn run_controller(
     bar: &ProgressBar,
     record: Option<(u32, Sender<ToRecord>)>,
 ) -> ControllerResult {
-    let mut plant = Plant::new(scenario.robot, scenario.plant.clone());
-    let mut controller = scenario.build_controller(spec);
-    let mut recorder = Recorder::new(
-        Delta::new(scenario.robot),
-        &scenario.traced_iterations(),
-        scenario.iterations,
-        scenario.references.len(),
-    );
     let n = scenario.references.len();
     let mut record =
         record.and_then(
@@ -245,71 +235,42 @@ fn run_controller(
                 }
             },
         );
-    let outcome = run_iterations(
-        &mut controller,
-        &mut plant,
-        &scenario.references,
-        scenario.iterations,
-        |event| {
-            match event {
-                Event::Sample {
-                    reference,
-                    state,
-                    command,
-                    applied,
-                } => {
-                    if let Some(r) = record.as_mut() {
-                        let table = &scenario.references.as_slice()[state.i];
-                        r.cycle(n, table, state, (*command).into(), applied);
-                    }
-                    recorder.sample(&SampleRecord {
-                        k: state.k,
-                        i: state.i,
-                        t: state.t,
-                        q_ref: reference.q,
-                        x_ref: reference.x,
-                        q: state.q,
-                        tau: applied.torque,
-                        limited: applied.limited,
-                        skipped: false,
-                    })?;
-                }
-                Event::IterationEnd { k } => {
-                    if let Some(r) = record.as_mut() {
-                        r.end_iteration(k);
-                    }
-                    if let Some(m) = recorder.end_iteration(k) {
-                        bar.set_message(format!(
-                            "RMSE x {:.3} mm, z {:.3} mm",
-                            m.rmse_mm.x, m.rmse_mm.z
-                        ));
-                    }
-                    bar.inc(1);
+    let result = deltacell_fit::eval::run_controller_observed(
+        scenario,
+        spec,
+        &scenario.traced_iterations(),
+        |event, metrics| match *event {
+            Event::Sample {
+                state,
+                command,
+                applied,
+                ..
+            } => {
+                if let Some(r) = record.as_mut() {
+                    let table = &scenario.references.as_slice()[state.i];
+                    r.cycle(n, table, state, (*command).into(), applied);
                 }
             }
-            Ok(())
+            Event::IterationEnd { k } => {
+                if let Some(r) = record.as_mut() {
+                    r.end_iteration(k);
+                }
+                if let Some(m) = metrics {
+                    bar.set_message(format!(
+                        "RMSE x {:.3} mm, z {:.3} mm",
+                        m.rmse_mm.x, m.rmse_mm.z
+                    ));
+                }
+                bar.inc(1);
+            }
         },
     );
     bar.finish();
-    if let Err(e) = &outcome
-        && e.is_divergence()
-    {
-        // The iteration it diverged in, over the samples it ran.
-        recorder.end_diverged(e.k);
-    }
-    let failure = outcome.err().map(|e| e.to_string());
     if let Some(r) = record {
         // An iteration cut short by a failure is recorded as far as it ran.
-        r.end(failure.as_deref());
+        r.end(result.failure.as_deref());
     }
-    let (iterations, trace) = recorder.into_parts();
-    ControllerResult {
-        name: spec.name.clone(),
-        kind: spec.kind().to_string(),
-        iterations,
-        failure,
-        trace,
-    }
+    result
 }
 
 /// Writes `<out>/run.mcap` while the controllers run, as the logger does in a

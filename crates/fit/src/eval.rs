@@ -3,7 +3,7 @@
 
 use deltacell_config::{ControllerSpec, Scenario};
 use deltacell_model::Delta;
-use deltacell_report::{ControllerResult, Recorder, SampleRecord};
+use deltacell_report::{ControllerResult, IterationMetrics, Recorder, SampleRecord};
 use deltacell_sim::{Event, Plant, run_iterations};
 use rayon::prelude::*;
 
@@ -21,6 +21,18 @@ pub fn run_controller(
     scenario: &Scenario,
     spec: &ControllerSpec,
     traced: &[u32],
+) -> ControllerResult {
+    run_controller_observed(scenario, spec, traced, |_, _| {})
+}
+
+/// [`run_controller`], with `observe` shown every sample (before it is recorded)
+/// and every iteration's end with its metrics: what `sim` records in run.mcap and
+/// shows on its progress bar.
+pub fn run_controller_observed(
+    scenario: &Scenario,
+    spec: &ControllerSpec,
+    traced: &[u32],
+    mut observe: impl FnMut(&Event<'_>, Option<&IterationMetrics>),
 ) -> ControllerResult {
     let mut plant = Plant::new(scenario.robot, scenario.plant.clone());
     let mut controller = scenario.build_controller(spec);
@@ -42,19 +54,23 @@ pub fn run_controller(
                     state,
                     applied,
                     ..
-                } => recorder.sample(&SampleRecord {
-                    k: state.k,
-                    i: state.i,
-                    t: state.t,
-                    q_ref: reference.q,
-                    x_ref: reference.x,
-                    q: state.q,
-                    tau: applied.torque,
-                    limited: applied.limited,
-                    skipped: false,
-                })?,
+                } => {
+                    observe(&event, None);
+                    recorder.sample(&SampleRecord {
+                        k: state.k,
+                        i: state.i,
+                        t: state.t,
+                        q_ref: reference.q,
+                        x_ref: reference.x,
+                        q: state.q,
+                        tau: applied.torque,
+                        limited: applied.limited,
+                        skipped: false,
+                    })?;
+                }
                 Event::IterationEnd { k } => {
-                    recorder.end_iteration(k);
+                    let m = recorder.end_iteration(k);
+                    observe(&event, m.as_ref());
                 }
             }
             Ok(())
@@ -63,6 +79,7 @@ pub fn run_controller(
     if let Err(e) = &outcome
         && e.is_divergence()
     {
+        // The iteration it diverged in, over the samples it ran.
         recorder.end_diverged(e.k);
     }
     let (iterations, trace) = recorder.into_parts();
