@@ -101,6 +101,7 @@ fn record_header(scenario: &Scenario) -> Header<'_> {
         config: &scenario.file,
         seed: scenario.seed,
         period_s: scenario.period,
+        period_ns: scenario.timing.period_ns,
         samples_per_iteration: scenario.references.len(),
     }
 }

@@ -1497,7 +1497,7 @@ fn realtime_rows(
         .find(|(c, _)| c.0 == RtWait::TimeTriggered && c.1 == Placement::Realtime)
         .and_then(|(_, r)| r.as_ref().ok())
         .map_or((nominal_ns, (nominal_ns / 2).min(100_000)), |(_, _, s)| {
-            ((s.period * 1e9).round() as u64, s.timing.spin_margin_ns)
+            (s.timing.period_ns, s.timing.spin_margin_ns)
         });
     let mut rows = Vec::new();
     progress(&format!(
@@ -1551,7 +1551,7 @@ fn realtime_rows(
             (_, Placement::Udp) => format!("cell from {UDP_FILE}"),
             (Err(_), _) => String::new(),
         }];
-        let iteration_ns = (scenario.references.len() as f64 * scenario.period * 1e9) as u64;
+        let iteration_ns = scenario.references.len() as u64 * scenario.timing.period_ns;
         let iterations = realtime_ns.div_ceil(iteration_ns.max(1)).max(1) as u32;
         unpin();
         match run_cell(o, &cfg, Mode::Realtime, iterations) {

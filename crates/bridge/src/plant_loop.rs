@@ -162,7 +162,7 @@ impl Plant {
             q0: first.q,
             qd0: first.qd,
             n_samples: scenario.references.len(),
-            h_ns: (scenario.period * 1e9).round() as u64,
+            h_ns: scenario.timing.period_ns,
             period_s: scenario.period,
             timing: scenario.timing,
             command_limit: scenario.plant.command_limit,

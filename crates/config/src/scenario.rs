@@ -205,6 +205,8 @@ pub struct AuxiliarySpec {
 /// `[timing]`: pacing, deadlines, liveness.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TimingSpec {
+    /// The control period h (ns): `cell.period_s`, converted here once.
+    pub period_ns: u64,
     /// Default mode of `deltacell run`: true for realtime.
     pub realtime: bool,
     /// Realtime: how long after publishing `PlantState n` the plant waits for
@@ -1143,6 +1145,7 @@ fn timing(c: &Check<'_>, t: &raw::Timing, period: f64) -> Result<TimingSpec, Con
         "ms",
     )? * 1e6;
     let timing = TimingSpec {
+        period_ns: (period * 1e9).round() as u64,
         realtime: t.mode == raw::ModeKind::Realtime,
         command_deadline_ns: below_period(
             "timing.command_deadline_us",

@@ -271,6 +271,7 @@ mod tests {
                 config: std::path::Path::new("/nonexistent.toml"),
                 seed: 1,
                 period_s: 0.001,
+                period_ns: 1_000_000,
                 samples_per_iteration: N as usize,
             },
         )

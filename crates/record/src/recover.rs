@@ -349,6 +349,7 @@ mod tests {
             config: &config,
             seed: 1,
             period_s: 0.001,
+            period_ns: 1_000_000,
             samples_per_iteration: N as usize,
         };
         let out = dir.join("out");

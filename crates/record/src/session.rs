@@ -297,8 +297,12 @@ impl Session {
                 scenario.file.clone(),
                 out.to_path_buf(),
             );
-            let (seed, period_s, samples_per_iteration) =
-                (scenario.seed, scenario.period, scenario.references.len());
+            let (seed, period_s, period_ns, samples_per_iteration) = (
+                scenario.seed,
+                scenario.period,
+                scenario.timing.period_ns,
+                scenario.references.len(),
+            );
             let (tx, rx) = sync_channel(self.queue);
             let fault = FirstError::default();
             let counts = Arc::new(Counts::default());
@@ -314,6 +318,7 @@ impl Session {
                         config: &config,
                         seed,
                         period_s,
+                        period_ns,
                         samples_per_iteration,
                     };
                     let r = match Recorder::create(&dir, &header) {

@@ -77,6 +77,8 @@ pub struct Header<'a> {
     pub seed: u64,
     /// Control period h (s).
     pub period_s: f64,
+    /// The same period (ns), as the config converted it.
+    pub period_ns: u64,
     /// Samples (cycles) per iteration, N.
     pub samples_per_iteration: usize,
 }
@@ -187,7 +189,7 @@ impl Encoder {
     pub fn new(header: &Header<'_>) -> io::Result<Self> {
         Ok(Self {
             timeline: header.timeline,
-            period_ns: (header.period_s * 1e9).round() as u64,
+            period_ns: header.period_ns,
             samples_per_iteration: header.samples_per_iteration as u64,
             base_cycle: 0,
             next_base_cycle: 0,
@@ -460,7 +462,7 @@ impl Recorder {
 
 /// The session's description: the `deltacell` metadata record.
 fn session_metadata(header: &Header<'_>, config: &io::Result<Vec<u8>>) -> BTreeMap<String, String> {
-    let period_ns = (header.period_s * 1e9).round() as u64;
+    let period_ns = header.period_ns;
     BTreeMap::from([
         ("mode".to_string(), header.timeline.mode().to_string()),
         ("cell".to_string(), header.cell.to_string()),
@@ -706,6 +708,7 @@ mod tests {
             config: Path::new("/nonexistent.toml"),
             seed: 1,
             period_s: 0.001,
+            period_ns: 1_000_000,
             samples_per_iteration: N as usize,
         }
     }

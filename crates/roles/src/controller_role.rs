@@ -155,7 +155,7 @@ fn begin_run(ctx: &mut RoleContext, ports: &mut Ports, start: &Control) -> Optio
         margin_ns: ctx.spin_margin_ns(),
         schedule: Schedule {
             t0_ns: start.t0_ns,
-            h_ns: (ctx.scenario.period * 1e9).round() as u64,
+            h_ns: ctx.scenario.timing.period_ns,
         },
         pending: None,
         sent: 0,

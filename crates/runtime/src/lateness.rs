@@ -225,6 +225,7 @@ mod tests {
 
     fn timing(hold: u32, watchdog_ms: u64, policy: OverrunPolicy) -> TimingSpec {
         TimingSpec {
+            period_ns: H,
             realtime: true,
             command_deadline_ns: 500_000,
             hold_cycles: hold,

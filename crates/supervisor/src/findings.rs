@@ -141,8 +141,7 @@ pub(crate) const SUSPECT_SILENCE_NS: u64 = 300_000_000;
 pub(crate) fn logger_timeout_ns(scenario: &Scenario, realtime: bool) -> u64 {
     let timeout = scenario.timing.progress_timeout_ns(realtime);
     if realtime {
-        let h_ns = (scenario.period * 1e9).round() as u64;
-        timeout.max(scenario.timing.logger_buffer as u64 * h_ns)
+        timeout.max(scenario.timing.logger_buffer as u64 * scenario.timing.period_ns)
     } else {
         timeout
     }
