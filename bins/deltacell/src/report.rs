@@ -188,7 +188,7 @@ fn run_case(scenario: &Scenario, spec: &ControllerSpec, case: Case) -> Outcome {
     }
     let last = scenario.iterations;
     // The loop `sim` runs, tracing the last iteration for its chatter.
-    let run = deltacell_fit::eval::run_controller(scenario, &spec, &[last]);
+    let run = deltacell_experiment::run_controller(scenario, &spec, &[last]);
     let (iterations, trace) = (run.iterations, run.trace);
     let completed = iterations
         .last()

@@ -7,11 +7,11 @@ use std::time::Instant;
 
 use clap::Args;
 use deltacell_config::{ControllerSpec, MAX_ITERATIONS, Scenario};
+use deltacell_experiment::Event;
 use deltacell_record::{Encoder, Header, Piece, RunEnd, RunStart, Timeline};
 use deltacell_report::{
     ControllerResult, Summary, check_output_dir, iteration_table, side_by_side, write_run,
 };
-use deltacell_sim::Event;
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use crate::{Failure, default_out_dir, print_out};
@@ -236,7 +236,7 @@ fn run_controller(
                 }
             },
         );
-    let result = deltacell_fit::eval::run_controller_observed(
+    let result = deltacell_experiment::run_controller_observed(
         scenario,
         spec,
         &scenario.traced_iterations(),

@@ -20,7 +20,9 @@ use serde::Serialize;
 use thiserror::Error;
 
 use crate::claims::{self, Claim};
-use crate::eval::{distance, kinds_of, log_ratio, run_all, value_of};
+use deltacell_experiment::run_all;
+
+use crate::eval::{distance, kinds_of, log_ratio, value_of};
 use crate::knob::{Domain, Knob, Value};
 use crate::target::{Case, Target};
 

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use deltacell_config::{Scenario, Setting};
-use deltacell_fit::eval::run_all;
+use deltacell_experiment::run_all;
 use deltacell_fit::{Case, Metric, Options, Problem, Target, Value, fit};
 
 /// A short Case 1: 10 iterations of a model-based ILC and a PID.

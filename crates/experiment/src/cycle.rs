@@ -1,11 +1,13 @@
+//! The cycle of the experiment: plant state, controller step, plant step, every
+//! sample of every iteration, shown to an observer.
+
 use deltacell_control::{ControlError, Controller, JointState};
 use deltacell_model::KinematicsError;
 use deltacell_trajectory::{Reference, ReferenceTable};
 use nalgebra::Vector3;
 use thiserror::Error;
 
-use crate::plant::Applied;
-use crate::{Plant, PlantError, PlantState};
+use deltacell_sim::{Applied, Plant, PlantError, PlantState};
 
 /// What the loop reports to its observer (the recorder of metrics and traces).
 #[derive(Debug, Clone, Copy)]
