@@ -103,6 +103,7 @@ fn recorder() -> Recorder<Cursor<Vec<u8>>> {
             config: std::path::Path::new("configs/case1-10khz.toml"),
             seed: 1,
             period_s: 1e-4,
+            period_ns: 100_000,
             samples_per_iteration: N as usize,
         },
     )

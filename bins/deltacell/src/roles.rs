@@ -86,20 +86,25 @@ pub(crate) struct LoggerArgs {
     live: Option<std::net::SocketAddr>,
 }
 
-fn context(args: &RoleArgs, role: Role) -> Result<RoleContext, Failure> {
+/// The role's scenario (`--config`, `--set`, `--cell`) and its context, opened
+/// on the runtime's part of it.
+fn context(args: &RoleArgs, role: Role) -> Result<(RoleContext, Scenario), Failure> {
     let mut scenario = Scenario::load_with(&args.config, &args.set)?;
     if let Some(c) = &args.cell {
         scenario.name.clone_from(c);
     }
     check_access(&scenario)?;
-    RoleContext::new(scenario, role).map_err(|e| role_failure(role, &e))
+    let ctx =
+        RoleContext::new(scenario.runtime_spec(), role).map_err(|e| role_failure(role, &e))?;
+    Ok((ctx, scenario))
 }
 
 /// The cell's place from `[cell] ipc_dir` of the config (every process of the cell
 /// reads the same file), checked before the role joins: a place this user may
 /// not use is bad input (exit 2), with the line `deltacell run` gives.
 fn check_access(scenario: &Scenario) -> Result<(), Failure> {
-    deltacell_runtime::cell_of(scenario)
+    scenario
+        .cell()
         .check_access()
         .map_err(|e| Failure::Input(e.to_string()))
 }
@@ -146,26 +151,29 @@ pub(crate) fn serve_plant<D: Device>(
 }
 
 pub(crate) fn controller(a: &ControllerArgs) -> Result<(), Failure> {
-    let ctx = context(&a.role, Role::Controller)?;
+    let (ctx, scenario) = context(&a.role, Role::Controller)?;
     let fault = a.inject.map_or(Fault::None, |f| f.0);
     finish(
         Role::Controller,
-        deltacell_roles::controller_role::run(ctx, fault),
+        deltacell_roles::controller_role::run(ctx, &scenario, fault),
     )
 }
 
 pub(crate) fn trajectory(a: &RoleArgs) -> Result<(), Failure> {
-    let ctx = context(a, Role::Trajectory)?;
-    finish(Role::Trajectory, deltacell_roles::trajectory_role::run(ctx))
+    let (ctx, scenario) = context(a, Role::Trajectory)?;
+    finish(
+        Role::Trajectory,
+        deltacell_roles::trajectory_role::run(ctx, &scenario),
+    )
 }
 
 pub(crate) fn logger(a: &LoggerArgs) -> Result<(), Failure> {
-    let ctx = context(&a.role, Role::Logger)?;
+    let (ctx, scenario) = context(&a.role, Role::Logger)?;
     let out = a
         .out
         .clone()
-        .unwrap_or_else(|| default_out_dir(&ctx.scenario.name));
-    match deltacell_roles::logger_role::run(ctx, out, a.live) {
+        .unwrap_or_else(|| default_out_dir(&scenario.name));
+    match deltacell_roles::logger_role::run(ctx, scenario, out, a.live) {
         Ok(()) => Ok(()),
         // A live address that cannot be listened on is bad input (exit 2), one line.
         Err(LoggerError::Live(l)) => Err(Failure::Input(format!("{}: {l}", Role::Logger.name()))),

@@ -189,7 +189,8 @@ fn session(args: &RunArgs, events: &mut Events) -> Result<(), Failure> {
         .collect();
     // Every process of the cell reads `[cell] ipc_dir` from this same file; a
     // place this user may not use is bad input (exit 2), before anything starts.
-    deltacell_runtime::cell_of(&scenario)
+    scenario
+        .cell()
         .check_access()
         .map_err(|e| Failure::Input(e.to_string()))?;
     let out = args

@@ -23,12 +23,10 @@ use iceoryx2::prelude::ipc;
 use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use iceoryx2::service::port_factory::publish_subscribe;
 
-use deltacell_config::{TimingSpec, WaitStrategy};
+use deltacell_config::{Scenario, TimingSpec, WaitStrategy};
 
 use deltacell_runtime::RoleError;
-use deltacell_runtime::context::{
-    Interrupt, RoleContext, SPIN_CHECKS, Waker, plant_polls_for_command, role_index, wake,
-};
+use deltacell_runtime::context::{Interrupt, RoleContext, SPIN_CHECKS, Waker, wake};
 use deltacell_runtime::lateness::{Lateness, LatenessStop, Schedule, Wake};
 use deltacell_runtime::{monotonic_ns, sleep_until_ns, spin_until_ns};
 
@@ -60,13 +58,17 @@ fn halt(stop: (StopCause, String)) -> Halt {
 type Service<T> = publish_subscribe::PortFactory<ipc::Service, T, ()>;
 type Loaned = SampleMutUninit<ipc::Service, MaybeUninit<PlantState>, ()>;
 
-/// Runs the plant role with `device` until shutdown: every run of the session,
-/// each between `device.enable` and `device.disable`.
+/// Runs the plant role of `scenario` with `device` until shutdown: every run of
+/// the session, each between `device.enable` and `device.disable`.
 ///
 /// # Errors
 /// Setup errors (iceoryx2, peers not connecting).
-pub fn run(mut ctx: RoleContext, device: &mut dyn Device) -> Result<(), RoleError> {
-    let plant = Plant::open(&ctx)?;
+pub fn run(
+    mut ctx: RoleContext,
+    scenario: &Scenario,
+    device: &mut dyn Device,
+) -> Result<(), RoleError> {
+    let plant = Plant::open(&ctx, scenario)?;
     // What one period of the device costs on this machine, timed before any cycle.
     let cost = device.cycle_cost();
     ctx.wait_connected(|| plant.connected())?;
@@ -125,8 +127,8 @@ struct Plant {
 
 impl Plant {
     /// Opens the plant's topics, ports and wake-ups.
-    fn open(ctx: &RoleContext) -> Result<Self, RoleError> {
-        let (cell, node, scenario) = (&ctx.cell, &ctx.node, &ctx.scenario);
+    fn open(ctx: &RoleContext, scenario: &Scenario) -> Result<Self, RoleError> {
+        let (cell, node, spec) = (&ctx.cell, &ctx.node, &ctx.spec);
         let state_svc = cell.open::<PlantState>(node, Topic::State)?;
         let command_svc = cell.open::<Command>(node, Topic::Command)?;
         let applied_svc = cell.open::<Applied>(node, Topic::Applied)?;
@@ -153,20 +155,19 @@ impl Plant {
             // lead, it publishes half a lead of setpoints at once, and the plant
             // pays for one (cross-core) wake-up per half lead instead of one per
             // cycle.
-            trajectory_every: u64::from(scenario.timing.setpoint_lead / 2).max(1),
-            controller_tt: scenario.processes[role_index(Role::Controller)].wait
-                == WaitStrategy::TimeTriggered,
+            trajectory_every: u64::from(spec.timing.setpoint_lead / 2).max(1),
+            controller_tt: spec.process(Role::Controller).wait == WaitStrategy::TimeTriggered,
             plant_tt: ctx.wait == WaitStrategy::TimeTriggered,
-            polls_for_command: plant_polls_for_command(scenario),
+            polls_for_command: spec.plant_polls_for_command(),
             margin_ns: ctx.spin_margin_ns(),
             q0: first.q,
             qd0: first.qd,
             n_samples: scenario.references.len(),
-            h_ns: scenario.timing.period_ns,
+            h_ns: spec.timing.period_ns,
             period_s: scenario.period,
-            timing: scenario.timing,
+            timing: spec.timing,
             command_limit: scenario.plant.command_limit,
-            lag_limit: (scenario.timing.logger_buffer / 2) as u64,
+            lag_limit: (spec.timing.logger_buffer / 2) as u64,
         })
     }
 

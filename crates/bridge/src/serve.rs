@@ -102,8 +102,8 @@ pub fn run_plant<D: Device>(
         scenario.name.clone_from(c);
     }
     let mut device = open(&scenario).map_err(ServeError::Open)?;
-    let ctx = RoleContext::new(scenario, Role::Plant).map_err(ServeError::Run)?;
-    crate::run(ctx, &mut device).map_err(ServeError::Run)
+    let ctx = RoleContext::new(scenario.runtime_spec(), Role::Plant).map_err(ServeError::Run)?;
+    crate::run(ctx, &scenario, &mut device).map_err(ServeError::Run)
 }
 
 /// [`run_plant`] as a whole `main`: errors are one line on stderr prefixed with

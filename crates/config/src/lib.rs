@@ -23,9 +23,13 @@ mod scenario;
 pub use file::{ConfigFileError, read_table};
 pub use overlay::{Setting, SettingError, apply_settings};
 
+/// What the runtime is told, as this crate builds it from `[timing]` and
+/// `[process.<role>]` (the types are the runtime's: it takes them, not a scenario).
+pub use deltacell_runtime::{
+    KeepAwake, LoggerLagPolicy, OverrunPolicy, ProcessSpec, RuntimeSpec, TimingSpec, WaitStrategy,
+};
 pub use scenario::{
     AuxiliarySpec, ConfigError, ControllerGains, ControllerSpec, DEFAULT_LEASE_MS, DEFAULT_SITE,
-    FleetSpec, KeepAwake, LoggerLagPolicy, MAX_IPC_DIR_LEN, MAX_ITERATIONS, MAX_SETPOINT_LEAD,
-    ModelErrorScope, OverrunPolicy, ProcessSpec, Scenario, TimingSpec, WaitStrategy,
+    FleetSpec, MAX_IPC_DIR_LEN, MAX_ITERATIONS, MAX_SETPOINT_LEAD, ModelErrorScope, Scenario,
     is_tcp_endpoint,
 };

@@ -360,6 +360,7 @@ pub(crate) struct Process {
     pub wait: WaitKind,
     pub spin_budget_us: f64,
     pub spin_margin_us: Option<f64>,
+    #[serde(deserialize_with = "keep_awake")]
     pub keep_awake: KeepAwake,
 }
 
@@ -483,26 +484,25 @@ pub(crate) struct File {
     pub fleet: Option<Fleet>,
 }
 
-impl<'de> Deserialize<'de> for KeepAwake {
-    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        struct V;
-        impl Visitor<'_> for V {
-            type Value = KeepAwake;
-            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-                f.write_str("true, false or \"auto\"")
-            }
-            fn visit_bool<E: de::Error>(self, v: bool) -> Result<KeepAwake, E> {
-                Ok(if v { KeepAwake::On } else { KeepAwake::Off })
-            }
-            fn visit_str<E: de::Error>(self, v: &str) -> Result<KeepAwake, E> {
-                match v {
-                    "auto" => Ok(KeepAwake::Auto),
-                    _ => Err(de::Error::invalid_value(de::Unexpected::Str(v), &self)),
-                }
+/// `keep_awake = true | false | "auto"` (the type is the runtime's).
+fn keep_awake<'de, D: Deserializer<'de>>(d: D) -> Result<KeepAwake, D::Error> {
+    struct V;
+    impl Visitor<'_> for V {
+        type Value = KeepAwake;
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            f.write_str("true, false or \"auto\"")
+        }
+        fn visit_bool<E: de::Error>(self, v: bool) -> Result<KeepAwake, E> {
+            Ok(if v { KeepAwake::On } else { KeepAwake::Off })
+        }
+        fn visit_str<E: de::Error>(self, v: &str) -> Result<KeepAwake, E> {
+            match v {
+                "auto" => Ok(KeepAwake::Auto),
+                _ => Err(de::Error::invalid_value(de::Unexpected::Str(v), &self)),
             }
         }
-        d.deserialize_any(V)
     }
+    d.deserialize_any(V)
 }
 
 /// A diagonal gain matrix: one number for all joints, or one per joint.

@@ -10,6 +10,10 @@ use deltacell_trajectory::{PickPlacePath, ReferenceTable, Transit};
 use nalgebra::Vector3;
 use thiserror::Error;
 
+use deltacell_runtime::{
+    LoggerLagPolicy, OverrunPolicy, ProcessSpec, RuntimeSpec, TimingSpec, WaitStrategy,
+};
+
 use crate::overlay::{self, Setting};
 use crate::raw::{self, Diag, GainUnit, Kind, RobustKind};
 
@@ -77,118 +81,6 @@ impl ControllerSpec {
     }
 }
 
-/// How a role waits for the samples it needs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum WaitStrategy {
-    /// Busy-poll: lowest latency, burns its CPU.
-    Spin,
-    /// Sleep on an iceoryx2 event until notified.
-    Event,
-    /// Busy-poll for `budget_ns`, then sleep on the event.
-    SpinThenEvent {
-        /// Spin budget (ns).
-        budget_ns: u64,
-    },
-    /// Realtime: sleep to `[timing] spin_margin_us` before the sample is due on the
-    /// schedule t0 + n·h, then busy-poll for it; nobody notifies, so no event
-    /// wake-up sits on the cycle. Lockstep (no schedule): sleep on the event.
-    TimeTriggered,
-}
-
-/// `[process.<role>] keep_awake`: whether the role's core is kept from halting for
-/// the session (the kernel's idle poll where the cell's cores are all the
-/// machine's, else a SCHED_IDLE busy loop: `deltacell_runtime`'s `awake`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum KeepAwake {
-    /// Not kept awake (`false`).
-    #[default]
-    Off,
-    /// Kept awake (`true`).
-    On,
-    /// Kept awake unless the host has a CPU quota (`"auto"`): before the roles
-    /// start, the supervisor busy-loops on every core it would keep awake
-    /// (`auto` or `true`) at once for [`KeepAwake::PROBE_MS`]; a stall of a
-    /// quota's size there, and no `auto` core is kept awake (a host that grants
-    /// fewer CPUs than it shows stops the cell for whole slices when they are all
-    /// busy).
-    Auto,
-}
-
-impl KeepAwake {
-    /// How long the `auto` probe keeps its cores busy (ms): a quota's period is
-    /// 100 ms, and the first one in which every core is busy shows it.
-    pub const PROBE_MS: u64 = 300;
-
-    /// Whether a busy loop is asked for at all (on, or auto).
-    #[must_use]
-    pub fn asked(self) -> bool {
-        self != Self::Off
-    }
-}
-
-/// `[timing] on_overrun`: what the plant does when it wakes after a cycle's slot has
-/// passed (the machine stalled).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum OverrunPolicy {
-    /// Integrate the covered periods with the held command, count and mark the
-    /// skipped cycles, realign to the next period boundary, go on.
-    Skip,
-    /// A strict cell: safe stop at an overrun longer than `limit_ns` (shorter ones
-    /// are skipped).
-    SafeStop {
-        /// `[timing] overrun_limit_ms` (ns).
-        limit_ns: u64,
-    },
-}
-
-/// `[timing] on_logger_lag`: what a realtime run does when the logger has fallen
-/// behind by three quarters of `logger_buffer` (the oldest samples will soon be
-/// dropped by the subscriptions' safe overflow). Lockstep never gets there: the
-/// plant waits for the logger.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum LoggerLagPolicy {
-    /// The run goes on; the supervisor names the lag, the logger counts every
-    /// lost sample (`latency.json` `samples_lost`) and an iteration it lost
-    /// samples of has fewer `samples` in `iterations.csv`.
-    Continue,
-    /// Safe stop naming the lag; the files keep every completed iteration.
-    SafeStop,
-}
-
-impl TimingSpec {
-    /// The progress bound of `realtime` or lockstep runs (ns).
-    #[must_use]
-    pub fn progress_timeout_ns(&self, realtime: bool) -> u64 {
-        if realtime {
-            self.progress_timeout_realtime_ns
-        } else {
-            self.progress_timeout_ns
-        }
-    }
-}
-
-/// `[process.<role>]`: how to start a role and what it asks of the OS.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ProcessSpec {
-    /// The command line instead of `deltacell <role>` (the supervisor appends
-    /// `--config <file> --cell <name>`); e.g. a hardware bridge for the plant.
-    pub command: Option<Vec<String>>,
-    /// CPU to pin to.
-    pub cpu: Option<usize>,
-    /// SCHED_FIFO priority (1–99).
-    pub priority: Option<i32>,
-    /// Lock memory.
-    pub mlockall: bool,
-    /// How it waits for its inputs.
-    pub wait: WaitStrategy,
-    /// `wait = "time_triggered"`: this role's own margin instead of `[timing]
-    /// spin_margin_us` (ns).
-    pub spin_margin_ns: Option<u64>,
-    /// A SCHED_IDLE busy loop on its `cpu` for the session, so that the vCPU never
-    /// halts (waking a halted one costs tens of µs on a VM).
-    pub keep_awake: KeepAwake,
-}
-
 /// `[auxiliary.<name>]`: a process the cell needs that is not one of its roles (a
 /// drive emulator a bridge plant talks to, say). The supervisor starts it before the
 /// roles with `--config <file>` appended, watches it for exit (it has no heartbeat:
@@ -200,45 +92,6 @@ pub struct AuxiliarySpec {
     pub name: String,
     /// The command line, program first (never empty).
     pub command: Vec<String>,
-}
-
-/// `[timing]`: pacing, deadlines, liveness.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TimingSpec {
-    /// The control period h (ns): `cell.period_s`, converted here once.
-    pub period_ns: u64,
-    /// Default mode of `deltacell run`: true for realtime.
-    pub realtime: bool,
-    /// Realtime: how long after publishing `PlantState n` the plant waits for
-    /// `Command n` (ns); later is a command miss.
-    pub command_deadline_ns: u64,
-    /// Realtime: consecutive command misses tolerated (last command held) before
-    /// safe stop.
-    pub hold_cycles: u32,
-    /// Realtime, `wait = "time_triggered"`: how long before a sample is due its
-    /// receiver stops sleeping and starts polling (ns).
-    pub spin_margin_ns: u64,
-    /// Realtime: no fresh command applied for this long of on-schedule time → safe
-    /// stop, as a servo drive's watchdog (ns).
-    pub watchdog_ns: u64,
-    /// Realtime: what an overrun does.
-    pub on_overrun: OverrunPolicy,
-    /// Every role publishes its status (its progress) this often (ns).
-    pub heartbeat_ns: u64,
-    /// Lockstep: a role with work waiting that completes no cycle for this long
-    /// is hung (ns).
-    pub progress_timeout_ns: u64,
-    /// Realtime: the same bound (ns).
-    pub progress_timeout_realtime_ns: u64,
-    /// Realtime: what a logger lagging near its buffer does to the run.
-    pub on_logger_lag: LoggerLagPolicy,
-    /// How long the supervisor waits for every role to be ready (ns).
-    pub ready_timeout_ns: u64,
-    /// Samples each subscriber of a cycle topic can hold (the logger's slack).
-    pub logger_buffer: usize,
-    /// How many cycles ahead the trajectory publishes setpoints (1: Setpoint n+1 on
-    /// State n).
-    pub setpoint_lead: u32,
 }
 
 /// `[fleet]`: the cell's telemetry to the line's Zenoh network (off unless the
@@ -524,6 +377,25 @@ impl Scenario {
         })?;
         scenario.settings = settings.to_vec();
         Ok(scenario)
+    }
+
+    /// What the cell's processes run by (the wire, `[timing]`, `[process.<role>]`),
+    /// for the runtime, which knows no robot or controller.
+    #[must_use]
+    pub fn runtime_spec(&self) -> RuntimeSpec {
+        RuntimeSpec {
+            cell: self.name.clone(),
+            ipc_dir: self.ipc_dir.clone(),
+            timing: self.timing,
+            processes: self.processes.clone(),
+        }
+    }
+
+    /// The cell's wire: its name, its subscribers' buffer and its place (`[cell]
+    /// ipc_dir`, else the user's own), as every process of it derives it.
+    #[must_use]
+    pub fn cell(&self) -> deltacell_msgs::Cell {
+        self.runtime_spec().wire()
     }
 
     /// The controllers' nominal model of the inertia M_n: the actual robot scaled

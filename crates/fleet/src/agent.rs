@@ -15,7 +15,7 @@ use std::sync::mpsc::{RecvTimeoutError, channel};
 use std::time::Duration;
 
 use deltacell_config::{FleetSpec, Scenario};
-use deltacell_supervisor::{EventLine, Progress};
+use deltacell_telemetry::{EventLine, Progress};
 use zenoh::Wait as _;
 use zenoh::qos::CongestionControl;
 

@@ -5,7 +5,7 @@
 //!
 //! - `status`: a [`CellStatus`] on every event and every second;
 //! - `iteration`: each completed iteration, the `iteration` event of
-//!   `run --events` ([`deltacell_supervisor::EventLine`]);
+//!   `run --events` ([`deltacell_telemetry::EventLine`]);
 //! - `fault`: each `fault` event (the root cause as data);
 //! - `summary`: a queryable answering with the run's `summary.json`;
 //! - a liveliness token `deltacell/<site>/<cell>` while the cell runs: the line's

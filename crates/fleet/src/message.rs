@@ -1,7 +1,7 @@
 //! What the fleet carries: a cell's status (built from the session's events), and
 //! the viewer's JSON lines.
 
-use deltacell_supervisor::{EventLine, Progress};
+use deltacell_telemetry::{EventLine, Progress};
 use serde::{Deserialize, Serialize};
 
 /// The status's format; a viewer refuses newer ones by name.

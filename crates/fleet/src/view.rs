@@ -8,7 +8,7 @@ use std::io::{IsTerminal as _, Write};
 use std::sync::mpsc::{RecvTimeoutError, channel};
 use std::time::{Duration, Instant};
 
-use deltacell_supervisor::{EventLine, Progress};
+use deltacell_telemetry::{EventLine, Progress};
 use zenoh::Wait as _;
 use zenoh::sample::SampleKind;
 

@@ -21,7 +21,7 @@ use std::thread::JoinHandle;
 use deltacell_config::{ControllerSpec, Scenario};
 use deltacell_msgs::{Applied, Command, Control, Mode, PlantState, Setpoint, Status};
 use deltacell_report::Fault;
-use deltacell_report::run_folder::{Grant, Granted};
+use deltacell_telemetry::{Grant, Granted};
 use serde_json::Value;
 
 use crate::{Header, Recorder, RunEnd, RunStart, Timeline};

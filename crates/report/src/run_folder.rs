@@ -14,6 +14,8 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+// Until the bench and chaos read them from deltacell-telemetry.
+pub use deltacell_telemetry::{Grant, Granted, Quantiles};
 use serde::{Deserialize, Serialize};
 
 pub use crate::output::{ControllerResult, Summary};
@@ -212,110 +214,6 @@ impl LatencyFile {
     #[must_use]
     pub fn samples_lost(&self) -> u64 {
         self.runs.iter().map(|r| r.samples_lost.total()).sum()
-    }
-}
-
-/// What the OS granted a role, per request.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default)]
-pub struct Grant {
-    /// The role's pid.
-    pub pid: u32,
-    /// CPU it is pinned to.
-    pub cpu: Granted,
-    /// SCHED_FIFO priority.
-    pub sched_fifo: Granted,
-    /// `true` when locked.
-    pub mlockall: Granted,
-    /// Timer slack (ns).
-    pub timer_slack_ns: Granted,
-    /// The core its SCHED_IDLE busy loop keeps awake (`[process.<role>] keep_awake`).
-    pub awake_cpu: Granted,
-}
-
-/// One request's outcome: the value granted (a number, or `true` for mlockall),
-/// or in words `"not requested"` / `"refused"`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum Granted {
-    /// Granted, with this value.
-    Value(i64),
-    /// Granted (mlockall).
-    Yes(bool),
-    /// `"not requested"` or `"refused"`.
-    Not(String),
-}
-
-impl Default for Granted {
-    fn default() -> Self {
-        Self::Not("not requested".into())
-    }
-}
-
-impl Granted {
-    /// A status code: not requested.
-    pub const NOT_REQUESTED: i64 = -1;
-    /// A status code: refused.
-    pub const REFUSED: i64 = -2;
-    /// The keep-awake core's code: `auto` declined, the supervisor's probe saw
-    /// the host's CPU quota.
-    pub const AUTO_QUOTA: i64 = -3;
-    /// The keep-awake core's code: `auto` without the supervisor's probe (the role
-    /// was not started by it).
-    pub const AUTO_UNPROBED: i64 = -4;
-
-    /// From the code a role's status carries ([`Self::NOT_REQUESTED`],
-    /// [`Self::REFUSED`], for the keep-awake core also [`Self::AUTO_QUOTA`] and
-    /// [`Self::AUTO_UNPROBED`]), else the value.
-    #[must_use]
-    pub fn of_code(code: i64) -> Self {
-        match code {
-            Self::NOT_REQUESTED => Self::Not("not requested".into()),
-            Self::REFUSED => Self::Not("refused".into()),
-            Self::AUTO_QUOTA => Self::Not("auto: the host's CPU quota".into()),
-            Self::AUTO_UNPROBED => Self::Not("auto: no host probe".into()),
-            c => Self::Value(c),
-        }
-    }
-
-    /// From the mlockall code: −1 not requested, 0 refused, else locked.
-    #[must_use]
-    pub fn of_mlock(code: i32) -> Self {
-        match code {
-            -1 => Self::Not("not requested".into()),
-            0 => Self::Not("refused".into()),
-            _ => Self::Yes(true),
-        }
-    }
-}
-
-/// Percentiles of one latency histogram (ns).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(default)]
-pub struct Quantiles {
-    /// Median.
-    pub p50_ns: u64,
-    /// 99th percentile.
-    pub p99_ns: u64,
-    /// 99.9th percentile.
-    pub p999_ns: u64,
-    /// Largest value.
-    pub max_ns: u64,
-    /// Number of values.
-    pub count: u64,
-}
-
-impl Quantiles {
-    /// The known points of the distribution, `(value ns, share of values at or
-    /// below it)`: p50, p99, p99.9 and the maximum.
-    #[must_use]
-    pub fn points(&self) -> [(u64, f64); 4] {
-        [
-            (self.p50_ns, 0.5),
-            (self.p99_ns, 0.99),
-            (self.p999_ns, 0.999),
-            (self.max_ns, 1.0),
-        ]
     }
 }
 

@@ -2,7 +2,7 @@
 //! `Setpoint n` (a join on the cycle number), runs the control law, publishes
 //! `Command n`.
 
-use deltacell_config::WaitStrategy;
+use deltacell_config::{Scenario, WaitStrategy};
 use deltacell_control::{AnyController, Controller, JointState};
 use deltacell_msgs::{
     Command, Control, Mode, PlantState, Role, RoleState, Setpoint, Stamp, StopCause, StopKind,
@@ -20,9 +20,7 @@ use iceoryx2::prelude::ipc;
 use iceoryx2::sample_mut_uninit::SampleMutUninit;
 
 use deltacell_runtime::RoleError;
-use deltacell_runtime::context::{
-    Interrupt, RoleContext, SPIN_CHECKS, Waker, plant_polls_for_command, wake,
-};
+use deltacell_runtime::context::{Interrupt, RoleContext, SPIN_CHECKS, Waker, wake};
 use deltacell_runtime::lateness::Schedule;
 use deltacell_runtime::{monotonic_ns, sleep_until_ns};
 
@@ -44,10 +42,10 @@ const SETPOINT_SLOTS: usize = 2 * deltacell_config::MAX_SETPOINT_LEAD as usize;
 ///
 /// # Errors
 /// Setup errors (iceoryx2, peers not connecting).
-pub fn run(mut ctx: RoleContext, fault: Fault) -> Result<(), RoleError> {
+pub fn run(mut ctx: RoleContext, scenario: &Scenario, fault: Fault) -> Result<(), RoleError> {
     let mut ports = Ports::open(&mut ctx)?;
     while let Some(start) = ctx.next_start()? {
-        let Some(mut r) = begin_run(&mut ctx, &mut ports, &start) else {
+        let Some(mut r) = begin_run(&mut ctx, scenario, &mut ports, &start) else {
             continue;
         };
         let end = loop {
@@ -90,7 +88,7 @@ impl Ports {
             setpoint_sub: setpoint_svc.subscriber_builder().create()?,
             command_pub: command_svc.publisher_builder().create()?,
             wake_plant: ctx.waker(Role::Plant),
-            plant_polls: plant_polls_for_command(&ctx.scenario),
+            plant_polls: ctx.spec.plant_polls_for_command(),
             slots: vec![Setpoint::default(); SETPOINT_SLOTS].into_boxed_slice(),
             filled: vec![false; SETPOINT_SLOTS].into_boxed_slice(),
         };
@@ -123,8 +121,13 @@ enum Ended {
 
 /// A run's start: its controller built, the status reset; `None` (reported in
 /// safe stop) if the config has no such controller.
-fn begin_run(ctx: &mut RoleContext, ports: &mut Ports, start: &Control) -> Option<Run> {
-    let Some(spec) = ctx.scenario.controllers.get(start.controller as usize) else {
+fn begin_run(
+    ctx: &mut RoleContext,
+    scenario: &Scenario,
+    ports: &mut Ports,
+    start: &Control,
+) -> Option<Run> {
+    let Some(spec) = scenario.controllers.get(start.controller as usize) else {
         ctx.status.set_stop(
             StopCause::own(StopKind::NoController, 0),
             &format!("no controller {} in the config", start.controller),
@@ -132,13 +135,13 @@ fn begin_run(ctx: &mut RoleContext, ports: &mut Ports, start: &Control) -> Optio
         ctx.report(RoleState::SafeStop);
         return None;
     };
-    let controller = ctx.scenario.build_controller(spec);
+    let controller = scenario.build_controller(spec);
     ctx.status.run = start.run;
     ctx.status.done = 0;
     ctx.status.clear_stop();
     ctx.report(RoleState::Running);
     ports.filled.fill(false);
-    let n_samples = ctx.scenario.references.len() as u64;
+    let n_samples = scenario.references.len() as u64;
     let realtime = start.mode == Mode::Realtime;
     Some(Run {
         run: start.run,
@@ -151,11 +154,11 @@ fn begin_run(ctx: &mut RoleContext, ports: &mut Ports, start: &Control) -> Optio
         // (Without a t0 in Start, from another sender, it waits on events.)
         time_triggered: realtime && ctx.wait == WaitStrategy::TimeTriggered && start.t0_ns > 0,
         notify_plant: !(realtime && ports.plant_polls),
-        heartbeat_ns: ctx.scenario.timing.heartbeat_ns,
+        heartbeat_ns: ctx.spec.timing.heartbeat_ns,
         margin_ns: ctx.spin_margin_ns(),
         schedule: Schedule {
             t0_ns: start.t0_ns,
-            h_ns: ctx.scenario.timing.period_ns,
+            h_ns: ctx.spec.timing.period_ns,
         },
         pending: None,
         sent: 0,

@@ -166,17 +166,18 @@ const MAX_LISTED_OVERRUNS: usize = 1000;
 /// the files.
 pub fn run(
     mut ctx: RoleContext,
+    scenario: Scenario,
     out: PathBuf,
     live: Option<std::net::SocketAddr>,
 ) -> Result<(), LoggerError> {
     // A folder that cannot take the files is a setup error, before anything runs.
     deltacell_report::check_output_dir(&out)?;
     // So is a live view that cannot listen (a `deltacell_live::LiveError`).
-    let live_view = deltacell_live::serve(live, &ctx.scenario.name, ctx.scenario.robot)?;
+    let live_view = deltacell_live::serve(live, &scenario.name, scenario.robot)?;
     let subs = Subscriptions::open(&ctx)?;
     // Ready as soon as its subscriptions exist: publishers wait for the logger.
     ctx.wait_connected(|| true)?;
-    let mut logger = Logger::start(&ctx, out, live_view)?;
+    let mut logger = Logger::start(scenario, out, live_view)?;
     while let Some(start) = ctx.next_start()? {
         let Some(mut rec) = logger.begin_run(&mut ctx, &start) else {
             continue;
@@ -307,11 +308,10 @@ fn write_failed(why: String) -> Halt {
 
 impl Logger {
     fn start(
-        ctx: &RoleContext,
+        scenario: Scenario,
         out: PathBuf,
         live_view: Option<deltacell_live::Live>,
     ) -> Result<Self, LoggerError> {
-        let scenario = ctx.scenario.clone();
         let files = RunFiles::start(out.clone())?;
         let mcap = deltacell_record::Session::new(&scenario);
         Ok(Self {

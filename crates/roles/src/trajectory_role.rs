@@ -2,6 +2,7 @@
 //! `Setpoint n+1` when it sees `PlantState n`: one cycle ahead of the controller
 //! (`[timing] setpoint_lead` = L: setpoints 0…L−1 at the start, n+L on state n).
 
+use deltacell_config::Scenario;
 use deltacell_msgs::{PlantState, Role, RoleState, Setpoint, Stamp, Topic};
 
 use iceoryx2::prelude::PortFactory as _;
@@ -14,7 +15,7 @@ use deltacell_runtime::monotonic_ns;
 ///
 /// # Errors
 /// Setup errors (iceoryx2, peers not connecting).
-pub fn run(mut ctx: RoleContext) -> Result<(), RoleError> {
+pub fn run(mut ctx: RoleContext, scenario: &Scenario) -> Result<(), RoleError> {
     let cell = ctx.cell.clone();
     let state_svc = cell.open::<PlantState>(&ctx.node, Topic::State)?;
     let setpoint_svc = cell.open::<Setpoint>(&ctx.node, Topic::Setpoint)?;
@@ -25,7 +26,7 @@ pub fn run(mut ctx: RoleContext) -> Result<(), RoleError> {
         setpoint_svc.dynamic_config().number_of_subscribers() >= 2
             && state_svc.dynamic_config().number_of_publishers() >= 1
     })?;
-    let refs = ctx.scenario.references.clone();
+    let refs = scenario.references.clone();
     let n_samples = refs.len() as u64;
 
     while let Some(start) = ctx.next_start()? {
@@ -56,7 +57,7 @@ pub fn run(mut ctx: RoleContext) -> Result<(), RoleError> {
             })?;
             Ok(())
         };
-        let lead = u64::from(ctx.scenario.timing.setpoint_lead).min(total);
+        let lead = u64::from(ctx.spec.timing.setpoint_lead).min(total);
         for n in 0..lead {
             publish(n)?;
         }

@@ -17,7 +17,7 @@ use std::time::Duration;
 use deltacell_msgs::{Cell, Role};
 use nix::errno::Errno;
 
-use crate::context::role_index;
+use crate::spec::role_index;
 
 /// Slots in the segment: one per role, and spares for a bridge's helpers.
 const SLOTS: usize = 8;

@@ -5,15 +5,17 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use deltacell_config::{KeepAwake, Scenario, WaitStrategy};
 use deltacell_msgs::{Cell, Control, ControlKind, Role, RoleState, Status, Topic};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
-use deltacell_report::run_folder::Granted as Code;
+use deltacell_telemetry::Granted as Code;
 
-use crate::{AwakeBy, Bells, Granted, RoleError, RtRequest, monotonic_ns};
+use crate::{
+    AwakeBy, Bells, Granted, KeepAwake, RoleError, RtRequest, RuntimeSpec, WaitStrategy,
+    monotonic_ns,
+};
 
 /// While spinning for a sample, control requests and heartbeats are handled every
 /// this many polls (a few µs), not on every poll.
@@ -21,8 +23,9 @@ pub const SPIN_CHECKS: u32 = 64;
 
 /// The node, control, status and wake-up of one role.
 pub struct RoleContext {
-    /// The validated scenario (every role reads the same file).
-    pub scenario: Scenario,
+    /// The cell's timing and placement, as the config converted them (every role
+    /// reads the same file).
+    pub spec: RuntimeSpec,
     /// The cell's wire.
     pub cell: Cell,
     /// Who this is.
@@ -51,15 +54,15 @@ impl RoleContext {
     ///
     /// # Errors
     /// iceoryx2 errors opening the node or services.
-    pub fn new(scenario: Scenario, role: Role) -> Result<Self, RoleError> {
-        let spec = &scenario.processes[role_index(role)];
+    pub fn new(spec: RuntimeSpec, role: Role) -> Result<Self, RoleError> {
+        let process = spec.process(role);
         let granted = RtRequest {
-            cpu: spec.cpu,
-            fifo_priority: spec.priority,
-            mlockall: spec.mlockall,
+            cpu: process.cpu,
+            fifo_priority: process.priority,
+            mlockall: process.mlockall,
         }
         .apply();
-        let awake = match (spec.keep_awake, AwakeBy::from_env()) {
+        let awake = match (process.keep_awake, AwakeBy::from_env()) {
             (KeepAwake::Off, _) => Code::NOT_REQUESTED,
             (KeepAwake::Auto, Some(AwakeBy::Quota)) => Code::AUTO_QUOTA,
             (KeepAwake::Auto, None) => Code::AUTO_UNPROBED,
@@ -72,8 +75,8 @@ impl RoleContext {
                 _ => Code::REFUSED,
             },
         };
-        let wait = spec.wait;
-        let cell = crate::cell_of(&scenario);
+        let wait = process.wait;
+        let cell = spec.wire();
         let node = cell.node(&format!("deltacell-{}", role.name()))?;
         let status_pub = cell
             .open::<Status>(&node, Topic::Status)?
@@ -108,7 +111,7 @@ impl RoleContext {
             Some(Err(_)) => -2,
         };
         Ok(Self {
-            scenario,
+            spec,
             cell,
             role,
             wait,
@@ -129,7 +132,7 @@ impl RoleContext {
     /// wake-up).
     #[must_use]
     pub fn waker(&self, role: Role) -> Option<Waker> {
-        (self.scenario.processes[role_index(role)].wait != WaitStrategy::Spin).then(|| Waker {
+        (self.spec.process(role).wait != WaitStrategy::Spin).then(|| Waker {
             bells: Arc::clone(&self.bells),
             role,
         })
@@ -139,9 +142,10 @@ impl RoleContext {
     /// (`wait = "time_triggered"`): its own `spin_margin_us`, else `[timing]`'s.
     #[must_use]
     pub fn spin_margin_ns(&self) -> u64 {
-        self.scenario.processes[role_index(self.role)]
+        self.spec
+            .process(self.role)
             .spin_margin_ns
-            .unwrap_or(self.scenario.timing.spin_margin_ns)
+            .unwrap_or(self.spec.timing.spin_margin_ns)
     }
 
     /// True once SIGINT or SIGTERM arrived.
@@ -159,7 +163,7 @@ impl RoleContext {
     /// Publishes the status if a heartbeat period has passed. Cheap: one clock read.
     pub fn heartbeat(&mut self) {
         let now = monotonic_ns();
-        if now.saturating_sub(self.last_heartbeat_ns) >= self.scenario.timing.heartbeat_ns {
+        if now.saturating_sub(self.last_heartbeat_ns) >= self.spec.timing.heartbeat_ns {
             self.publish_status(now);
         }
     }
@@ -212,7 +216,7 @@ impl RoleContext {
             std::hint::spin_loop();
             return;
         }
-        let next_beat = self.last_heartbeat_ns + self.scenario.timing.heartbeat_ns;
+        let next_beat = self.last_heartbeat_ns + self.spec.timing.heartbeat_ns;
         let until = until_ns.min(next_beat).max(now + 1_000);
         self.sleep_on_bell(Duration::from_nanos(until - now));
     }
@@ -242,10 +246,10 @@ impl RoleContext {
             if self.terminated() {
                 return Err(RoleError::TerminatedBeforeConnected);
             }
-            if monotonic_ns() - start > self.scenario.timing.ready_timeout_ns {
+            if monotonic_ns() - start > self.spec.timing.ready_timeout_ns {
                 return Err(RoleError::NotConnected {
                     role: self.role.name(),
-                    within_s: self.scenario.timing.ready_timeout_ns as f64 * 1e-9,
+                    within_s: self.spec.timing.ready_timeout_ns as f64 * 1e-9,
                 });
             }
             self.heartbeat();
@@ -271,7 +275,7 @@ impl RoleContext {
             }
             self.heartbeat();
             self.idle(Duration::from_nanos(
-                self.scenario.timing.heartbeat_ns.min(5_000_000),
+                self.spec.timing.heartbeat_ns.min(5_000_000),
             ));
         }
     }
@@ -323,31 +327,6 @@ impl RoleContext {
             ControlKind::Shutdown => Some(Interrupt::Shutdown),
             ControlKind::Start | ControlKind::None => None,
         }))
-    }
-}
-
-/// Realtime: whether the time-triggered plant polls for its command. It does
-/// unless the controller is pinned to its own core: there a polling plant
-/// (SCHED_FIFO above it) would never let the controller run, so the controller
-/// rings the plant's bell and the plant sleeps on it until the deadline.
-#[must_use]
-pub fn plant_polls_for_command(scenario: &deltacell_config::Scenario) -> bool {
-    let (plant, controller) = (
-        &scenario.processes[role_index(Role::Plant)],
-        &scenario.processes[role_index(Role::Controller)],
-    );
-    plant.wait == WaitStrategy::TimeTriggered
-        && (plant.cpu.is_none() || plant.cpu != controller.cpu)
-}
-
-/// Index of `role` in `Scenario::processes`.
-#[must_use]
-pub fn role_index(role: Role) -> usize {
-    match role {
-        Role::Plant => 0,
-        Role::Controller => 1,
-        Role::Trajectory => 2,
-        Role::Logger => 3,
     }
 }
 

@@ -1,4 +1,4 @@
-use deltacell_report::run_folder::Quantiles;
+use deltacell_telemetry::Quantiles;
 use hdrhistogram::Histogram;
 
 /// A latency histogram in nanoseconds, 1 ns to 100 s at 3 significant digits.

@@ -14,7 +14,7 @@
 //!
 //! Pure bookkeeping, no clock and no I/O: the plant loop feeds it what it saw.
 
-use deltacell_config::{OverrunPolicy, TimingSpec};
+use crate::spec::{OverrunPolicy, TimingSpec};
 
 /// Cycle n is due at `t0_ns + n · h_ns` (CLOCK_MONOTONIC).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -235,7 +235,7 @@ mod tests {
             heartbeat_ns: 10_000_000,
             progress_timeout_ns: 2_000_000_000,
             progress_timeout_realtime_ns: 500_000_000,
-            on_logger_lag: deltacell_config::LoggerLagPolicy::Continue,
+            on_logger_lag: crate::spec::LoggerLagPolicy::Continue,
             ready_timeout_ns: 10_000_000_000,
             logger_buffer: 16384,
             setpoint_lead: 16,

@@ -3,7 +3,8 @@
 //! the real-time requests (CPU affinity, SCHED_FIFO, mlockall) with what the OS
 //! granted, the lateness policy of a clock-driven loop, allocation-free latency
 //! histograms, and the role context (node, status, control, wake-up) with its
-//! typed errors. Nothing here records, serves or plots: a drive bridge links this
+//! typed errors, all run by a [`RuntimeSpec`] (the timing and placement that
+//! `deltacell-config` converted once), not by the scenario. Nothing here records, serves or plots: a drive bridge links this
 //! and not the logger's dependencies.
 
 mod awake;
@@ -15,6 +16,7 @@ mod halt;
 mod latency;
 pub mod lateness;
 mod rt;
+mod spec;
 
 pub use awake::{
     AWAKE_ENV, AwakeBy, IdlePoll, IdlePollUnavailable, QUOTA_STALL_NS, STALL_NS, Stalls,
@@ -26,14 +28,7 @@ pub use error::RoleError;
 pub use halt::Halt;
 pub use latency::Latency;
 pub use rt::{Granted, Refused, RtRequest, pin_to, usable_cpus};
-
-/// The cell of a scenario, as every process of it derives it: its name, its
-/// subscriber buffer and its place (`[cell] ipc_dir`, else the user's own).
-#[must_use]
-pub fn cell_of(scenario: &deltacell_config::Scenario) -> deltacell_msgs::Cell {
-    deltacell_msgs::Cell::with_ipc_dir(
-        &scenario.name,
-        scenario.timing.logger_buffer,
-        scenario.ipc_dir.as_deref(),
-    )
-}
+pub use spec::{
+    KeepAwake, LoggerLagPolicy, OverrunPolicy, ProcessSpec, RuntimeSpec, TimingSpec, WaitStrategy,
+    role_index,
+};

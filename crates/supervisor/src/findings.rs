@@ -2,7 +2,7 @@
 
 use deltacell_config::Scenario;
 use deltacell_msgs::{Role, RoleState, Status, StopCause, StopKind};
-use serde::{Deserialize, Serialize};
+use deltacell_telemetry::{Cause, CauseKind};
 
 use crate::link::ControlLink;
 
@@ -24,47 +24,6 @@ pub(crate) enum Finding {
         text: String,
         cause: StopCause,
     },
-}
-
-/// The root cause of a fault stop, as data: who, and what it did.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Cause {
-    /// A role's name, or an auxiliary process's.
-    pub who: String,
-    /// What it did.
-    pub kind: CauseKind,
-    /// A safe stop's kind (`command_misses`, `watchdog`, `device_fault`, …).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub stop: Option<String>,
-    /// The cycle at which a safe stop happened.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub cycle: Option<u64>,
-}
-
-/// What a root cause did.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum CauseKind {
-    /// Exited or was killed by a signal.
-    Died,
-    /// Completed nothing with work waiting, or silent after a safe stop it caused.
-    Hung,
-    /// The logger fell behind its buffer (`on_logger_lag = "safe_stop"`).
-    LoggerLag,
-    /// Reported a safe stop of its own.
-    SafeStop,
-}
-
-impl Cause {
-    /// `who` did `kind`, no safe stop's detail.
-    pub(crate) fn of(who: &str, kind: CauseKind) -> Self {
-        Self {
-            who: who.to_string(),
-            kind,
-            stop: None,
-            cycle: None,
-        }
-    }
 }
 
 /// A safe stop's kind as the `fault` event names it.

@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use deltacell_config::{AuxiliarySpec, Scenario};
 use deltacell_msgs::{Cell, ControlKind, Role};
-use deltacell_runtime::context::role_index;
+use deltacell_runtime::role_index;
 use deltacell_runtime::{AWAKE_ENV, AwakeBy, monotonic_ns};
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;

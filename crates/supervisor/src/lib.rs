@@ -44,11 +44,9 @@ use std::path::PathBuf;
 
 use deltacell_config::Scenario;
 use deltacell_msgs::Mode;
-use deltacell_runtime::cell_of;
-use serde::{Deserialize, Serialize};
 
+pub use deltacell_telemetry::{Cause, CauseKind, EventLine, Progress};
 pub use error::SuperviseError;
-pub use findings::{Cause, CauseKind};
 pub use launch::cleanup_dead_nodes;
 
 /// What to run.
@@ -68,157 +66,6 @@ pub struct Plan {
     pub attach: bool,
     /// This executable (`deltacell`), for roles without a configured command.
     pub exe: PathBuf,
-}
-
-/// What the supervisor reports while it runs: a line on the terminal each
-/// ([`Progress::line`]) and, with `deltacell run --events FILE`, one JSON line
-/// each ([`EventLine`]: `{"time_ns": …, "event": "ready", …}`), the form chaos,
-/// soak and bench read.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "event", rename_all = "snake_case")]
-pub enum Progress {
-    /// A process was started.
-    Started {
-        /// A role's name or an auxiliary process's.
-        name: String,
-        /// Its pid.
-        pid: u32,
-        /// An auxiliary process (`[auxiliary.<name>]`), not a role.
-        auxiliary: bool,
-    },
-    /// A role is connected and ready, with what the OS granted it.
-    Ready {
-        /// The role.
-        role: String,
-        /// Its pid.
-        pid: u32,
-        /// Its grants in words (`cpu 1, SCHED_FIFO 80, mlockall, …`).
-        granted: String,
-    },
-    /// The logger completed an iteration.
-    Iteration {
-        /// The controller's name.
-        controller: String,
-        /// Iteration just completed.
-        k: u32,
-        /// Iterations of the run.
-        of: u32,
-        /// Its RMSE x (mm).
-        rmse_x_mm: f64,
-        /// Its RMSE z (mm).
-        rmse_z_mm: f64,
-        /// Command misses so far in the run (realtime).
-        command_misses: u64,
-        /// Overruns so far in the run (realtime: the plant woke past a slot).
-        overruns: u64,
-        /// Cycles those overruns skipped.
-        skipped_cycles: u64,
-    },
-    /// A run completed: the longest stall per role (work waiting, nothing
-    /// completed) against the progress bounds.
-    RunHealth {
-        /// The controller's name.
-        controller: String,
-        /// Longest stall per role (ms), in start order.
-        longest_stall_ms: Vec<(String, u64)>,
-        /// The mode's progress bound (ms).
-        bound_ms: u64,
-        /// The logger's bound (ms).
-        logger_bound_ms: u64,
-    },
-    /// The logger fell behind near its buffer's end, with `on_logger_lag =
-    /// "continue"`: the oldest samples are dropped, counted and marked.
-    LoggerLag {
-        /// Cycles applied and not recorded.
-        behind: u64,
-        /// `[timing] logger_buffer`.
-        buffer: u64,
-    },
-    /// A fault was found: the cell is being stopped. Sent again, `revised`, if
-    /// the root cause changed while the cell stopped (a role a safe stop blamed
-    /// found silent): the last `fault` event names the root cause.
-    Fault {
-        /// The root cause, as data.
-        root: Cause,
-        /// The account: the root cause first, then what followed (`; then: `).
-        text: String,
-        /// A later account of the same fault, with another root cause.
-        #[serde(default)]
-        revised: bool,
-    },
-    /// The session is over (written by `deltacell run` last).
-    Stopped {
-        /// `completed`, `interrupted`, `fault` or `error`.
-        outcome: String,
-        /// The exit status of `deltacell run`.
-        exit_code: u8,
-        /// What happened, in words (empty if completed).
-        text: String,
-    },
-    /// Anything else worth a line.
-    Note {
-        /// The line.
-        text: String,
-    },
-}
-
-impl Progress {
-    /// The line for the terminal.
-    #[must_use]
-    pub fn line(&self) -> String {
-        match self {
-            Self::Started { name, pid, .. } => format!("started {name} (pid {pid})"),
-            Self::Ready { role, granted, .. } => format!("{role} ready: {granted}"),
-            Self::Iteration {
-                controller,
-                k,
-                of,
-                rmse_x_mm,
-                rmse_z_mm,
-                ..
-            } => format!(
-                "{controller}: iteration {k} of {of}: RMSE x {rmse_x_mm:.3} mm, z {rmse_z_mm:.3} mm"
-            ),
-            Self::RunHealth {
-                controller,
-                longest_stall_ms,
-                bound_ms,
-                logger_bound_ms,
-            } => {
-                let roles: Vec<String> = longest_stall_ms
-                    .iter()
-                    .map(|(r, ms)| format!("{r} {ms} ms"))
-                    .collect();
-                format!(
-                    "{controller}: longest stall (work waiting, nothing completed): {}; progress bound {bound_ms} ms, the logger's {logger_bound_ms} ms",
-                    roles.join(", ")
-                )
-            }
-            Self::LoggerLag { behind, buffer } => format!(
-                "logger fell behind by {behind} cycles, buffer {buffer}: the oldest samples are dropped, counted and marked (timing.on_logger_lag = \"continue\")"
-            ),
-            Self::Fault {
-                text,
-                revised: false,
-                ..
-            } => format!("fault found: {text}; stopping the cell"),
-            Self::Fault { text, .. } => format!("root cause found: {text}"),
-            Self::Stopped { outcome, text, .. } if text.is_empty() => format!("stopped: {outcome}"),
-            Self::Stopped { outcome, text, .. } => format!("stopped: {outcome}: {text}"),
-            Self::Note { text } => text.clone(),
-        }
-    }
-}
-
-/// One line of `deltacell run --events FILE`: an event and when it happened
-/// (CLOCK_MONOTONIC, ns: comparable with any process's clock on the machine).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EventLine {
-    /// When (CLOCK_MONOTONIC, ns).
-    pub time_ns: u64,
-    /// What.
-    #[serde(flatten)]
-    pub event: Progress,
 }
 
 /// How the session ended, if not cleanly.
@@ -257,6 +104,6 @@ pub fn supervise_live(
 ) -> Result<Ended, SuperviseError> {
     let ended = session::run(scenario, plan, live, progress);
     // Every node of the cell is gone now, ours included: leave nothing behind.
-    let _ = cell_of(scenario).remove_leftovers();
+    let _ = scenario.cell().remove_leftovers();
     ended
 }

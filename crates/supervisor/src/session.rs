@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use deltacell_config::{LoggerLagPolicy, Scenario};
 use deltacell_msgs::{Cell, ControlKind, Mode, Role, RoleState, Status};
-use deltacell_runtime::{cell_of, monotonic_ns};
+use deltacell_runtime::monotonic_ns;
 
 use crate::describe::{describe_grant, run_health};
 use crate::error::SuperviseError;
@@ -28,7 +28,7 @@ pub(crate) fn run(
     live: Option<std::net::SocketAddr>,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<Ended, SuperviseError> {
-    let cell = cell_of(scenario);
+    let cell = scenario.cell();
     if !plan.attach {
         let alive = crate::cleanup_dead_nodes(&cell)?;
         if let Some(pid) = alive.first() {

@@ -9,7 +9,9 @@ use deltacell_runtime::monotonic_ns;
 
 use crate::Ended;
 use crate::Progress;
-use crate::findings::{Cause, CauseKind, Finding, SUSPECT_SILENCE_NS, closed_run};
+use deltacell_telemetry::{Cause, CauseKind};
+
+use crate::findings::{Finding, SUSPECT_SILENCE_NS, closed_run};
 use crate::launch::{Proc, Procs, kill_role, pid_of, running, shutdown_within};
 use crate::link::ControlLink;
 use crate::trim::trim_to_completed;
