@@ -95,7 +95,7 @@ pub(crate) fn run(args: &FitArgs) -> Result<(), Failure> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(format!("fit-{cell}")));
-    deltacell_report::check_output_dir(&out).map_err(|e| Failure::Input(e.to_string()))?;
+    deltacell_run_folder::check_output_dir(&out).map_err(|e| Failure::Input(e.to_string()))?;
     let options = Options {
         seed: args.seed,
         samples: args.samples,

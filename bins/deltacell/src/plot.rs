@@ -7,7 +7,7 @@ use deltacell_config::{Scenario, Setting};
 use deltacell_figures::{
     Figure, Format, Options, PaperPoint, PayloadMark, Run, render, write_figures,
 };
-use deltacell_report::check_output_dir;
+use deltacell_run_folder::check_output_dir;
 
 use crate::{Failure, print_out};
 

@@ -9,7 +9,7 @@ use deltacell_config::{ControllerGains, ControllerSpec, Scenario};
 use deltacell_control::Robust;
 use deltacell_figures::tables::{self, Table};
 use deltacell_figures::{Format, write_atomic};
-use deltacell_report::{IterationMetrics, check_output_dir};
+use deltacell_run_folder::{IterationMetrics, check_output_dir};
 
 use crate::sim::{apply_overrides, select};
 use crate::{Failure, plot, print_out};

@@ -6,7 +6,9 @@ use std::path::PathBuf;
 use clap::{Args, ValueEnum};
 use deltacell_config::Scenario;
 use deltacell_msgs::Mode;
-use deltacell_report::{check_output_dir, iteration_table, run_folder, side_by_side};
+use deltacell_report::{iteration_table, side_by_side};
+use deltacell_run_folder as run_folder;
+use deltacell_run_folder::check_output_dir;
 use deltacell_supervisor::{Ended, EventLine, Plan, Progress, supervise_live};
 use indicatif::{ProgressBar, ProgressStyle};
 

@@ -9,9 +9,8 @@ use clap::Args;
 use deltacell_config::{ControllerSpec, MAX_ITERATIONS, Scenario};
 use deltacell_experiment::Event;
 use deltacell_record::{Encoder, Header, Piece, RunEnd, RunStart, Timeline};
-use deltacell_report::{
-    ControllerResult, Summary, check_output_dir, iteration_table, side_by_side, write_run,
-};
+use deltacell_report::{iteration_table, side_by_side};
+use deltacell_run_folder::{ControllerResult, Summary, check_output_dir, write_run};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use crate::{Failure, default_out_dir, print_out};
@@ -353,13 +352,13 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
     print_out(&text);
 
     let summary = Summary {
-        format: deltacell_report::run_folder::FORMAT,
+        format: deltacell_run_folder::FORMAT,
         mode: "sim".into(),
         config: scenario.file.display().to_string(),
         cell: scenario.name.clone(),
         seed: scenario.seed,
         period_s: scenario.period,
-        metrics_over: deltacell_report::METRICS_OVER.to_string(),
+        metrics_over: deltacell_run_folder::METRICS_OVER.to_string(),
         controllers: results,
         record_ends: None,
         settings: scenario.settings.iter().map(ToString::to_string).collect(),

@@ -238,7 +238,7 @@ pub enum BenchError {
     },
     /// A benchmark cell's `latency.json` cannot be read or is not one.
     #[error(transparent)]
-    Latency(#[from] deltacell_report::run_folder::RunFolderError),
+    Latency(#[from] deltacell_run_folder::RunFolderError),
 }
 
 /// `e` and its causes on one line (`a: b: c`), as `{:#}` prints an anyhow error:

@@ -2,7 +2,7 @@
 
 use std::fmt::Write as _;
 
-use deltacell_report::run_folder::Quantiles;
+use deltacell_run_folder::Quantiles;
 use serde::Serialize;
 
 /// One measured case.

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use deltacell_config::{Scenario, read_table};
 use deltacell_model::Delta;
 use deltacell_msgs::{Cell, Mode, PlantState, Role};
-use deltacell_report::run_folder::{self, Granted, LatencyFile, LatencyRun, Quantiles};
+use deltacell_run_folder::{self as run_folder, Granted, LatencyFile, LatencyRun, Quantiles};
 use deltacell_runtime::{Bells, Latency, QUOTA_STALL_NS, RtRequest, monotonic_ns};
 use deltacell_sim::{Plant, period_times};
 use deltacell_supervisor::{Ended, Plan, Progress, supervise};
@@ -1765,7 +1765,7 @@ mod tests {
 
     #[test]
     fn a_realtime_row_is_read_from_the_typed_latency_file() {
-        use deltacell_report::run_folder::{DeviceLink, Grant, SamplesLost};
+        use deltacell_run_folder::{DeviceLink, Grant, SamplesLost};
         let q = |p50_ns, count| Quantiles {
             p50_ns,
             p99_ns: 2 * p50_ns,

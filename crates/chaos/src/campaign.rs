@@ -22,7 +22,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use deltacell_config::{Scenario, Setting};
-use deltacell_report::run_folder;
+use deltacell_run_folder as run_folder;
 use deltacell_runtime::monotonic_ns;
 use deltacell_supervisor::{Cause, CauseKind};
 use nix::sys::signal::{Signal, kill};

@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use deltacell_config::{MAX_ITERATIONS, Scenario};
-use deltacell_report::run_folder::{self, LatencyRun, Quantiles, SamplesLost};
+use deltacell_run_folder::{self as run_folder, LatencyRun, Quantiles, SamplesLost};
 use nix::sched::{CpuSet, sched_getaffinity, sched_setaffinity};
 use nix::sys::signal::Signal;
 use nix::unistd::{Pid, getppid};

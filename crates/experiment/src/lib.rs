@@ -4,7 +4,7 @@
 //! [`run_iterations`] is the cycle, in the order of the process set (the plant
 //! publishes its state, the controller computes the command, the plant applies
 //! it); [`run_controller`] runs one controller of a scenario through it to its
-//! [`ControllerResult`](deltacell_report::ControllerResult), as `deltacell sim`,
+//! [`ControllerResult`](deltacell_run_folder::ControllerResult), as `deltacell sim`,
 //! `report` and `fit` do. The plant (`deltacell-sim`) and the controllers
 //! (`deltacell-control`) do not know each other; this crate puts them together.
 

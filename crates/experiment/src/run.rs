@@ -3,7 +3,8 @@
 
 use deltacell_config::{ControllerSpec, Scenario};
 use deltacell_model::Delta;
-use deltacell_report::{ControllerResult, IterationMetrics, Recorder, SampleRecord};
+use deltacell_report::Recorder;
+use deltacell_run_folder::{ControllerResult, IterationMetrics, SampleRecord};
 use deltacell_sim::Plant;
 use rayon::prelude::*;
 

@@ -85,7 +85,7 @@ fn controller_and_plant_steps_allocate_nothing() {
                     held = tau;
                     let applied = plant.step(&tau).unwrap();
                     recorder
-                        .sample(&deltacell_report::SampleRecord {
+                        .sample(&deltacell_run_folder::SampleRecord {
                             k,
                             i,
                             t: s.t,

@@ -9,7 +9,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
-pub use deltacell_report::run_folder::{
+pub use deltacell_run_folder::{
     ControllerResult as ControllerRun, LatencyFile as Latency, LatencyRun, Quantiles, SamplesLost,
     Summary as RunSummary,
 };

@@ -501,7 +501,7 @@ fn run_line(run: &Run) -> String {
 type Metric = (
     &'static str,
     &'static str,
-    fn(&deltacell_report::IterationMetrics) -> f64,
+    fn(&deltacell_run_folder::IterationMetrics) -> f64,
 );
 
 /// (a): RMSE and MaxAE of x and z against the iteration.
@@ -1178,7 +1178,7 @@ mod tests {
 
     fn synthetic_run() -> Run {
         use crate::data::{ControllerRun, Latency, RunSummary};
-        use deltacell_report::IterationMetrics;
+        use deltacell_run_folder::IterationMetrics;
         let controller = |name: &str, n: u32, failure: Option<&str>| ControllerRun {
             name: name.into(),
             kind: "mbilc".into(),
@@ -1208,7 +1208,7 @@ mod tests {
         Run {
             dir: "run".into(),
             summary: RunSummary {
-                format: deltacell_report::run_folder::FORMAT,
+                format: deltacell_run_folder::FORMAT,
                 mode: "realtime".into(),
                 config: "c.toml".into(),
                 cell: "c".into(),

@@ -6,7 +6,7 @@
 
 use std::fmt::Write as _;
 
-use deltacell_report::IterationMetrics;
+use deltacell_run_folder::IterationMetrics;
 
 use crate::data::{LatencyRun, Quantiles, Run};
 

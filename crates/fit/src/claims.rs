@@ -3,7 +3,7 @@
 //! stated as a test with its threshold, so that a reader can disagree with the
 //! threshold, not with the verdict.
 
-use deltacell_report::ControllerResult;
+use deltacell_run_folder::ControllerResult;
 use serde::Serialize;
 
 /// One claim, checked.

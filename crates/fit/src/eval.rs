@@ -1,7 +1,7 @@
 //! One evaluation's numbers: what a target list asks of a scenario's runs
 //! (`deltacell_experiment::run_all`), and how far they are from the paper's.
 
-use deltacell_report::ControllerResult;
+use deltacell_run_folder::ControllerResult;
 
 use crate::target::{Case, Target};
 

@@ -20,7 +20,7 @@ pub enum Metric {
 impl Metric {
     /// Its value in `m`.
     #[must_use]
-    pub fn of(self, m: &deltacell_report::IterationMetrics) -> f64 {
+    pub fn of(self, m: &deltacell_run_folder::IterationMetrics) -> f64 {
         match self {
             Self::RmseX => m.rmse_mm.x,
             Self::MaxaeX => m.maxae_mm.x,

@@ -228,7 +228,7 @@ pub fn run(args: &AgentArgs, input: impl BufRead + Send + 'static) -> Result<(),
 
 /// The run's `summary.json`, as the run folder's owner reads it.
 fn answer_summary(q: &zenoh::query::Query, out: &Path) {
-    let _ = match deltacell_report::run_folder::read_summary(out) {
+    let _ = match deltacell_run_folder::read_summary(out) {
         Ok(s) => q
             .reply(
                 q.key_expr().clone(),

@@ -20,7 +20,7 @@ use std::thread::JoinHandle;
 
 use deltacell_config::{ControllerSpec, Scenario};
 use deltacell_msgs::{Applied, Command, Control, Mode, PlantState, Setpoint, Status};
-use deltacell_report::Fault;
+use deltacell_run_folder::Fault;
 use deltacell_telemetry::{Grant, Granted};
 use serde_json::Value;
 

@@ -9,7 +9,7 @@ use std::io::{self, BufWriter, Write};
 use std::path::Path;
 
 use deltacell_msgs::{Applied, Command, PlantState, Setpoint, Stamp, Status};
-use deltacell_report::Fault;
+use deltacell_run_folder::Fault;
 use serde_json::{Value, json};
 
 use crate::cdr::WriteCdr;

@@ -1,6 +1,6 @@
 use std::fmt::Write as _;
 
-use crate::{ControllerResult, IterationMetrics};
+use deltacell_run_folder::{ControllerResult, IterationMetrics};
 
 /// The iterations shown in a table: those of `wanted` that ran, plus the last.
 fn columns<'a>(result: &'a ControllerResult, wanted: &[u32]) -> Vec<&'a IterationMetrics> {

@@ -12,10 +12,11 @@ use deltacell_msgs::{
     Applied, Command, Control, Mode, PlantState, Role, RoleState, SKIPPED_FIRST, SKIPPED_MORE,
     Setpoint, Stamp, Status, StopCause, StopKind, Topic,
 };
-use deltacell_report::run_folder::{
-    self, DeviceLink, LatencyFile, LatencyRun, MissRecord, OverrunRecord, SamplesLost,
+use deltacell_report::Recorder;
+use deltacell_run_folder::{
+    self as run_folder, DeviceLink, LatencyFile, LatencyRun, MissRecord, OverrunRecord, RunHeader,
+    SampleRecord, SamplesLost,
 };
-use deltacell_report::{Recorder, RunHeader, SampleRecord};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{ZeroCopySend, ipc};
 
@@ -171,7 +172,7 @@ pub fn run(
     live: Option<std::net::SocketAddr>,
 ) -> Result<(), LoggerError> {
     // A folder that cannot take the files is a setup error, before anything runs.
-    deltacell_report::check_output_dir(&out)?;
+    deltacell_run_folder::check_output_dir(&out)?;
     // So is a live view that cannot listen (a `deltacell_live::LiveError`).
     let live_view = deltacell_live::serve(live, &scenario.name, scenario.robot)?;
     let subs = Subscriptions::open(&ctx)?;
@@ -644,7 +645,7 @@ impl Logger {
         ctx: &mut RoleContext,
         rec: &mut Recording,
         k: u32,
-    ) -> Result<Option<deltacell_report::IterationMetrics>, Halt> {
+    ) -> Result<Option<deltacell_run_folder::IterationMetrics>, Halt> {
         let committed = commit(
             k,
             &mut rec.recorder,
@@ -863,7 +864,7 @@ fn commit(
     w: &RunFiles,
     mcap: &mut deltacell_record::Session,
     trace_written: &mut usize,
-) -> std::io::Result<Option<deltacell_report::IterationMetrics>> {
+) -> std::io::Result<Option<deltacell_run_folder::IterationMetrics>> {
     let Some(m) = recorder.end_iteration(k) else {
         return Ok(None);
     };
@@ -880,9 +881,9 @@ fn commit(
 fn committed_as(
     first: &mut Option<String>,
     ctx: &mut RoleContext,
-    r: std::io::Result<Option<deltacell_report::IterationMetrics>>,
+    r: std::io::Result<Option<deltacell_run_folder::IterationMetrics>>,
     k: u32,
-) -> Result<Option<deltacell_report::IterationMetrics>, String> {
+) -> Result<Option<deltacell_run_folder::IterationMetrics>, String> {
     let m = written(first, r)?;
     if let Some(m) = &m {
         ctx.status.last_iteration = k;

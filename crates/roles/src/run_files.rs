@@ -21,7 +21,7 @@ use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::thread::JoinHandle;
 
 use deltacell_record::{FirstError, RecordMark};
-use deltacell_report::{IterationMetrics, RunHeader, RunWriter, TraceRow};
+use deltacell_run_folder::{IterationMetrics, RunHeader, RunWriter, TraceRow};
 
 /// Operations queued at most: a commit per iteration (a traced one holds its 800
 /// rows, ~100 KB), more than a session has.

@@ -1,7 +1,7 @@
 //! The supervisor's words: how a run's health went, what each role was granted.
 
 use deltacell_msgs::{Role, Status};
-use deltacell_report::run_folder::Granted;
+use deltacell_run_folder::Granted;
 
 use crate::Progress;
 use crate::health::Health;

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use deltacell_report::run_folder;
+use deltacell_run_folder as run_folder;
 
 /// After the logger was lost mid-run: completes `run.mcap` up to its last
 /// complete iteration ([`deltacell_record::recover`]: cut back, index added), then
@@ -85,7 +85,7 @@ mod tests {
             name: name.into(),
             kind: name.into(),
             iterations: (1..=n)
-                .map(deltacell_report::IterationMetrics::example)
+                .map(deltacell_run_folder::IterationMetrics::example)
                 .collect(),
             failure: None,
             trace: Vec::new(),

@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 pub use deltacell_telemetry::{Grant, Granted, Quantiles};
 use serde::{Deserialize, Serialize};
 
-pub use crate::output::{ControllerResult, Summary};
+use crate::Summary;
 
 /// The format of `summary.json` and `latency.json` this build writes.
 pub const FORMAT: u32 = 2;
@@ -31,6 +31,18 @@ pub const ITERATIONS: &str = "iterations.csv";
 pub const TRACE: &str = "trace.csv";
 /// `latency.json`.
 pub const LATENCY: &str = "latency.json";
+
+/// Header of `trace.csv`.
+pub(crate) const TRACE_HEADER: &str =
+    "controller,k,i,t_s,qd_1,qd_2,qd_3,q_1,q_2,q_3,tau_1,tau_2,tau_3,xd,yd,zd,x,y,z,skipped";
+
+/// Header of `iterations.csv`.
+pub(crate) const ITERATIONS_HEADER: &str = "controller,kind,k,rmse_x_mm,rmse_y_mm,rmse_z_mm,maxae_x_mm,maxae_y_mm,maxae_z_mm,\
+rmse_q1_rad,rmse_q2_rad,rmse_q3_rad,torque_rms_1_nm,torque_rms_2_nm,torque_rms_3_nm,torque_max_nm,torque_limit_hits,samples,skipped,diverged";
+
+/// Header of `iterations.csv` in format 1 and before (no `diverged` column).
+pub(crate) const ITERATIONS_HEADER_1: &str = "controller,kind,k,rmse_x_mm,rmse_y_mm,rmse_z_mm,maxae_x_mm,maxae_y_mm,maxae_z_mm,\
+rmse_q1_rad,rmse_q2_rad,rmse_q3_rad,torque_rms_1_nm,torque_rms_2_nm,torque_rms_3_nm,torque_max_nm,torque_limit_hits,samples,skipped";
 
 /// A run folder's file that cannot be used: which file, and what is wrong.
 #[derive(Debug, thiserror::Error)]
@@ -158,9 +170,7 @@ pub fn iteration_rows(dir: &Path) -> Result<Vec<(String, u32)>, RunFolderError> 
     })?;
     let mut lines = text.lines();
     let header = lines.next();
-    if header != Some(crate::output::ITERATIONS_HEADER)
-        && header != Some(crate::output::ITERATIONS_HEADER_1)
-    {
+    if header != Some(ITERATIONS_HEADER) && header != Some(ITERATIONS_HEADER_1) {
         return Err(RunFolderError::Invalid {
             file,
             detail: "not the header of iterations.csv".into(),
