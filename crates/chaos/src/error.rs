@@ -10,8 +10,6 @@ use std::path::PathBuf;
 use deltacell_config::{ConfigError, MAX_ITERATIONS};
 use thiserror::Error;
 
-use crate::campaign::ROLES;
-
 /// Why a campaign or a soak could not be carried out. Bad input (flags or config)
 /// is found before anything starts ([`ChaosError::exit_code`] 2); the rest fails
 /// while running (1).
@@ -32,13 +30,12 @@ pub enum ChaosError {
     #[error("--max-exit-ms: {0} is not a finite number ≥ 0")]
     MaxExitMs(f64),
     /// `--role` names no role of the cell.
-    #[error(
-        "--role: unknown role {role:?}, expected one of {} or random",
-        ROLES.join(", ")
-    )]
+    #[error("--role: unknown role {role:?}, expected one of {expected}")]
     UnknownRole {
         /// The name given.
         role: String,
+        /// The names it could be, as a list.
+        expected: String,
     },
     /// `--fault stall` with `--mode lockstep`.
     #[error("--fault stall: the plant's stall is a realtime fault; use --mode realtime or random")]
@@ -59,7 +56,7 @@ pub enum ChaosError {
         /// The names it could be, as a list.
         expected: String,
     },
-    /// The config with `[cell] name = --cell` is not valid (a bad cell name).
+    /// The config with `--set cell.name=<--cell>` is not valid (a bad cell name).
     #[error("--cell {cell:?}")]
     Cell {
         /// The cell name.
@@ -89,7 +86,7 @@ pub enum ChaosError {
         #[source]
         source: io::Error,
     },
-    /// A file (the `--cell` copy, the JSON report) cannot be written.
+    /// A file (the JSON report) cannot be written.
     #[error("cannot write {}", path.display())]
     Write {
         /// The file.
