@@ -267,25 +267,51 @@ struct TraceColumns {
     skipped: usize,
 }
 
-fn load_trace(path: &Path, summary: &RunSummary) -> Result<Vec<TracedIteration>, InputError> {
-    let text = read_text(path)?;
-    let lines = lines_of(path, &text)?;
-    let header: Vec<&str> = lines[0].split(',').collect();
-    let col = |name: &str| column(path, &header, name);
-    let c = TraceColumns {
-        controller: col("controller")?,
-        k: col("k")?,
-        i: col("i")?,
-        t: col("t_s")?,
-        tau: [col("tau_1")?, col("tau_2")?, col("tau_3")?],
-        xd: col("xd")?,
-        zd: col("zd")?,
-        x: col("x")?,
-        z: col("z")?,
-        skipped: col("skipped")?,
-    };
-    // Samples per completed iteration, as the summary counts them.
-    let samples: BTreeMap<(&str, u32), u32> = summary
+impl TraceColumns {
+    /// Where each column is in `header`.
+    fn find(path: &Path, header: &[&str]) -> Result<Self, InputError> {
+        let col = |name: &str| column(path, header, name);
+        Ok(Self {
+            controller: col("controller")?,
+            k: col("k")?,
+            i: col("i")?,
+            t: col("t_s")?,
+            tau: [col("tau_1")?, col("tau_2")?, col("tau_3")?],
+            xd: col("xd")?,
+            zd: col("zd")?,
+            x: col("x")?,
+            z: col("z")?,
+            skipped: col("skipped")?,
+        })
+    }
+
+    /// Appends the sample in the fields `f` of line `line` to `it`.
+    fn push_sample(
+        &self,
+        path: &Path,
+        line: usize,
+        f: &[&str],
+        it: &mut TracedIteration,
+    ) -> Result<(), InputError> {
+        it.t.push(number(path, line, "t_s", f[self.t])?);
+        it.xd.push(number(path, line, "xd", f[self.xd])?);
+        it.zd.push(number(path, line, "zd", f[self.zd])?);
+        it.x.push(number(path, line, "x", f[self.x])?);
+        it.z.push(number(path, line, "z", f[self.z])?);
+        for (j, tau) in it.tau.iter_mut().enumerate() {
+            let name = ["tau_1", "tau_2", "tau_3"][j];
+            tau.push(number(path, line, name, f[self.tau[j]])?);
+        }
+        if integer(path, line, "skipped", f[self.skipped])? != 0 {
+            it.skipped += 1;
+        }
+        Ok(())
+    }
+}
+
+/// Samples per completed iteration, as the summary counts them.
+fn samples_per_iteration(summary: &RunSummary) -> BTreeMap<(&str, u32), u32> {
+    summary
         .controllers
         .iter()
         .flat_map(|ctl| {
@@ -293,28 +319,44 @@ fn load_trace(path: &Path, summary: &RunSummary) -> Result<Vec<TracedIteration>,
                 .iter()
                 .map(move |m| ((ctl.name.as_str(), m.k), m.samples))
         })
-        .collect();
+        .collect()
+}
+
+/// A traced iteration whose rows (from line `first_line`) have ended holds every
+/// sample the summary counts for it, else the file is truncated.
+fn check_whole(
+    path: &Path,
+    samples: &BTreeMap<(&str, u32), u32>,
+    it: &TracedIteration,
+    first_line: usize,
+) -> Result<(), InputError> {
+    let want = samples
+        .get(&(it.controller.as_str(), it.k))
+        .copied()
+        .unwrap_or(0);
+    if want > 0 && it.t.len() != want as usize {
+        return Err(fail(
+            path,
+            format!(
+                "iteration {} of {} (from line {first_line}) has {} of its {want} samples: the file is truncated",
+                it.k,
+                it.controller,
+                it.t.len()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+fn load_trace(path: &Path, summary: &RunSummary) -> Result<Vec<TracedIteration>, InputError> {
+    let text = read_text(path)?;
+    let lines = lines_of(path, &text)?;
+    let header: Vec<&str> = lines[0].split(',').collect();
+    let c = TraceColumns::find(path, &header)?;
+    let samples = samples_per_iteration(summary);
     let mut out: Vec<TracedIteration> = Vec::new();
     // Where each group began, for the error of a group cut short.
     let mut first_line = 0;
-    let close = |it: &TracedIteration, first_line: usize| -> Result<(), InputError> {
-        let want = samples
-            .get(&(it.controller.as_str(), it.k))
-            .copied()
-            .unwrap_or(0);
-        if want > 0 && it.t.len() != want as usize {
-            return Err(fail(
-                path,
-                format!(
-                    "iteration {} of {} (from line {first_line}) has {} of its {want} samples: the file is truncated",
-                    it.k,
-                    it.controller,
-                    it.t.len()
-                ),
-            ));
-        }
-        Ok(())
-    };
     let mut current: Option<TracedIteration> = None;
     for (n, row) in lines.iter().enumerate().skip(1) {
         let line = n + 1;
@@ -326,7 +368,7 @@ fn load_trace(path: &Path, summary: &RunSummary) -> Result<Vec<TracedIteration>,
             .is_some_and(|it| it.controller == f[c.controller] && it.k == k);
         if !same {
             if let Some(it) = current.take() {
-                close(&it, first_line)?;
+                check_whole(path, &samples, &it, first_line)?;
                 out.push(it);
             }
             first_line = line;
@@ -347,21 +389,10 @@ fn load_trace(path: &Path, summary: &RunSummary) -> Result<Vec<TracedIteration>,
                 ),
             ));
         }
-        it.t.push(number(path, line, "t_s", f[c.t])?);
-        it.xd.push(number(path, line, "xd", f[c.xd])?);
-        it.zd.push(number(path, line, "zd", f[c.zd])?);
-        it.x.push(number(path, line, "x", f[c.x])?);
-        it.z.push(number(path, line, "z", f[c.z])?);
-        for (j, tau) in it.tau.iter_mut().enumerate() {
-            let name = ["tau_1", "tau_2", "tau_3"][j];
-            tau.push(number(path, line, name, f[c.tau[j]])?);
-        }
-        if integer(path, line, "skipped", f[c.skipped])? != 0 {
-            it.skipped += 1;
-        }
+        c.push_sample(path, line, &f, it)?;
     }
     if let Some(it) = current.take() {
-        close(&it, first_line)?;
+        check_whole(path, &samples, &it, first_line)?;
         out.push(it);
     }
     // Rows of an iteration the summary does not have (a run killed between its
