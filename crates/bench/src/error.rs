@@ -1,11 +1,9 @@
-//! What can fail in the benchmark, named for what failed. [`run_bench`] fails only
+//! What can fail in the benchmark, named for what failed. `run_bench` fails only
 //! on its own setup; a case that fails puts this error's text in its row instead
 //! (with its causes: [`chain`]).
 //!
 //! A variant's message says what failed; the cause is its `source`, not repeated
 //! in the message (print with `{:#}` or [`chain`]).
-//!
-//! [`run_bench`]: crate::run_bench
 
 use std::io;
 use std::path::PathBuf;
@@ -156,44 +154,6 @@ pub enum BenchError {
         /// Why it is not a histogram summary.
         #[source]
         source: serde_json::Error,
-    },
-    /// A config file a cell is made from cannot be read, or is not TOML.
-    #[error(transparent)]
-    ConfigFile(#[from] deltacell_config::ConfigFileError),
-    /// A key of a config file that must be a table is something else.
-    #[error("{}: `{key}` is not a table", file.display())]
-    NotATable {
-        /// The file (or `built-in`).
-        file: PathBuf,
-        /// The key.
-        key: String,
-    },
-    /// A role's table in a row's `[process]` is something else.
-    #[error("`process.{role}` is not a table")]
-    RoleNotATable {
-        /// The role.
-        role: &'static str,
-    },
-    /// One of the benchmark's own TOML fragments does not parse (a bug here).
-    #[error("a built-in config fragment")]
-    BuiltIn(#[source] toml::de::Error),
-    /// A benchmark cell's config cannot be serialized.
-    #[error("cannot serialize {}", path.display())]
-    SerializeConfig {
-        /// The file it was for.
-        path: PathBuf,
-        /// Why.
-        #[source]
-        source: toml::ser::Error,
-    },
-    /// A benchmark cell's config cannot be written.
-    #[error("cannot write {}", path.display())]
-    WriteConfig {
-        /// The file.
-        path: PathBuf,
-        /// Why.
-        #[source]
-        source: io::Error,
     },
     /// The row behind the wire has no `case1-udp.toml` next to `--config`.
     #[error("no {file} next to {}", config.display())]

@@ -23,22 +23,35 @@
 //! - what a user's commands take: `sim` with and without its record and the lockstep
 //!   `run` of the scenario as it is, child processes in alternating rounds, with
 //!   their wall and CPU time (the throughput goals: `sim` ≤ 1.2 × `sim` without its
-//!   record, lockstep ≤ 2.5 × `sim`);
+//!   record, the lockstep run ≤ 1.3 × the lockstep floor it prints);
 //!
 //! The ping-pongs and the lockstep cell run for each wait strategy (spin, event,
 //! spin-then-event) and placement (both on one core, one per core), idle and with a
 //! CPU load on the other core. The goals are checked against the rows of the same
 //! run.
 
+mod affinity;
+mod cell;
 mod error;
+mod helpers;
+mod lockstep;
+mod options;
 mod peer;
+mod pings;
+mod probes;
+mod realtime;
 mod report;
 mod run;
+mod scenarios;
+mod wait;
+mod wall;
 
 pub use error::BenchError;
+pub use options::BenchOptions;
 pub use peer::{PeerArgs, PeerKind, run_peer};
 pub use report::{LockstepFloor, Report, Row, WallRow};
-pub use run::{BenchOptions, Wait, run_bench};
+pub use run::run_bench;
+pub use wait::Wait;
 
 /// The wait strategy named `s` (`spin`, `event`, `spin_then_event`).
 #[must_use]

@@ -1,18 +1,19 @@
 //! The other process of a ping-pong (`deltacell bench-peer ...`), the CPU burner and
 //! the timer-floor probe, each pinned where the benchmark asks.
 
-use std::io::{Read, Write};
+use std::io::Write;
 use std::os::unix::net::UnixStream;
 use std::time::Duration;
 
-use deltacell_msgs::{Cell, PlantState};
+use deltacell_msgs::Cell;
 use deltacell_runtime::{
     Latency, RtRequest, busy_stalls, monotonic_ns, sleep_then_spin_ns, sleep_until_ns,
 };
 use iceoryx2::prelude::*;
 
 use crate::error::BenchError;
-use crate::run::{Raw, Wait, iox_node, iox_services, wait_until};
+use crate::pings::{PAYLOAD, Raw, SocketWaiter, iox_node, iox_services};
+use crate::wait::{Wait, wait_until};
 
 /// Which helper process to be.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -57,9 +58,6 @@ pub struct PeerArgs {
     /// the deadline itself.
     pub margin_ns: Option<u64>,
 }
-
-/// Payload of every ping-pong: the cell's own state sample.
-pub(crate) const PAYLOAD: usize = size_of::<PlantState>();
 
 /// Runs the helper.
 ///
@@ -181,57 +179,4 @@ fn iox_pong(a: &PeerArgs, raw: Raw) -> Result<(), BenchError> {
     // Let the last pong be read before the node goes.
     std::thread::sleep(Duration::from_millis(20));
     Ok(())
-}
-
-/// A Unix stream read with a wait strategy: `event` blocks in `read`, `spin` polls
-/// a non-blocking socket, `spin_then_event` polls for the budget, then blocks. The
-/// socket's mode only changes when the strategy says so (no fcntl per read).
-pub(crate) struct SocketWaiter {
-    /// The connection.
-    pub stream: UnixStream,
-    wait: Wait,
-    nonblocking: bool,
-}
-
-impl SocketWaiter {
-    pub(crate) fn new(stream: UnixStream, wait: Wait) -> std::io::Result<Self> {
-        let nonblocking = wait != Wait::Event;
-        stream.set_nonblocking(nonblocking)?;
-        Ok(Self {
-            stream,
-            wait,
-            nonblocking,
-        })
-    }
-
-    fn mode(&mut self, nonblocking: bool) -> std::io::Result<()> {
-        if self.nonblocking != nonblocking {
-            self.stream.set_nonblocking(nonblocking)?;
-            self.nonblocking = nonblocking;
-        }
-        Ok(())
-    }
-
-    /// Reads exactly `buf.len()` bytes.
-    pub(crate) fn read_exact(&mut self, buf: &mut [u8]) -> std::io::Result<()> {
-        let mut got = 0;
-        let started = monotonic_ns();
-        if let Wait::SpinThenEvent(_) = self.wait {
-            self.mode(true)?;
-        }
-        while got < buf.len() {
-            if let Wait::SpinThenEvent(budget) = self.wait
-                && monotonic_ns() - started >= budget
-            {
-                self.mode(false)?;
-            }
-            match self.stream.read(&mut buf[got..]) {
-                Ok(0) => return Err(std::io::ErrorKind::UnexpectedEof.into()),
-                Ok(n) => got += n,
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => std::hint::spin_loop(),
-                Err(e) => return Err(e),
-            }
-        }
-        Ok(())
-    }
 }
