@@ -300,7 +300,7 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
         ("controller compute time p99 ≤ 2 µs (worst run)", 1),
         ("zero samples lost", 1),
         ("sim ≤ 1.2 × sim, [output] mcap = false (wall time", 1),
-        ("lockstep run ≤ 2.5 × sim (wall time", 1),
+        ("lockstep run ≤ 1.3 × the lockstep floor (wall time", 1),
     ] {
         assert_eq!(count(prefix), n, "{prefix}: {goals:?}");
     }

@@ -100,6 +100,11 @@ impl Row {
         parts.join(", ")
     }
 
+    /// Its p50, p99, p99.9 and max.
+    fn percentiles(&self) -> [Option<u64>; 4] {
+        [self.p50_ns, self.p99_ns, self.p999_ns, self.max_ns]
+    }
+
     pub(crate) fn set(&mut self, s: &Quantiles) {
         self.p50_ns = Some(s.p50_ns);
         self.p99_ns = Some(s.p99_ns);
@@ -277,9 +282,13 @@ fn wall_row<'a>(wall: &'a [WallRow], command: &str) -> Option<&'a WallRow> {
     wall.iter().find(|w| w.command == command)
 }
 
-/// The throughput goals (#16): `sim` ≤ 1.2 × `sim` without its record, lockstep
-/// ≤ 2.5 × `sim`, each the median of the round-by-round ratios.
-fn wall_goals(wall: &[WallRow]) -> Vec<Goal> {
+/// The lockstep run's goal: at most this many times the lockstep floor.
+const FLOOR_GOAL: f64 = 1.3;
+
+/// The throughput goals: `sim` ≤ 1.2 × `sim` without its record (#16), the
+/// median of the round-by-round ratios; the lockstep run ≤ [`FLOOR_GOAL`] ×
+/// the lockstep floor it prints, the median of its rounds over the floor.
+fn wall_goals(wall: &[WallRow], floor: &LockstepFloor) -> Vec<Goal> {
     let find = |c: &str| wall_row(wall, c);
     let goal = |what: &str, of: &str, base: &str, limit: f64| {
         let value = match (find(of), find(base)) {
@@ -303,8 +312,43 @@ fn wall_goals(wall: &[WallRow]) -> Vec<Goal> {
     };
     vec![
         goal(WALL_SIM, WALL_SIM, WALL_SIM_BARE, 1.2),
-        goal("lockstep run", WALL_RUN, WALL_SIM, 2.5),
+        floor_goal(find(WALL_RUN), floor),
     ]
+}
+
+/// The lockstep run `run` against the lockstep floor: each round's wall time over
+/// the floor, the median of them at most [`FLOOR_GOAL`].
+fn floor_goal(run: Option<&WallRow>, floor: &LockstepFloor) -> Goal {
+    let completed = run.filter(|w| w.error.is_none() && !w.seconds.is_empty());
+    let value = completed.zip(floor.seconds()).and_then(|(w, f)| {
+        let r: Vec<f64> = w.seconds.iter().map(|s| s / f).collect();
+        let m = median(&r)?;
+        Some((
+            format!("{m:.2} (rounds {}; floor {f:.2} s)", two_decimals(&r)),
+            m <= FLOOR_GOAL,
+        ))
+    });
+    Goal::check(
+        format!(
+            "lockstep run ≤ {FLOOR_GOAL} × the lockstep floor (wall time, median of its rounds)"
+        ),
+        value,
+        || {
+            if let Some(e) = run.and_then(|w| w.error.clone()) {
+                e
+            } else if floor.seconds().is_none() {
+                format!(
+                    "the lockstep floor: {}",
+                    floor
+                        .error
+                        .as_deref()
+                        .unwrap_or("no plant period or hand-off")
+                )
+            } else {
+                format!("no {WALL_RUN} row with a round")
+            }
+        },
+    )
 }
 
 /// Transport of the realtime cell rows.
@@ -329,6 +373,26 @@ fn is_fifo(load: &str) -> bool {
 
 fn us(ns: u64) -> String {
     format!("{:.1} µs", ns as f64 / 1e3)
+}
+
+/// A table's cell of `v` ns in µs (`-` if none).
+fn micros(v: Option<u64>) -> String {
+    v.map_or("-".to_string(), |v| format!("{:.1}", v as f64 / 1e3))
+}
+
+/// The table cells of p50, p99, p99.9 and max (µs), `|`-separated.
+fn percentile_cells(p: [Option<u64>; 4]) -> String {
+    p.map(micros).join(" | ")
+}
+
+/// p50, p99, p99.9 and max of `q`, if there is one.
+fn percentiles_of(q: Option<Quantiles>) -> [Option<u64>; 4] {
+    [
+        q.map(|x| x.p50_ns),
+        q.map(|x| x.p99_ns),
+        q.map(|x| x.p999_ns),
+        q.map(|x| x.max_ns),
+    ]
 }
 
 /// "1 kHz", "10 kHz".
@@ -658,20 +722,38 @@ impl Report {
             }
         }
         self.goals = Goal::evaluate(&self.rows);
-        self.goals.extend(wall_goals(&self.wall));
+        self.goals.extend(wall_goals(&self.wall, &self.floor));
     }
 
     /// The report as markdown tables (µs): the ping-pong, lockstep cell and timer
-    /// rows; the realtime cell rows; the goals.
+    /// rows; the realtime cell rows; the throughput rows and the lockstep floor;
+    /// the goals.
     #[must_use]
     pub fn markdown(&self) -> String {
         let mut s = format!(
             "Machine: {} cores, kernel {}, {}; {} round trips per case.\n\n",
             self.machine.cores, self.machine.kernel, self.machine.cpu_model, self.round_trips
         );
+        self.rows_table(&mut s);
+        self.realtime_table(&mut s);
+        self.wall_table(&mut s);
+        s.push_str("\n| goal | measured | met |\n|---|---|---|\n");
+        for g in &self.goals {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} |",
+                g.goal,
+                g.measured.replace('|', "/"),
+                if g.met { "yes" } else { "**no**" }
+            );
+        }
+        s
+    }
+
+    /// The ping-pong, lockstep cell and timer rows, into `s`.
+    fn rows_table(&self, s: &mut String) {
         s.push_str("| transport | wait | placement | load | p50 µs | p99 µs | p99.9 µs | max µs | count | p99 / iceoryx2 | note |\n");
         s.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
-        let us = |v: Option<u64>| v.map_or("-".to_string(), |v| format!("{:.1}", v as f64 / 1e3));
         for r in self.rows.iter().filter(|r| r.transport != REALTIME) {
             let mut note = Vec::new();
             if let Some(hz) = r.rate_hz {
@@ -701,115 +783,106 @@ impl Report {
             }
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {} | {} |",
                 r.transport,
                 r.wait,
                 r.placement,
                 r.load,
-                us(r.p50_ns),
-                us(r.p99_ns),
-                us(r.p999_ns),
-                us(r.max_ns),
+                percentile_cells(r.percentiles()),
                 r.count.map_or("-".into(), |c| c.to_string()),
                 r.ratio_p99_vs_iceoryx2
                     .map_or("-".into(), |x| format!("{x:.2}")),
                 note.join("; ").replace('|', "/")
             );
         }
+    }
+
+    /// The realtime cell rows, into `s` (nothing if there are none).
+    fn realtime_table(&self, s: &mut String) {
         let realtime: Vec<&Row> = self
             .rows
             .iter()
             .filter(|r| r.transport == REALTIME)
             .collect();
-        if !realtime.is_empty() {
-            s.push_str("\nRealtime cell (plant's period jitter, round trip state → command at the plant, controller compute; µs; a plant behind a wire: the wire's round trip, torque sent → state back, in the note):\n\n");
-            s.push_str("| rate | wait | placement | scheduling | jitter p50 | jitter p99 | jitter p99.9 | jitter max | round trip p50 | round trip p99 | round trip p99.9 | round trip max | compute p50 | compute p99 | compute max | overruns | skipped | command misses | cycles | on time | note |\n");
-            s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
-            let count = |v: Option<u64>| v.map_or("-".to_string(), |v| v.to_string());
-            for r in realtime {
-                let rt = r.round_trip;
-                let cc = r.controller_compute;
-                let mut note = Vec::new();
-                if let Some(w) = r.device_round_trip {
-                    note.push(format!(
-                        "wire p50/p99 {:.1}/{:.1} µs, {} answers lost",
-                        w.p50_ns as f64 / 1e3,
-                        w.p99_ns as f64 / 1e3,
-                        r.device_answers_lost.unwrap_or(0)
-                    ));
-                } else if let Some(l) = r.device_answers_lost {
-                    note.push(format!("{l} answers lost"));
-                }
-                note.extend(r.note.iter().cloned());
-                if let Some(e) = &r.error {
-                    note.push(format!("failed: {e}"));
-                }
-                if let Some(l) = r.lost.filter(|l| *l > 0) {
-                    note.push(format!("{l} samples lost"));
-                }
-                if let Some(g) = &r.granted {
-                    note.push(format!("granted {g}"));
-                }
-                let _ = writeln!(
-                    s,
-                    "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
-                    r.rate_hz.map_or("-".into(), rate_name),
-                    r.wait,
-                    r.placement,
-                    r.load,
-                    us(r.p50_ns),
-                    us(r.p99_ns),
-                    us(r.p999_ns),
-                    us(r.max_ns),
-                    us(rt.map(|x| x.p50_ns)),
-                    us(rt.map(|x| x.p99_ns)),
-                    us(rt.map(|x| x.p999_ns)),
-                    us(rt.map(|x| x.max_ns)),
-                    us(cc.map(|x| x.p50_ns)),
-                    us(cc.map(|x| x.p99_ns)),
-                    us(cc.map(|x| x.max_ns)),
-                    count(r.overruns),
-                    count(r.skipped_cycles),
-                    count(r.command_misses),
-                    count(r.cycles_expected),
-                    r.on_time_share
-                        .map_or("-".into(), |x| format!("{:.2} %", x * 100.0)),
-                    note.join("; ").replace('|', "/")
-                );
-            }
+        if realtime.is_empty() {
+            return;
         }
-        if !self.wall.is_empty() {
-            s.push_str(
-                "\n| command | iterations | wall per round (s) | median (s) | CPU median (s) | note |\n|---|---|---|---|---|---|\n",
-            );
-            let med = |v: &[f64]| median(v).map_or("-".into(), |m| format!("{m:.2}"));
-            for w in &self.wall {
-                let _ = writeln!(
-                    s,
-                    "| {} | {} | {} | {} | {} | {} |",
-                    w.command,
-                    w.iterations
-                        .map_or("as configured".into(), |n| n.to_string()),
-                    two_decimals(&w.seconds),
-                    med(&w.seconds),
-                    med(&w.cpu_seconds),
-                    w.error.as_deref().unwrap_or("").replace('|', "/")
-                );
+        s.push_str("\nRealtime cell (plant's period jitter, round trip state → command at the plant, controller compute; µs; a plant behind a wire: the wire's round trip, torque sent → state back, in the note):\n\n");
+        s.push_str("| rate | wait | placement | scheduling | jitter p50 | jitter p99 | jitter p99.9 | jitter max | round trip p50 | round trip p99 | round trip p99.9 | round trip max | compute p50 | compute p99 | compute max | overruns | skipped | command misses | cycles | on time | note |\n");
+        s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+        let count = |v: Option<u64>| v.map_or("-".to_string(), |v| v.to_string());
+        for r in realtime {
+            let rt = r.round_trip;
+            let cc = r.controller_compute;
+            let mut note = Vec::new();
+            if let Some(w) = r.device_round_trip {
+                note.push(format!(
+                    "wire p50/p99 {:.1}/{:.1} µs, {} answers lost",
+                    w.p50_ns as f64 / 1e3,
+                    w.p99_ns as f64 / 1e3,
+                    r.device_answers_lost.unwrap_or(0)
+                ));
+            } else if let Some(l) = r.device_answers_lost {
+                note.push(format!("{l} answers lost"));
             }
-            s.push('\n');
-            s.push_str(&self.floor.line(&self.wall));
-        }
-        s.push_str("\n| goal | measured | met |\n|---|---|---|\n");
-        for g in &self.goals {
+            note.extend(r.note.iter().cloned());
+            if let Some(e) = &r.error {
+                note.push(format!("failed: {e}"));
+            }
+            if let Some(l) = r.lost.filter(|l| *l > 0) {
+                note.push(format!("{l} samples lost"));
+            }
+            if let Some(g) = &r.granted {
+                note.push(format!("granted {g}"));
+            }
             let _ = writeln!(
                 s,
-                "| {} | {} | {} |",
-                g.goal,
-                g.measured.replace('|', "/"),
-                if g.met { "yes" } else { "**no**" }
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                r.rate_hz.map_or("-".into(), rate_name),
+                r.wait,
+                r.placement,
+                r.load,
+                percentile_cells(r.percentiles()),
+                percentile_cells(percentiles_of(rt)),
+                micros(cc.map(|x| x.p50_ns)),
+                micros(cc.map(|x| x.p99_ns)),
+                micros(cc.map(|x| x.max_ns)),
+                count(r.overruns),
+                count(r.skipped_cycles),
+                count(r.command_misses),
+                count(r.cycles_expected),
+                r.on_time_share
+                    .map_or("-".into(), |x| format!("{:.2} %", x * 100.0)),
+                note.join("; ").replace('|', "/")
             );
         }
-        s
+    }
+
+    /// The throughput rows and the lockstep floor, into `s` (nothing if there
+    /// are none).
+    fn wall_table(&self, s: &mut String) {
+        if self.wall.is_empty() {
+            return;
+        }
+        s.push_str(
+            "\n| command | iterations | wall per round (s) | median (s) | CPU median (s) | note |\n|---|---|---|---|---|---|\n",
+        );
+        let med = |v: &[f64]| median(v).map_or("-".into(), |m| format!("{m:.2}"));
+        for w in &self.wall {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} | {} |",
+                w.command,
+                w.iterations
+                    .map_or("as configured".into(), |n| n.to_string()),
+                two_decimals(&w.seconds),
+                med(&w.seconds),
+                med(&w.cpu_seconds),
+                w.error.as_deref().unwrap_or("").replace('|', "/")
+            );
+        }
+        s.push('\n');
+        s.push_str(&self.floor.line(&self.wall));
     }
 }
 
@@ -826,16 +899,26 @@ mod tests {
         }
     }
 
+    /// A floor of 200 000 cycles × 20 µs: 4 s.
+    fn floor() -> LockstepFloor {
+        LockstepFloor {
+            cycles: 200_000,
+            plant_period_ns: Some(12_000),
+            hand_off_ns: Some(8_000),
+            error: None,
+        }
+    }
+
     #[test]
     fn the_throughput_goals_are_the_median_of_the_round_by_round_ratios() {
-        // sim / bare: 1.11, 1.38, 1.06; run / sim: 2.50, 3.18, 2.22. The medians
-        // of the per-round ratios, not the ratio of the medians (1.18 and 2.5).
+        // sim / bare: 1.11, 1.38, 1.06: the median of the per-round ratios, not
+        // the ratio of the medians (1.18). run / floor (4 s): 1.25, 1.75, 1.00.
         let wall = [
             row(WALL_SIM, &[2.0, 2.2, 1.8]),
             row(WALL_SIM_BARE, &[1.8, 1.6, 1.7]),
             row(WALL_RUN, &[5.0, 7.0, 4.0]),
         ];
-        let goals = wall_goals(&wall);
+        let goals = wall_goals(&wall, &floor());
         assert_eq!(goals.len(), 2);
         assert!(
             goals[0]
@@ -844,34 +927,61 @@ mod tests {
         );
         assert_eq!(goals[0].measured, "1.11 (rounds 1.11, 1.38, 1.06)");
         assert!(goals[0].met);
-        assert!(goals[1].goal.starts_with("lockstep run ≤ 2.5 × sim"));
-        assert_eq!(goals[1].measured, "2.50 (rounds 2.50, 3.18, 2.22)");
+        assert!(
+            goals[1]
+                .goal
+                .starts_with("lockstep run ≤ 1.3 × the lockstep floor (wall time"),
+            "{}",
+            goals[1].goal
+        );
+        assert_eq!(
+            goals[1].measured,
+            "1.25 (rounds 1.25, 1.75, 1.00; floor 4.00 s)"
+        );
         assert!(goals[1].met);
         let slower = [
             row(WALL_SIM, &[2.0]),
             row(WALL_SIM_BARE, &[1.0]),
-            row(WALL_RUN, &[9.0]),
+            row(WALL_RUN, &[5.3]),
         ];
-        assert!(wall_goals(&slower).iter().all(|g| !g.met));
+        assert!(wall_goals(&slower, &floor()).iter().all(|g| !g.met));
     }
 
     #[test]
     fn a_failed_or_missing_round_leaves_the_goal_unmeasured_with_the_reason() {
         let mut failed = row(WALL_RUN, &[]);
         failed.error = Some("round 1: exit status: 1: fault".into());
-        let goals = wall_goals(&[row(WALL_SIM, &[1.1]), row(WALL_SIM_BARE, &[1.0]), failed]);
+        let goals = wall_goals(
+            &[row(WALL_SIM, &[1.1]), row(WALL_SIM_BARE, &[1.0]), failed],
+            &floor(),
+        );
         assert!(goals[0].met);
         assert!(!goals[1].met);
         assert_eq!(
             goals[1].measured,
             "not measured: round 1: exit status: 1: fault"
         );
-        let goals = wall_goals(&[row(WALL_SIM, &[2.0, 2.0]), row(WALL_SIM_BARE, &[1.0])]);
+        let goals = wall_goals(
+            &[row(WALL_SIM, &[2.0, 2.0]), row(WALL_SIM_BARE, &[1.0])],
+            &floor(),
+        );
         assert!(goals[0].measured.starts_with("not measured: no sim"));
         assert!(
             goals[1]
                 .measured
                 .starts_with("not measured: no run, lockstep")
+        );
+        // The run measured, the floor not: the floor's reason.
+        let no_floor = LockstepFloor {
+            hand_off_ns: None,
+            error: Some("the hand-off: round trip 7 lost".into()),
+            ..floor()
+        };
+        let goals = wall_goals(&[row(WALL_RUN, &[5.0])], &no_floor);
+        assert!(!goals[1].met);
+        assert_eq!(
+            goals[1].measured,
+            "not measured: the lockstep floor: the hand-off: round trip 7 lost"
         );
     }
 
