@@ -352,7 +352,7 @@ fn note_failure(out: &std::path::Path, why: &str) {
 
 fn latency_text(l: &run_folder::LatencyFile) -> String {
     let mut s = String::from("\ntiming (µs: p50 / p99 / p99.9 / max, count)\n");
-    let us = |q: Option<run_folder::Quantiles>| {
+    let us = |q: Option<deltacell_telemetry::Quantiles>| {
         q.map_or("-".to_string(), |q| {
             let f = |ns: u64| ns as f64 / 1e3;
             format!(

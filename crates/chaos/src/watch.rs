@@ -14,7 +14,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use deltacell_runtime::monotonic_ns;
-use deltacell_supervisor::{Cause, EventLine, Progress};
+use deltacell_telemetry::{Cause, EventLine, Progress};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use serde::Serialize;
@@ -476,7 +476,7 @@ mod tests {
         let (root, revised) = root_cause(ev).unwrap();
         assert_eq!(
             (root.who.as_str(), root.kind, revised),
-            ("controller", deltacell_supervisor::CauseKind::Hung, true)
+            ("controller", deltacell_telemetry::CauseKind::Hung, true)
         );
         let end = run_end(ev).unwrap();
         assert_eq!((end.outcome.as_str(), end.exit_code), ("fault", 1));

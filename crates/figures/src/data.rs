@@ -10,9 +10,10 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 pub use deltacell_run_folder::{
-    ControllerResult as ControllerRun, LatencyFile as Latency, LatencyRun, Quantiles, SamplesLost,
+    ControllerResult as ControllerRun, LatencyFile as Latency, LatencyRun, SamplesLost,
     Summary as RunSummary,
 };
+pub use deltacell_telemetry::Quantiles;
 
 /// A run folder that cannot be used: which file, and what is wrong with it.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

@@ -14,8 +14,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-// Until the bench and chaos read them from deltacell-telemetry.
-pub use deltacell_telemetry::{Grant, Granted, Quantiles};
+use deltacell_telemetry::{Grant, Quantiles};
 use serde::{Deserialize, Serialize};
 
 use crate::Summary;

@@ -12,9 +12,9 @@ mod summary;
 mod writer;
 
 pub use contract::{
-    DeviceLink, FORMAT, Grant, Granted, ITERATIONS, LATENCY, LatencyFile, LatencyRun, MissRecord,
-    OverrunRecord, Quantiles, RunFolderError, SUMMARY, SamplesLost, TRACE, iteration_rows,
-    read_latency, read_summary, replace_summary, write_latency,
+    DeviceLink, FORMAT, ITERATIONS, LATENCY, LatencyFile, LatencyRun, MissRecord, OverrunRecord,
+    RunFolderError, SUMMARY, SamplesLost, TRACE, iteration_rows, read_latency, read_summary,
+    replace_summary, write_latency,
 };
 pub use rows::{Axes, IterationMetrics, SampleRecord, TraceRow};
 pub use summary::{ControllerResult, METRICS_OVER, Summary};

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use deltacell_config::TimingSpec;
 use deltacell_run_folder as run_folder;
-use deltacell_supervisor::CauseKind;
+use deltacell_telemetry::CauseKind;
 
 use super::draws::{Fault, Mode};
 use super::prepare::Setup;

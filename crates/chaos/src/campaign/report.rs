@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use deltacell_supervisor::Cause;
+use deltacell_telemetry::Cause;
 use serde::Serialize;
 
 use super::draws::{Draw, Fault, Mode};
