@@ -3,7 +3,10 @@
 //! lists hold every kind and every optional dependency: a crate absent from the
 //! closure there is absent from any build of the bridge.
 
-use std::collections::{BTreeMap, BTreeSet};
+#[path = "../../../tests/support/cargo_lock.rs"]
+mod cargo_lock;
+
+use cargo_lock::closure;
 
 /// What only the logger, the figures or the binary may link (and Zenoh: only
 /// the fleet's own executable).
@@ -16,38 +19,6 @@ const FORBIDDEN: [&str; 7] = [
     "tungstenite",
     "zenoh",
 ];
-
-/// Every package `top` depends on, as `Cargo.lock` lists them.
-fn closure(top: &str) -> BTreeSet<String> {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let lock: toml::Table = std::fs::read_to_string(root.join("Cargo.lock"))
-        .unwrap()
-        .parse()
-        .unwrap();
-    // name -> the names it depends on ("name version" entries keep the name).
-    let mut deps: BTreeMap<String, Vec<String>> = BTreeMap::new();
-    for p in lock["package"].as_array().unwrap() {
-        let name = p["name"].as_str().unwrap().to_string();
-        let of = p
-            .get("dependencies")
-            .and_then(|d| d.as_array())
-            .map(|d| {
-                d.iter()
-                    .map(|s| s.as_str().unwrap().split(' ').next().unwrap().to_string())
-                    .collect()
-            })
-            .unwrap_or_default();
-        deps.entry(name).or_default().extend::<Vec<String>>(of);
-    }
-    let mut seen = BTreeSet::new();
-    let mut todo = vec![top.to_string()];
-    while let Some(n) = todo.pop() {
-        if seen.insert(n.clone()) {
-            todo.extend(deps.get(&n).cloned().unwrap_or_default());
-        }
-    }
-    seen
-}
 
 #[test]
 fn the_bridge_kit_links_no_websocket_server_record_writer_plotting_or_zenoh() {

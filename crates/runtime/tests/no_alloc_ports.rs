@@ -123,17 +123,30 @@ fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
 #[test]
 fn the_lateness_bookkeeping_and_the_time_triggered_wait_allocate_nothing() {
     use deltacell_runtime::lateness::{Lateness, Schedule, Wake};
-    let scenario = deltacell_config::Scenario::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../configs/case1-delta-model.toml"),
-    )
-    .unwrap();
     let h = 1_000_000;
+    // `[timing]` of configs/case1-delta-model.toml, as deltacell-config builds it
+    // (the runtime is given this, never a scenario).
+    let timing = deltacell_runtime::TimingSpec {
+        period_ns: h,
+        realtime: true,
+        command_deadline_ns: 500_000,
+        hold_cycles: 3,
+        spin_margin_ns: 100_000,
+        watchdog_ns: 100_000_000,
+        on_overrun: deltacell_runtime::OverrunPolicy::Skip,
+        heartbeat_ns: 10_000_000,
+        progress_timeout_ns: 2_000_000_000,
+        progress_timeout_realtime_ns: 500_000_000,
+        on_logger_lag: deltacell_runtime::LoggerLagPolicy::Continue,
+        ready_timeout_ns: 10_000_000_000,
+        logger_buffer: 16384,
+        setpoint_lead: 16,
+    };
     let schedule = Schedule {
         t0_ns: deltacell_runtime::monotonic_ns(),
         h_ns: h,
     };
-    let mut lateness = Lateness::new(&scenario.timing, h);
+    let mut lateness = Lateness::new(&timing, h);
     let (resumed, allocations) = counted(|| {
         let mut resumed = 0;
         for n in 0..2_000u64 {
