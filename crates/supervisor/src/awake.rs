@@ -160,23 +160,23 @@ mod tests {
     use deltacell_runtime::Latency;
     use std::path::Path;
 
-    /// `case1.toml` with its `keep_awake` lines replaced by `processes`' own.
+    /// `case1-delta-model.toml` with no role keeping its core awake but
+    /// `processes`' own (`--set process.<role>.keep_awake=<value>`).
     fn case1_with(processes: &[(&str, &str)]) -> Scenario {
         let path =
             Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/case1-delta-model.toml");
-        let mut doc: toml::Table = std::fs::read_to_string(&path).unwrap().parse().unwrap();
-        for (_, t) in doc["process"].as_table_mut().unwrap().iter_mut() {
-            t.as_table_mut().unwrap().remove("keep_awake");
-        }
-        for (role, v) in processes {
-            let v: toml::Value =
-                toml::from_str::<toml::Table>(&format!("v = {v}")).unwrap()["v"].clone();
-            doc["process"][role]
-                .as_table_mut()
-                .unwrap()
-                .insert("keep_awake".into(), v);
-        }
-        Scenario::from_toml_str(&path, &toml::to_string(&doc).unwrap()).unwrap()
+        let settings: Vec<deltacell_config::Setting> =
+            ["plant", "controller", "trajectory", "logger"]
+                .iter()
+                .map(|role| {
+                    let v = processes
+                        .iter()
+                        .find(|(r, _)| r == role)
+                        .map_or("false", |(_, v)| v);
+                    format!("process.{role}.keep_awake={v}").parse().unwrap()
+                })
+                .collect();
+        Scenario::load_with(&path, &settings).unwrap()
     }
 
     #[test]
