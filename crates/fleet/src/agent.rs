@@ -118,17 +118,7 @@ pub fn run(args: &AgentArgs, input: impl BufRead + Send + 'static) -> Result<(),
         .wait()
         .map_err(z("summary queryable"))?;
     let stop_key = keys::topic(&site, &cell, Topic::Stop);
-    let refusal = if spec.remote_stop {
-        format!(
-            "refused: {site}/{cell} takes a remote stop only on its control endpoint ({}), from an authenticated user",
-            spec.control.join(", ")
-        )
-    } else {
-        format!(
-            "refused: {site}/{cell} does not take remote stops ({}: [fleet] remote_stop is false)",
-            args.config.display()
-        )
-    };
+    let refusal = stop_refusal(&spec, &format!("{site}/{cell}"), &args.config);
     let _refuse = line
         .declare_queryable(&stop_key)
         .callback(move |q| {
@@ -137,24 +127,7 @@ pub fn run(args: &AgentArgs, input: impl BufRead + Send + 'static) -> Result<(),
         })
         .wait()
         .map_err(z("stop queryable"))?;
-    // The control session: only links that authenticated against `users_file`
-    // reach it, and it reaches nothing else.
-    let control = if spec.remote_stop {
-        let mut c = Link::new(Mode::Peer, Vec::new(), spec.control.clone());
-        c.lease_ms = spec.lease_ms;
-        c.users_file = spec.users_file.clone();
-        let session = link::open(&c)?;
-        let supervisor = args.supervisor;
-        let id = format!("{site}/{cell}");
-        let q = session
-            .declare_queryable(&stop_key)
-            .callback(move |q| answer_stop(&q, &id, supervisor))
-            .wait()
-            .map_err(z("control stop queryable"))?;
-        Some((session, q))
-    } else {
-        None
-    };
+    let control = open_control(&spec, &stop_key, &format!("{site}/{cell}"), args.supervisor)?;
     let status_pub = line
         .declare_publisher(keys::topic(&site, &cell, Topic::Status))
         .wait()
@@ -170,6 +143,83 @@ pub fn run(args: &AgentArgs, input: impl BufRead + Send + 'static) -> Result<(),
     let iteration_pub = event_pub(Topic::Iteration)?;
     let fault_pub = event_pub(Topic::Fault)?;
 
+    let rx = read_lines(input);
+    let mut status = CellStatus::starting(&site, &cell, &host_name(), args.supervisor, &args.mode);
+    let put_status = |s: &CellStatus| {
+        let _ = status_pub
+            .put(serde_json::to_vec(s).expect("status serializes"))
+            .wait();
+    };
+    put_status(&status);
+    relay(
+        &rx,
+        &mut status,
+        samples,
+        &put_status,
+        &iteration_pub,
+        &fault_pub,
+    );
+    // A session that ended lets its last puts leave, then withdraws its token; one
+    // whose `deltacell run` died leaves at once, with no final status: lost.
+    if status.state.is_final() {
+        std::thread::sleep(LINGER);
+        let _ = token.undeclare().wait();
+    } else {
+        eprintln!(
+            "deltacell: fleet: {site}/{cell}: deltacell run (pid {}) ended without a stop: leaving, the cell is lost to the line",
+            args.supervisor
+        );
+        drop(token);
+    }
+    drop(control);
+    let _ = line.close().wait();
+    Ok(())
+}
+
+/// The answer to a stop asked over the line (`id`: site/cell): where the cell
+/// takes one, if anywhere (`config`: where `[fleet] remote_stop` is false).
+fn stop_refusal(spec: &FleetSpec, id: &str, config: &Path) -> String {
+    if spec.remote_stop {
+        format!(
+            "refused: {id} takes a remote stop only on its control endpoint ({}), from an authenticated user",
+            spec.control.join(", ")
+        )
+    } else {
+        format!(
+            "refused: {id} does not take remote stops ({}: [fleet] remote_stop is false)",
+            config.display()
+        )
+    }
+}
+
+/// The control session and its stop queryable on `stop_key`, if `[fleet]
+/// remote_stop`: only links that authenticated against `users_file` reach it,
+/// and it reaches nothing else. A stop over it signals `supervisor`.
+fn open_control(
+    spec: &FleetSpec,
+    stop_key: &str,
+    id: &str,
+    supervisor: u32,
+) -> Result<Option<(zenoh::Session, zenoh::query::Queryable<()>)>, FleetError> {
+    if !spec.remote_stop {
+        return Ok(None);
+    }
+    let mut c = Link::new(Mode::Peer, Vec::new(), spec.control.clone());
+    c.lease_ms = spec.lease_ms;
+    c.users_file = spec.users_file.clone();
+    let session = link::open(&c)?;
+    let what = format!("control stop queryable of {id}");
+    let id = id.to_string();
+    let q = session
+        .declare_queryable(stop_key)
+        .callback(move |q| answer_stop(&q, &id, supervisor))
+        .wait()
+        .map_err(|e| FleetError::zenoh(what, e))?;
+    Ok(Some((session, q)))
+}
+
+/// The lines of `input`, read in a thread of their own until it ends.
+fn read_lines(input: impl BufRead + Send + 'static) -> std::sync::mpsc::Receiver<String> {
     let (tx, rx) = channel::<String>();
     std::thread::spawn(move || {
         for l in input.lines() {
@@ -179,13 +229,21 @@ pub fn run(args: &AgentArgs, input: impl BufRead + Send + 'static) -> Result<(),
             }
         }
     });
-    let mut status = CellStatus::starting(&site, &cell, &host_name(), args.supervisor, &args.mode);
-    let put_status = |s: &CellStatus| {
-        let _ = status_pub
-            .put(serde_json::to_vec(s).expect("status serializes"))
-            .wait();
-    };
-    put_status(&status);
+    rx
+}
+
+/// Puts the event lines of `rx` on the line until its input ends: each applied
+/// to `status` (`samples` per iteration), an iteration or a fault also put on
+/// its topic (`iteration_pub`, `fault_pub`); the status put after each and every
+/// [`STATUS_EVERY`] with nothing new.
+fn relay(
+    rx: &std::sync::mpsc::Receiver<String>,
+    status: &mut CellStatus,
+    samples: u64,
+    put_status: &dyn Fn(&CellStatus),
+    iteration_pub: &zenoh::pubsub::Publisher<'_>,
+    fault_pub: &zenoh::pubsub::Publisher<'_>,
+) {
     loop {
         match rx.recv_timeout(STATUS_EVERY) {
             Ok(text) => {
@@ -203,27 +261,12 @@ pub fn run(args: &AgentArgs, input: impl BufRead + Send + 'static) -> Result<(),
                     }
                     _ => {}
                 }
-                put_status(&status);
+                put_status(status);
             }
-            Err(RecvTimeoutError::Timeout) => put_status(&status),
+            Err(RecvTimeoutError::Timeout) => put_status(status),
             Err(RecvTimeoutError::Disconnected) => break,
         }
     }
-    // A session that ended lets its last puts leave, then withdraws its token; one
-    // whose `deltacell run` died leaves at once, with no final status: lost.
-    if status.state.is_final() {
-        std::thread::sleep(LINGER);
-        let _ = token.undeclare().wait();
-    } else {
-        eprintln!(
-            "deltacell: fleet: {site}/{cell}: deltacell run (pid {}) ended without a stop: leaving, the cell is lost to the line",
-            args.supervisor
-        );
-        drop(token);
-    }
-    drop(control);
-    let _ = line.close().wait();
-    Ok(())
 }
 
 /// The run's `summary.json`, as the run folder's owner reads it.

@@ -109,12 +109,50 @@ impl FaultStop<'_> {
     /// silent is the root cause, hung too; safe stop to the survivors; the logger
     /// closes the run (until 0.5 s after the finding); shutdown, late roles killed
     /// (0.8 s); auxiliary processes; reap. The account leads with the root cause.
-    pub(crate) fn run(
-        &mut self,
-        mut found: Vec<Finding>,
-        progress: &mut dyn FnMut(Progress),
-    ) -> Ended {
+    pub(crate) fn run(&mut self, found: Vec<Finding>, progress: &mut dyn FnMut(Progress)) -> Ended {
         let found_at = monotonic_ns();
+        let mut account = self.account_of(found, found_at);
+        account.check_suspect(self.procs, self.link);
+        let first_root = account.items[0].cause.clone();
+        progress(Progress::Fault {
+            root: first_root.clone(),
+            text: account.text(),
+            revised: false,
+        });
+        let _ = self
+            .link
+            .send(ControlKind::SafeStop, self.run, 0, &account.text());
+
+        let logger_closed = self.wait_logger_close(&mut account, found_at);
+
+        let role_grace =
+            Duration::from_nanos((found_at + FAULT_ROLES_EXIT_NS).saturating_sub(monotonic_ns()))
+                .max(FAULT_MIN_ROLE_GRACE);
+        let late = shutdown_within(
+            self.procs,
+            self.link,
+            self.cell,
+            role_grace,
+            FAULT_AUXILIARY_GRACE,
+            &mut |procs: &mut [Proc], link: &mut ControlLink| {
+                let _ = link.poll();
+                account.check_suspect(procs, link);
+            },
+        );
+        if account.items[0].cause != first_root {
+            progress(Progress::Fault {
+                root: account.items[0].cause.clone(),
+                text: account.text(),
+                revised: true,
+            });
+        }
+        Ended::Fault(self.ended_text(&account, &late, logger_closed))
+    }
+
+    /// The account of `found` (found at `found_at`): deaths, hangs and a lag in
+    /// the order found, then the safe stops; hung roles killed at once; the first
+    /// role a safe stop blames that is not gone, the suspect.
+    fn account_of(&mut self, mut found: Vec<Finding>, found_at: u64) -> Account {
         // Stable: deaths, hangs and a lag in the order found, then the safe stops.
         found.sort_by_key(|f| matches!(f, Finding::SafeStop { .. }));
         let mut account = Account {
@@ -154,18 +192,13 @@ impl FaultStop<'_> {
             };
             account.items.push(Item { text, cause });
         }
-        account.check_suspect(self.procs, self.link);
-        let first_root = account.items[0].cause.clone();
-        progress(Progress::Fault {
-            root: first_root.clone(),
-            text: account.text(),
-            revised: false,
-        });
-        let _ = self
-            .link
-            .send(ControlKind::SafeStop, self.run, 0, &account.text());
+        account
+    }
 
-        // The logger closes the run (its files), unless it is gone.
+    /// The logger closes the run (its files), unless it is gone: waits until it
+    /// has, has exited, or [`FAULT_LOGGER_CLOSE_NS`] after `found_at`, watching
+    /// the suspect meanwhile. Whether it closed the run.
+    fn wait_logger_close(&mut self, account: &mut Account, found_at: u64) -> bool {
         let logger_close_by = found_at + FAULT_LOGGER_CLOSE_NS;
         let mut logger_closed = false;
         while !account.gone.contains(&Role::Logger) && monotonic_ns() < logger_close_by {
@@ -181,28 +214,13 @@ impl FaultStop<'_> {
             }
             std::thread::sleep(Duration::from_millis(2));
         }
+        logger_closed
+    }
 
-        let role_grace =
-            Duration::from_nanos((found_at + FAULT_ROLES_EXIT_NS).saturating_sub(monotonic_ns()))
-                .max(FAULT_MIN_ROLE_GRACE);
-        let late = shutdown_within(
-            self.procs,
-            self.link,
-            self.cell,
-            role_grace,
-            FAULT_AUXILIARY_GRACE,
-            &mut |procs: &mut [Proc], link: &mut ControlLink| {
-                let _ = link.poll();
-                account.check_suspect(procs, link);
-            },
-        );
-        if account.items[0].cause != first_root {
-            progress(Progress::Fault {
-                root: account.items[0].cause.clone(),
-                text: account.text(),
-                revised: true,
-            });
-        }
+    /// What the fault stop ended with: the account, then the logger's end if it
+    /// did not close the run (where its files end), the roles killed late (`late`,
+    /// from the shutdown), and how long the stop took.
+    fn ended_text(&self, account: &Account, late: &[String], logger_closed: bool) -> String {
         let logger_killed =
             account.killed.contains(&Role::Logger) || late.iter().any(|n| n == Role::Logger.name());
         let mut text = account.text();
@@ -234,6 +252,6 @@ impl FaultStop<'_> {
             "; cell stopped {:.2} s after the fault was found",
             (monotonic_ns() - account.found_at_ns) as f64 * 1e-9
         ));
-        Ended::Fault(text)
+        text
     }
 }
