@@ -1,9 +1,6 @@
 use nalgebra::{Matrix3, Vector3};
 
-use crate::{Delta, KinematicsError, Pose};
-
-/// Gravitational acceleration, m/s², along −z.
-pub const GRAVITY: f64 = 9.81;
+use crate::{Delta, GRAVITY, KinematicsError, Pose};
 
 impl Delta {
     /// Inertia matrix M(q) = I_b·1₃ + m_nt JᵀJ.

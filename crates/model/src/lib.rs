@@ -23,7 +23,10 @@ mod error;
 mod kinematics;
 mod params;
 
-pub use dynamics::GRAVITY;
 pub use error::KinematicsError;
 pub use kinematics::Pose;
 pub use params::{Delta, DeltaParams, Geometry, Masses};
+
+/// Gravitational acceleration, m/s², along −z: in the constants [`Delta::new`]
+/// derives (each arm's gravity torque) and in the dynamics ([`Delta::gravity`]).
+pub const GRAVITY: f64 = 9.81;

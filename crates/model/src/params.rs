@@ -1,6 +1,6 @@
 use nalgebra::Vector3;
 
-use crate::dynamics::GRAVITY;
+use crate::GRAVITY;
 
 /// Lengths of the kinematic chain, metres.
 #[derive(Debug, Clone, Copy, PartialEq)]

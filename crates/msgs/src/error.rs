@@ -3,7 +3,27 @@
 
 use std::path::PathBuf;
 
-use crate::AccessError;
+/// A place of the cell's iceoryx2 files this process may not use: one line naming
+/// the path, its owner (uid and user name) and mode, and what to do.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AccessError {
+    /// The path.
+    pub path: PathBuf,
+    /// Its owner's uid (`None` if it does not exist).
+    pub owner: Option<u32>,
+    /// Its permission bits (`None` if it does not exist).
+    pub mode: Option<u32>,
+    /// The one line, as shown.
+    pub(crate) line: String,
+}
+
+impl std::fmt::Display for AccessError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.line)
+    }
+}
+
+impl std::error::Error for AccessError {}
 
 /// A failure of the cell's wire.
 #[derive(Debug, thiserror::Error)]

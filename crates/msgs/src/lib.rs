@@ -13,8 +13,8 @@ mod samples;
 
 #[doc(hidden)]
 pub use error::__private;
-pub use error::CellError;
-pub use names::{AccessError, Cell, Qos, Topic};
+pub use error::{AccessError, CellError};
+pub use names::{Cell, Qos, Topic};
 pub use samples::{
     Applied, Blame, Command, Control, ControlKind, DETAIL_LEN, LinkEvents, Mode, PlantState, Role,
     RoleState, SKIPPED_DEVICE, SKIPPED_FIRST, SKIPPED_MORE, Setpoint, Stamp, Status, StopCause,

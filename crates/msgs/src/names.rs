@@ -1,7 +1,7 @@
 use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 
-use crate::CellError;
+use crate::{AccessError, CellError};
 use iceoryx2::node::{NodeCreationFailure, NodeListFailure};
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::publish_subscribe::{
@@ -599,27 +599,6 @@ pub struct Qos {
 
 /// Retries of a service open that finds it still being created (10 ms apart).
 const CREATION_RETRIES: u32 = 100;
-
-/// A place of the cell's iceoryx2 files this process may not use: one line naming
-/// the path, its owner (uid and user name) and mode, and what to do.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct AccessError {
-    /// The path.
-    pub path: PathBuf,
-    /// Its owner's uid (`None` if it does not exist).
-    pub owner: Option<u32>,
-    /// Its permission bits (`None` if it does not exist).
-    pub mode: Option<u32>,
-    line: String,
-}
-
-impl std::fmt::Display for AccessError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.line)
-    }
-}
-
-impl std::error::Error for AccessError {}
 
 /// Creates `dir` `0700` if missing; else it must be a folder (not a symlink) of
 /// this user: with `exact`, of mode `0700` exactly (else refused); without, it is
