@@ -21,8 +21,6 @@ use serde::de::{DeserializeOwned, IntoDeserializer, Visitor};
 use serde::forward_to_deserialize_any;
 use serde_json::Value;
 
-use crate::payload::{AppliedMsg, CommandMsg, SetpointMsg, StateMsg};
-
 /// The channels' message encoding.
 pub const MESSAGE_ENCODING: &str = "cdr";
 
@@ -39,14 +37,15 @@ pub trait WriteCdr {
     fn write_cdr(&self, out: &mut Vec<u8>);
 }
 
-/// Appends primitives, each aligned to its size from the end of the header.
-struct Cdr<'a> {
+/// Appends primitives, each aligned to its size from the end of the header: what
+/// a payload's [`WriteCdr`] writes with.
+pub(crate) struct Cdr<'a> {
     out: &'a mut Vec<u8>,
     base: usize,
 }
 
 impl<'a> Cdr<'a> {
-    fn begin(out: &'a mut Vec<u8>) -> Self {
+    pub(crate) fn begin(out: &'a mut Vec<u8>) -> Self {
         out.extend_from_slice(&CDR_LE);
         let base = out.len();
         Self { out, base }
@@ -61,28 +60,28 @@ impl<'a> Cdr<'a> {
     }
 
     #[inline]
-    fn u32(&mut self, v: u32) -> &mut Self {
+    pub(crate) fn u32(&mut self, v: u32) -> &mut Self {
         self.put(v.to_le_bytes())
     }
 
     #[inline]
-    fn u64(&mut self, v: u64) -> &mut Self {
+    pub(crate) fn u64(&mut self, v: u64) -> &mut Self {
         self.put(v.to_le_bytes())
     }
 
     #[inline]
-    fn f64(&mut self, v: f64) -> &mut Self {
+    pub(crate) fn f64(&mut self, v: f64) -> &mut Self {
         self.put(v.to_le_bytes())
     }
 
     #[inline]
-    fn f3(&mut self, v: &[f64; 3]) -> &mut Self {
+    pub(crate) fn f3(&mut self, v: &[f64; 3]) -> &mut Self {
         self.f64(v[0]).f64(v[1]).f64(v[2])
     }
 
     /// A field the definition has only when there is a value (realtime).
     #[inline]
-    fn opt<const N: usize>(&mut self, v: Option<[u8; N]>) -> &mut Self {
+    pub(crate) fn opt<const N: usize>(&mut self, v: Option<[u8; N]>) -> &mut Self {
         if let Some(b) = v {
             self.put(b);
         }
@@ -91,63 +90,21 @@ impl<'a> Cdr<'a> {
 
     /// The time and joint motion a state and a setpoint carry after their stamp.
     #[inline]
-    fn motion(&mut self, t: f64, q: &[f64; 3], qd: &[f64; 3]) -> &mut Self {
+    pub(crate) fn motion(&mut self, t: f64, q: &[f64; 3], qd: &[f64; 3]) -> &mut Self {
         self.f64(t).f3(q).f3(qd)
     }
 
     /// The stamp's fields every cycle payload begins with.
     #[inline]
-    fn stamp(&mut self, run: u32, cycle: u64, seq: u64, iteration: u32, sample: u32) -> &mut Self {
+    pub(crate) fn stamp(
+        &mut self,
+        run: u32,
+        cycle: u64,
+        seq: u64,
+        iteration: u32,
+        sample: u32,
+    ) -> &mut Self {
         self.u32(run).u64(cycle).u64(seq).u32(iteration).u32(sample)
-    }
-}
-
-impl WriteCdr for StateMsg {
-    fn write_cdr(&self, out: &mut Vec<u8>) {
-        Cdr::begin(out)
-            .stamp(self.run, self.cycle, self.seq, self.iteration, self.sample)
-            .motion(self.t, &self.q, &self.qd)
-            .u32(self.skipped)
-            .opt(self.wake_late_ns.map(i64::to_le_bytes));
-    }
-}
-
-impl WriteCdr for SetpointMsg {
-    fn write_cdr(&self, out: &mut Vec<u8>) {
-        Cdr::begin(out)
-            .stamp(self.run, self.cycle, self.seq, self.iteration, self.sample)
-            .motion(self.t, &self.q, &self.qd)
-            .f3(&self.qdd)
-            .f3(&self.x);
-    }
-}
-
-impl WriteCdr for CommandMsg {
-    fn write_cdr(&self, out: &mut Vec<u8>) {
-        Cdr::begin(out)
-            .stamp(self.run, self.cycle, self.seq, self.iteration, self.sample)
-            .f3(&self.tau)
-            .opt(self.compute_ns.map(u64::to_le_bytes));
-    }
-}
-
-impl WriteCdr for AppliedMsg {
-    fn write_cdr(&self, out: &mut Vec<u8>) {
-        let mut cdr = Cdr::begin(out);
-        cdr.stamp(self.run, self.cycle, self.seq, self.iteration, self.sample)
-            .f3(&self.tau)
-            .u32(self.limited)
-            .u32(self.command_missed)
-            .u32(self.skipped)
-            .u32(self.device_lost)
-            .opt(self.round_trip_ns.map(u64::to_le_bytes))
-            .opt(self.command_sent_ns.map(u64::to_le_bytes))
-            .opt(self.device_round_trip_ns.map(u64::to_le_bytes));
-        if let Some(link) = self.link {
-            for v in link {
-                cdr.u32(v);
-            }
-        }
     }
 }
 
@@ -385,7 +342,7 @@ impl Layout {
         Ok(out)
     }
 
-    /// `payload` decoded into `T` (a payload type of [`crate::payload`]).
+    /// `payload` decoded into `T` (a payload type, such as `StateMsg`).
     ///
     /// # Errors
     /// As [`Layout::decode`], or fields not of `T`'s shape.
@@ -400,7 +357,7 @@ impl Layout {
 mod tests {
     use super::*;
     use crate::Topic;
-    use crate::payload::channel_schemas;
+    use crate::payload::{AppliedMsg, CommandMsg, SetpointMsg, StateMsg, channel_schemas};
     use deltacell_msgs::{Applied, Command, LinkEvents, PlantState, Setpoint, Stamp};
 
     /// A deterministic stream of bits (splitmix64).

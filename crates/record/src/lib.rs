@@ -35,12 +35,14 @@ pub use mcap_file::{Chunk, ChunkBuilder};
 pub use read::Recording;
 pub use recover::{RECOVERED_MARK, Recovered, recover};
 pub use session::{FirstError, QUEUE_ITEM_BYTES, RecordMark, Session, granted};
-pub use writer::{
-    CHUNK_SIZE, Encoder, Header, ITERATION_MARK, Piece, Recorder, RunEnd, RunStart, Timeline,
-};
+pub use writer::{CHUNK_SIZE, Encoder, Header, Piece, Recorder, RunEnd, RunStart, Timeline};
 
 /// The file's name in a run's output folder.
 pub const FILE_NAME: &str = "run.mcap";
+
+/// Name of the metadata record that follows each complete iteration's chunk:
+/// the writer puts it there, [`recover`] cuts a lost file back to the last one.
+pub const ITERATION_MARK: &str = "deltacell.iteration";
 
 /// The recorded topics, in channel order: the cell's service names' topic part.
 pub const TOPICS: [&str; 5] = [

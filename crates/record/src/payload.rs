@@ -5,7 +5,8 @@
 //! definition ([`crate::cdr`]: half JSON's bytes, 0.4 × its CPU), derived from the
 //! type's JSON Schema ([`deltacell_schema::of`]) and field order; `status` (a
 //! heartbeat per role every 10 ms, with words in it) is JSON with that JSON
-//! Schema. [`channel_schemas`] gives each channel's.
+//! Schema. [`channel_schemas`] gives each channel's; each cycle payload writes its
+//! own CDR ([`WriteCdr`], in its definition's field order).
 //!
 //! A payload holds what the sample says about the robot and the cycle. The wall
 //! clock goes into the MCAP message's times instead: `stamp.time_ns` is its
@@ -24,7 +25,7 @@ use serde::de::{IgnoredAny, MapAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize};
 use serde_json::Value;
 
-use crate::cdr;
+use crate::cdr::{self, Cdr, WriteCdr};
 
 // The doc comments of the payloads' types and fields below are the schemas' text
 // (titles from `schemars(rename)`): plain prose, no links.
@@ -321,6 +322,55 @@ impl StatusMsg {
             last_rmse_x_mm: s.last_rmse_x_mm,
             last_rmse_z_mm: s.last_rmse_z_mm,
             detail: s.detail(),
+        }
+    }
+}
+
+impl WriteCdr for StateMsg {
+    fn write_cdr(&self, out: &mut Vec<u8>) {
+        Cdr::begin(out)
+            .stamp(self.run, self.cycle, self.seq, self.iteration, self.sample)
+            .motion(self.t, &self.q, &self.qd)
+            .u32(self.skipped)
+            .opt(self.wake_late_ns.map(i64::to_le_bytes));
+    }
+}
+
+impl WriteCdr for SetpointMsg {
+    fn write_cdr(&self, out: &mut Vec<u8>) {
+        Cdr::begin(out)
+            .stamp(self.run, self.cycle, self.seq, self.iteration, self.sample)
+            .motion(self.t, &self.q, &self.qd)
+            .f3(&self.qdd)
+            .f3(&self.x);
+    }
+}
+
+impl WriteCdr for CommandMsg {
+    fn write_cdr(&self, out: &mut Vec<u8>) {
+        Cdr::begin(out)
+            .stamp(self.run, self.cycle, self.seq, self.iteration, self.sample)
+            .f3(&self.tau)
+            .opt(self.compute_ns.map(u64::to_le_bytes));
+    }
+}
+
+impl WriteCdr for AppliedMsg {
+    fn write_cdr(&self, out: &mut Vec<u8>) {
+        let mut cdr = Cdr::begin(out);
+        cdr.stamp(self.run, self.cycle, self.seq, self.iteration, self.sample)
+            .f3(&self.tau)
+            .u32(self.limited)
+            .u32(self.command_missed)
+            .u32(self.skipped)
+            .u32(self.device_lost)
+            .opt(self.round_trip_ns.map(u64::to_le_bytes))
+            .opt(self.command_sent_ns.map(u64::to_le_bytes))
+            .opt(self.device_round_trip_ns.map(u64::to_le_bytes));
+        if let Some(link) = self.link {
+            for v in link {
+                cdr.u32(v);
+            }
         }
     }
 }

@@ -15,11 +15,11 @@ use std::path::Path;
 
 use mcap::records::{self, Record, op};
 
+use crate::ITERATION_MARK;
 use crate::mcap_file::{
     ChunkPlace, Counts, MAGIC, put, put_channel, put_chunk_index, put_footer, put_metadata,
     put_schema, put_statistics,
 };
-use crate::writer::ITERATION_MARK;
 
 /// Name of the metadata record [`recover`] adds: who completed the file, and
 /// where it ends.

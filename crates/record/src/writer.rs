@@ -15,7 +15,7 @@ use serde_json::{Value, json};
 use crate::cdr::WriteCdr;
 use crate::mcap_file::{Chunk, ChunkBuilder, McapFile};
 use crate::payload::{AppliedMsg, CommandMsg, SetpointMsg, StateMsg, StatusMsg, channel_schemas};
-use crate::{FILE_NAME, TOPICS, Topic, topic_name};
+use crate::{FILE_NAME, ITERATION_MARK, TOPICS, Topic, topic_name};
 
 /// Uncompressed size at which a chunk is closed, compressed and written, if the
 /// iteration has not ended before (at 1 kHz an iteration is ~0.4 MB of messages,
@@ -28,9 +28,6 @@ pub const CHUNK_SIZE: u64 = 4 << 20;
 /// (4 MiB at 1 kHz) would make Case 1's file 15 % smaller (45.6 MB against 53.9:
 /// zstd then finds the previous iteration's references, which repeat).
 pub const FLUSH_PER_ITERATION: bool = true;
-
-/// Name of the metadata record that follows each complete iteration's chunk.
-pub const ITERATION_MARK: &str = "deltacell.iteration";
 
 /// Where the times of a message come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
