@@ -21,6 +21,8 @@ use serde::de::{DeserializeOwned, IntoDeserializer, Visitor};
 use serde::forward_to_deserialize_any;
 use serde_json::Value;
 
+use crate::CdrError;
+
 /// The channels' message encoding.
 pub const MESSAGE_ENCODING: &str = "cdr";
 
@@ -279,16 +281,19 @@ impl Layout {
     /// Reads a definition (comments and blank lines skipped).
     ///
     /// # Errors
-    /// A line that is not `<primitive>[<n>] <name>` with a primitive of
-    /// [`definition`]'s (what this reader needs; a viewer reads any).
-    pub fn parse(text: &str) -> Result<Self, String> {
+    /// [`CdrError::UnsupportedLine`]: a line that is not `<primitive>[<n>] <name>`
+    /// with a primitive of [`definition`]'s (what this reader needs; a viewer
+    /// reads any).
+    pub fn parse(text: &str) -> Result<Self, CdrError> {
         let mut fields = Vec::new();
         for line in text.lines() {
             let line = line.split('#').next().unwrap_or_default().trim();
             if line.is_empty() {
                 continue;
             }
-            let bad = || format!("unsupported definition line {line:?}");
+            let bad = || CdrError::UnsupportedLine {
+                line: line.to_string(),
+            };
             let (ty, name) = line.split_once(' ').ok_or_else(bad)?;
             let (base, count) = match ty.split_once('[') {
                 Some((base, n)) => {
@@ -312,11 +317,12 @@ impl Layout {
     /// The fields of `payload`, in order.
     ///
     /// # Errors
-    /// Not a little-endian CDR payload of this layout.
-    pub fn decode(&self, payload: &[u8]) -> Result<Vec<(String, Field)>, String> {
+    /// Not a little-endian CDR payload of this layout: [`CdrError::NotLittleEndian`],
+    /// [`CdrError::Truncated`] or [`CdrError::TrailingBytes`].
+    pub fn decode(&self, payload: &[u8]) -> Result<Vec<(String, Field)>, CdrError> {
         let body = match payload.split_at_checked(4) {
             Some((head, body)) if head == CDR_LE => body,
-            _ => return Err("not a little-endian CDR payload".into()),
+            _ => return Err(CdrError::NotLittleEndian),
         };
         let mut at = 0;
         let mut out = Vec::with_capacity(self.fields.len());
@@ -324,11 +330,11 @@ impl Layout {
             let size = p.size();
             let mut one = || {
                 at += (size - at % size) % size;
-                let b = body
-                    .get(at..at + size)
-                    .ok_or_else(|| format!("the payload ends in {name}"))?;
+                let b = body.get(at..at + size).ok_or_else(|| CdrError::Truncated {
+                    field: name.clone(),
+                })?;
                 at += size;
-                Ok::<_, String>(p.read(b))
+                Ok::<_, CdrError>(p.read(b))
             };
             let field = match count {
                 None => one()?,
@@ -337,7 +343,9 @@ impl Layout {
             out.push((name.clone(), field));
         }
         if body.len() > at {
-            return Err(format!("{} bytes beyond the last field", body.len() - at));
+            return Err(CdrError::TrailingBytes {
+                extra: body.len() - at,
+            });
         }
         Ok(out)
     }
@@ -345,11 +353,12 @@ impl Layout {
     /// `payload` decoded into `T` (a payload type, such as `StateMsg`).
     ///
     /// # Errors
-    /// As [`Layout::decode`], or fields not of `T`'s shape.
-    pub fn decode_into<T: DeserializeOwned>(&self, payload: &[u8]) -> Result<T, String> {
+    /// As [`Layout::decode`], or fields not of `T`'s shape ([`CdrError::Shape`]).
+    pub fn decode_into<T: DeserializeOwned>(&self, payload: &[u8]) -> Result<T, CdrError> {
         let fields = self.decode(payload)?;
-        T::deserialize(MapDeserializer::<_, DeError>::new(fields.into_iter()))
-            .map_err(|e| e.to_string())
+        Ok(T::deserialize(MapDeserializer::<_, DeError>::new(
+            fields.into_iter(),
+        ))?)
     }
 }
 
@@ -529,17 +538,17 @@ mod tests {
         StateMsg::of(&PlantState::default(), false).write_cdr(&mut ok);
         assert!(state.1.decode(&ok).is_ok());
         let cut = state.1.decode(&ok[..ok.len() - 1]).unwrap_err();
-        assert_eq!(cut, "the payload ends in skipped");
+        assert_eq!(cut.to_string(), "the payload ends in skipped");
         let mut long = ok.clone();
         long.extend_from_slice(&[0; 8]);
         assert_eq!(
-            state.1.decode(&long).unwrap_err(),
+            state.1.decode(&long).unwrap_err().to_string(),
             "8 bytes beyond the last field"
         );
         let mut big_endian = ok.clone();
         big_endian[1] = 0x00;
         assert_eq!(
-            state.1.decode(&big_endian).unwrap_err(),
+            state.1.decode(&big_endian).unwrap_err().to_string(),
             "not a little-endian CDR payload"
         );
         // A field of another type in the same bytes: the payload type refuses it.
@@ -548,6 +557,7 @@ mod tests {
         assert!(
             Layout::parse("string name")
                 .unwrap_err()
+                .to_string()
                 .contains("string name")
         );
         assert!(Layout::parse("float64[x] q").is_err());

@@ -24,6 +24,7 @@
 //! run.mcap` prints one).
 
 pub mod cdr;
+mod error;
 mod mcap_file;
 pub mod payload;
 pub mod read;
@@ -31,6 +32,7 @@ mod recover;
 mod session;
 mod writer;
 
+pub use error::CdrError;
 pub use mcap_file::{Chunk, ChunkBuilder};
 pub use read::Recording;
 pub use recover::{RECOVERED_MARK, Recovered, recover};

@@ -69,7 +69,7 @@ impl Decoding {
             (cdr::MESSAGE_ENCODING, cdr::SCHEMA_ENCODING) => {
                 match Layout::parse(&String::from_utf8_lossy(schema)) {
                     Ok(l) => Self::Cdr(l),
-                    Err(e) => Self::Unknown(e),
+                    Err(e) => Self::Unknown(e.to_string()),
                 }
             }
             ("json", _) => Self::Json,
