@@ -21,7 +21,7 @@ use serde::de::{DeserializeOwned, IntoDeserializer, Visitor};
 use serde::forward_to_deserialize_any;
 use serde_json::Value;
 
-use crate::payload::{AppliedMsg, CommandMsg, SetpointMsg, StateMsg};
+use crate::CdrError;
 
 /// The channels' message encoding.
 pub const MESSAGE_ENCODING: &str = "cdr";
@@ -39,14 +39,15 @@ pub trait WriteCdr {
     fn write_cdr(&self, out: &mut Vec<u8>);
 }
 
-/// Appends primitives, each aligned to its size from the end of the header.
-struct Cdr<'a> {
+/// Appends primitives, each aligned to its size from the end of the header: what
+/// a payload's [`WriteCdr`] writes with.
+pub(crate) struct Cdr<'a> {
     out: &'a mut Vec<u8>,
     base: usize,
 }
 
 impl<'a> Cdr<'a> {
-    fn begin(out: &'a mut Vec<u8>) -> Self {
+    pub(crate) fn begin(out: &'a mut Vec<u8>) -> Self {
         out.extend_from_slice(&CDR_LE);
         let base = out.len();
         Self { out, base }
@@ -61,28 +62,28 @@ impl<'a> Cdr<'a> {
     }
 
     #[inline]
-    fn u32(&mut self, v: u32) -> &mut Self {
+    pub(crate) fn u32(&mut self, v: u32) -> &mut Self {
         self.put(v.to_le_bytes())
     }
 
     #[inline]
-    fn u64(&mut self, v: u64) -> &mut Self {
+    pub(crate) fn u64(&mut self, v: u64) -> &mut Self {
         self.put(v.to_le_bytes())
     }
 
     #[inline]
-    fn f64(&mut self, v: f64) -> &mut Self {
+    pub(crate) fn f64(&mut self, v: f64) -> &mut Self {
         self.put(v.to_le_bytes())
     }
 
     #[inline]
-    fn f3(&mut self, v: &[f64; 3]) -> &mut Self {
+    pub(crate) fn f3(&mut self, v: &[f64; 3]) -> &mut Self {
         self.f64(v[0]).f64(v[1]).f64(v[2])
     }
 
     /// A field the definition has only when there is a value (realtime).
     #[inline]
-    fn opt<const N: usize>(&mut self, v: Option<[u8; N]>) -> &mut Self {
+    pub(crate) fn opt<const N: usize>(&mut self, v: Option<[u8; N]>) -> &mut Self {
         if let Some(b) = v {
             self.put(b);
         }
@@ -91,63 +92,21 @@ impl<'a> Cdr<'a> {
 
     /// The time and joint motion a state and a setpoint carry after their stamp.
     #[inline]
-    fn motion(&mut self, t: f64, q: &[f64; 3], qd: &[f64; 3]) -> &mut Self {
+    pub(crate) fn motion(&mut self, t: f64, q: &[f64; 3], qd: &[f64; 3]) -> &mut Self {
         self.f64(t).f3(q).f3(qd)
     }
 
     /// The stamp's fields every cycle payload begins with.
     #[inline]
-    fn stamp(&mut self, run: u32, cycle: u64, seq: u64, iteration: u32, sample: u32) -> &mut Self {
+    pub(crate) fn stamp(
+        &mut self,
+        run: u32,
+        cycle: u64,
+        seq: u64,
+        iteration: u32,
+        sample: u32,
+    ) -> &mut Self {
         self.u32(run).u64(cycle).u64(seq).u32(iteration).u32(sample)
-    }
-}
-
-impl WriteCdr for StateMsg {
-    fn write_cdr(&self, out: &mut Vec<u8>) {
-        Cdr::begin(out)
-            .stamp(self.run, self.cycle, self.seq, self.iteration, self.sample)
-            .motion(self.t, &self.q, &self.qd)
-            .u32(self.skipped)
-            .opt(self.wake_late_ns.map(i64::to_le_bytes));
-    }
-}
-
-impl WriteCdr for SetpointMsg {
-    fn write_cdr(&self, out: &mut Vec<u8>) {
-        Cdr::begin(out)
-            .stamp(self.run, self.cycle, self.seq, self.iteration, self.sample)
-            .motion(self.t, &self.q, &self.qd)
-            .f3(&self.qdd)
-            .f3(&self.x);
-    }
-}
-
-impl WriteCdr for CommandMsg {
-    fn write_cdr(&self, out: &mut Vec<u8>) {
-        Cdr::begin(out)
-            .stamp(self.run, self.cycle, self.seq, self.iteration, self.sample)
-            .f3(&self.tau)
-            .opt(self.compute_ns.map(u64::to_le_bytes));
-    }
-}
-
-impl WriteCdr for AppliedMsg {
-    fn write_cdr(&self, out: &mut Vec<u8>) {
-        let mut cdr = Cdr::begin(out);
-        cdr.stamp(self.run, self.cycle, self.seq, self.iteration, self.sample)
-            .f3(&self.tau)
-            .u32(self.limited)
-            .u32(self.command_missed)
-            .u32(self.skipped)
-            .u32(self.device_lost)
-            .opt(self.round_trip_ns.map(u64::to_le_bytes))
-            .opt(self.command_sent_ns.map(u64::to_le_bytes))
-            .opt(self.device_round_trip_ns.map(u64::to_le_bytes));
-        if let Some(link) = self.link {
-            for v in link {
-                cdr.u32(v);
-            }
-        }
     }
 }
 
@@ -322,16 +281,19 @@ impl Layout {
     /// Reads a definition (comments and blank lines skipped).
     ///
     /// # Errors
-    /// A line that is not `<primitive>[<n>] <name>` with a primitive of
-    /// [`definition`]'s (what this reader needs; a viewer reads any).
-    pub fn parse(text: &str) -> Result<Self, String> {
+    /// [`CdrError::UnsupportedLine`]: a line that is not `<primitive>[<n>] <name>`
+    /// with a primitive of [`definition`]'s (what this reader needs; a viewer
+    /// reads any).
+    pub fn parse(text: &str) -> Result<Self, CdrError> {
         let mut fields = Vec::new();
         for line in text.lines() {
             let line = line.split('#').next().unwrap_or_default().trim();
             if line.is_empty() {
                 continue;
             }
-            let bad = || format!("unsupported definition line {line:?}");
+            let bad = || CdrError::UnsupportedLine {
+                line: line.to_string(),
+            };
             let (ty, name) = line.split_once(' ').ok_or_else(bad)?;
             let (base, count) = match ty.split_once('[') {
                 Some((base, n)) => {
@@ -355,11 +317,12 @@ impl Layout {
     /// The fields of `payload`, in order.
     ///
     /// # Errors
-    /// Not a little-endian CDR payload of this layout.
-    pub fn decode(&self, payload: &[u8]) -> Result<Vec<(String, Field)>, String> {
+    /// Not a little-endian CDR payload of this layout: [`CdrError::NotLittleEndian`],
+    /// [`CdrError::Truncated`] or [`CdrError::TrailingBytes`].
+    pub fn decode(&self, payload: &[u8]) -> Result<Vec<(String, Field)>, CdrError> {
         let body = match payload.split_at_checked(4) {
             Some((head, body)) if head == CDR_LE => body,
-            _ => return Err("not a little-endian CDR payload".into()),
+            _ => return Err(CdrError::NotLittleEndian),
         };
         let mut at = 0;
         let mut out = Vec::with_capacity(self.fields.len());
@@ -367,11 +330,11 @@ impl Layout {
             let size = p.size();
             let mut one = || {
                 at += (size - at % size) % size;
-                let b = body
-                    .get(at..at + size)
-                    .ok_or_else(|| format!("the payload ends in {name}"))?;
+                let b = body.get(at..at + size).ok_or_else(|| CdrError::Truncated {
+                    field: name.clone(),
+                })?;
                 at += size;
-                Ok::<_, String>(p.read(b))
+                Ok::<_, CdrError>(p.read(b))
             };
             let field = match count {
                 None => one()?,
@@ -380,19 +343,22 @@ impl Layout {
             out.push((name.clone(), field));
         }
         if body.len() > at {
-            return Err(format!("{} bytes beyond the last field", body.len() - at));
+            return Err(CdrError::TrailingBytes {
+                extra: body.len() - at,
+            });
         }
         Ok(out)
     }
 
-    /// `payload` decoded into `T` (a payload type of [`crate::payload`]).
+    /// `payload` decoded into `T` (a payload type, such as `StateMsg`).
     ///
     /// # Errors
-    /// As [`Layout::decode`], or fields not of `T`'s shape.
-    pub fn decode_into<T: DeserializeOwned>(&self, payload: &[u8]) -> Result<T, String> {
+    /// As [`Layout::decode`], or fields not of `T`'s shape ([`CdrError::Shape`]).
+    pub fn decode_into<T: DeserializeOwned>(&self, payload: &[u8]) -> Result<T, CdrError> {
         let fields = self.decode(payload)?;
-        T::deserialize(MapDeserializer::<_, DeError>::new(fields.into_iter()))
-            .map_err(|e| e.to_string())
+        Ok(T::deserialize(MapDeserializer::<_, DeError>::new(
+            fields.into_iter(),
+        ))?)
     }
 }
 
@@ -400,7 +366,7 @@ impl Layout {
 mod tests {
     use super::*;
     use crate::Topic;
-    use crate::payload::channel_schemas;
+    use crate::payload::{AppliedMsg, CommandMsg, SetpointMsg, StateMsg, channel_schemas};
     use deltacell_msgs::{Applied, Command, LinkEvents, PlantState, Setpoint, Stamp};
 
     /// A deterministic stream of bits (splitmix64).
@@ -572,17 +538,17 @@ mod tests {
         StateMsg::of(&PlantState::default(), false).write_cdr(&mut ok);
         assert!(state.1.decode(&ok).is_ok());
         let cut = state.1.decode(&ok[..ok.len() - 1]).unwrap_err();
-        assert_eq!(cut, "the payload ends in skipped");
+        assert_eq!(cut.to_string(), "the payload ends in skipped");
         let mut long = ok.clone();
         long.extend_from_slice(&[0; 8]);
         assert_eq!(
-            state.1.decode(&long).unwrap_err(),
+            state.1.decode(&long).unwrap_err().to_string(),
             "8 bytes beyond the last field"
         );
         let mut big_endian = ok.clone();
         big_endian[1] = 0x00;
         assert_eq!(
-            state.1.decode(&big_endian).unwrap_err(),
+            state.1.decode(&big_endian).unwrap_err().to_string(),
             "not a little-endian CDR payload"
         );
         // A field of another type in the same bytes: the payload type refuses it.
@@ -591,6 +557,7 @@ mod tests {
         assert!(
             Layout::parse("string name")
                 .unwrap_err()
+                .to_string()
                 .contains("string name")
         );
         assert!(Layout::parse("float64[x] q").is_err());
