@@ -145,9 +145,9 @@ impl RunRecord {
         &mut self,
         n: usize,
         r: &deltacell_trajectory::Reference,
-        state: &deltacell_sim::PlantState,
+        state: &deltacell_sim::Measurement,
         command: [f64; 3],
-        applied: &deltacell_sim::Applied,
+        applied: &deltacell_sim::Actuation,
     ) {
         use deltacell_msgs::{Applied, Command, PlantState, Setpoint, Stamp};
         let cycle = u64::from(state.k - 1) * n as u64 + state.i as u64;

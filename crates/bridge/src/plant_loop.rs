@@ -11,7 +11,7 @@ use std::mem::MaybeUninit;
 use deltacell_msgs::{
     Applied, Blame, Command, Control, LinkEvents, Mode, PlantState, Role, RoleState,
     SKIPPED_DEVICE, SKIPPED_FIRST, SKIPPED_MORE, Setpoint, Stamp, Status, StopCause, StopKind,
-    Topic,
+    topic,
 };
 use deltacell_sim::{PlantError, check_command};
 use nalgebra::Vector3;
@@ -129,14 +129,14 @@ impl Plant {
     /// Opens the plant's topics, ports and wake-ups.
     fn open(ctx: &RoleContext, scenario: &Scenario) -> Result<Self, RoleError> {
         let (cell, node, spec) = (&ctx.cell, &ctx.node, &ctx.spec);
-        let state_svc = cell.open::<PlantState>(node, Topic::State)?;
-        let command_svc = cell.open::<Command>(node, Topic::Command)?;
-        let applied_svc = cell.open::<Applied>(node, Topic::Applied)?;
+        let state_svc = cell.open(node, topic::STATE)?;
+        let command_svc = cell.open(node, topic::COMMAND)?;
+        let applied_svc = cell.open(node, topic::APPLIED)?;
         let state_pub = state_svc.publisher_builder().create()?;
         let applied_pub = applied_svc.publisher_builder().create()?;
         let command_sub = command_svc.subscriber_builder().create()?;
-        let status_sub = cell.subscriber(node, Topic::Status)?;
-        let setpoint_sub = cell.subscriber(node, Topic::Setpoint)?;
+        let status_sub = cell.subscriber(node, topic::STATUS)?;
+        let setpoint_sub = cell.subscriber(node, topic::SETPOINT)?;
         let wake_controller = ctx.waker(Role::Controller);
         let wake_trajectory = ctx.waker(Role::Trajectory);
         let first = scenario.references.as_slice()[0];

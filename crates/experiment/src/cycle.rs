@@ -7,7 +7,7 @@ use deltacell_trajectory::{Reference, ReferenceTable};
 use nalgebra::Vector3;
 use thiserror::Error;
 
-use deltacell_sim::{Applied, Plant, PlantError, PlantState};
+use deltacell_sim::{Actuation, Measurement, Plant, PlantError};
 
 /// What the loop reports to its observer (the recorder of metrics and traces).
 #[derive(Debug, Clone, Copy)]
@@ -18,11 +18,11 @@ pub enum Event<'a> {
         /// The reference of this sample.
         reference: &'a Reference,
         /// The measured state the controller acted on.
-        state: &'a PlantState,
+        state: &'a Measurement,
         /// The torque the controller commanded (before the plant's clipping).
         command: &'a Vector3<f64>,
         /// What the plant applied.
-        applied: &'a Applied,
+        applied: &'a Actuation,
     },
     /// Iteration `k` is complete.
     IterationEnd {

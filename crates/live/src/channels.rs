@@ -24,7 +24,7 @@ use crate::{CycleSample, IterationSample, topic_prefix};
 /// The measured joints of a shown cycle.
 #[derive(Serialize, JsonSchema)]
 #[schemars(rename = "deltacell.State")]
-struct StateMsg {
+struct LiveState {
     /// Cycle number n of the run.
     cycle: u64,
     /// Iteration, from 1.
@@ -44,7 +44,7 @@ struct StateMsg {
 /// The reference of a shown cycle.
 #[derive(Serialize, JsonSchema)]
 #[schemars(rename = "deltacell.Setpoint")]
-struct SetpointMsg {
+struct LiveSetpoint {
     /// Cycle number n of the run.
     cycle: u64,
     /// Iteration, from 1.
@@ -62,7 +62,7 @@ struct SetpointMsg {
 /// The torque applied in a shown cycle.
 #[derive(Serialize, JsonSchema)]
 #[schemars(rename = "deltacell.Applied")]
-struct AppliedMsg {
+struct LiveApplied {
     /// Cycle number n of the run.
     cycle: u64,
     /// Iteration, from 1.
@@ -155,9 +155,9 @@ impl Publisher {
                 .schema(schema)
                 .build_raw()
         };
-        let state = channel("state", schema::<StateMsg>())?;
-        let setpoint = channel("setpoint", schema::<SetpointMsg>())?;
-        let applied = channel("applied", schema::<AppliedMsg>())?;
+        let state = channel("state", schema::<LiveState>())?;
+        let setpoint = channel("setpoint", schema::<LiveSetpoint>())?;
+        let applied = channel("applied", schema::<LiveApplied>())?;
         let error = channel("error", schema::<ErrorMsg>())?;
         let iteration = channel("iteration", schema::<IterationMsg>())?;
         Ok(Self {
@@ -179,7 +179,7 @@ impl Publisher {
         }
         let (cycle, k, i, t) = (c.cycle, c.k, c.i, c.t);
         let buf = &mut self.buf;
-        put(buf, &self.state, || StateMsg {
+        put(buf, &self.state, || LiveState {
             cycle,
             k,
             i,
@@ -188,7 +188,7 @@ impl Publisher {
             qd: c.qd,
             skipped: c.skipped,
         });
-        put(buf, &self.setpoint, || SetpointMsg {
+        put(buf, &self.setpoint, || LiveSetpoint {
             cycle,
             k,
             i,
@@ -196,7 +196,7 @@ impl Publisher {
             q_d: c.q_d,
             x_d: c.x_d,
         });
-        put(buf, &self.applied, || AppliedMsg {
+        put(buf, &self.applied, || LiveApplied {
             cycle,
             k,
             i,
@@ -281,7 +281,7 @@ mod tests {
         let v = [0.1, -0.2, 0.3];
         check(
             "deltacell.State",
-            &StateMsg {
+            &LiveState {
                 cycle,
                 k,
                 i,
@@ -293,7 +293,7 @@ mod tests {
         );
         check(
             "deltacell.Setpoint",
-            &SetpointMsg {
+            &LiveSetpoint {
                 cycle,
                 k,
                 i,
@@ -304,7 +304,7 @@ mod tests {
         );
         check(
             "deltacell.Applied",
-            &AppliedMsg {
+            &LiveApplied {
                 cycle,
                 k,
                 i,

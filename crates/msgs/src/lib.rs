@@ -14,7 +14,7 @@ mod samples;
 #[doc(hidden)]
 pub use error::__private;
 pub use error::{AccessError, CellError};
-pub use names::{Cell, Qos, Topic};
+pub use names::{Cell, Qos, SampleTopic, Topic, topic};
 pub use samples::{
     Applied, Blame, Command, Control, ControlKind, DETAIL_LEN, LinkEvents, Mode, PlantState, Role,
     RoleState, SKIPPED_DEVICE, SKIPPED_FIRST, SKIPPED_MORE, Setpoint, Stamp, Status, StopCause,

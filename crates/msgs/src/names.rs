@@ -38,6 +38,69 @@ impl Topic {
     }
 }
 
+/// A topic with the sample it carries: [`Cell::open`] and [`Cell::subscriber`]
+/// take one of [`topic`]'s constants, so that a port of one sample type on
+/// another's topic does not compile.
+///
+/// ```no_run
+/// # use deltacell_msgs::{Cell, Command, topic};
+/// # use iceoryx2::prelude::*;
+/// fn commands(cell: &Cell, node: &Node<ipc::Service>) {
+///     let _sub = cell.subscriber::<Command>(node, topic::COMMAND);
+/// }
+/// ```
+///
+/// ```compile_fail
+/// # use deltacell_msgs::{Cell, Command, topic};
+/// # use iceoryx2::prelude::*;
+/// fn commands(cell: &Cell, node: &Node<ipc::Service>) {
+///     // A Command port on the state's topic: a type error.
+///     let _sub = cell.subscriber::<Command>(node, topic::STATE);
+/// }
+/// ```
+#[derive(Debug)]
+pub struct SampleTopic<T> {
+    /// The topic.
+    pub topic: Topic,
+    sample: std::marker::PhantomData<fn() -> T>,
+}
+
+impl<T> Clone for SampleTopic<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<T> Copy for SampleTopic<T> {}
+
+impl<T> SampleTopic<T> {
+    const fn of(topic: Topic) -> Self {
+        Self {
+            topic,
+            sample: std::marker::PhantomData,
+        }
+    }
+}
+
+/// The cell's topics, each with its sample type.
+pub mod topic {
+    use super::{SampleTopic, Topic};
+    use crate::{Applied, Command, Control, PlantState, Setpoint, Status};
+
+    /// `plant/state`: [`PlantState`], plant → controller, trajectory, logger.
+    pub const STATE: SampleTopic<PlantState> = SampleTopic::of(Topic::State);
+    /// `trajectory/setpoint`: [`Setpoint`], trajectory → controller, logger.
+    pub const SETPOINT: SampleTopic<Setpoint> = SampleTopic::of(Topic::Setpoint);
+    /// `controller/command`: [`Command`], controller → plant, logger.
+    pub const COMMAND: SampleTopic<Command> = SampleTopic::of(Topic::Command);
+    /// `plant/applied`: [`Applied`], plant → logger.
+    pub const APPLIED: SampleTopic<Applied> = SampleTopic::of(Topic::Applied);
+    /// `status`: [`Status`], every role → supervisor, plant, logger.
+    pub const STATUS: SampleTopic<Status> = SampleTopic::of(Topic::Status);
+    /// `supervisor/control`: [`Control`], supervisor → every role.
+    pub const CONTROL: SampleTopic<Control> = SampleTopic::of(Topic::Control);
+}
+
 /// One cell's view of the wire: its name, iceoryx2 config (own root path and
 /// prefix) and QoS.
 ///
@@ -540,9 +603,9 @@ impl Cell {
     pub fn subscriber<T: std::fmt::Debug + ZeroCopySend + 'static>(
         &self,
         node: &Node<ipc::Service>,
-        topic: Topic,
+        topic: SampleTopic<T>,
     ) -> Result<iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>, CellError> {
-        Ok(self.open::<T>(node, topic)?.subscriber_builder().create()?)
+        Ok(self.open(node, topic)?.subscriber_builder().create()?)
     }
 
     /// Opens (or creates) the publish-subscribe service of `topic` with its QoS.
@@ -552,11 +615,12 @@ impl Cell {
     pub fn open<T: std::fmt::Debug + ZeroCopySend + 'static>(
         &self,
         node: &Node<ipc::Service>,
-        topic: Topic,
+        topic: SampleTopic<T>,
     ) -> Result<
         iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
         CellError,
     > {
+        let topic = topic.topic;
         let q = self.qos(topic);
         let name = self.service_name(topic)?;
         // Roles start together: a service another process is still creating

@@ -6,7 +6,7 @@ use deltacell_config::{Scenario, WaitStrategy};
 use deltacell_control::{AnyController, Controller, JointState};
 use deltacell_msgs::{
     Command, Control, Mode, PlantState, Role, RoleState, Setpoint, Stamp, StopCause, StopKind,
-    Topic,
+    topic,
 };
 use deltacell_trajectory::Reference;
 use nalgebra::Vector3;
@@ -80,9 +80,9 @@ impl Ports {
     /// Opens the topics and ports, and waits for the peers.
     fn open(ctx: &mut RoleContext) -> Result<Self, RoleError> {
         let cell = ctx.cell.clone();
-        let state_svc = cell.open::<PlantState>(&ctx.node, Topic::State)?;
-        let setpoint_svc = cell.open::<Setpoint>(&ctx.node, Topic::Setpoint)?;
-        let command_svc = cell.open::<Command>(&ctx.node, Topic::Command)?;
+        let state_svc = cell.open(&ctx.node, topic::STATE)?;
+        let setpoint_svc = cell.open(&ctx.node, topic::SETPOINT)?;
+        let command_svc = cell.open(&ctx.node, topic::COMMAND)?;
         let ports = Self {
             state_sub: state_svc.subscriber_builder().create()?,
             setpoint_sub: setpoint_svc.subscriber_builder().create()?,

@@ -10,7 +10,7 @@ use std::time::Duration;
 use deltacell_model::Delta;
 use deltacell_msgs::{
     Applied, Command, Control, Mode, PlantState, Role, RoleState, SKIPPED_FIRST, SKIPPED_MORE,
-    Setpoint, Stamp, Status, StopCause, StopKind, Topic,
+    Setpoint, Stamp, Status, StopCause, StopKind, topic,
 };
 use deltacell_report::Recorder;
 use deltacell_run_folder::{
@@ -202,11 +202,11 @@ impl Subscriptions {
     fn open(ctx: &RoleContext) -> Result<Self, LoggerError> {
         let (cell, node) = (&ctx.cell, &ctx.node);
         Ok(Self {
-            state: cell.subscriber(node, Topic::State)?,
-            setpoint: cell.subscriber(node, Topic::Setpoint)?,
-            command: cell.subscriber(node, Topic::Command)?,
-            applied: cell.subscriber(node, Topic::Applied)?,
-            status: cell.subscriber(node, Topic::Status)?,
+            state: cell.subscriber(node, topic::STATE)?,
+            setpoint: cell.subscriber(node, topic::SETPOINT)?,
+            command: cell.subscriber(node, topic::COMMAND)?,
+            applied: cell.subscriber(node, topic::APPLIED)?,
+            status: cell.subscriber(node, topic::STATUS)?,
         })
     }
 }

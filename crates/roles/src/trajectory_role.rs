@@ -3,7 +3,7 @@
 //! (`[timing] setpoint_lead` = L: setpoints 0…L−1 at the start, n+L on state n).
 
 use deltacell_config::Scenario;
-use deltacell_msgs::{PlantState, Role, RoleState, Setpoint, Stamp, Topic};
+use deltacell_msgs::{Role, RoleState, Setpoint, Stamp, topic};
 
 use iceoryx2::prelude::PortFactory as _;
 
@@ -17,8 +17,8 @@ use deltacell_runtime::monotonic_ns;
 /// Setup errors (iceoryx2, peers not connecting).
 pub fn run(mut ctx: RoleContext, scenario: &Scenario) -> Result<(), RoleError> {
     let cell = ctx.cell.clone();
-    let state_svc = cell.open::<PlantState>(&ctx.node, Topic::State)?;
-    let setpoint_svc = cell.open::<Setpoint>(&ctx.node, Topic::Setpoint)?;
+    let state_svc = cell.open(&ctx.node, topic::STATE)?;
+    let setpoint_svc = cell.open(&ctx.node, topic::SETPOINT)?;
     let state_sub = state_svc.subscriber_builder().create()?;
     let setpoint_pub = setpoint_svc.publisher_builder().create()?;
     let wake_controller = ctx.waker(Role::Controller);

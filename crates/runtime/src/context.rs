@@ -5,7 +5,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use deltacell_msgs::{Cell, Control, ControlKind, Role, RoleState, Status, Topic};
+use deltacell_msgs::{Cell, Control, ControlKind, Role, RoleState, Status, topic};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -79,11 +79,11 @@ impl RoleContext {
         let cell = spec.wire();
         let node = cell.node(&format!("deltacell-{}", role.name()))?;
         let status_pub = cell
-            .open::<Status>(&node, Topic::Status)?
+            .open(&node, topic::STATUS)?
             .publisher_builder()
             .create()?;
         let control_sub = cell
-            .open::<Control>(&node, Topic::Control)?
+            .open(&node, topic::CONTROL)?
             .subscriber_builder()
             .create()?;
         let bells = Arc::new(Bells::open(&cell)?);

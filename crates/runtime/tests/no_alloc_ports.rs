@@ -7,7 +7,7 @@
 
 use std::time::Duration;
 
-use deltacell_msgs::{Cell, Command, PlantState, Role, Stamp, Topic};
+use deltacell_msgs::{Cell, Command, PlantState, Role, Stamp, topic};
 use deltacell_runtime::Bells;
 
 #[path = "../../../tests/support/counting_alloc.rs"]
@@ -19,8 +19,8 @@ use counting_alloc::counted;
 fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
     let cell = Cell::new(&format!("t{}_alloc", std::process::id()), 64);
     let node = cell.node("alloc-test").unwrap();
-    let state = cell.open::<PlantState>(&node, Topic::State).unwrap();
-    let command = cell.open::<Command>(&node, Topic::Command).unwrap();
+    let state = cell.open(&node, topic::STATE).unwrap();
+    let command = cell.open(&node, topic::COMMAND).unwrap();
     let state_pub = state.publisher_builder().create().unwrap();
     let state_sub = state.subscriber_builder().create().unwrap();
     let command_pub = command.publisher_builder().create().unwrap();

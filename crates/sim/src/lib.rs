@@ -9,6 +9,6 @@
 mod plant;
 
 pub use plant::{
-    Applied, Disturbance, Draw, IdealPlant, PayloadStep, Plant, PlantConfig, PlantError,
-    PlantModel, PlantState, check_command, period_times,
+    Actuation, Disturbance, Draw, IdealPlant, Measurement, PayloadStep, Plant, PlantConfig,
+    PlantError, PlantModel, check_command, period_times,
 };

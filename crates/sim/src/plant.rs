@@ -94,7 +94,7 @@ impl PlantConfig {
 
 /// What the plant measures at a sample: the state the controller receives.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PlantState {
+pub struct Measurement {
     /// Iteration (1-based).
     pub k: u32,
     /// Sample index within the iteration.
@@ -131,7 +131,7 @@ pub enum PlantError {
 
 /// The outcome of one period.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Applied {
+pub struct Actuation {
     /// The torque actually applied (after clipping), N·m.
     pub torque: Vector3<f64>,
     /// Whether any joint was clipped at the limit.
@@ -146,7 +146,7 @@ pub struct Plant {
     rng: ChaCha8Rng,
     /// ρ_k of the current iteration.
     rho: f64,
-    state: PlantState,
+    state: Measurement,
 }
 
 impl Plant {
@@ -159,7 +159,7 @@ impl Plant {
             config,
             rng,
             rho: 0.0,
-            state: PlantState {
+            state: Measurement {
                 k: 0,
                 i: 0,
                 t: 0.0,
@@ -174,7 +174,7 @@ impl Plant {
     pub fn begin_iteration(&mut self, k: u32, q0: Vector3<f64>, qd0: Vector3<f64>) {
         self.robot.set_payload(self.config.payload_at(k));
         self.rho = uniform01(&mut self.rng);
-        self.state = PlantState {
+        self.state = Measurement {
             k,
             i: 0,
             t: 0.0,
@@ -185,7 +185,7 @@ impl Plant {
 
     /// The state at the current sample.
     #[must_use]
-    pub fn state(&self) -> &PlantState {
+    pub fn state(&self) -> &Measurement {
         &self.state
     }
 
@@ -223,7 +223,7 @@ impl Plant {
     ///
     /// # Errors
     /// [`PlantError`]; the state is left at the last good sample.
-    pub fn step(&mut self, command: &Vector3<f64>) -> Result<Applied, PlantError> {
+    pub fn step(&mut self, command: &Vector3<f64>) -> Result<Actuation, PlantError> {
         check_command(command, self.config.command_limit)?;
         if self.config.disturbance.draw == Draw::PerSample && self.state.i > 0 {
             // Sample 0's draw is the one begin_iteration made.
@@ -259,7 +259,7 @@ impl Plant {
         self.state.qd = qd;
         self.state.i += 1;
         self.state.t = self.state.i as f64 * self.config.period;
-        Ok(Applied { torque, limited })
+        Ok(Actuation { torque, limited })
     }
 }
 
@@ -285,12 +285,12 @@ pub trait PlantModel {
     /// Starts iteration `k` at (q0, q̇0).
     fn begin_iteration(&mut self, k: u32, q0: Vector3<f64>, qd0: Vector3<f64>);
     /// The state at the current sample.
-    fn state(&self) -> &PlantState;
+    fn state(&self) -> &Measurement;
     /// Applies a command over one period.
     ///
     /// # Errors
     /// [`PlantError`]: refused command or a robot out of its workspace.
-    fn step(&mut self, command: &Vector3<f64>) -> Result<Applied, PlantError>;
+    fn step(&mut self, command: &Vector3<f64>) -> Result<Actuation, PlantError>;
 }
 
 /// How long each of `n` periods of `model` takes here (ns), under the constant
@@ -330,10 +330,10 @@ impl PlantModel for Plant {
     fn begin_iteration(&mut self, k: u32, q0: Vector3<f64>, qd0: Vector3<f64>) {
         Plant::begin_iteration(self, k, q0, qd0);
     }
-    fn state(&self) -> &PlantState {
+    fn state(&self) -> &Measurement {
         Plant::state(self)
     }
-    fn step(&mut self, command: &Vector3<f64>) -> Result<Applied, PlantError> {
+    fn step(&mut self, command: &Vector3<f64>) -> Result<Actuation, PlantError> {
         Plant::step(self, command)
     }
 }
@@ -347,7 +347,7 @@ pub struct IdealPlant {
     period: f64,
     torque_limit: f64,
     command_limit: f64,
-    state: PlantState,
+    state: Measurement,
 }
 
 impl IdealPlant {
@@ -359,7 +359,7 @@ impl IdealPlant {
             period: config.period,
             torque_limit: config.torque_limit,
             command_limit: config.command_limit,
-            state: PlantState {
+            state: Measurement {
                 k: 0,
                 i: 0,
                 t: 0.0,
@@ -384,15 +384,15 @@ impl PlantModel for IdealPlant {
         self.state.i = 0;
         self.settle();
     }
-    fn state(&self) -> &PlantState {
+    fn state(&self) -> &Measurement {
         &self.state
     }
-    fn step(&mut self, command: &Vector3<f64>) -> Result<Applied, PlantError> {
+    fn step(&mut self, command: &Vector3<f64>) -> Result<Actuation, PlantError> {
         check_command(command, self.command_limit)?;
         let torque = command.map(|v| v.clamp(-self.torque_limit, self.torque_limit));
         self.state.i += 1;
         self.settle();
-        Ok(Applied {
+        Ok(Actuation {
             torque,
             limited: torque != *command,
         })

@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use deltacell_msgs::{Cell, Control, ControlKind, Mode, Role, Status, Topic};
+use deltacell_msgs::{Cell, Control, ControlKind, Mode, Role, Status, topic};
 use deltacell_runtime::{Bells, monotonic_ns};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -35,11 +35,11 @@ impl ControlLink {
         mode: Mode,
     ) -> Result<Self, SuperviseError> {
         let control = cell
-            .open::<Control>(node, Topic::Control)?
+            .open(node, topic::CONTROL)?
             .publisher_builder()
             .create()?;
         let status = cell
-            .open::<Status>(node, Topic::Status)?
+            .open(node, topic::STATUS)?
             .subscriber_builder()
             .create()?;
         let bells = Bells::open(cell)?;
