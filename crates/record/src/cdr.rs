@@ -350,7 +350,7 @@ impl Layout {
         Ok(out)
     }
 
-    /// `payload` decoded into `T` (a payload type, such as `StateMsg`).
+    /// `payload` decoded into `T` (a payload type of [`crate::payload`]).
     ///
     /// # Errors
     /// As [`Layout::decode`], or fields not of `T`'s shape ([`CdrError::Shape`]).

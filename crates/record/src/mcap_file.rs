@@ -10,10 +10,10 @@
 //! it: `deltacell sim`'s controller threads each compress their own run's
 //! chunks, and one thread writes them to the file.
 //!
-//! The layout, which the recovery of a lost file relies on: header, schemas,
-//! channels, attachment and the session's metadata, then chunks each followed by
-//! their message indexes (and the writer's iteration marks), then the data end,
-//! the summary (schemas, channels, chunk, attachment and metadata indexes,
+//! The layout is the one [`crate::recover`] expects: header, schemas, channels,
+//! attachment and the session's metadata, then chunks each followed by their
+//! message indexes (and the writer's iteration marks), then the data end, the
+//! summary (schemas, channels, chunk, attachment and metadata indexes,
 //! statistics), the summary offsets and the footer.
 
 use std::collections::BTreeMap;

@@ -10,9 +10,9 @@ use std::net::SocketAddr;
 use deltacell_bridge::DeviceFault;
 use thiserror::Error;
 
-/// The bridge's link to the drive (`UdpDrive::open`) or the drive emulator's
-/// socket (`emulator::bind`) could not be opened: bad input for the process
-/// (exit 2), nothing ran. Each of those names the variants it returns.
+/// The bridge's link to the drive ([`UdpDrive::open`](crate::UdpDrive::open)) or
+/// the drive emulator's socket ([`emulator::bind`](crate::emulator::bind)) could
+/// not be opened: bad input for the process (exit 2), nothing ran.
 #[derive(Debug, Error)]
 pub enum DriveError {
     /// The bridge's socket to the drive cannot be bound, connected or made
