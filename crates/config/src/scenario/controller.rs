@@ -1,0 +1,192 @@
+//! `[[controller]]`: each controller's name, kind and gains (per radian, with the
+//! paper's defaults), at least one and each name once.
+
+use deltacell_control::{LearnFrom, MbIlcGains, PdIlcGains, PidGains, Robust};
+use nalgebra::Vector3;
+
+use crate::raw::{self, Diag, GainUnit, Kind, RobustKind};
+
+use super::check::{Check, ConfigError, is_plain_name};
+
+/// The gains of one configured controller.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ControllerGains {
+    /// Model-based ILC.
+    MbIlc(MbIlcGains),
+    /// PID.
+    Pid(PidGains),
+    /// PD + PD-type ILC.
+    PdIlc(PdIlcGains),
+}
+
+/// One `[[controller]]` of the file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControllerSpec {
+    /// Its name, unique in the file.
+    pub name: String,
+    /// Its gains (and so its kind), per radian whatever `gain_unit` the file used.
+    pub gains: ControllerGains,
+    /// A baseline that adds the nominal gravity torque G_n(q) (`gravity = true`).
+    pub gravity: bool,
+}
+
+impl ControllerSpec {
+    /// `mbilc`, `pid` or `pdilc`.
+    #[must_use]
+    pub fn kind(&self) -> &'static str {
+        match self.gains {
+            ControllerGains::MbIlc(_) => "mbilc",
+            ControllerGains::Pid(_) => "pid",
+            ControllerGains::PdIlc(_) => "pdilc",
+        }
+    }
+}
+
+/// Largest gain accepted (anything larger is a typo, not a tuning).
+const MAX_GAIN: f64 = 1e9;
+
+/// `[[controller]]`: at least one, names unique.
+pub(super) fn controllers(
+    c: &Check<'_>,
+    all: &[raw::Controller],
+) -> Result<Vec<ControllerSpec>, ConfigError> {
+    if all.is_empty() {
+        return Err(c.fail(
+            "controller",
+            "no controller configured: expected at least one [[controller]] table with `name` and `kind` (mbilc, pid, pdilc)".into(),
+        ));
+    }
+    let mut controllers: Vec<ControllerSpec> = Vec::with_capacity(all.len());
+    for (n, rc) in all.iter().enumerate() {
+        let spec = controller(c, n, rc)?;
+        if controllers.iter().any(|s| s.name == spec.name) {
+            return Err(c.fail(
+                &format!("controller[{n}].name"),
+                format!("{:?} is used twice: expected unique names", spec.name),
+            ));
+        }
+        controllers.push(spec);
+    }
+
+    Ok(controllers)
+}
+
+fn controller(
+    c: &Check<'_>,
+    n: usize,
+    rc: &raw::Controller,
+) -> Result<ControllerSpec, ConfigError> {
+    let key = |k: &str| format!("controller[{n}].{k}");
+    if !is_plain_name(&rc.name) {
+        return Err(c.fail(
+            &key("name"),
+            format!(
+                "{:?}: expected a non-empty name of a-z, A-Z, 0-9, '-', '_'",
+                rc.name
+            ),
+        ));
+    }
+    let (kind, accepted) = (rc.kind.name(), rc.kind.accepted());
+    let given = [
+        ("kp", rc.kp.is_some()),
+        ("kd", rc.kd.is_some()),
+        ("ki", rc.ki.is_some()),
+        ("lambda", rc.lambda.is_some()),
+        ("gamma", rc.gamma.is_some()),
+        ("zeta", rc.zeta.is_some()),
+        ("mu", rc.mu.is_some()),
+        ("robust", rc.robust.is_some()),
+        ("sat_width", rc.sat_width.is_some()),
+        ("gain_unit", rc.gain_unit.is_some()),
+        ("gravity", rc.gravity.is_some()),
+        ("learn_from", rc.learn_from.is_some()),
+    ];
+    if let Some((k, _)) = given.iter().find(|(k, set)| *set && !accepted.contains(k)) {
+        return Err(c.fail(
+            &key(k),
+            format!(
+                "not a key of kind `{kind}`: expected one of {}",
+                accepted.join(", ")
+            ),
+        ));
+    }
+    // A baseline's gains as written may be per degree of error (`gain_unit =
+    // "deg"`): converted to per radian here, once.
+    let per_rad = match rc.gain_unit {
+        Some(GainUnit::Deg) => 180.0 / std::f64::consts::PI,
+        Some(GainUnit::Rad) | None => 1.0,
+    };
+    let gain = |k: &str, v: Option<Diag>, default: Vector3<f64>, unit: &str| {
+        c.vector(
+            &key(k),
+            v.map_or(default, |d| d.0),
+            0.0,
+            false,
+            MAX_GAIN,
+            unit,
+        )
+        .map(|g| g * per_rad)
+    };
+    let gains = match rc.kind {
+        Kind::Mbilc => {
+            let d = MbIlcGains::paper();
+            let robust = match rc.robust.unwrap_or(RobustKind::Sat) {
+                RobustKind::Sign => {
+                    if rc.sat_width.is_some() {
+                        return Err(c.fail(&key("sat_width"), "only used with robust = \"sat\"; expected no sat_width with robust = \"sign\"".into()));
+                    }
+                    Robust::Sign
+                }
+                RobustKind::Sat => {
+                    let default_width = match d.robust {
+                        Robust::Saturation { width } => width,
+                        Robust::Sign => 0.05,
+                    };
+                    Robust::Saturation {
+                        width: c.positive(
+                            &key("sat_width"),
+                            rc.sat_width.unwrap_or(default_width),
+                            MAX_GAIN,
+                            "rad/s",
+                        )?,
+                    }
+                }
+            };
+            ControllerGains::MbIlc(MbIlcGains {
+                kp: gain("kp", rc.kp, d.kp, "1/s²")?,
+                kd: gain("kd", rc.kd, d.kd, "1/s")?,
+                lambda: gain("lambda", rc.lambda, d.lambda, "1/s²")?,
+                gamma: gain("gamma", rc.gamma, d.gamma, "1/s")?,
+                zeta: c.positive(&key("zeta"), rc.zeta.unwrap_or(d.zeta), MAX_GAIN, "1/s")?,
+                mu: c.non_negative(&key("mu"), rc.mu.unwrap_or(d.mu), MAX_GAIN, "rad/s²")?,
+                robust,
+            })
+        }
+        Kind::Pid => {
+            let d = PidGains::paper();
+            ControllerGains::Pid(PidGains {
+                kp: gain("kp", rc.kp, d.kp, "N·m/rad")?,
+                kd: gain("kd", rc.kd, d.kd, "N·m·s/rad")?,
+                ki: gain("ki", rc.ki, d.ki, "N·m/(rad·s)")?,
+            })
+        }
+        Kind::Pdilc => {
+            let d = PdIlcGains::paper();
+            ControllerGains::PdIlc(PdIlcGains {
+                kp: gain("kp", rc.kp, d.kp, "N·m/rad")?,
+                kd: gain("kd", rc.kd, d.kd, "N·m·s/rad")?,
+                lambda: gain("lambda", rc.lambda, d.lambda, "N·m/rad")?,
+                gamma: gain("gamma", rc.gamma, d.gamma, "N·m·s/rad")?,
+                learn_from: match rc.learn_from {
+                    Some(raw::LearnFromKind::Current) => LearnFrom::Current,
+                    Some(raw::LearnFromKind::Previous) | None => LearnFrom::Previous,
+                },
+            })
+        }
+    };
+    Ok(ControllerSpec {
+        name: rc.name.clone(),
+        gains,
+        gravity: rc.gravity.unwrap_or(false),
+    })
+}
