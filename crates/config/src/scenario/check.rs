@@ -24,7 +24,7 @@ pub(super) struct Check<'a> {
 }
 
 impl Check<'_> {
-    pub(super) fn fail(&self, key: &str, detail: String) -> ConfigError {
+    pub fn fail(&self, key: &str, detail: String) -> ConfigError {
         ConfigError {
             file: self.file.to_path_buf(),
             key: Some(key.to_string()),
@@ -33,7 +33,7 @@ impl Check<'_> {
     }
 
     /// `lo < v <= hi` (`lo_open`) or `lo <= v <= hi`, finite.
-    pub(super) fn range(
+    pub fn range(
         &self,
         key: &str,
         v: f64,
@@ -56,27 +56,15 @@ impl Check<'_> {
         }
     }
 
-    pub(super) fn positive(
-        &self,
-        key: &str,
-        v: f64,
-        hi: f64,
-        unit: &str,
-    ) -> Result<f64, ConfigError> {
+    pub fn positive(&self, key: &str, v: f64, hi: f64, unit: &str) -> Result<f64, ConfigError> {
         self.range(key, v, 0.0, true, hi, unit)
     }
 
-    pub(super) fn non_negative(
-        &self,
-        key: &str,
-        v: f64,
-        hi: f64,
-        unit: &str,
-    ) -> Result<f64, ConfigError> {
+    pub fn non_negative(&self, key: &str, v: f64, hi: f64, unit: &str) -> Result<f64, ConfigError> {
         self.range(key, v, 0.0, false, hi, unit)
     }
 
-    pub(super) fn vector(
+    pub fn vector(
         &self,
         key: &str,
         v: Vector3<f64>,
