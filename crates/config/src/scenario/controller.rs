@@ -71,12 +71,20 @@ pub(super) fn controllers(
     Ok(controllers)
 }
 
+/// One `[[controller]]`: a plain name, only the keys of its kind, its gains.
 fn controller(
     c: &Check<'_>,
     n: usize,
     rc: &raw::Controller,
 ) -> Result<ControllerSpec, ConfigError> {
-    let key = |k: &str| format!("controller[{n}].{k}");
+    // A baseline's gains as written may be per degree of error (`gain_unit =
+    // "deg"`): converted to per radian here, once.
+    let per_rad = match rc.gain_unit {
+        Some(GainUnit::Deg) => 180.0 / std::f64::consts::PI,
+        Some(GainUnit::Rad) | None => 1.0,
+    };
+    let table = ControllerTable { c, n, per_rad };
+    let key = |k: &str| table.key(k);
     if !is_plain_name(&rc.name) {
         return Err(c.fail(
             &key("name"),
@@ -110,58 +118,11 @@ fn controller(
             ),
         ));
     }
-    // A baseline's gains as written may be per degree of error (`gain_unit =
-    // "deg"`): converted to per radian here, once.
-    let per_rad = match rc.gain_unit {
-        Some(GainUnit::Deg) => 180.0 / std::f64::consts::PI,
-        Some(GainUnit::Rad) | None => 1.0,
-    };
     let gain = |k: &str, v: Option<Diag>, default: Vector3<f64>, unit: &str| {
-        c.vector(
-            &key(k),
-            v.map_or(default, |d| d.0),
-            0.0,
-            false,
-            MAX_GAIN,
-            unit,
-        )
-        .map(|g| g * per_rad)
+        table.gain(k, v, default, unit)
     };
     let gains = match rc.kind {
-        Kind::Mbilc => {
-            let d = MbIlcGains::paper();
-            let robust = match rc.robust.unwrap_or(RobustKind::Sat) {
-                RobustKind::Sign => {
-                    if rc.sat_width.is_some() {
-                        return Err(c.fail(&key("sat_width"), "only used with robust = \"sat\"; expected no sat_width with robust = \"sign\"".into()));
-                    }
-                    Robust::Sign
-                }
-                RobustKind::Sat => {
-                    let default_width = match d.robust {
-                        Robust::Saturation { width } => width,
-                        Robust::Sign => 0.05,
-                    };
-                    Robust::Saturation {
-                        width: c.positive(
-                            &key("sat_width"),
-                            rc.sat_width.unwrap_or(default_width),
-                            MAX_GAIN,
-                            "rad/s",
-                        )?,
-                    }
-                }
-            };
-            ControllerGains::MbIlc(MbIlcGains {
-                kp: gain("kp", rc.kp, d.kp, "1/s²")?,
-                kd: gain("kd", rc.kd, d.kd, "1/s")?,
-                lambda: gain("lambda", rc.lambda, d.lambda, "1/s²")?,
-                gamma: gain("gamma", rc.gamma, d.gamma, "1/s")?,
-                zeta: c.positive(&key("zeta"), rc.zeta.unwrap_or(d.zeta), MAX_GAIN, "1/s")?,
-                mu: c.non_negative(&key("mu"), rc.mu.unwrap_or(d.mu), MAX_GAIN, "rad/s²")?,
-                robust,
-            })
-        }
+        Kind::Mbilc => ControllerGains::MbIlc(mbilc(&table, rc)?),
         Kind::Pid => {
             let d = PidGains::paper();
             ControllerGains::Pid(PidGains {
@@ -188,5 +149,95 @@ fn controller(
         name: rc.name.clone(),
         gains,
         gravity: rc.gravity.unwrap_or(false),
+    })
+}
+
+/// The `n`-th `[[controller]]` table as it is read: its keys are
+/// `controller[n].<key>`, its diagonal gains are converted per radian.
+struct ControllerTable<'a> {
+    c: &'a Check<'a>,
+    n: usize,
+    per_rad: f64,
+}
+
+impl ControllerTable<'_> {
+    fn key(&self, k: &str) -> String {
+        format!("controller[{}].{k}", self.n)
+    }
+
+    /// The diagonal gain `k` (`default` unless given), in range, per radian.
+    fn gain(
+        &self,
+        k: &str,
+        v: Option<Diag>,
+        default: Vector3<f64>,
+        unit: &str,
+    ) -> Result<Vector3<f64>, ConfigError> {
+        self.c
+            .vector(
+                &self.key(k),
+                v.map_or(default, |d| d.0),
+                0.0,
+                false,
+                MAX_GAIN,
+                unit,
+            )
+            .map(|g| g * self.per_rad)
+    }
+}
+
+/// `kind = "mbilc"`: the paper's gains where not given, and the robust term.
+fn mbilc(table: &ControllerTable<'_>, rc: &raw::Controller) -> Result<MbIlcGains, ConfigError> {
+    let c = table.c;
+    let d = MbIlcGains::paper();
+    let robust = robust(table, rc, d.robust)?;
+    Ok(MbIlcGains {
+        kp: table.gain("kp", rc.kp, d.kp, "1/s²")?,
+        kd: table.gain("kd", rc.kd, d.kd, "1/s")?,
+        lambda: table.gain("lambda", rc.lambda, d.lambda, "1/s²")?,
+        gamma: table.gain("gamma", rc.gamma, d.gamma, "1/s")?,
+        zeta: c.positive(
+            &table.key("zeta"),
+            rc.zeta.unwrap_or(d.zeta),
+            MAX_GAIN,
+            "1/s",
+        )?,
+        mu: c.non_negative(&table.key("mu"), rc.mu.unwrap_or(d.mu), MAX_GAIN, "rad/s²")?,
+        robust,
+    })
+}
+
+/// The MB-ILC's robust term: `sign`, or `sat` (the default) with its width.
+fn robust(
+    table: &ControllerTable<'_>,
+    rc: &raw::Controller,
+    default: Robust,
+) -> Result<Robust, ConfigError> {
+    let c = table.c;
+    Ok(match rc.robust.unwrap_or(RobustKind::Sat) {
+        RobustKind::Sign => {
+            if rc.sat_width.is_some() {
+                return Err(c.fail(
+                    &table.key("sat_width"),
+                    "only used with robust = \"sat\"; expected no sat_width with robust = \"sign\""
+                        .into(),
+                ));
+            }
+            Robust::Sign
+        }
+        RobustKind::Sat => {
+            let default_width = match default {
+                Robust::Saturation { width } => width,
+                Robust::Sign => 0.05,
+            };
+            Robust::Saturation {
+                width: c.positive(
+                    &table.key("sat_width"),
+                    rc.sat_width.unwrap_or(default_width),
+                    MAX_GAIN,
+                    "rad/s",
+                )?,
+            }
+        }
     })
 }
