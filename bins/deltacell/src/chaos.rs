@@ -44,7 +44,8 @@ pub(crate) struct ChaosArgs {
     /// Campaign folder: one `trial-NN/` per trial [default: runs/<cell>-chaos/].
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Run the campaign as this cell (a copy of the config with `[cell] name` set).
+    /// Run the campaign as this cell: every trial runs the config with `--set
+    /// cell.name=<name>` (the typed overlay; no copy of the file is made).
     #[arg(long)]
     cell: Option<String>,
     /// Invariant: the supervisor exits at most this long after it detects the fault.

@@ -3,12 +3,13 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
 
 use clap::Args;
 use deltacell_config::{Setting, apply_settings, read_table};
 use deltacell_figures::{ProfilePanel, write_atomic};
 use deltacell_fit::search::{self, planned};
-use deltacell_fit::{Knob, Options, Problem, Target, Value};
+use deltacell_fit::{Fit, Knob, Options, Problem, Reading, Target, Value};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::{Failure, print_out};
@@ -73,7 +74,24 @@ fn targets(file: Option<&Path>) -> Result<Vec<Target>, Failure> {
     Ok(t)
 }
 
+/// `deltacell fit`: load and check the problem, search, read the config as it is
+/// and the best reading, write the files, print the report.
 pub(crate) fn run(args: &FitArgs) -> Result<(), Failure> {
+    let (problem, out) = load_and_check(args)?;
+    let options = options(args);
+    let started = std::time::Instant::now();
+    let fit = search_with_progress(&problem, &options)?;
+    let searched = started.elapsed();
+    let found = read_today_and_best(&problem, fit, searched)?;
+    let markdown = deltacell_fit::report::markdown(&found.fit, &found.today, &found.best);
+    write_outputs(args, &problem, &out, &found, &markdown)?;
+    print_summary(&markdown, &found, &out);
+    Ok(())
+}
+
+/// The problem the flags describe, checked, and the folder it will write, refused
+/// before the search when it cannot take the files.
+fn load_and_check(args: &FitArgs) -> Result<(Problem, PathBuf), Failure> {
     let base = read_table(&args.config).map_err(Failure::input)?;
     let problem = Problem {
         path: args.config.clone(),
@@ -96,17 +114,25 @@ pub(crate) fn run(args: &FitArgs) -> Result<(), Failure> {
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(format!("fit-{cell}")));
     deltacell_run_folder::check_output_dir(&out).map_err(|e| Failure::Input(e.to_string()))?;
-    let options = Options {
+    Ok((problem, out))
+}
+
+/// How the flags say to search.
+fn options(args: &FitArgs) -> Options {
+    Options {
         seed: args.seed,
         samples: args.samples,
         refine: args.refine,
         max_iters: args.max_iters,
         rounds: args.rounds,
         profile_points: args.profile_points,
-    };
+    }
+}
 
-    let started = std::time::Instant::now();
-    let bar = ProgressBar::new(planned(&problem.knobs, &options));
+/// The search, with a progress bar of the evaluations and the best objective so
+/// far; a search whose best reading could not run at all is a run fault.
+fn search_with_progress(problem: &Problem, options: &Options) -> Result<Fit, Failure> {
+    let bar = ProgressBar::new(planned(&problem.knobs, options));
     bar.set_style(
         ProgressStyle::with_template("fit [{bar:30}] {pos}/{len} (at most) {elapsed} {msg}")
             .expect("static template")
@@ -120,7 +146,7 @@ pub(crate) fn run(args: &FitArgs) -> Result<(), Failure> {
         bar.set_message(format!("best objective {best:.4}"));
     };
     // The problem was checked above: what fails now is the search itself.
-    let fit = deltacell_fit::fit(&problem, &options, &progress)
+    let fit = deltacell_fit::fit(problem, options, &progress)
         .map_err(|e| Failure::Run(anyhow::anyhow!("{e}")))?;
     bar.finish_and_clear();
     if let Some(why) = &fit.best.error {
@@ -129,25 +155,63 @@ pub(crate) fn run(args: &FitArgs) -> Result<(), Failure> {
             fit.evaluations.len()
         )));
     }
-    let searched = started.elapsed();
+    Ok(fit)
+}
 
+/// What the search found and the two readings the report sets side by side.
+struct Found {
+    fit: Fit,
+    /// How long the search took.
+    searched: Duration,
+    /// The settings of the best reading (the flags' `--set`, then its knobs).
+    best_settings: Vec<Setting>,
+    /// The config as it is (with the flags' `--set`).
+    today: Reading,
+    /// The best reading.
+    best: Reading,
+}
+
+/// Reads the config as it is and the best reading, both at once.
+fn read_today_and_best(problem: &Problem, fit: Fit, searched: Duration) -> Result<Found, Failure> {
     let best_settings = problem.settings_of(&fit.best.values);
-    let (default, best) = in_parallel(
-        || deltacell_fit::read(&problem, &problem.settings),
-        || deltacell_fit::read(&problem, &best_settings),
+    let (today, best) = in_parallel(
+        || deltacell_fit::read(problem, &problem.settings),
+        || deltacell_fit::read(problem, &best_settings),
     );
-    let (default, best) = (
-        default.map_err(Failure::input)?,
+    let (today, best) = (
+        today.map_err(Failure::input)?,
         best.map_err(Failure::input)?,
     );
+    Ok(Found {
+        fit,
+        searched,
+        best_settings,
+        today,
+        best,
+    })
+}
 
-    let markdown = deltacell_fit::report::markdown(&fit, &default, &best);
+/// Writes `fit.json`, `fit.md`, `best.toml` and the profiles' figure into `out`.
+fn write_outputs(
+    args: &FitArgs,
+    problem: &Problem,
+    out: &Path,
+    found: &Found,
+    markdown: &str,
+) -> Result<(), Failure> {
+    let Found {
+        fit,
+        searched,
+        best_settings,
+        today,
+        best,
+    } = found;
     let json = serde_json::json!({
         "config": args.config.display().to_string(),
         "settings": problem.settings.iter().map(ToString::to_string).collect::<Vec<_>>(),
         "seconds": searched.as_secs_f64(),
         "fit": fit,
-        "today": default,
+        "today": today,
         "best_reading": best,
     });
     let write = |name: &str, bytes: &[u8]| {
@@ -162,7 +226,7 @@ pub(crate) fn run(args: &FitArgs) -> Result<(), Failure> {
     write("fit.md", markdown.as_bytes())?;
     write(
         "best.toml",
-        best_config(&problem, &best_settings, args, fit.best.score)?.as_bytes(),
+        best_config(problem, best_settings, args, fit.best.score)?.as_bytes(),
     )?;
     let panels: Vec<ProfilePanel> = fit
         .profiles
@@ -180,15 +244,18 @@ pub(crate) fn run(args: &FitArgs) -> Result<(), Failure> {
     )
     .map_err(|e| anyhow::anyhow!("{e:#}"))?;
     write(&figure.file, &figure.bytes)?;
+    Ok(())
+}
 
-    print_out(&markdown);
+/// The report's tables and the line that says what was written.
+fn print_summary(markdown: &str, found: &Found, out: &Path) {
+    print_out(markdown);
     print_out(&format!(
         "\n{} evaluations in {:.0} s; wrote {}/{{fit.json, fit.md, best.toml, profiles.svg}}\n",
-        fit.evaluations.len(),
-        searched.as_secs_f64(),
+        found.fit.evaluations.len(),
+        found.searched.as_secs_f64(),
         out.display()
     ));
-    Ok(())
 }
 
 fn in_parallel<A: Send, B: Send>(

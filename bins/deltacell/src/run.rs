@@ -6,13 +6,12 @@ use std::path::PathBuf;
 use clap::{Args, ValueEnum};
 use deltacell_config::Scenario;
 use deltacell_msgs::Mode;
-use deltacell_report::{iteration_table, side_by_side};
 use deltacell_run_folder as run_folder;
 use deltacell_run_folder::check_output_dir;
 use deltacell_supervisor::{Ended, EventLine, Plan, Progress, supervise_live};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::sim::{apply_overrides, select};
+use crate::sim::{apply_overrides, select, tables};
 use crate::{Failure, default_out_dir, print_out};
 
 /// Flags of `deltacell run`.
@@ -166,7 +165,64 @@ impl Events {
     }
 }
 
+/// The session of `deltacell run`: load and check, start the fleet agent,
+/// supervise the cell, print the summary, the exit status from how it ended.
 fn session(args: &RunArgs, events: &mut Events) -> Result<(), Failure> {
+    let Checked {
+        scenario,
+        controllers,
+        out,
+        mode,
+    } = load_and_check(args)?;
+    if scenario.fleet.is_some() || !args.fleet.is_empty() {
+        events.agent = Some(crate::fleet::Agent::start(
+            &args.config,
+            &out,
+            mode.name(),
+            &args.fleet,
+            &scenario.settings,
+        )?);
+    }
+    let exe = std::env::current_exe()
+        .map_err(|e| Failure::Run(anyhow::anyhow!("cannot find own executable: {e}")))?;
+    let plan = Plan {
+        config: args.config.clone(),
+        out: out.clone(),
+        mode,
+        controllers,
+        iterations: scenario.iterations,
+        attach: args.attach,
+        exe,
+    };
+    let started = std::time::Instant::now();
+    let ended = supervise(args, &scenario, &plan, events)?;
+    let elapsed = started.elapsed();
+    events.ended = Some(match &ended {
+        Ended::Completed => ("completed".into(), String::new()),
+        Ended::Interrupted(why) => ("interrupted".into(), why.clone()),
+        Ended::Fault(why) => ("fault".into(), why.clone()),
+    });
+
+    if let Ended::Fault(why) = &ended {
+        note_failure(&out, why);
+    }
+    let lost = print_summary(&scenario, &out, mode, elapsed);
+    exit_status(ended, lost)
+}
+
+/// What `deltacell run` was asked for, checked before anything is made or
+/// started.
+struct Checked {
+    scenario: Scenario,
+    /// The selected controllers, as indices into the config's.
+    controllers: Vec<u32>,
+    out: PathBuf,
+    mode: Mode,
+}
+
+/// Loads the scenario and checks the flags against it: every refusal here is bad
+/// input (exit 2), found before anything starts.
+fn load_and_check(args: &RunArgs) -> Result<Checked, Failure> {
     let mut scenario = Scenario::load_with(&args.config, &args.set)?;
     apply_overrides(&mut scenario, args.iterations, None)?;
     // `--fleet` endpoints are checked before anything is made or started.
@@ -179,7 +235,7 @@ fn session(args: &RunArgs, events: &mut Events) -> Result<(), Failure> {
             "--fleet {e:?}: expected a Zenoh TCP endpoint, tcp/<host>:<port>"
         )));
     }
-    let indices: Vec<u32> = select(&scenario, &args.controller)?
+    let controllers: Vec<u32> = select(&scenario, &args.controller)?
         .iter()
         .map(|s| {
             scenario
@@ -215,28 +271,23 @@ fn session(args: &RunArgs, events: &mut Events) -> Result<(), Failure> {
             "--live {addr} with --attach: the logger was started by hand; give it `--live {addr}` itself"
         )));
     }
-    if scenario.fleet.is_some() || !args.fleet.is_empty() {
-        events.agent = Some(crate::fleet::Agent::start(
-            &args.config,
-            &out,
-            mode.name(),
-            &args.fleet,
-            &scenario.settings,
-        )?);
-    }
-    let exe = std::env::current_exe()
-        .map_err(|e| Failure::Run(anyhow::anyhow!("cannot find own executable: {e}")))?;
-    let plan = Plan {
-        config: args.config.clone(),
-        out: out.clone(),
+    Ok(Checked {
+        scenario,
+        controllers,
+        out,
         mode,
-        controllers: indices,
-        iterations: scenario.iterations,
-        attach: args.attach,
-        exe,
-    };
-    let started = std::time::Instant::now();
-    // Per-iteration progress on a terminal only; notes (starts, readiness) always.
+    })
+}
+
+/// Runs the cell under the supervisor to its end: every progress event into the
+/// `--events` file and the fleet, per-iteration progress on a bar (a terminal
+/// only), notes (starts, readiness) always on stderr.
+fn supervise(
+    args: &RunArgs,
+    scenario: &Scenario,
+    plan: &Plan,
+    events: &mut Events,
+) -> Result<Ended, Failure> {
     let bar = ProgressBar::new(u64::from(scenario.iterations));
     bar.set_style(
         ProgressStyle::with_template("{prefix:>8} [{bar:30}] {pos}/{len} {msg}")
@@ -275,32 +326,29 @@ fn session(args: &RunArgs, events: &mut Events) -> Result<(), Failure> {
             "--live {addr}: cannot listen there: {e}"
         )));
     }
-    let supervised = supervise_live(&scenario, &plan, args.live, &mut report);
+    let supervised = supervise_live(scenario, plan, args.live, &mut report);
     let ended = supervised.map_err(|e| match e.access() {
         Some(a) => Failure::Input(a.to_string()),
         None => Failure::Run(anyhow::anyhow!("{e}")),
     })?;
     bar.finish_and_clear();
-    let elapsed = started.elapsed();
-    events.ended = Some(match &ended {
-        Ended::Completed => ("completed".into(), String::new()),
-        Ended::Interrupted(why) => ("interrupted".into(), why.clone()),
-        Ended::Fault(why) => ("fault".into(), why.clone()),
-    });
+    Ok(ended)
+}
 
-    if let Ended::Fault(why) = &ended {
-        note_failure(&out, why);
-    }
+/// Prints the tables of what the run folder holds, the timing of `latency.json`
+/// and what was written; returns the samples lost.
+fn print_summary(
+    scenario: &Scenario,
+    out: &std::path::Path,
+    mode: Mode,
+    elapsed: std::time::Duration,
+) -> u64 {
     let mut text = String::new();
     let mut lost = 0u64;
-    if let Ok(s) = run_folder::read_summary(&out) {
-        for r in &s.controllers {
-            text.push_str(&iteration_table(r, &[1, 10, 30, 50]));
-            text.push('\n');
-        }
-        text.push_str(&side_by_side(&s.controllers));
+    if let Ok(s) = run_folder::read_summary(out) {
+        text.push_str(&tables(&s.controllers));
     }
-    if let Ok(Some(l)) = run_folder::read_latency(&out) {
+    if let Ok(Some(l)) = run_folder::read_latency(out) {
         text.push_str(&latency_text(&l));
         lost = l.samples_lost();
     }
@@ -312,6 +360,11 @@ fn session(args: &RunArgs, events: &mut Events) -> Result<(), Failure> {
         if scenario.mcap { ", run.mcap" } else { "" }
     ));
     print_out(&text);
+    lost
+}
+
+/// `deltacell run`'s result from how the session ended and the samples lost.
+fn exit_status(ended: Ended, lost: u64) -> Result<(), Failure> {
     match ended {
         Ended::Completed if lost == 0 => Ok(()),
         Ended::Completed => Err(Failure::Run(anyhow::anyhow!(

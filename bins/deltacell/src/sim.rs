@@ -291,6 +291,8 @@ fn write_mcap(
     rec.finish()
 }
 
+/// `deltacell sim`: load and check, run every selected controller, print the
+/// tables, write the run folder, say what was written and what diverged.
 pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
     let mut scenario = Scenario::load_with(&args.config, &args.set)?;
     apply_overrides(&mut scenario, args.iterations, args.seed)?;
@@ -303,66 +305,11 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
     check_output_dir(&out).map_err(|e| Failure::Input(e.to_string()))?;
 
     let started = Instant::now();
-    let progress = MultiProgress::new();
-    let style = ProgressStyle::with_template("{prefix:>8} [{bar:30}] {pos}/{len} {msg}")
-        .expect("static template")
-        .progress_chars("=> ");
-    let scenario_ref = &scenario;
-    let out_ref = &out;
-    let (results, recorded): (Vec<ControllerResult>, std::io::Result<()>) =
-        std::thread::scope(|scope| {
-            let (senders, receivers): (Vec<_>, Vec<_>) = specs
-                .iter()
-                .map(|_| {
-                    let (tx, rx) = channel();
-                    (scenario_ref.mcap.then_some(tx), rx)
-                })
-                .unzip();
-            let writer = scenario_ref
-                .mcap
-                .then(|| scope.spawn(move || write_mcap(out_ref, scenario_ref, receivers)));
-            let handles: Vec<_> = specs
-                .iter()
-                .zip(senders)
-                .enumerate()
-                .map(|(run, (spec, tx))| {
-                    let tx = tx.map(|tx| (run as u32, tx));
-                    let bar = progress.add(ProgressBar::new(u64::from(scenario_ref.iterations)));
-                    bar.set_style(style.clone());
-                    bar.set_prefix(spec.name.clone());
-                    scope.spawn(move || run_controller(scenario_ref, spec, &bar, tx))
-                })
-                .collect();
-            let results = handles
-                .into_iter()
-                .map(|h| h.join().expect("controller thread panicked"))
-                .collect();
-            let recorded = writer.map_or(Ok(()), |w| w.join().expect("run.mcap writer panicked"));
-            (results, recorded)
-        });
+    let (results, recorded) = run_controllers(&scenario, &specs, &out);
     let elapsed = started.elapsed();
+    print_out(&tables(&results));
 
-    let wanted = [1, 10, 30, 50];
-    let mut text = String::new();
-    for r in &results {
-        text.push_str(&iteration_table(r, &wanted));
-        text.push('\n');
-    }
-    text.push_str(&side_by_side(&results));
-    print_out(&text);
-
-    let summary = Summary {
-        format: deltacell_run_folder::FORMAT,
-        mode: "sim".into(),
-        config: scenario.file.display().to_string(),
-        cell: scenario.name.clone(),
-        seed: scenario.seed,
-        period_s: scenario.period,
-        metrics_over: deltacell_run_folder::METRICS_OVER.to_string(),
-        controllers: results,
-        record_ends: None,
-        settings: scenario.settings.iter().map(ToString::to_string).collect(),
-    };
+    let summary = summary(&scenario, results);
     // A write that fails (disk full) is a run fault: the files keep what was
     // complete and summary.json, if it can be written, says which file and why.
     write_run(&out, &summary).map_err(|e| anyhow::anyhow!("writing {e}"))?;
@@ -376,7 +323,90 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
         out.display(),
         if scenario.mcap { ", run.mcap" } else { "" }
     ));
-    let diverged = |c: &ControllerResult| c.iterations.last().is_some_and(|m| m.diverged);
+    print_divergences(&summary);
+    exit_status(&summary, args.strict)
+}
+
+/// Runs the controllers `specs`, one thread each with its progress bar, and with
+/// `[output] mcap` writes `<out>/run.mcap` meanwhile: their results in `specs`'
+/// order and whether the record was written whole.
+fn run_controllers(
+    scenario: &Scenario,
+    specs: &[&ControllerSpec],
+    out: &std::path::Path,
+) -> (Vec<ControllerResult>, std::io::Result<()>) {
+    let progress = MultiProgress::new();
+    let style = ProgressStyle::with_template("{prefix:>8} [{bar:30}] {pos}/{len} {msg}")
+        .expect("static template")
+        .progress_chars("=> ");
+    std::thread::scope(|scope| {
+        let (senders, receivers): (Vec<_>, Vec<_>) = specs
+            .iter()
+            .map(|_| {
+                let (tx, rx) = channel();
+                (scenario.mcap.then_some(tx), rx)
+            })
+            .unzip();
+        let writer = scenario
+            .mcap
+            .then(|| scope.spawn(move || write_mcap(out, scenario, receivers)));
+        let handles: Vec<_> = specs
+            .iter()
+            .zip(senders)
+            .enumerate()
+            .map(|(run, (spec, tx))| {
+                let tx = tx.map(|tx| (run as u32, tx));
+                let bar = progress.add(ProgressBar::new(u64::from(scenario.iterations)));
+                bar.set_style(style.clone());
+                bar.set_prefix(spec.name.clone());
+                scope.spawn(move || run_controller(scenario, spec, &bar, tx))
+            })
+            .collect();
+        let results = handles
+            .into_iter()
+            .map(|h| h.join().expect("controller thread panicked"))
+            .collect();
+        let recorded = writer.map_or(Ok(()), |w| w.join().expect("run.mcap writer panicked"));
+        (results, recorded)
+    })
+}
+
+/// The tables `sim` and `run` print: every controller's iterations 1, 10, 30
+/// and 50, then the controllers side by side.
+pub(crate) fn tables(results: &[ControllerResult]) -> String {
+    let wanted = [1, 10, 30, 50];
+    let mut text = String::new();
+    for r in results {
+        text.push_str(&iteration_table(r, &wanted));
+        text.push('\n');
+    }
+    text.push_str(&side_by_side(results));
+    text
+}
+
+/// `summary.json` of a sim session.
+fn summary(scenario: &Scenario, results: Vec<ControllerResult>) -> Summary {
+    Summary {
+        format: deltacell_run_folder::FORMAT,
+        mode: "sim".into(),
+        config: scenario.file.display().to_string(),
+        cell: scenario.name.clone(),
+        seed: scenario.seed,
+        period_s: scenario.period,
+        metrics_over: deltacell_run_folder::METRICS_OVER.to_string(),
+        controllers: results,
+        record_ends: None,
+        settings: scenario.settings.iter().map(ToString::to_string).collect(),
+    }
+}
+
+/// Whether a controller's run ended in a divergence (its last iteration says so).
+fn diverged(c: &ControllerResult) -> bool {
+    c.iterations.last().is_some_and(|m| m.diverged)
+}
+
+/// Says which controllers diverged: a result of the experiment, not a failure.
+fn print_divergences(summary: &Summary) {
     for c in summary.controllers.iter().filter(|c| diverged(c)) {
         print_out(&format!(
             "{} diverged in {} (a result of the experiment; --strict makes it exit 1)\n",
@@ -384,10 +414,15 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
             c.failure.as_deref().unwrap_or("its last iteration")
         ));
     }
+}
+
+/// Fails the session on a controller's failure other than a divergence, or on a
+/// divergence too with `--strict`.
+fn exit_status(summary: &Summary, strict: bool) -> Result<(), Failure> {
     let failed: Vec<String> = summary
         .controllers
         .iter()
-        .filter(|c| args.strict || !diverged(c))
+        .filter(|c| strict || !diverged(c))
         .filter_map(|c| c.failure.as_ref().map(|f| format!("{}: {f}", c.name)))
         .collect();
     if failed.is_empty() {
