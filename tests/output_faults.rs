@@ -120,6 +120,28 @@ fn assert_refused(o: &std::process::Output, folder: &Path) {
     );
 }
 
+/// `run` and `sim` of `cfg`'s MB-ILC for one iteration into `out`, in that order.
+fn run_and_sim_one_iteration(dir: &Path, cfg: &Path, out: &Path) -> Vec<std::process::Output> {
+    ["run", "sim"]
+        .into_iter()
+        .map(|cmd| {
+            run(
+                dir,
+                &[
+                    cmd,
+                    cfg.to_str().unwrap(),
+                    "--controller",
+                    "mbilc",
+                    "--iterations",
+                    "1",
+                    "--out",
+                    out.to_str().unwrap(),
+                ],
+            )
+        })
+        .collect()
+}
+
 #[test]
 fn an_output_folder_that_cannot_be_made_is_refused_before_anything_starts() {
     let dir = tempfile::tempdir().unwrap();
@@ -127,20 +149,7 @@ fn an_output_folder_that_cannot_be_made_is_refused_before_anything_starts() {
     // Its parent is a file.
     fs::write(dir.path().join("file"), "").unwrap();
     let out = dir.path().join("file").join("out");
-    for cmd in ["run", "sim"] {
-        let o = run(
-            dir.path(),
-            &[
-                cmd,
-                cfg.to_str().unwrap(),
-                "--controller",
-                "mbilc",
-                "--iterations",
-                "1",
-                "--out",
-                out.to_str().unwrap(),
-            ],
-        );
+    for o in run_and_sim_one_iteration(dir.path(), &cfg, &out) {
         assert_refused(&o, &out);
         assert!(stderr(&o).contains("Not a directory (os error 20)"));
     }
@@ -164,20 +173,7 @@ fn a_read_only_output_folder_is_refused_before_anything_starts() {
     };
     assert!(!writable(&ro));
     let out = ro.join("out");
-    for cmd in ["run", "sim"] {
-        let o = run(
-            dir.path(),
-            &[
-                cmd,
-                cfg.to_str().unwrap(),
-                "--controller",
-                "mbilc",
-                "--iterations",
-                "1",
-                "--out",
-                out.to_str().unwrap(),
-            ],
-        );
+    for o in run_and_sim_one_iteration(dir.path(), &cfg, &out) {
         assert_refused(&o, &out);
     }
 }

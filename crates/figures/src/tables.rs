@@ -391,7 +391,7 @@ pub fn heading(run: &Run) -> String {
         s.cell,
         s.mode,
         s.seed,
-        s.period_s * 1e3
+        s.period_ms()
     )
 }
 

@@ -82,5 +82,14 @@ pub struct Summary {
     pub settings: Vec<String>,
 }
 
+impl Summary {
+    /// The control period h as the figures and tables show it (ms): the one
+    /// reader's conversion of `period_s`.
+    #[must_use]
+    pub fn period_ms(&self) -> f64 {
+        self.period_s * 1e3
+    }
+}
+
 /// What [`Summary::metrics_over`] says.
 pub const METRICS_OVER: &str = "every sample of each iteration (`samples`), skipped ones included: the plant integrated a skipped period with the held command, so the robot's position there is known; `skipped_samples` says how many the controller did not measure";

@@ -34,7 +34,8 @@ fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
         seen.get().wrapping_sub(before)
     };
 
-    let cycle = |n: u64| {
+    // Publishes the state of cycle `n`, and returns its stamp.
+    let publish_state = |n: u64| {
         let stamp = Stamp {
             cycle: n,
             seq: n,
@@ -46,6 +47,10 @@ fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
                 ..PlantState::default()
             })
             .unwrap();
+        stamp
+    };
+    let cycle = |n: u64| {
+        let stamp = publish_state(n);
         let s = state_sub.receive().unwrap().expect("state");
         assert_eq!(s.stamp.cycle, n);
         drop(s);
@@ -77,17 +82,7 @@ fn receive_and_wake_allocate_nothing_and_a_publication_at_most_once() {
 
     // Everything but the publication allocates nothing.
     for n in 0..1000u64 {
-        let stamp = Stamp {
-            cycle: n,
-            seq: n,
-            ..Stamp::default()
-        };
-        state_pub
-            .send_copy(PlantState {
-                stamp,
-                ..PlantState::default()
-            })
-            .unwrap();
+        publish_state(n);
         bells.ring(Role::Plant);
         let ((), rest) = counted(|| {
             let s = state_sub.receive().unwrap().expect("state");

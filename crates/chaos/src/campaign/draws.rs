@@ -159,39 +159,20 @@ mod tests {
 
     #[test]
     fn the_plan_is_the_seeds_and_mixes_modes_faults_and_roles() {
-        let a = plan(
-            40,
-            1,
-            ModeChoice::Random,
-            FaultChoice::Random,
-            &names(),
-            None,
-            None,
-        );
-        assert_eq!(
-            a,
+        let random = |seed| {
             plan(
                 40,
-                1,
+                seed,
                 ModeChoice::Random,
                 FaultChoice::Random,
                 &names(),
                 None,
-                None
-            )
-        );
-        assert_ne!(
-            a,
-            plan(
-                40,
-                2,
-                ModeChoice::Random,
-                FaultChoice::Random,
-                &names(),
                 None,
-                None
             )
-        );
+        };
+        let a = random(1);
+        assert_eq!(a, random(1));
+        assert_ne!(a, random(2));
         for d in &a {
             assert!((0.0..1.0).contains(&d.delay_fraction));
             if d.fault == Fault::Stall {

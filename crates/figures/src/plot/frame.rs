@@ -118,6 +118,6 @@ pub(super) fn run_line(run: &Run) -> String {
         s.config,
         s.mode,
         s.seed,
-        s.period_s * 1e3
+        s.period_ms()
     )
 }

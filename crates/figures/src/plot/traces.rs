@@ -5,7 +5,7 @@
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::frame::{DrawResult, note, run_line, titled};
+use super::frame::{DrawResult, PlotError, note, run_line, titled};
 use super::scale::{lin_range, thin};
 use super::style::{FONT, GREY, iteration_color, tick};
 use crate::data::{ControllerRun, Run, TracedIteration};
@@ -92,21 +92,38 @@ fn time_panels<DB: DrawingBackend>(
     Ok(())
 }
 
+/// The titled body of a figure of `c`'s traced iterations (`title — name`, the
+/// run's line, its stop and `detail` below), and those traces; `None` once the
+/// note that it has none is drawn.
+fn traced_body<'r, DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    run: &'r Run,
+    c: &'r ControllerRun,
+    title: &str,
+    detail: &str,
+) -> Result<Option<(DrawingArea<DB, Shift>, Vec<&'r TracedIteration>)>, PlotError<DB>> {
+    let body = titled(
+        root,
+        &format!("{title} — {}", c.name),
+        &format!("{}{}{detail}", run_line(run), stopped_note(c)),
+    )?;
+    let traces: Vec<&TracedIteration> = run.traces_of(&c.name).collect();
+    if traces.is_empty() {
+        note(&body, &no_trace_note(c))?;
+        return Ok(None);
+    }
+    Ok(Some((body, traces)))
+}
+
 /// (b): tracking error of x and z against time, one line per traced iteration.
 pub(super) fn tracking<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     run: &Run,
     c: &ControllerRun,
 ) -> DrawResult<DB> {
-    let body = titled(
-        root,
-        &format!("Tracking error against time — {}", c.name),
-        &format!("{}{}", run_line(run), stopped_note(c)),
-    )?;
-    let traces: Vec<&TracedIteration> = run.traces_of(&c.name).collect();
-    if traces.is_empty() {
-        return note(&body, &no_trace_note(c));
-    }
+    let Some((body, traces)) = traced_body(root, run, c, "Tracking error against time", "")? else {
+        return Ok(());
+    };
     let panels = body.split_evenly((2, 1));
     let ex = |t: &TracedIteration| t.x.iter().zip(&t.xd).map(|(a, d)| (a - d) * 1e3).collect();
     let ez = |t: &TracedIteration| t.z.iter().zip(&t.zd).map(|(a, d)| (a - d) * 1e3).collect();
@@ -127,19 +144,11 @@ pub(super) fn torques<DB: DrawingBackend>(
     run: &Run,
     c: &ControllerRun,
 ) -> DrawResult<DB> {
-    let body = titled(
-        root,
-        &format!("Joint torques against time — {}", c.name),
-        &format!(
-            "{}{} · torque applied over the following period",
-            run_line(run),
-            stopped_note(c)
-        ),
-    )?;
-    let traces: Vec<&TracedIteration> = run.traces_of(&c.name).collect();
-    if traces.is_empty() {
-        return note(&body, &no_trace_note(c));
-    }
+    let detail = " · torque applied over the following period";
+    let Some((body, traces)) = traced_body(root, run, c, "Joint torques against time", detail)?
+    else {
+        return Ok(());
+    };
     let panels = body.split_evenly((3, 1));
     let t1 = |t: &TracedIteration| t.tau[0].clone();
     let t2 = |t: &TracedIteration| t.tau[1].clone();
@@ -162,15 +171,9 @@ pub(super) fn path<DB: DrawingBackend>(
     run: &Run,
     c: &ControllerRun,
 ) -> DrawResult<DB> {
-    let body = titled(
-        root,
-        &format!("Path in the x–z plane — {}", c.name),
-        &format!("{}{}", run_line(run), stopped_note(c)),
-    )?;
-    let traces: Vec<&TracedIteration> = run.traces_of(&c.name).collect();
-    if traces.is_empty() {
-        return note(&body, &no_trace_note(c));
-    }
+    let Some((body, traces)) = traced_body(root, run, c, "Path in the x–z plane", "")? else {
+        return Ok(());
+    };
     let mm = |v: &[f64]| v.iter().map(|a| a * 1e3).collect::<Vec<f64>>();
     let (x0, x1) = lin_range(
         traces
