@@ -12,7 +12,7 @@
 //! (kept in the trial folder for humans): the pids from `started`, readiness from
 //! `ready`, the detection time from the first `fault` event (CLOCK_MONOTONIC, the
 //! clock the injection is timed with), the root cause from the last one, the end
-//! from `stopped`. The run's files are read through `deltacell_report::run_folder`.
+//! from `stopped`. The run's files are read through `deltacell_run_folder`.
 //!
 //! Its parts point one way: `prepare` sets the campaign up (options checked,
 //! scenario, folder, the plan of `draws`), `trial` runs the trials, `checks`

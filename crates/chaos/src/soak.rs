@@ -3,7 +3,7 @@
 //!
 //! The run's end is read from its events (`--events <out>/run-events.jsonl`, the
 //! `stopped` event), its costs from `latency.json` through
-//! `deltacell_report::run_folder`; its stderr is echoed and kept for humans.
+//! `deltacell_run_folder`; its stderr is echoed and kept for humans.
 
 use std::fs::File;
 use std::path::PathBuf;
