@@ -108,10 +108,10 @@ fn long_functions(s: &Source) -> Vec<(String, usize, usize)> {
             continue;
         }
         let close = format!("{indent}}}");
-        if let Some(end) = (open + 1..s.lines.len()).find(|&k| s.lines[k].trim_end() == close) {
-            if end - i + 1 > MAX_FN_LINES {
-                long.push((name, i + 1, end - i + 1));
-            }
+        if let Some(end) = (open + 1..s.lines.len()).find(|&k| s.lines[k].trim_end() == close)
+            && end - i + 1 > MAX_FN_LINES
+        {
+            long.push((name, i + 1, end - i + 1));
         }
     }
     long

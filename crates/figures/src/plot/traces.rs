@@ -92,6 +92,9 @@ fn time_panels<DB: DrawingBackend>(
     Ok(())
 }
 
+/// A figure's drawing area below its title, and the traces it draws.
+type TracedBody<'r, DB> = (DrawingArea<DB, Shift>, Vec<&'r TracedIteration>);
+
 /// The titled body of a figure of `c`'s traced iterations (`title — name`, the
 /// run's line, its stop and `detail` below), and those traces; `None` once the
 /// note that it has none is drawn.
@@ -101,7 +104,7 @@ fn traced_body<'r, DB: DrawingBackend>(
     c: &'r ControllerRun,
     title: &str,
     detail: &str,
-) -> Result<Option<(DrawingArea<DB, Shift>, Vec<&'r TracedIteration>)>, PlotError<DB>> {
+) -> Result<Option<TracedBody<'r, DB>>, PlotError<DB>> {
     let body = titled(
         root,
         &format!("{title} — {}", c.name),
