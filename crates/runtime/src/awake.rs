@@ -213,6 +213,31 @@ pub fn keep_core_awake() -> Result<(), Refused> {
     rx.recv().unwrap_or(Err(Refused(Errno::ECHILD)))
 }
 
+/// Lifts every SCHED_IDLE thread of process `pid` (a keep-awake loop) to
+/// SCHED_OTHER, so that the process can die promptly: a process exits only once
+/// each of its threads has run, and beside a busy loop per core a SCHED_IDLE
+/// thread runs about once a second. Called before a role is killed and as a role
+/// ends. Best effort: root may always, another user only within its
+/// `RLIMIT_NICE`; a thread that cannot be lifted is left as it is.
+#[allow(unsafe_code)]
+pub fn lift_idle_threads(pid: u32) {
+    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+        return;
+    };
+    for tid in tasks
+        .flatten()
+        .filter_map(|t| t.file_name().to_str()?.parse::<i32>().ok())
+    {
+        // SAFETY: plain syscalls on a thread id; a thread gone meanwhile is ESRCH.
+        unsafe {
+            if libc::sched_getscheduler(tid) == libc::SCHED_IDLE {
+                let param = libc::sched_param { sched_priority: 0 };
+                let _ = libc::sched_setscheduler(tid, libc::SCHED_OTHER, &param);
+            }
+        }
+    }
+}
+
 /// A loop the vCPU keeps executing. No `pause`: a hypervisor's pause-loop exiting
 /// would take it for a lock waiter and schedule the vCPU out, which is what this
 /// thread is there to prevent.

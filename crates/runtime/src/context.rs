@@ -338,6 +338,14 @@ fn code<T>(r: &Option<Result<T, crate::Refused>>, f: impl Fn(&T) -> i32) -> i32 
     }
 }
 
+/// A role ending lets its process die at once: its keep-awake loop (SCHED_IDLE)
+/// would otherwise hold the exit back for as long as other work fills its core.
+impl Drop for RoleContext {
+    fn drop(&mut self) {
+        crate::lift_idle_threads(std::process::id());
+    }
+}
+
 /// What rings one role's bell (see [`RoleContext::waker`]).
 #[derive(Debug, Clone)]
 pub struct Waker {

@@ -20,7 +20,7 @@ mod spec;
 
 pub use awake::{
     AWAKE_ENV, AwakeBy, IdlePoll, IdlePollUnavailable, QUOTA_STALL_NS, STALL_NS, Stalls,
-    busy_stalls, keep_core_awake, probe_host,
+    busy_stalls, keep_core_awake, lift_idle_threads, probe_host,
 };
 pub use bell::{Bells, BellsError};
 pub use clock::{monotonic_ns, sleep_then_spin_ns, sleep_until_ns, spin_until_ns};

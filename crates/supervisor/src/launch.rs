@@ -8,7 +8,7 @@ use std::time::Duration;
 use deltacell_config::{AuxiliarySpec, Scenario};
 use deltacell_msgs::{Cell, ControlKind, Role};
 use deltacell_runtime::role_index;
-use deltacell_runtime::{AWAKE_ENV, AwakeBy, monotonic_ns};
+use deltacell_runtime::{AWAKE_ENV, AwakeBy, lift_idle_threads, monotonic_ns};
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use nix::sys::signal::{Signal, killpg};
@@ -84,6 +84,7 @@ pub(crate) fn kill_role(procs: &mut [Proc], name: &str) -> bool {
     for p in procs.iter_mut().filter(|p| !p.auxiliary && p.name == name) {
         if let Some(c) = p.child.as_mut() {
             if matches!(c.try_wait(), Ok(None)) {
+                lift_idle_threads(p.pid);
                 let _ = c.kill();
                 killed = true;
             }
@@ -169,6 +170,7 @@ fn kill_all(procs: &mut [Proc], which: impl Fn(&Proc) -> bool) -> Vec<String> {
                     // As in `shutdown`: the group of a child not yet reaped.
                     let _ = killpg(Pid::from_raw(pid as i32), Signal::SIGKILL);
                 }
+                lift_idle_threads(pid);
                 let _ = c.kill();
                 killed.push(p.name.clone());
             }
