@@ -84,6 +84,7 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
             }
         }
     }
+    assert_other_stacks(rows);
     // The host's stalls of a busy vCPU, one row per core, both cores busy at once.
     for cpu in [0, 1] {
         let placement = format!("cpu {cpu} (both busy)");
@@ -356,6 +357,12 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
         "{table}"
     );
     assert!(table.contains("wire p50/p99 "), "{table}");
+    assert!(
+        table.contains("| transport | placement | load | p50 | p99 | p99.9 | max | count | p50 / iceoryx2 | p99 / iceoryx2 | p50 / cell | p99 / cell | note |")
+            && table.contains("| Cyclone DDS reliable | one per core | load on cpu 1 |")
+            && table.contains("| Zenoh tcp | one core | idle |"),
+        "{table}"
+    );
     assert!(table.contains("| goal | measured | met |"));
     assert!(
         table.contains("| command | iterations | wall per round (s) |"),
@@ -365,6 +372,87 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
 }
 
 /// p50 ≤ p99 ≤ p99.9 ≤ max in the summary `s` (of row `r`).
+/// The stacks a user would pick instead, event-driven, in every placement and
+/// load: with numbers from a run where their tool is there (`ddsperf` on PATH,
+/// `deltacell-fleet` beside the binary, as `cargo test --workspace` builds it),
+/// else an error that names the tool and how to get it.
+fn assert_other_stacks(rows: &[serde_json::Value]) {
+    let on_path = |tool: &str| {
+        std::env::var_os("PATH")
+            .is_some_and(|p| std::env::split_paths(&p).any(|d| d.join(tool).is_file()))
+    };
+    let ddsperf = on_path("ddsperf");
+    let fleet = common::exe().with_file_name("deltacell-fleet").is_file();
+    let stacks = [
+        (
+            "Cyclone DDS reliable",
+            ddsperf,
+            "ddsperf not found",
+            "apt-get install cyclonedds-tools",
+        ),
+        (
+            "Cyclone DDS best-effort",
+            ddsperf,
+            "ddsperf not found",
+            "apt-get install cyclonedds-tools",
+        ),
+        (
+            "Zenoh tcp",
+            fleet,
+            "deltacell-fleet not found",
+            "cargo build --release -p deltacell-fleet",
+        ),
+        (
+            "Zenoh shm",
+            fleet,
+            "deltacell-fleet not found",
+            "cargo build --release -p deltacell-fleet",
+        ),
+    ];
+    for (transport, present, missing, install) in stacks {
+        for placement in ["one core", "one per core"] {
+            for load in ["idle", "load on cpu 1"] {
+                let r = rows
+                    .iter()
+                    .find(|r| {
+                        r["transport"] == transport
+                            && r["wait"] == "event"
+                            && r["placement"] == placement
+                            && r["load"] == load
+                    })
+                    .unwrap_or_else(|| panic!("no row {transport}/{placement}/{load}"));
+                if !present {
+                    let e = r["error"].as_str().unwrap_or_else(|| panic!("{r}"));
+                    assert!(e.contains(missing) && e.contains(install), "{r}");
+                    continue;
+                }
+                if transport == "Zenoh shm"
+                    && r["error"]
+                        .as_str()
+                        .is_some_and(|e| e.contains("no Zenoh shared memory"))
+                {
+                    continue;
+                }
+                assert!(r["error"].is_null(), "{r}");
+                let p = |k: &str| r[k].as_u64().unwrap_or_else(|| panic!("no {k} in {r}"));
+                assert!(p("count") > 0, "{r}");
+                assert!(
+                    0 < p("p50_ns") && p("p50_ns") <= p("p99_ns") && p("p99_ns") <= p("max_ns"),
+                    "{r}"
+                );
+                for ratio in [
+                    "ratio_p50_vs_iceoryx2",
+                    "ratio_p99_vs_iceoryx2",
+                    "ratio_p50_vs_cell",
+                    "ratio_p99_vs_cell",
+                ] {
+                    assert!(r[ratio].as_f64().is_some_and(|x| x > 0.0), "{ratio}: {r}");
+                }
+            }
+        }
+    }
+}
+
 fn assert_ordered(s: &serde_json::Value, r: &serde_json::Value) {
     let p = |k: &str| {
         s[k].as_u64()

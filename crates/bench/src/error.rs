@@ -180,6 +180,36 @@ pub enum BenchError {
     /// No free loopback UDP port for the drive emulator.
     #[error("cannot find a free UDP port")]
     FreePort(#[source] io::Error),
+    /// Another stack's tool (`ddsperf`, `deltacell-fleet`) is not there: its rows
+    /// say so and how to get it, and nothing else fails.
+    #[error("{tool} not found ({looked}): {install}")]
+    ToolMissing {
+        /// The tool.
+        tool: &'static str,
+        /// Where it was looked for.
+        looked: String,
+        /// How to get it.
+        install: &'static str,
+    },
+    /// Another stack's tool cannot be started.
+    #[error("cannot start {tool}")]
+    ToolStart {
+        /// The tool.
+        tool: String,
+        /// Why.
+        #[source]
+        source: io::Error,
+    },
+    /// Another stack's tool failed or printed no figures.
+    #[error("{tool} {what}: {said}")]
+    Tool {
+        /// The tool.
+        tool: String,
+        /// What went wrong: its exit status, or what its output lacked.
+        what: String,
+        /// The last line it printed on stderr (or stdout).
+        said: String,
+    },
     /// A benchmark cell's scenario is not valid.
     #[error(transparent)]
     Config(#[from] ConfigError),

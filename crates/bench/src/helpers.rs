@@ -1,7 +1,8 @@
 //! The helper processes the benchmark starts (`deltacell bench-peer <kind>`): the
-//! pong side of a ping-pong, a probe, or the CPU load on [`LOAD_CPU`].
+//! pong side of a ping-pong, a probe, or the CPU load on [`LOAD_CPU`]; and
+//! where another stack's tool is, and what it said last.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
 use crate::error::BenchError;
@@ -45,4 +46,23 @@ pub(crate) fn peer(exe: &Path, args: &[String]) -> Result<Child, BenchError> {
             kind: args.first().cloned().unwrap_or_default(),
             source,
         })
+}
+
+/// `tool` on `PATH`, if it is there.
+pub(crate) fn on_path(tool: &str) -> Option<PathBuf> {
+    let path = std::env::var_os("PATH")?;
+    std::env::split_paths(&path)
+        .map(|d| d.join(tool))
+        .find(|p| p.is_file())
+}
+
+/// The last non-empty line of `text`, for an error.
+pub(crate) fn last_line(text: &[u8]) -> String {
+    String::from_utf8_lossy(text)
+        .lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .unwrap_or("(nothing)")
+        .trim()
+        .to_string()
 }

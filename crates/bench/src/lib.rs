@@ -6,6 +6,11 @@
 //! - the cell's own cycle (plant → controller → plant, with trajectory and logger
 //!   running), from the plant's round-trip histogram;
 //! - a Unix-domain-socket ping-pong between two processes;
+//! - the stacks a user would build the cell on instead, event-driven, with the
+//!   same payload, placements and load: Cyclone DDS (ROS 2's default
+//!   middleware), reliable and best effort, measured by its own `ddsperf`; Zenoh
+//!   peers over loopback TCP and shared memory (`deltacell-fleet bench-ping`);
+//!   each against raw iceoryx2 and the cell's cycle (`compare`);
 //! - the timer floor: wake-up latency of a 1 kHz loop on absolute deadlines, with and
 //!   without SCHED_FIFO (and `cyclictest`'s when it is installed), and of the
 //!   time-triggered plant's own wake-up (sleep to a margin before the deadline, then
@@ -32,6 +37,8 @@
 
 mod affinity;
 mod cell;
+mod compare;
+mod dds;
 mod error;
 mod helpers;
 mod lockstep;
@@ -45,6 +52,7 @@ mod run;
 mod scenarios;
 mod wait;
 mod wall;
+mod zenoh_pings;
 
 pub use error::BenchError;
 pub use options::BenchOptions;

@@ -25,6 +25,10 @@ use crate::wait::{Wait, Wakeup, wait_until};
 /// Payload of every ping-pong: the cell's own state sample.
 pub(crate) const PAYLOAD: usize = size_of::<PlantState>();
 
+/// Untimed round trips before the timed ones, in every ping-pong of the bench
+/// (page faults, caches and the peers' first wake-ups are not the transport).
+pub(crate) const WARMUP: u64 = 100;
+
 type PubSub = publish_subscribe::PortFactory<ipc::Service, PlantState, ()>;
 type Event = event::PortFactory<ipc::Service>;
 
@@ -159,7 +163,10 @@ pub(crate) fn iox_ping(
     let publisher = ping.publisher_builder().create()?;
     let sub = pong.subscriber_builder().create()?;
     let mut wake = raw.wakeup(&cell, (&ping_ev, &pong_ev), false)?;
-    let mut child = peer(exe, &peer_args(raw.peer_kind(), name, wait, pong_cpu, n))?;
+    let mut child = peer(
+        exe,
+        &peer_args(raw.peer_kind(), name, wait, pong_cpu, WARMUP + n),
+    )?;
     let start = monotonic_ns();
     while ping.dynamic_config().number_of_subscribers() < 1
         || pong.dynamic_config().number_of_publishers() < 1
@@ -173,7 +180,7 @@ pub(crate) fn iox_ping(
         std::thread::sleep(Duration::from_millis(1));
     }
     let mut hist = Latency::new();
-    for k in 0..n {
+    for k in 0..WARMUP + n {
         let t0 = monotonic_ns();
         let mut s = PlantState::default();
         s.stamp.seq = k;
@@ -186,7 +193,9 @@ pub(crate) fn iox_ping(
             let _ = child.kill();
             return Err(BenchError::Lost(k));
         }
-        hist.record(monotonic_ns() - t0);
+        if k >= WARMUP {
+            hist.record(monotonic_ns() - t0);
+        }
     }
     let _ = child.wait();
     drop((publisher, sub, wake, ping, pong, ping_ev, pong_ev, node));
@@ -211,18 +220,26 @@ pub(crate) fn socket_ping(
     })?;
     let mut child = peer(
         exe,
-        &peer_args("socket", &path.display().to_string(), wait, pong_cpu, n),
+        &peer_args(
+            "socket",
+            &path.display().to_string(),
+            wait,
+            pong_cpu,
+            WARMUP + n,
+        ),
     )?;
     let (stream, _) = listener.accept().map_err(BenchError::Socket)?;
     let mut s = SocketWaiter::new(stream, wait).map_err(BenchError::Socket)?;
     let mut hist = Latency::new();
     let mut buf = [0u8; PAYLOAD];
-    for k in 0..n {
+    for k in 0..WARMUP + n {
         buf[..8].copy_from_slice(&k.to_le_bytes());
         let t0 = monotonic_ns();
         s.stream.write_all(&buf).map_err(BenchError::Socket)?;
         s.read_exact(&mut buf).map_err(BenchError::Socket)?;
-        hist.record(monotonic_ns() - t0);
+        if k >= WARMUP {
+            hist.record(monotonic_ns() - t0);
+        }
         if buf[..8] != k.to_le_bytes() {
             let _ = child.kill();
             return Err(BenchError::OutOfOrder(k));

@@ -14,7 +14,7 @@ use crate::options::BenchOptions;
 use crate::report::Row;
 
 /// A histogram summary from a timer probe's report; an error, never zeros.
-fn summary_of(v: &serde_json::Value) -> Result<Quantiles, BenchError> {
+pub(crate) fn summary_of(v: &serde_json::Value) -> Result<Quantiles, BenchError> {
     let no = |source| BenchError::NoHistogram {
         value: v.to_string(),
         source,

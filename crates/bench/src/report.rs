@@ -30,8 +30,15 @@ pub struct Row {
     /// Values.
     pub count: Option<u64>,
     /// p99 over the raw iceoryx2 p99 of the same strategy, placement and load
-    /// (`cell` and `socket` rows).
+    /// (every ping-pong and lockstep cell row but raw iceoryx2's).
     pub ratio_p99_vs_iceoryx2: Option<f64>,
+    /// p50 over the raw iceoryx2 p50, likewise.
+    pub ratio_p50_vs_iceoryx2: Option<f64>,
+    /// p99 over the lockstep cell's cycle p99 of the same strategy, placement and
+    /// load (every ping-pong row).
+    pub ratio_p99_vs_cell: Option<f64>,
+    /// p50 over the lockstep cell's cycle p50, likewise.
+    pub ratio_p50_vs_cell: Option<f64>,
     /// Controller compute time p99 (cell and realtime cell rows, ns).
     pub compute_p99_ns: Option<u64>,
     /// Samples lost by the logger (cell and realtime cell rows).
@@ -101,7 +108,7 @@ impl Row {
     }
 
     /// Its p50, p99, p99.9 and max.
-    fn percentiles(&self) -> [Option<u64>; 4] {
+    pub(crate) fn percentiles(&self) -> [Option<u64>; 4] {
         [self.p50_ns, self.p99_ns, self.p999_ns, self.max_ns]
     }
 
@@ -381,7 +388,7 @@ fn micros(v: Option<u64>) -> String {
 }
 
 /// The table cells of p50, p99, p99.9 and max (µs), `|`-separated.
-fn percentile_cells(p: [Option<u64>; 4]) -> String {
+pub(crate) fn percentile_cells(p: [Option<u64>; 4]) -> String {
     p.map(micros).join(" | ")
 }
 
@@ -692,35 +699,11 @@ pub struct Report {
 }
 
 impl Report {
-    /// Fills the ratio columns: each cell, bell and socket row against the raw
-    /// iceoryx2 row of the same strategy, placement and load.
+    /// Fills the ratio columns: each ping-pong and lockstep cell row against the
+    /// raw iceoryx2 row and the lockstep cell row of the same strategy, placement
+    /// and load; then judges the goals.
     pub fn compute_ratios(&mut self) {
-        let raw: Vec<(String, String, String, Option<u64>)> = self
-            .rows
-            .iter()
-            .filter(|r| r.transport == "iceoryx2")
-            .map(|r| {
-                (
-                    r.wait.clone(),
-                    r.placement.clone(),
-                    r.load.clone(),
-                    r.p99_ns,
-                )
-            })
-            .collect();
-        for r in self
-            .rows
-            .iter_mut()
-            .filter(|r| ["cell", BELL, "socket"].contains(&r.transport.as_str()))
-        {
-            if let Some((_, _, _, Some(base))) = raw
-                .iter()
-                .find(|(w, p, l, _)| *w == r.wait && *p == r.placement && *l == r.load)
-                && let Some(p99) = r.p99_ns
-            {
-                r.ratio_p99_vs_iceoryx2 = Some(p99 as f64 / *base as f64);
-            }
-        }
+        self.fill_ratios();
         self.goals = Goal::evaluate(&self.rows);
         self.goals.extend(wall_goals(&self.wall, &self.floor));
     }
@@ -735,6 +718,7 @@ impl Report {
             self.machine.cores, self.machine.kernel, self.machine.cpu_model, self.round_trips
         );
         self.rows_table(&mut s);
+        self.transports_table(&mut s);
         self.realtime_table(&mut s);
         self.wall_table(&mut s);
         s.push_str("\n| goal | measured | met |\n|---|---|---|\n");
@@ -754,7 +738,11 @@ impl Report {
     fn rows_table(&self, s: &mut String) {
         s.push_str("| transport | wait | placement | load | p50 µs | p99 µs | p99.9 µs | max µs | count | p99 / iceoryx2 | note |\n");
         s.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
-        for r in self.rows.iter().filter(|r| r.transport != REALTIME) {
+        for r in self
+            .rows
+            .iter()
+            .filter(|r| r.transport != REALTIME && !r.is_other_stack())
+        {
             let mut note = Vec::new();
             if let Some(hz) = r.rate_hz {
                 note.push(rate_name(hz));

@@ -4,6 +4,7 @@
 
 use deltacell_telemetry::Quantiles;
 
+use crate::dds::{DdsCase, Qos, dds_row};
 use crate::error::{BenchError, chain};
 use crate::helpers::Burner;
 use crate::lockstep::{LOCKSTEP_SAMPLES, cell_row, lockstep_floor};
@@ -15,6 +16,7 @@ use crate::report::{Machine, Report, Row};
 use crate::scenarios::RATES;
 use crate::wait::Wait;
 use crate::wall::wall_rows;
+use crate::zenoh_pings::{Link, ZenohCase, zenoh_row};
 
 /// Placements that exist on 2 cores: (ping/controller CPU, pong/plant CPU).
 const PLACEMENTS: [(&str, usize, usize); 2] = [("one core", 0, 0), ("one per core", 0, 1)];
@@ -154,9 +156,63 @@ fn ping_rows(
                     o, &case, wait, placement, load, ping_cpu, pong_cpu, n,
                 ));
             }
+            progress(&format!(
+                "{load}, {placement}, event: Cyclone DDS (ddsperf), Zenoh (deltacell-fleet)"
+            ));
+            let case = format!("{tag}_{}_{pong_cpu}", u8::from(loaded));
+            rows.extend(other_stacks(
+                o,
+                &case,
+                n,
+                (ping_cpu, pong_cpu),
+                placement,
+                load,
+            ));
         }
     }
     Ok(rows)
+}
+
+/// The stacks a user would build the cell on instead, event-driven, in one
+/// placement and load: Cyclone DDS reliable and best effort (ddsperf, for a
+/// duration: 6 s, or 3 s with `--quick` or `--round-trips`, the first second
+/// its warm-up), Zenoh over TCP and shared memory (`n` round trips).
+fn other_stacks(
+    o: &BenchOptions,
+    case: &str,
+    n: u64,
+    cpus: (usize, usize),
+    placement: &str,
+    load: &str,
+) -> Vec<Row> {
+    let seconds = if o.quick || o.round_trips.is_some() {
+        3
+    } else {
+        6
+    };
+    let mut rows: Vec<Row> = Qos::ALL
+        .into_iter()
+        .map(|qos| {
+            let c = DdsCase {
+                qos,
+                cpus,
+                seconds,
+                domain: std::process::id() % 200 + 1,
+            };
+            dds_row(&c, placement, load)
+        })
+        .collect();
+    rows.extend(Link::ALL.into_iter().map(|link| {
+        let c = ZenohCase {
+            exe: &o.exe,
+            link,
+            cpus,
+            n,
+            key: format!("deltacell/bench/{case}_{link:?}"),
+        };
+        zenoh_row(&c, placement, load)
+    }));
+    rows
 }
 
 /// `row` with the summary `r`, or its error.
