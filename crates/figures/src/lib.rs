@@ -2,12 +2,14 @@
 //! ([`plot`]), the README's tables as text, markdown or HTML ([`tables`]), and an
 //! `index.html` that shows both offline ([`html`]), all from the files a run
 //! writes (`summary.json`, `iterations.csv`, `trace.csv`, `latency.json`), read
-//! and checked by [`data`].
+//! and checked by [`data`]; and the figure of a bench report
+//! (`deltacell bench --json`), read by [`bench`].
 //!
 //! Nothing is half-written: every input is read and checked, and every figure is
 //! drawn in memory, before the first file is written, and each file is written to
 //! a temporary file beside it and renamed over it.
 
+pub mod bench;
 pub mod data;
 mod error;
 pub mod html;
@@ -17,9 +19,13 @@ pub mod tables;
 use std::fs;
 use std::path::{Path, PathBuf};
 
+pub use bench::{BenchInputError, BenchReport, read_bench};
 pub use data::{InputError, Run, load};
 pub use error::{BitmapError, DrawError, FigureError};
-pub use plot::{Figure, Format, Options, PaperPoint, PayloadMark, ProfilePanel, profiles, render};
+pub use plot::{
+    BENCH_TRANSPORTS, Figure, Format, Options, PaperPoint, PayloadMark, ProfilePanel, profiles,
+    render, render_bench,
+};
 
 /// Writes `path` whole or not at all: `bytes` go to a temporary file beside it,
 /// which is then renamed over it.

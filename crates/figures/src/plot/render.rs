@@ -1,19 +1,19 @@
 //! Every figure of a run drawn in memory, in the chosen format: which figures a
-//! run has and their file names, and the backend (SVG text, or a bitmap encoded
-//! as PNG) each is drawn on.
+//! run has, their file names and what each is drawn from (the backend is
+//! `backend`'s).
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use super::backend::{Paint, draw_file};
 use super::errors::errors;
 use super::frame::DrawResult;
 use super::latency::{jitter, round_trip};
-use super::options::{Figure, Format, Options};
+use super::options::{Figure, Options};
 use super::style::fonts;
 use super::traces::{path, torques, tracking};
 use crate::FigureError;
 use crate::data::Run;
-use crate::error::DrawError;
 
 /// A file-name-safe form of a controller's name.
 fn slug(name: &str) -> String {
@@ -108,8 +108,9 @@ pub fn render(run: &Run, options: &Options) -> Result<Vec<Figure>, FigureError> 
     todo.into_iter()
         .map(|(kind, stem, caption, size)| {
             let file = format!("{stem}.{ext}");
+            let figure = RunFigure { kind, run, options };
             let bytes =
-                draw_file(kind, size, run, options).map_err(|source| FigureError::Draw {
+                draw_file(options.format, size, &figure).map_err(|source| FigureError::Draw {
                     figure: file.clone(),
                     source,
                 })?;
@@ -122,62 +123,25 @@ pub fn render(run: &Run, options: &Options) -> Result<Vec<Figure>, FigureError> 
         .collect()
 }
 
-fn draw_file(
+/// One of a run's figures, with what it is drawn from.
+struct RunFigure<'a> {
     kind: Kind,
-    size: (u32, u32),
-    run: &Run,
-    options: &Options,
-) -> Result<Vec<u8>, DrawError> {
-    match options.format {
-        Format::Svg => {
-            let mut text = String::new();
-            {
-                let root = SVGBackend::with_string(&mut text, size).into_drawing_area();
-                paint(kind, &root, run, options).map_err(DrawError::Svg)?;
-                root.present().map_err(DrawError::Svg)?;
-            }
-            Ok(text.into_bytes())
-        }
-        Format::Png => {
-            let mut buf = vec![0u8; size.0 as usize * size.1 as usize * 3];
-            {
-                let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
-                paint(kind, &root, run, options).map_err(DrawError::Bitmap)?;
-                root.present().map_err(DrawError::Bitmap)?;
-            }
-            Ok(encode_png(&buf, size)?)
-        }
-    }
+    run: &'a Run,
+    options: &'a Options,
 }
 
-fn encode_png(rgb: &[u8], (w, h): (u32, u32)) -> Result<Vec<u8>, png::EncodingError> {
-    let mut out = Vec::new();
-    {
-        let mut enc = png::Encoder::new(&mut out, w, h);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        let mut writer = enc.write_header()?;
-        writer.write_image_data(rgb)?;
-        writer.finish()?;
-    }
-    Ok(out)
-}
-
-fn paint<DB: DrawingBackend>(
-    kind: Kind,
-    root: &DrawingArea<DB, Shift>,
-    run: &Run,
-    options: &Options,
-) -> DrawResult<DB> {
-    root.fill(&WHITE)?;
-    let cs = &run.summary.controllers;
-    match kind {
-        Kind::Errors => errors(root, run, options),
-        Kind::Tracking(i) => tracking(root, run, &cs[i]),
-        Kind::Torques(i) => torques(root, run, &cs[i]),
-        Kind::Path(i) => path(root, run, &cs[i]),
-        Kind::Jitter => jitter(root, run),
-        Kind::RoundTrip => round_trip(root, run),
+impl Paint for RunFigure<'_> {
+    fn paint<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
+        let (run, options) = (self.run, self.options);
+        let cs = &run.summary.controllers;
+        match self.kind {
+            Kind::Errors => errors(root, run, options),
+            Kind::Tracking(i) => tracking(root, run, &cs[i]),
+            Kind::Torques(i) => torques(root, run, &cs[i]),
+            Kind::Path(i) => path(root, run, &cs[i]),
+            Kind::Jitter => jitter(root, run),
+            Kind::RoundTrip => round_trip(root, run),
+        }
     }
 }
 
@@ -185,7 +149,7 @@ fn paint<DB: DrawingBackend>(
 mod tests {
     use super::*;
     use crate::data::{LatencyRun, Quantiles, TracedIteration};
-    use crate::plot::{PaperPoint, PayloadMark};
+    use crate::plot::{Format, PaperPoint, PayloadMark};
 
     #[test]
     fn names_become_file_names() {
