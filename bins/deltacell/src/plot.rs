@@ -1,13 +1,15 @@
-//! `deltacell plot`: the paper's figures from a run folder.
+//! `deltacell plot`: the paper's figures from a run folder, or the transports
+//! figure of a bench report (`deltacell bench --json FILE`).
 
 use std::path::{Path, PathBuf};
 
 use clap::{Args, ValueEnum};
 use deltacell_config::{Scenario, Setting};
 use deltacell_figures::{
-    Figure, Format, Options, PaperPoint, PayloadMark, Run, render, write_figures,
+    BenchInputError, BenchReport, Figure, Format, Options, PaperPoint, PayloadMark, Run,
+    read_bench, render, render_bench, write_figures,
 };
-use deltacell_run_folder::check_output_dir;
+use deltacell_run_folder::{SUMMARY, check_output_dir};
 
 use crate::{Failure, print_out};
 
@@ -24,9 +26,12 @@ pub(crate) enum FormatArg {
 #[derive(Debug, Args)]
 pub(crate) struct PlotArgs {
     /// Run folder written by `deltacell sim` or `deltacell run` (summary.json,
-    /// iterations.csv, trace.csv; latency.json when present).
+    /// iterations.csv, trace.csv; latency.json when present), or a bench report
+    /// written by `deltacell bench --json FILE` (a JSON file with a "rows"
+    /// array): its transports figure, bench-transports.
     run_dir: PathBuf,
-    /// Folder for the figures [default: <run dir>/figures/].
+    /// Folder for the figures [default: <run dir>/figures/; for a bench report,
+    /// the folder holding it].
     #[arg(long)]
     out: Option<PathBuf>,
     /// File format of the figures.
@@ -111,17 +116,42 @@ pub(crate) fn draw(run: &Run, options: &Options, out: &Path) -> Result<Vec<Figur
 }
 
 pub(crate) fn run(args: &PlotArgs) -> Result<(), Failure> {
-    let run = load_run(&args.run_dir)?;
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| args.run_dir.join("figures"));
-    // A folder that cannot take the figures is bad input: refused before drawing.
-    check_output_dir(&out).map_err(|e| Failure::Input(e.to_string()))?;
     let format = match args.format {
         FormatArg::Svg => Format::Svg,
         FormatArg::Png => Format::Png,
     };
+    let path = &args.run_dir;
+    if !path.is_file() {
+        return plot_run(path, args.out.as_deref(), format);
+    }
+    // A file: a bench report, or one of a run folder's files (its folder drawn).
+    let folder = path.parent().filter(|d| !d.as_os_str().is_empty());
+    let run_folder = folder.filter(|d| d.join(SUMMARY).is_file());
+    match (read_bench(path), run_folder) {
+        (Ok(Some(report)), _) => {
+            let out = args
+                .out
+                .clone()
+                .unwrap_or_else(|| folder.unwrap_or(Path::new(".")).to_path_buf());
+            plot_bench(&report, &out, format)
+        }
+        (Ok(None) | Err(BenchInputError::NotJson { .. }), Some(dir)) => {
+            plot_run(dir, args.out.as_deref(), format)
+        }
+        (Ok(None), None) => Err(Failure::Input(format!(
+            "{}: not a bench report (no \"rows\" array) and not in a run folder",
+            path.display()
+        ))),
+        (Err(e), _) => Err(Failure::input(e)),
+    }
+}
+
+/// Draws the figures of the run folder `dir` into `out` [default: `dir/figures`].
+fn plot_run(dir: &Path, out: Option<&Path>, format: Format) -> Result<(), Failure> {
+    let run = load_run(dir)?;
+    let out = out.map_or_else(|| dir.join("figures"), Path::to_path_buf);
+    // A folder that cannot take the figures is bad input: refused before drawing.
+    check_output_dir(&out).map_err(|e| Failure::Input(e.to_string()))?;
     let payload = payload_of(&run);
     let options = Options {
         format,
@@ -129,6 +159,21 @@ pub(crate) fn run(args: &PlotArgs) -> Result<(), Failure> {
         payload,
     };
     let written = draw(&run, &options, &out)?;
+    print_written(&out, &written);
+    Ok(())
+}
+
+/// Draws the transports figure of a bench report into `out`.
+fn plot_bench(report: &BenchReport, out: &Path, format: Format) -> Result<(), Failure> {
+    check_output_dir(out).map_err(|e| Failure::Input(e.to_string()))?;
+    let figures = render_bench(report, format).map_err(|e| Failure::Run(e.into()))?;
+    write_figures(out, &figures).map_err(|e| Failure::Run(e.into()))?;
+    print_written(out, &figures);
+    Ok(())
+}
+
+/// `wrote N figures to DIR/: a.svg, b.svg`.
+fn print_written(out: &Path, written: &[Figure]) {
     let names: Vec<&str> = written.iter().map(|f| f.file.as_str()).collect();
     print_out(&format!(
         "wrote {} figures to {}/: {}\n",
@@ -136,5 +181,4 @@ pub(crate) fn run(args: &PlotArgs) -> Result<(), Failure> {
         out.display(),
         names.join(", ")
     ));
-    Ok(())
 }
