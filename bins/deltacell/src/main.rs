@@ -68,7 +68,8 @@ enum Command {
     #[command(hide = true)]
     SoakHog(chaos::HogArgs),
     /// Draw the paper's figures from a run folder (SVG or PNG): errors per
-    /// iteration, tracking error, torques, path, and the loop timing of a realtime run.
+    /// iteration, tracking error, torques, path, and the loop timing of a realtime
+    /// run; or, from a `bench --json` report, the transports side by side.
     Plot(plot::PlotArgs),
     /// Which reading of the paper's gaps reproduces its numbers: a seeded search
     /// over config keys (knobs) against its Case 1 numbers, with Table 2 from
