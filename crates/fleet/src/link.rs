@@ -36,6 +36,9 @@ pub struct Link {
     pub user: Option<(String, String)>,
     /// The `user:password` dictionary a node connecting to this one must match.
     pub users_file: Option<PathBuf>,
+    /// Zenoh's shared memory (where this build has it): off unless asked for, so
+    /// that a payload travels through shared memory only where meant to.
+    pub shared_memory: bool,
 }
 
 impl Link {
@@ -49,6 +52,7 @@ impl Link {
             lease_ms: deltacell_config::DEFAULT_LEASE_MS,
             user: None,
             users_file: None,
+            shared_memory: false,
         }
     }
 
@@ -92,6 +96,10 @@ impl Link {
             ("scouting/gossip/enabled", "false".into()),
             ("transport/link/tx/lease", self.lease_ms.to_string()),
             ("transport/link/tx/keep_alive", "4".into()),
+            (
+                "transport/shared_memory/enabled",
+                self.shared_memory.to_string(),
+            ),
         ];
         if self.mode != Mode::Client {
             // Keep trying (in the background) an endpoint that does not answer.
@@ -158,6 +166,7 @@ mod tests {
         assert_eq!(get("scouting/gossip/enabled"), "false");
         assert_eq!(get("transport/link/tx/lease"), "1000");
         assert!(get("connect/endpoints").contains("tcp/127.0.0.1:7447"));
+        assert_eq!(get("transport/shared_memory/enabled"), "false");
     }
 
     #[test]
