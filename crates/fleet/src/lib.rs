@@ -18,11 +18,18 @@
 //! A remote stop ([`stop`]) is refused unless the cell's config enables it, and
 //! then taken only over the cell's own control endpoint, from a user who
 //! authenticates with Zenoh's user-password scheme.
+//!
+//! The executable also carries both sides of `deltacell bench`'s Zenoh round
+//! trips ([`pingpong`]: `deltacell-fleet bench-pong` and `bench-ping`), since the
+//! `deltacell` binary links no Zenoh.
 
+pub mod affinity;
 pub mod agent;
 pub mod keys;
 pub mod link;
 pub mod message;
+pub mod payloads;
+pub mod pingpong;
 pub mod stop;
 pub mod view;
 
@@ -52,6 +59,9 @@ pub enum FleetError {
     /// Bad input: a key, a cell name, an endpoint.
     #[error("{0}")]
     Input(String),
+    /// A bench round trip that failed: no pong, a wrong or missing echo.
+    #[error("{0}")]
+    RoundTrip(String),
 }
 
 impl FleetError {

@@ -1,14 +1,17 @@
 //! `deltacell-fleet` (also `deltacell fleet …`): the line's view, a cell's
 //! summary, a remote stop, and the agent `deltacell run` starts beside a cell.
 
+use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand};
+use deltacell_fleet::affinity;
 use deltacell_fleet::agent::{self, AgentArgs};
 use deltacell_fleet::keys::{self, Topic};
 use deltacell_fleet::link::{Link, Mode};
+use deltacell_fleet::pingpong::{self, Ping, Pong};
 use deltacell_fleet::stop::{Answer, ask};
 use deltacell_fleet::view::{self, Output};
 
@@ -64,6 +67,59 @@ enum Command {
         #[arg(long = "set")]
         set: Vec<deltacell_config::Setting>,
     },
+    /// The pong of `deltacell bench`'s Zenoh rows: listens on an endpoint, echoes
+    /// each payload on `<key>/ping` to `<key>/pong` unchanged, and prints `ready`
+    /// once it does; runs until its stdin ends (or it is killed).
+    #[command(hide = true)]
+    BenchPong(PongArgs),
+    /// The ping of `deltacell bench`'s Zenoh rows: times round trips through a
+    /// `bench-pong`, one at a time, and prints their percentiles as one JSON line
+    /// (`{"p50_ns":…,"p99_ns":…,"p999_ns":…,"max_ns":…,"count":…}`).
+    #[command(hide = true)]
+    BenchPing(PingArgs),
+}
+
+/// `deltacell-fleet bench-pong`'s arguments.
+#[derive(Debug, Args)]
+struct PongArgs {
+    /// The endpoint to listen on, tcp/<host>:<port>.
+    #[arg(long, value_name = "ENDPOINT")]
+    listen: String,
+    #[command(flatten)]
+    side: BenchSide,
+}
+
+/// `deltacell-fleet bench-ping`'s arguments.
+#[derive(Debug, Args)]
+struct PingArgs {
+    /// The pong's endpoint, tcp/<host>:<port>.
+    #[arg(long, value_name = "ENDPOINT")]
+    connect: String,
+    /// Timed round trips.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    count: u64,
+    /// Payload size (bytes, at least 8: the head is the round trip's number).
+    #[arg(long, value_name = "BYTES")]
+    size: usize,
+    /// Untimed round trips first.
+    #[arg(long, default_value_t = pingpong::DEFAULT_WARMUP)]
+    warmup: u64,
+    #[command(flatten)]
+    side: BenchSide,
+}
+
+/// What both sides of the bench's round trips take.
+#[derive(Debug, Args)]
+struct BenchSide {
+    /// The key the two topics are under: `<key>/ping`, `<key>/pong`.
+    #[arg(long)]
+    key: String,
+    /// Pin the whole process (every thread, Zenoh's too) to this CPU.
+    #[arg(long, value_name = "N")]
+    cpu: Option<usize>,
+    /// Through Zenoh's shared memory (on both sides).
+    #[arg(long)]
+    shm: bool,
 }
 
 #[derive(Debug, Args)]
@@ -162,7 +218,47 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             agent::run(&args, std::io::BufReader::new(std::io::stdin()))?;
             Ok(ExitCode::SUCCESS)
         }
+        Command::BenchPong(a) => bench_pong(a),
+        Command::BenchPing(a) => bench_ping(a),
     }
+}
+
+fn bench_pong(a: PongArgs) -> anyhow::Result<ExitCode> {
+    checked(Link::new(Mode::Peer, vec![], vec![a.listen.clone()]))?;
+    pinned(a.side.cpu)?;
+    let p = Pong {
+        listen: a.listen,
+        key: a.side.key,
+        shm: a.side.shm,
+    };
+    pingpong::pong(&p, std::io::stdin().lock(), &mut std::io::stdout().lock())?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn bench_ping(a: PingArgs) -> anyhow::Result<ExitCode> {
+    checked(Link::new(Mode::Peer, vec![a.connect.clone()], vec![]))?;
+    pinned(a.side.cpu)?;
+    let p = Ping {
+        connect: a.connect,
+        key: a.side.key,
+        count: a.count,
+        size: a.size,
+        warmup: a.warmup,
+        shm: a.side.shm,
+    };
+    let q = pingpong::ping(&p)?;
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "{}", serde_json::to_string(&q)?)?;
+    out.flush()?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Pins the process before any session starts its threads.
+fn pinned(cpu: Option<usize>) -> anyhow::Result<()> {
+    if let Some(cpu) = cpu {
+        affinity::pin_process(cpu)?;
+    }
+    Ok(())
 }
 
 /// Endpoints in the one form this build speaks.
