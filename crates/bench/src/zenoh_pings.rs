@@ -98,11 +98,20 @@ fn free_port() -> Result<u16, BenchError> {
         .map_err(BenchError::FreePort)
 }
 
-/// The pong, killed and reaped when dropped.
+/// The pong, ended and reaped when dropped: its stdin closed (it then exits in
+/// order, removing its shared-memory segments), killed if it has not within 2 s.
 struct Pong(Child);
 
 impl Drop for Pong {
     fn drop(&mut self) {
+        drop(self.0.stdin.take());
+        let deadline = Instant::now() + Duration::from_secs(2);
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.0.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
