@@ -235,6 +235,10 @@ fn a_viewer_sees_two_cells_side_by_side_each_iteration_once_and_a_killed_cell_lo
     );
     let _ = long.child.wait();
     assert_all_gone(&pids);
+    // Killed, the long cell could not remove its iceoryx2 files: the test does.
+    deltacell_msgs::Cell::new(&long_name, 16)
+        .remove_leftovers()
+        .unwrap();
 }
 
 #[test]

@@ -276,6 +276,10 @@ fn the_logger_s_own_bind_failing_is_a_setup_error_naming_the_address() {
             "deltacell: error: logger: live view: cannot listen on {addr}: Address already in use (os error 98)"
         )
     );
+    // A role started by hand leaves the cell's files to whoever starts it.
+    deltacell_msgs::Cell::new(&name, 16)
+        .remove_leftovers()
+        .unwrap();
 }
 
 #[test]

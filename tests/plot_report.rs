@@ -217,6 +217,12 @@ fn plot_and_report_a_realtime_run() {
             "realtime",
             "--iterations",
             "1",
+            // The figures of a realtime run, not its safety stop: a host that
+            // takes the cores away (a parallel build) must not end the run.
+            "--set",
+            "timing.hold_cycles=1000000",
+            "--set",
+            "timing.watchdog_ms=60000",
             "--out",
             path_str(&out),
         ],
