@@ -7,6 +7,7 @@ mod fit;
 mod fleet;
 mod gains;
 mod plot;
+mod replay;
 mod report;
 mod roles;
 mod run;
@@ -84,6 +85,11 @@ enum Command {
     /// -p deltacell-fleet`).
     #[command(disable_help_flag = true)]
     Fleet(fleet::FleetArgs),
+    /// Feed a run folder's recorded states and setpoints (run.mcap) through the
+    /// controllers' own code and compare their commands with the recorded ones:
+    /// identical to the bit, or (with --set or another build) the difference per
+    /// controller and iteration.
+    Replay(replay::ReplayArgs),
 }
 
 /// How a subcommand failed, and so the exit code.
@@ -137,6 +143,7 @@ fn main() -> ExitCode {
         Command::Report(args) => report::run(&args),
         Command::Fit(args) => fit::run(&args),
         Command::Fleet(args) => fleet::run(&args),
+        Command::Replay(args) => replay::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
