@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use clap::Args;
+use deltacell_config::Setting;
 use deltacell_replay::Request;
 
 use crate::{Failure, print_out};
@@ -19,8 +20,9 @@ pub(crate) struct ReplayArgs {
     /// Set KEY to VALUE over the run's config and settings (repeatable): a dotted
     /// key of the file, e.g. controller.mbilc.kp=601, validated as the file is
     /// (docs/configuration.md).
+    /// (Parsed here, not by clap: a malformed one is one line, as all bad input.)
     #[arg(long = "set", value_name = "KEY=VALUE")]
-    set: Vec<deltacell_config::Setting>,
+    set: Vec<String>,
     /// Replay only this `[[controller]]` (its name) [default: every recorded run].
     #[arg(long)]
     controller: Option<String>,
@@ -31,9 +33,15 @@ pub(crate) struct ReplayArgs {
 
 pub(crate) fn run(args: &ReplayArgs) -> Result<(), Failure> {
     let started = Instant::now();
+    let settings = args
+        .set
+        .iter()
+        .map(|s| s.parse::<Setting>())
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| Failure::Input(format!("--set {}: {}", e.text, e.why)))?;
     let report = deltacell_replay::replay(&Request {
         run_dir: args.run_dir.clone(),
-        settings: args.set.clone(),
+        settings,
         controller: args.controller.clone(),
     })
     .map_err(|e| Failure::Input(e.to_string()))?;
