@@ -1,6 +1,7 @@
 use nalgebra::Vector3;
 
 use crate::ControlError;
+use crate::memory_file::StoredMemory;
 
 /// The memory of an ILC law: what it applied and saw at every sample of the last
 /// iteration, updated in place. At sample i of iteration k+1 the slot still holds
@@ -35,6 +36,26 @@ impl LearningMemory {
             previous_len: 0,
             current_len: 0,
         }
+    }
+
+    /// Samples recorded in the current iteration (at its end: all it reached).
+    pub(crate) fn recorded(&self) -> usize {
+        self.current_len
+    }
+
+    /// Every slot, as the last iteration left it.
+    pub(crate) fn slots(&self) -> &[Slot] {
+        &self.slots
+    }
+
+    /// Takes over a stored memory as the iteration just completed (the next
+    /// [`LearningMemory::begin_iteration`] learns from it). Capacities match
+    /// (checked against the identity's sample count when it was loaded).
+    pub(crate) fn restore(&mut self, stored: &StoredMemory) {
+        let n = self.slots.len().min(stored.slots.len());
+        self.slots[..n].copy_from_slice(&stored.slots[..n]);
+        self.previous_len = 0;
+        self.current_len = stored.recorded.min(n);
     }
 
     /// Rolls over to the next iteration.

@@ -15,6 +15,7 @@
 pub mod gains;
 mod learning;
 mod mbilc;
+pub mod memory_file;
 mod pdilc;
 mod pid;
 
@@ -24,6 +25,7 @@ use nalgebra::Vector3;
 use thiserror::Error;
 
 pub use mbilc::{MbIlc, MbIlcGains, Robust};
+pub use memory_file::{MemoryError, MemoryIdentity, StoredMemory};
 pub use pdilc::{LearnFrom, PdIlc, PdIlcGains};
 pub use pid::{Pid, PidGains};
 
@@ -105,6 +107,42 @@ pub enum AnyController {
     Pid(Pid),
     /// PD + PD-type ILC.
     PdIlc(PdIlc),
+}
+
+impl AnyController {
+    /// The learning memory of a learning controller (`None`: a PID).
+    fn learning(&self) -> Option<&learning::LearningMemory> {
+        match self {
+            Self::MbIlc(c) => Some(&c.memory),
+            Self::PdIlc(c) => Some(&c.memory),
+            Self::Pid(_) => None,
+        }
+    }
+
+    /// Whether it learns (has a memory to keep).
+    #[must_use]
+    pub fn learns(&self) -> bool {
+        self.learning().is_some()
+    }
+
+    /// Its memory file's image at the end of iteration `k`, into `out` (cleared
+    /// first; with its capacity reserved nothing is allocated); `false` for a
+    /// controller that does not learn.
+    pub fn encode_memory(&self, identity: &MemoryIdentity, k: u32, out: &mut Vec<u8>) -> bool {
+        self.learning()
+            .map(|m| memory_file::encode(identity, k, m, out))
+            .is_some()
+    }
+
+    /// Takes over `stored` as the iteration just completed: the next
+    /// [`Controller::begin_iteration`] learns from it. A PID ignores it.
+    pub fn restore_memory(&mut self, stored: &StoredMemory) {
+        match self {
+            Self::MbIlc(c) => c.memory.restore(stored),
+            Self::PdIlc(c) => c.memory.restore(stored),
+            Self::Pid(_) => {}
+        }
+    }
 }
 
 impl Controller for AnyController {

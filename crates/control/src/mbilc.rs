@@ -71,7 +71,7 @@ impl MbIlcGains {
 pub struct MbIlc {
     gains: MbIlcGains,
     nominal: Delta,
-    memory: LearningMemory,
+    pub(crate) memory: LearningMemory,
     /// The joints of the last step: where [`Controller::warm`] evaluates M_n.
     last_q: Vector3<f64>,
 }

@@ -53,7 +53,7 @@ impl PdIlcGains {
 #[derive(Debug, Clone)]
 pub struct PdIlc {
     gains: PdIlcGains,
-    memory: LearningMemory,
+    pub(crate) memory: LearningMemory,
     gravity: Option<Delta>,
 }
 
