@@ -6,7 +6,7 @@ use std::sync::mpsc::{Receiver, Sender, channel};
 use std::time::Instant;
 
 use clap::Args;
-use deltacell_config::{ControllerSpec, MAX_ITERATIONS, Scenario};
+use deltacell_config::{ControllerSpec, MAX_ITERATIONS, Resume, Scenario};
 use deltacell_experiment::Event;
 use deltacell_record::{Encoder, Header, Piece, RunEnd, RunStart, Timeline};
 use deltacell_report::{iteration_table, side_by_side};
@@ -221,6 +221,7 @@ impl RunRecord {
 fn run_controller(
     scenario: &Scenario,
     spec: &ControllerSpec,
+    resume: &Resume,
     bar: &ProgressBar,
     record: Option<(u32, Sender<ToRecord>)>,
 ) -> ControllerResult {
@@ -235,10 +236,12 @@ fn run_controller(
                 }
             },
         );
-    let result = deltacell_experiment::run_controller_observed(
+    let result = deltacell_experiment::run_controller_resumed(
         scenario,
         spec,
         &scenario.traced_iterations(),
+        resume,
+        spec.memory.as_deref(),
         |event, metrics| match *event {
             Event::Sample {
                 state,
@@ -304,8 +307,10 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
     // A folder that cannot take the files is bad input: refused before the run.
     check_output_dir(&out).map_err(|e| Failure::Input(e.to_string()))?;
 
+    let resumes = resumes(&scenario, &specs)?;
+
     let started = Instant::now();
-    let (results, recorded) = run_controllers(&scenario, &specs, &out);
+    let (results, recorded) = run_controllers(&scenario, &specs, &resumes, &out);
     let elapsed = started.elapsed();
     print_out(&tables(&results));
 
@@ -333,6 +338,7 @@ pub(crate) fn run(args: &SimArgs) -> Result<(), Failure> {
 fn run_controllers(
     scenario: &Scenario,
     specs: &[&ControllerSpec],
+    resumes: &[Resume],
     out: &std::path::Path,
 ) -> (Vec<ControllerResult>, std::io::Result<()>) {
     let progress = MultiProgress::new();
@@ -352,14 +358,16 @@ fn run_controllers(
             .then(|| scope.spawn(move || write_mcap(out, scenario, receivers)));
         let handles: Vec<_> = specs
             .iter()
+            .zip(resumes)
             .zip(senders)
             .enumerate()
-            .map(|(run, (spec, tx))| {
+            .map(|(run, ((spec, resume), tx))| {
                 let tx = tx.map(|tx| (run as u32, tx));
-                let bar = progress.add(ProgressBar::new(u64::from(scenario.iterations)));
+                let left = scenario.iterations + 1 - resume.first;
+                let bar = progress.add(ProgressBar::new(u64::from(left)));
                 bar.set_style(style.clone());
                 bar.set_prefix(spec.name.clone());
-                scope.spawn(move || run_controller(scenario, spec, &bar, tx))
+                scope.spawn(move || run_controller(scenario, spec, resume, &bar, tx))
             })
             .collect();
         let results = handles
@@ -369,6 +377,37 @@ fn run_controllers(
         let recorded = writer.map_or(Ok(()), |w| w.join().expect("run.mcap writer panicked"));
         (results, recorded)
     })
+}
+
+/// Where each of `specs` starts: its memory file loaded and checked (a refusal
+/// is bad input, one line), what it found said on stderr.
+pub(crate) fn resumes(
+    scenario: &Scenario,
+    specs: &[&ControllerSpec],
+) -> Result<Vec<Resume>, Failure> {
+    specs
+        .iter()
+        .map(|spec| {
+            let resume = scenario.resume(spec).map_err(Failure::Input)?;
+            if let Some(path) = &spec.memory {
+                match &resume.stored {
+                    Some(s) => eprintln!(
+                        "controller {}: memory {} ends at iteration {}: continuing at iteration {}",
+                        spec.name,
+                        path.display(),
+                        s.k,
+                        resume.first
+                    ),
+                    None => eprintln!(
+                        "controller {}: memory {} not found: first run, learning from zero (iteration 1)",
+                        spec.name,
+                        path.display()
+                    ),
+                }
+            }
+            Ok(resume)
+        })
+        .collect()
 }
 
 /// The tables `sim` and `run` print: every controller's iterations 1, 10, 30

@@ -227,6 +227,7 @@ impl Kind {
                 "mu",
                 "robust",
                 "sat_width",
+                "memory",
             ],
             Self::Pid => &["kp", "kd", "ki", "gain_unit", "gravity"],
             Self::Pdilc => &[
@@ -237,6 +238,7 @@ impl Kind {
                 "gain_unit",
                 "gravity",
                 "learn_from",
+                "memory",
             ],
         }
     }
@@ -269,6 +271,7 @@ pub(crate) struct Controller {
     pub gain_unit: Option<GainUnit>,
     pub gravity: Option<bool>,
     pub learn_from: Option<LearnFromKind>,
+    pub memory: Option<String>,
 }
 
 /// `[theorem]`

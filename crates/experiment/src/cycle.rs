@@ -84,10 +84,27 @@ pub fn run_iterations<C: Controller + ?Sized>(
     plant: &mut Plant,
     references: &ReferenceTable,
     iterations: u32,
+    observer: impl FnMut(Event<'_>) -> Result<(), KinematicsError>,
+) -> Result<(), RunError> {
+    run_iterations_from(controller, plant, references, 1, iterations, observer)
+}
+
+/// [`run_iterations`] over iterations `first..=last` only: a run resumed from a
+/// learning memory that ends at `first − 1` (the plant has drawn its
+/// disturbance for the iterations before `first`).
+///
+/// # Errors
+/// As [`run_iterations`].
+pub fn run_iterations_from<C: Controller + ?Sized>(
+    controller: &mut C,
+    plant: &mut Plant,
+    references: &ReferenceTable,
+    first: u32,
+    last: u32,
     mut observer: impl FnMut(Event<'_>) -> Result<(), KinematicsError>,
 ) -> Result<(), RunError> {
     let start = references.as_slice()[0];
-    for k in 1..=iterations {
+    for k in first..=last {
         plant.begin_iteration(k, start.q, start.qd);
         controller.begin_iteration(k);
         for (i, reference) in references.as_slice().iter().enumerate() {

@@ -11,5 +11,5 @@
 mod cycle;
 mod run;
 
-pub use cycle::{Event, RunError, RunErrorKind, run_iterations};
-pub use run::{run_all, run_controller, run_controller_observed};
+pub use cycle::{Event, RunError, RunErrorKind, run_iterations, run_iterations_from};
+pub use run::{run_all, run_controller, run_controller_observed, run_controller_resumed};

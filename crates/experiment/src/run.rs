@@ -8,7 +8,13 @@ use deltacell_run_folder::{ControllerResult, IterationMetrics, SampleRecord};
 use deltacell_sim::Plant;
 use rayon::prelude::*;
 
-use crate::cycle::{Event, run_iterations};
+use std::path::{Path, PathBuf};
+
+use deltacell_config::Resume;
+use deltacell_control::memory_file::{temp_path, write_atomic};
+use deltacell_control::{AnyController, MemoryError, MemoryIdentity};
+
+use crate::cycle::{Event, run_iterations_from};
 
 /// Runs `spec` of `scenario` on a fresh plant, as `deltacell sim` does, and
 /// returns its metrics (and the samples of `traced`); a divergence ends it, its
@@ -29,50 +35,89 @@ pub fn run_controller_observed(
     scenario: &Scenario,
     spec: &ControllerSpec,
     traced: &[u32],
+    observe: impl FnMut(&Event<'_>, Option<&IterationMetrics>),
+) -> ControllerResult {
+    let fresh = Resume {
+        stored: None,
+        first: 1,
+    };
+    run_controller_resumed(scenario, spec, traced, &fresh, None, observe)
+}
+
+/// [`run_controller_observed`] from `resume` (iterations `resume.first..=`
+/// `scenario.iterations`, the controller's memory and the plant's disturbance
+/// draw where the stored run left them), the learned memory written to
+/// `memory` (atomically) at every iteration's end.
+pub fn run_controller_resumed(
+    scenario: &Scenario,
+    spec: &ControllerSpec,
+    traced: &[u32],
+    resume: &Resume,
+    memory: Option<&Path>,
     mut observe: impl FnMut(&Event<'_>, Option<&IterationMetrics>),
 ) -> ControllerResult {
     let mut plant = Plant::new(scenario.robot, scenario.plant.clone());
+    plant.skip_iterations_before(resume.first, scenario.references.len());
     let mut controller = scenario.build_controller(spec);
+    if let Some(stored) = &resume.stored {
+        controller.restore_memory(stored);
+    }
+    let mut keeper = memory.map(|path| MemoryKeeper::new(scenario, spec, path));
     let mut recorder = Recorder::new(
         Delta::new(scenario.robot),
         traced,
         scenario.iterations,
         scenario.references.len(),
     );
-    let outcome = run_iterations(
-        &mut controller,
-        &mut plant,
-        &scenario.references,
-        scenario.iterations,
-        |event| {
-            match event {
-                Event::Sample {
-                    reference,
-                    state,
-                    applied,
-                    ..
-                } => {
-                    observe(&event, None);
-                    recorder.sample(&SampleRecord {
-                        k: state.k,
-                        i: state.i,
-                        t: state.t,
-                        q_ref: reference.q,
-                        x_ref: reference.x,
-                        q: state.q,
-                        tau: applied.torque,
-                        limited: applied.limited,
-                        skipped: false,
-                    })?;
-                }
-                Event::IterationEnd { k } => {
-                    let m = recorder.end_iteration(k);
-                    observe(&event, m.as_ref());
-                }
+    let mut on_event = |event: Event<'_>| {
+        match event {
+            Event::Sample {
+                reference,
+                state,
+                applied,
+                ..
+            } => {
+                observe(&event, None);
+                recorder.sample(&SampleRecord {
+                    k: state.k,
+                    i: state.i,
+                    t: state.t,
+                    q_ref: reference.q,
+                    x_ref: reference.x,
+                    q: state.q,
+                    tau: applied.torque,
+                    limited: applied.limited,
+                    skipped: false,
+                })?;
             }
-            Ok(())
-        },
-    );
+            Event::IterationEnd { k } => {
+                let m = recorder.end_iteration(k);
+                observe(&event, m.as_ref());
+            }
+        }
+        Ok(())
+    };
+    let mut outcome = Ok(());
+    let mut kept = None;
+    for k in resume.first..=scenario.iterations {
+        outcome = run_iterations_from(
+            &mut controller,
+            &mut plant,
+            &scenario.references,
+            k,
+            k,
+            &mut on_event,
+        );
+        if outcome.is_err() {
+            break;
+        }
+        if let Some(keeper) = &mut keeper
+            && let Err(e) = keeper.keep(&controller, k)
+        {
+            kept = Some(format!("iteration {k}: memory {e}"));
+            break;
+        }
+    }
     if let Err(e) = &outcome
         && e.is_divergence()
     {
@@ -84,7 +129,7 @@ pub fn run_controller_observed(
         name: spec.name.clone(),
         kind: spec.kind().to_string(),
         iterations,
-        failure: outcome.err().map(|e| e.to_string()),
+        failure: outcome.err().map(|e| e.to_string()).or(kept),
         trace,
     }
 }
@@ -103,4 +148,32 @@ pub fn run_all(scenario: &Scenario, kinds: &[&str], traced: &[u32]) -> Vec<Contr
         .par_iter()
         .map(|s| run_controller(scenario, s, traced))
         .collect()
+}
+
+/// Writes a learning controller's memory file at each iteration's end, through
+/// one reused buffer.
+struct MemoryKeeper {
+    identity: MemoryIdentity,
+    path: PathBuf,
+    temp: PathBuf,
+    buffer: Vec<u8>,
+}
+
+impl MemoryKeeper {
+    fn new(scenario: &Scenario, spec: &ControllerSpec, path: &Path) -> Self {
+        Self {
+            identity: scenario.memory_identity(spec),
+            path: path.to_path_buf(),
+            temp: temp_path(path),
+            buffer: Vec::new(),
+        }
+    }
+
+    /// The memory at the end of iteration `k`, written atomically.
+    fn keep(&mut self, controller: &AnyController, k: u32) -> Result<(), MemoryError> {
+        if controller.encode_memory(&self.identity, k, &mut self.buffer) {
+            write_atomic(&self.path, &self.temp, &self.buffer)?;
+        }
+        Ok(())
+    }
 }

@@ -183,6 +183,22 @@ impl Plant {
         };
     }
 
+    /// Draws the disturbance as iterations `1..first` of `samples` samples each
+    /// would have: a run resumed at iteration `first` (from a learning memory)
+    /// then draws what a run from iteration 1 draws there.
+    pub fn skip_iterations_before(&mut self, first: u32, samples: usize) {
+        let per_iteration = match self.config.disturbance.draw {
+            Draw::PerIteration => 1,
+            // One at the iteration's start, one per period after sample 0.
+            Draw::PerSample => samples.max(1),
+        };
+        for _ in 1..first {
+            for _ in 0..per_iteration {
+                self.rho = uniform01(&mut self.rng);
+            }
+        }
+    }
+
     /// The state at the current sample.
     #[must_use]
     pub fn state(&self) -> &Measurement {

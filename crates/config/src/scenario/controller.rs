@@ -28,6 +28,9 @@ pub struct ControllerSpec {
     pub gains: ControllerGains,
     /// A baseline that adds the nominal gravity torque G_n(q) (`gravity = true`).
     pub gravity: bool,
+    /// `memory = "FILE"` of a learning controller: where its learned
+    /// feed-forward is kept across runs (relative to the working folder).
+    pub memory: Option<std::path::PathBuf>,
 }
 
 impl ControllerSpec {
@@ -65,6 +68,17 @@ pub(super) fn controllers(
                 format!("{:?} is used twice: expected unique names", spec.name),
             ));
         }
+        if let Some(m) = &spec.memory
+            && controllers.iter().any(|s| s.memory.as_ref() == Some(m))
+        {
+            return Err(c.fail(
+                &format!("controller[{n}].memory"),
+                format!(
+                    "{} is another controller's memory file: expected one file per controller",
+                    m.display()
+                ),
+            ));
+        }
         controllers.push(spec);
     }
 
@@ -95,6 +109,22 @@ fn controller(
         ));
     }
     let (kind, accepted) = (rc.kind.name(), rc.kind.accepted());
+    if rc.memory.is_some() && rc.kind == Kind::Pid {
+        return Err(c.fail(
+            &key("memory"),
+            "a pid learns nothing to keep: expected `memory` only on a learning controller (kind mbilc or pdilc)".into(),
+        ));
+    }
+    let memory = match rc.memory.as_deref() {
+        Some("") => {
+            return Err(c.fail(
+                &key("memory"),
+                "empty: expected the path of the controller's memory file".into(),
+            ));
+        }
+        Some(m) => Some(std::path::PathBuf::from(m)),
+        None => None,
+    };
     let given = [
         ("kp", rc.kp.is_some()),
         ("kd", rc.kd.is_some()),
@@ -108,6 +138,7 @@ fn controller(
         ("gain_unit", rc.gain_unit.is_some()),
         ("gravity", rc.gravity.is_some()),
         ("learn_from", rc.learn_from.is_some()),
+        ("memory", rc.memory.is_some()),
     ];
     if let Some((k, _)) = given.iter().find(|(k, set)| *set && !accepted.contains(k)) {
         return Err(c.fail(
@@ -149,6 +180,7 @@ fn controller(
         name: rc.name.clone(),
         gains,
         gravity: rc.gravity.unwrap_or(false),
+        memory,
     })
 }
 
