@@ -171,6 +171,7 @@ fn session(args: &RunArgs, events: &mut Events) -> Result<(), Failure> {
     let Checked {
         scenario,
         controllers,
+        first_iterations,
         out,
         mode,
     } = load_and_check(args)?;
@@ -191,6 +192,7 @@ fn session(args: &RunArgs, events: &mut Events) -> Result<(), Failure> {
         mode,
         controllers,
         iterations: scenario.iterations,
+        first_iterations,
         attach: args.attach,
         exe,
     };
@@ -216,6 +218,8 @@ struct Checked {
     scenario: Scenario,
     /// The selected controllers, as indices into the config's.
     controllers: Vec<u32>,
+    /// Each controller's first iteration (after its learning memory's).
+    first_iterations: Vec<u32>,
     out: PathBuf,
     mode: Mode,
 }
@@ -235,7 +239,19 @@ fn load_and_check(args: &RunArgs) -> Result<Checked, Failure> {
             "--fleet {e:?}: expected a Zenoh TCP endpoint, tcp/<host>:<port>"
         )));
     }
-    let controllers: Vec<u32> = select(&scenario, &args.controller)?
+    let specs = select(&scenario, &args.controller)?;
+    // Each learning memory checked (a refusal is bad input): where its run starts.
+    let mut first_iterations = vec![1; scenario.controllers.len()];
+    for (spec, resume) in specs.iter().zip(crate::sim::resumes(&scenario, &specs)?) {
+        if let Some(n) = scenario
+            .controllers
+            .iter()
+            .position(|c| c.name == spec.name)
+        {
+            first_iterations[n] = resume.first;
+        }
+    }
+    let controllers: Vec<u32> = specs
         .iter()
         .map(|s| {
             scenario
@@ -274,6 +290,7 @@ fn load_and_check(args: &RunArgs) -> Result<Checked, Failure> {
     Ok(Checked {
         scenario,
         controllers,
+        first_iterations,
         out,
         mode,
     })

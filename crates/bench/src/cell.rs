@@ -33,6 +33,7 @@ pub(crate) fn run_cell(
         mode,
         controllers: vec![mbilc],
         iterations,
+        first_iterations: Vec::new(),
         attach: false,
         exe: o.exe.clone(),
     };

@@ -159,6 +159,13 @@ pub trait Device {
         qd0: &Vector3<f64>,
     ) -> Result<Joints, DeviceFault>;
 
+    /// The run starts at iteration `first` of `samples` samples (a controller
+    /// resumed from its learning memory): a simulated robot draws its
+    /// disturbance as if iterations `1..first` had run. A real one ignores it.
+    fn resume_at(&mut self, first: u32, samples: usize) {
+        let _ = (first, samples);
+    }
+
     /// Applies `torque` for one period starting at cycle `cycle` and returns what
     /// was applied and the state at the period's end; `Ok(None)` if the answer did
     /// not come by `answer_by_ns` (the torque went out; the next state is lost).

@@ -110,6 +110,10 @@ impl<M: PlantModel> Device for ModelDevice<M> {
         Ok(())
     }
 
+    fn resume_at(&mut self, first: u32, samples: usize) {
+        self.model.resume_at(first, samples);
+    }
+
     fn begin_iteration(
         &mut self,
         k: u32,

@@ -218,6 +218,7 @@ impl Plant {
             run: start.run,
             realtime,
             iterations: start.iterations,
+            first: start.first(),
             schedule: Schedule {
                 t0_ns,
                 h_ns: self.h_ns,
@@ -273,7 +274,8 @@ impl Plant {
         device: &mut dyn Device,
         r: &mut Run,
     ) -> Result<(), Halt> {
-        for k in 1..=r.iterations {
+        device.resume_at(r.first, self.n_samples);
+        for k in r.first..=r.iterations {
             let mut joints = match device.begin_iteration(k, &self.q0, &self.qd0) {
                 Ok(j) => j,
                 Err(e) => return Err(halt(fault(device, &e, r.n, k, 0))),
@@ -597,6 +599,8 @@ struct Run {
     run: u32,
     realtime: bool,
     iterations: u32,
+    /// The first iteration (1 unless the controller resumed from its memory).
+    first: u32,
     schedule: Schedule,
     /// Time-triggered peers poll on the schedule: nobody notifies them.
     notify_controller: bool,

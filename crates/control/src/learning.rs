@@ -1,7 +1,6 @@
 use nalgebra::Vector3;
 
 use crate::ControlError;
-use crate::memory_file::StoredMemory;
 
 /// The memory of an ILC law: what it applied and saw at every sample of the last
 /// iteration, updated in place. At sample i of iteration k+1 the slot still holds
@@ -48,14 +47,15 @@ impl LearningMemory {
         &self.slots
     }
 
-    /// Takes over a stored memory as the iteration just completed (the next
-    /// [`LearningMemory::begin_iteration`] learns from it). Capacities match
-    /// (checked against the identity's sample count when it was loaded).
-    pub(crate) fn restore(&mut self, stored: &StoredMemory) {
-        let n = self.slots.len().min(stored.slots.len());
-        self.slots[..n].copy_from_slice(&stored.slots[..n]);
+    /// Takes over stored `slots` as the iteration just completed, which
+    /// recorded `recorded` samples (the next [`LearningMemory::begin_iteration`]
+    /// learns from it). Capacities match (checked against the identity's sample
+    /// count when the file was loaded).
+    pub(crate) fn restore(&mut self, slots: &[Slot], recorded: usize) {
+        let n = self.slots.len().min(slots.len());
+        self.slots[..n].copy_from_slice(&slots[..n]);
         self.previous_len = 0;
-        self.current_len = stored.recorded.min(n);
+        self.current_len = recorded.min(n);
     }
 
     /// Rolls over to the next iteration.

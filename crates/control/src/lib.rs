@@ -138,8 +138,8 @@ impl AnyController {
     /// [`Controller::begin_iteration`] learns from it. A PID ignores it.
     pub fn restore_memory(&mut self, stored: &StoredMemory) {
         match self {
-            Self::MbIlc(c) => c.memory.restore(stored),
-            Self::PdIlc(c) => c.memory.restore(stored),
+            Self::MbIlc(c) => c.memory.restore(&stored.slots, stored.recorded),
+            Self::PdIlc(c) => c.memory.restore(&stored.slots, stored.recorded),
             Self::Pid(_) => {}
         }
     }

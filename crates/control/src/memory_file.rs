@@ -324,6 +324,49 @@ pub fn write_atomic(path: &Path, temp: &Path, bytes: &[u8]) -> Result<(), Memory
     Ok(())
 }
 
+/// Writes a learning controller's memory file at each iteration's end, through
+/// one buffer reserved up front (encoding allocates nothing).
+#[derive(Debug)]
+pub struct MemoryKeeper {
+    identity: MemoryIdentity,
+    path: PathBuf,
+    temp: PathBuf,
+    buffer: Vec<u8>,
+}
+
+impl MemoryKeeper {
+    /// A keeper of the memory learned on `identity`, in `path`.
+    #[must_use]
+    pub fn new(identity: MemoryIdentity, path: &Path) -> Self {
+        let names: usize = identity.path.iter().map(|(n, _)| n.len() + 9).sum();
+        let size = 128 + identity.kind.len() + names + 96 * identity.samples as usize;
+        Self {
+            identity,
+            path: path.to_path_buf(),
+            temp: temp_path(path),
+            buffer: Vec::with_capacity(size),
+        }
+    }
+
+    /// The file it writes.
+    #[must_use]
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// `controller`'s memory at the end of iteration `k`, written atomically
+    /// (nothing for a controller that does not learn).
+    ///
+    /// # Errors
+    /// [`MemoryError::Io`].
+    pub fn keep(&mut self, controller: &crate::AnyController, k: u32) -> Result<(), MemoryError> {
+        if controller.encode_memory(&self.identity, k, &mut self.buffer) {
+            write_atomic(&self.path, &self.temp, &self.buffer)?;
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -373,7 +416,7 @@ mod tests {
         };
         assert_eq!(bits(&stored.slots), bits(m.slots()));
         let mut restored = LearningMemory::new(5);
-        restored.restore(&stored);
+        restored.restore(&stored.slots, stored.recorded);
         let mut again = Vec::new();
         encode(&identity(), 3, &restored, &mut again);
         assert_eq!(again, buf);

@@ -8,11 +8,10 @@ use deltacell_run_folder::{ControllerResult, IterationMetrics, SampleRecord};
 use deltacell_sim::Plant;
 use rayon::prelude::*;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use deltacell_config::Resume;
-use deltacell_control::memory_file::{temp_path, write_atomic};
-use deltacell_control::{AnyController, MemoryError, MemoryIdentity};
+use deltacell_control::memory_file::MemoryKeeper;
 
 use crate::cycle::{Event, run_iterations_from};
 
@@ -62,7 +61,7 @@ pub fn run_controller_resumed(
     if let Some(stored) = &resume.stored {
         controller.restore_memory(stored);
     }
-    let mut keeper = memory.map(|path| MemoryKeeper::new(scenario, spec, path));
+    let mut keeper = memory.map(|path| MemoryKeeper::new(scenario.memory_identity(spec), path));
     let mut recorder = Recorder::new(
         Delta::new(scenario.robot),
         traced,
@@ -148,32 +147,4 @@ pub fn run_all(scenario: &Scenario, kinds: &[&str], traced: &[u32]) -> Vec<Contr
         .par_iter()
         .map(|s| run_controller(scenario, s, traced))
         .collect()
-}
-
-/// Writes a learning controller's memory file at each iteration's end, through
-/// one reused buffer.
-struct MemoryKeeper {
-    identity: MemoryIdentity,
-    path: PathBuf,
-    temp: PathBuf,
-    buffer: Vec<u8>,
-}
-
-impl MemoryKeeper {
-    fn new(scenario: &Scenario, spec: &ControllerSpec, path: &Path) -> Self {
-        Self {
-            identity: scenario.memory_identity(spec),
-            path: path.to_path_buf(),
-            temp: temp_path(path),
-            buffer: Vec::new(),
-        }
-    }
-
-    /// The memory at the end of iteration `k`, written atomically.
-    fn keep(&mut self, controller: &AnyController, k: u32) -> Result<(), MemoryError> {
-        if controller.encode_memory(&self.identity, k, &mut self.buffer) {
-            write_atomic(&self.path, &self.temp, &self.buffer)?;
-        }
-        Ok(())
-    }
 }

@@ -228,12 +228,13 @@ pub struct Control {
     pub run: u32,
     /// Index of the controller in the config.
     pub controller: u32,
-    /// Iterations of the run.
+    /// The run's last iteration.
     pub iterations: u32,
     /// How the run paces its cycles.
     pub mode: Mode,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// The run's first iteration (0 or 1: from the first; more: a controller
+    /// resumed from its learning memory).
+    pub first_iteration: u32,
     /// Why (for `Stop` and `SafeStop`), UTF-8, zero-padded.
     pub detail: [u8; DETAIL_LEN],
 }
@@ -248,13 +249,25 @@ impl Default for Control {
             controller: 0,
             iterations: 0,
             mode: Mode::Lockstep,
-            reserved: 0,
+            first_iteration: 0,
             detail: [0; DETAIL_LEN],
         }
     }
 }
 
 impl Control {
+    /// The run's first iteration (1 unless resumed).
+    #[must_use]
+    pub fn first(&self) -> u32 {
+        self.first_iteration.max(1)
+    }
+
+    /// The run's cycles: iterations `first()..=iterations` of `n_samples` each.
+    #[must_use]
+    pub fn cycles(&self, n_samples: u64) -> u64 {
+        u64::from((self.iterations + 1).saturating_sub(self.first())) * n_samples
+    }
+
     /// Sets `detail` from text, truncated at a character boundary.
     pub fn set_detail(&mut self, text: &str) {
         set_text(&mut self.detail, text);

@@ -3,6 +3,7 @@
 //! `Command n`.
 
 use deltacell_config::{Scenario, WaitStrategy};
+use deltacell_control::memory_file::MemoryKeeper;
 use deltacell_control::{AnyController, Controller, JointState};
 use deltacell_msgs::{
     Command, Control, Mode, PlantState, Role, RoleState, Setpoint, Stamp, StopCause, StopKind,
@@ -135,7 +136,33 @@ fn begin_run(
         ctx.report(RoleState::SafeStop);
         return None;
     };
-    let controller = scenario.build_controller(spec);
+    let mut controller = scenario.build_controller(spec);
+    // A learning memory: taken over (the supervisor checked it and starts the
+    // run after it), and kept at every iteration's end.
+    let resumed = scenario.resume(spec).map(|r| {
+        if let Some(stored) = &r.stored {
+            controller.restore_memory(stored);
+        }
+        r.first
+    });
+    match resumed {
+        Ok(first) if first == start.first() || spec.memory.is_none() => {}
+        Ok(first) => {
+            return refuse(
+                ctx,
+                &format!(
+                    "controller {}: its memory starts at iteration {first}, the run at {}",
+                    spec.name,
+                    start.first()
+                ),
+            );
+        }
+        Err(e) => return refuse(ctx, &e),
+    }
+    let keeper = spec
+        .memory
+        .as_deref()
+        .map(|path| MemoryKeeper::new(scenario.memory_identity(spec), path));
     ctx.status.run = start.run;
     ctx.status.done = 0;
     ctx.status.clear_stop();
@@ -146,9 +173,10 @@ fn begin_run(
     Some(Run {
         run: start.run,
         controller,
+        keeper,
         iteration: 0,
         n_samples,
-        total: u64::from(start.iterations) * n_samples,
+        total: start.cycles(n_samples),
         // Time-triggered: poll from spin_margin before each state is due; the
         // plant polls for the command in turn, so nobody notifies anybody.
         // (Without a t0 in Start, from another sender, it waits on events.)
@@ -170,10 +198,20 @@ fn begin_run(
     })
 }
 
+/// A run refused before its first cycle: safe stop, saying why.
+fn refuse(ctx: &mut RoleContext, why: &str) -> Option<Run> {
+    ctx.status
+        .set_stop(StopCause::own(StopKind::NoController, 0), why);
+    ctx.report(RoleState::SafeStop);
+    None
+}
+
 /// One run's state, from its start to its end.
 struct Run {
     run: u32,
     controller: AnyController,
+    /// Writes the learning memory at each iteration's end (`memory = "FILE"`).
+    keeper: Option<MemoryKeeper>,
     /// The iteration the controller is in.
     iteration: u32,
     n_samples: u64,
@@ -268,11 +306,24 @@ impl Run {
         Ok(None)
     }
 
-    /// Cycle `cycle` is dealt with; the run's end if it was the last.
+    /// Cycle `cycle` is dealt with; the run's end if it was the last (or if
+    /// the learning memory, due at an iteration's end, could not be written).
     fn done(&mut self, ctx: &mut RoleContext, cycle: u64) -> Option<Ended> {
         self.next = cycle + 1;
         ctx.status.cycle = cycle;
         ctx.status.done = self.next;
+        if self.next.is_multiple_of(self.n_samples)
+            && let Some(keeper) = &mut self.keeper
+            && let Err(e) = keeper.keep(&self.controller, self.iteration)
+        {
+            // The iteration boundary: the last sample's command is out, the
+            // next state is a period away.
+            ctx.status.set_stop(
+                StopCause::own(StopKind::Writing, cycle),
+                &format!("iteration {}: memory {e}", self.iteration),
+            );
+            return Some(Ended::As(RoleState::SafeStop));
+        }
         (self.next == self.total).then_some(Ended::As(RoleState::Finished))
     }
 

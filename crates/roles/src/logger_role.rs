@@ -390,7 +390,7 @@ impl Logger {
                 start.iterations,
                 n_samples,
             ),
-            total: u64::from(start.iterations) * n_samples as u64,
+            total: start.cycles(n_samples as u64),
             seq: [Sequence::default(); 4],
             join: Join::with_capacity(self.scenario.timing.logger_buffer),
             timing: RunTiming::default(),

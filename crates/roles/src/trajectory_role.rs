@@ -31,7 +31,8 @@ pub fn run(mut ctx: RoleContext, scenario: &Scenario) -> Result<(), RoleError> {
 
     while let Some(start) = ctx.next_start()? {
         let run = start.run;
-        let total = u64::from(start.iterations) * n_samples;
+        let total = start.cycles(n_samples);
+        let first = start.first();
         ctx.status.run = run;
         ctx.status.done = 0;
         ctx.report(RoleState::Running);
@@ -44,7 +45,7 @@ pub fn run(mut ctx: RoleContext, scenario: &Scenario) -> Result<(), RoleError> {
                     cycle: n,
                     seq: seq - 1,
                     time_ns: monotonic_ns(),
-                    iteration: (n / n_samples) as u32 + 1,
+                    iteration: (n / n_samples) as u32 + first,
                     sample: (n % n_samples) as u32,
                     run,
                     reserved: 0,

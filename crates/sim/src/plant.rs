@@ -300,6 +300,11 @@ pub fn check_command(command: &Vector3<f64>, limit: f64) -> Result<(), PlantErro
 pub trait PlantModel {
     /// Starts iteration `k` at (q0, q̇0).
     fn begin_iteration(&mut self, k: u32, q0: Vector3<f64>, qd0: Vector3<f64>);
+    /// The run starts at iteration `first` of `samples` samples: a model with a
+    /// random disturbance draws it as iterations `1..first` would have.
+    fn resume_at(&mut self, first: u32, samples: usize) {
+        let _ = (first, samples);
+    }
     /// The state at the current sample.
     fn state(&self) -> &Measurement;
     /// Applies a command over one period.
@@ -343,6 +348,9 @@ pub fn period_times<M: PlantModel + ?Sized>(
 }
 
 impl PlantModel for Plant {
+    fn resume_at(&mut self, first: u32, samples: usize) {
+        self.skip_iterations_before(first, samples);
+    }
     fn begin_iteration(&mut self, k: u32, q0: Vector3<f64>, qd0: Vector3<f64>) {
         Plant::begin_iteration(self, k, q0, qd0);
     }

@@ -60,8 +60,11 @@ pub struct Plan {
     pub mode: Mode,
     /// Indices of the controllers to run, in order.
     pub controllers: Vec<u32>,
-    /// Iterations per controller.
+    /// Iterations per controller: the last iteration each runs.
     pub iterations: u32,
+    /// The first iteration of each controller by its config index (missing: 1):
+    /// later for a controller resumed from its learning memory.
+    pub first_iterations: Vec<u32>,
     /// Do not start processes: use roles already started by hand.
     pub attach: bool,
     /// This executable (`deltacell`), for roles without a configured command.

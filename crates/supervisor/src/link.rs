@@ -22,6 +22,7 @@ pub(crate) struct ControlLink {
     bells: Bells,
     seq: u64,
     iterations: u32,
+    first_iterations: Vec<u32>,
     mode: Mode,
     seen: BTreeMap<&'static str, Status>,
 }
@@ -32,6 +33,7 @@ impl ControlLink {
         cell: &Cell,
         node: &Node<ipc::Service>,
         iterations: u32,
+        first_iterations: Vec<u32>,
         mode: Mode,
     ) -> Result<Self, SuperviseError> {
         let control = cell
@@ -49,6 +51,7 @@ impl ControlLink {
             bells,
             seq: 0,
             iterations,
+            first_iterations,
             mode,
             seen: BTreeMap::new(),
         })
@@ -76,6 +79,11 @@ impl ControlLink {
             run,
             controller,
             iterations: self.iterations,
+            first_iteration: self
+                .first_iterations
+                .get(controller as usize)
+                .copied()
+                .unwrap_or(1),
             mode: self.mode,
             ..Control::default()
         };

@@ -39,7 +39,13 @@ pub(crate) fn run(
         }
     }
     let node = cell.node("deltacell-supervisor")?;
-    let link = ControlLink::open(&cell, &node, plan.iterations, plan.mode)?;
+    let link = ControlLink::open(
+        &cell,
+        &node,
+        plan.iterations,
+        plan.first_iterations.clone(),
+        plan.mode,
+    )?;
     let interrupted = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(sig, Arc::clone(&interrupted))
@@ -176,7 +182,14 @@ impl Session<'_> {
         let timing = scenario.timing;
         let name = &scenario.controllers[controller as usize].name;
         self.link.send(ControlKind::Start, run, controller, "")?;
-        let total = u64::from(plan.iterations) * scenario.references.len() as u64;
+        let first = plan
+            .first_iterations
+            .get(controller as usize)
+            .copied()
+            .unwrap_or(1)
+            .max(1);
+        let total = u64::from((plan.iterations + 1).saturating_sub(first))
+            * scenario.references.len() as u64;
         let realtime = plan.mode == Mode::Realtime;
         let mut health = Health::new(RunShape {
             mode: plan.mode,
