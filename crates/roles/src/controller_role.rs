@@ -3,7 +3,6 @@
 //! `Command n`.
 
 use deltacell_config::{Scenario, WaitStrategy};
-use deltacell_control::memory_file::MemoryKeeper;
 use deltacell_control::{AnyController, Controller, JointState};
 use deltacell_msgs::{
     Command, Control, Mode, PlantState, Role, RoleState, Setpoint, Stamp, StopCause, StopKind,
@@ -20,6 +19,7 @@ use iceoryx2::prelude::PortFactory as _;
 use iceoryx2::prelude::ipc;
 use iceoryx2::sample_mut_uninit::SampleMutUninit;
 
+use crate::memory_writer::MemoryWriter;
 use deltacell_runtime::RoleError;
 use deltacell_runtime::context::{Interrupt, RoleContext, SPIN_CHECKS, Waker, wake};
 use deltacell_runtime::lateness::Schedule;
@@ -49,11 +49,22 @@ pub fn run(mut ctx: RoleContext, scenario: &Scenario, fault: Fault) -> Result<()
         let Some(mut r) = begin_run(&mut ctx, scenario, &mut ports, &start) else {
             continue;
         };
-        let end = loop {
+        let mut end = loop {
             if let Some(end) = r.step(&mut ctx, &mut ports, fault)? {
                 break end;
             }
         };
+        // The memory file whole before the run is reported over.
+        if let Some(keeper) = &mut r.keeper
+            && let Err(e) = keeper.finish()
+            && end == Ended::As(RoleState::Finished)
+        {
+            ctx.status.set_stop(
+                StopCause::own(StopKind::Writing, r.next),
+                &format!("memory: {e}"),
+            );
+            end = Ended::As(RoleState::SafeStop);
+        }
         if end == Ended::Shutdown {
             return shutdown(ctx);
         }
@@ -159,10 +170,13 @@ fn begin_run(
         }
         Err(e) => return refuse(ctx, &e),
     }
-    let keeper = spec
-        .memory
-        .as_deref()
-        .map(|path| MemoryKeeper::new(scenario.memory_identity(spec), path));
+    let keeper = match spec.memory.as_deref() {
+        Some(path) => match MemoryWriter::start(scenario.memory_identity(spec), path) {
+            Ok(w) => Some(w),
+            Err(e) => return refuse(ctx, &format!("memory writer thread: {e}")),
+        },
+        None => None,
+    };
     ctx.status.run = start.run;
     ctx.status.done = 0;
     ctx.status.clear_stop();
@@ -211,7 +225,7 @@ struct Run {
     run: u32,
     controller: AnyController,
     /// Writes the learning memory at each iteration's end (`memory = "FILE"`).
-    keeper: Option<MemoryKeeper>,
+    keeper: Option<MemoryWriter>,
     /// The iteration the controller is in.
     iteration: u32,
     n_samples: u64,
@@ -316,8 +330,8 @@ impl Run {
             && let Some(keeper) = &mut self.keeper
             && let Err(e) = keeper.keep(&self.controller, self.iteration)
         {
-            // The iteration boundary: the last sample's command is out, the
-            // next state is a period away.
+            // The iteration boundary: the last sample's command is out; the
+            // writer thread writes while the next iteration runs.
             ctx.status.set_stop(
                 StopCause::own(StopKind::Writing, cycle),
                 &format!("iteration {}: memory {e}", self.iteration),

@@ -6,5 +6,6 @@
 pub mod controller_role;
 mod join;
 pub mod logger_role;
+mod memory_writer;
 mod run_files;
 pub mod trajectory_role;
