@@ -37,6 +37,27 @@ impl LearningMemory {
         }
     }
 
+    /// Samples recorded in the current iteration (at its end: all it reached).
+    pub(crate) fn recorded(&self) -> usize {
+        self.current_len
+    }
+
+    /// Every slot, as the last iteration left it.
+    pub(crate) fn slots(&self) -> &[Slot] {
+        &self.slots
+    }
+
+    /// Takes over stored `slots` as the iteration just completed, which
+    /// recorded `recorded` samples (the next [`LearningMemory::begin_iteration`]
+    /// learns from it). Capacities match (checked against the identity's sample
+    /// count when the file was loaded).
+    pub(crate) fn restore(&mut self, slots: &[Slot], recorded: usize) {
+        let n = self.slots.len().min(slots.len());
+        self.slots[..n].copy_from_slice(&slots[..n]);
+        self.previous_len = 0;
+        self.current_len = recorded.min(n);
+    }
+
     /// Rolls over to the next iteration.
     pub(crate) fn begin_iteration(&mut self) {
         self.previous_len = self.current_len;

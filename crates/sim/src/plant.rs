@@ -183,6 +183,22 @@ impl Plant {
         };
     }
 
+    /// Draws the disturbance as iterations `1..first` of `samples` samples each
+    /// would have: a run resumed at iteration `first` (from a learning memory)
+    /// then draws what a run from iteration 1 draws there.
+    pub fn skip_iterations_before(&mut self, first: u32, samples: usize) {
+        let per_iteration = match self.config.disturbance.draw {
+            Draw::PerIteration => 1,
+            // One at the iteration's start, one per period after sample 0.
+            Draw::PerSample => samples.max(1),
+        };
+        for _ in 1..first {
+            for _ in 0..per_iteration {
+                self.rho = uniform01(&mut self.rng);
+            }
+        }
+    }
+
     /// The state at the current sample.
     #[must_use]
     pub fn state(&self) -> &Measurement {
@@ -284,6 +300,11 @@ pub fn check_command(command: &Vector3<f64>, limit: f64) -> Result<(), PlantErro
 pub trait PlantModel {
     /// Starts iteration `k` at (q0, q̇0).
     fn begin_iteration(&mut self, k: u32, q0: Vector3<f64>, qd0: Vector3<f64>);
+    /// The run starts at iteration `first` of `samples` samples: a model with a
+    /// random disturbance draws it as iterations `1..first` would have.
+    fn resume_at(&mut self, first: u32, samples: usize) {
+        let _ = (first, samples);
+    }
     /// The state at the current sample.
     fn state(&self) -> &Measurement;
     /// Applies a command over one period.
@@ -327,6 +348,9 @@ pub fn period_times<M: PlantModel + ?Sized>(
 }
 
 impl PlantModel for Plant {
+    fn resume_at(&mut self, first: u32, samples: usize) {
+        self.skip_iterations_before(first, samples);
+    }
     fn begin_iteration(&mut self, k: u32, q0: Vector3<f64>, qd0: Vector3<f64>) {
         Plant::begin_iteration(self, k, q0, qd0);
     }
