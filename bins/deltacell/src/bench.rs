@@ -11,9 +11,9 @@ use crate::{Failure, print_out};
 /// Flags of `deltacell bench`.
 #[derive(Debug, Args)]
 pub(crate) struct BenchArgs {
-    /// The short plan: 400 round trips per case, 2 s timer probes and 1.6 s realtime
-    /// runs, done within a minute (the full plan: 6000, 20 s and 16 s, within 10
-    /// minutes).
+    /// The short plan: 400 round trips per case, 2 s timer probes, 1.6 s realtime
+    /// runs and 3 s ddsperf runs, about 100 s here (the full plan: 6000, 20 s, 16 s
+    /// and 6 s, about 11 minutes).
     #[arg(long)]
     quick: bool,
     /// Also write the report as JSON to this file.

@@ -6,8 +6,9 @@ use std::path::PathBuf;
 /// What to run.
 #[derive(Debug, Clone)]
 pub struct BenchOptions {
-    /// The short plan (within 60 s: 2 s timer probes, 1.6 s realtime runs) instead
-    /// of the full one (within 10 min: 20 s probes, 16 s realtime runs).
+    /// The short plan (about 100 s here: 2 s timer probes, 1.6 s realtime runs, 3 s
+    /// ddsperf runs) instead of the full one (about 11 min: 20 s probes, 16 s
+    /// realtime runs, 6 s ddsperf runs).
     pub quick: bool,
     /// Round trips per case, rounded up to whole 200-sample cell iterations
     /// (default: 400 quick, 6000 full; busy-polling on one core costs ~8 ms each).
