@@ -46,15 +46,7 @@ pub(super) fn legend_row<DB: DrawingBackend>(
     entries: &[(String, Rgb, bool)],
 ) -> DrawResult<DB> {
     let font = title_font(14);
-    let widths: Vec<i32> = entries
-        .iter()
-        .map(|(label, _, _)| {
-            area.estimate_text_size(label, &font)
-                .map_or(8 * label.chars().count() as i32, |(w, _)| {
-                    i32::try_from(w).unwrap_or(0)
-                })
-        })
-        .collect();
+    let widths = label_widths(area, &font, entries);
     let (w, h) = area.dim_in_pixel();
     let (line, gap, space) = (26, 8, 28);
     let total: i32 = widths.iter().map(|t| line + gap + t).sum::<i32>()
@@ -120,4 +112,22 @@ pub(super) fn run_line(run: &Run) -> String {
         s.seed,
         s.period_ms()
     )
+}
+
+/// The width (px) of each legend entry's label in `font` (an estimate of 8 px a
+/// character where the font cannot measure it).
+pub(super) fn label_widths<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    font: &TextStyle<'_>,
+    entries: &[(String, Rgb, bool)],
+) -> Vec<i32> {
+    entries
+        .iter()
+        .map(|(label, _, _)| {
+            area.estimate_text_size(label, font)
+                .map_or(8 * label.chars().count() as i32, |(w, _)| {
+                    i32::try_from(w).unwrap_or(0)
+                })
+        })
+        .collect()
 }

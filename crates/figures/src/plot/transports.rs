@@ -11,7 +11,7 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::backend::{Paint, draw_file};
-use super::frame::{DrawResult, note, titled};
+use super::frame::{DrawResult, label_widths, note, titled};
 use super::options::{Figure, Format};
 use super::style::{FONT, GREY, Rgb, fonts, tick, title_font};
 use crate::FigureError;
@@ -329,15 +329,7 @@ fn swatches<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>) -> DrawResult<DB>
         entries.push((format!("{p}: p99 (light, behind)"), color, false));
     }
     let (sw, gap, space) = (22, 8, 30);
-    let widths: Vec<i32> = entries
-        .iter()
-        .map(|(label, _, _)| {
-            area.estimate_text_size(label, &font)
-                .map_or(8 * label.chars().count() as i32, |(w, _)| {
-                    i32::try_from(w).unwrap_or(0)
-                })
-        })
-        .collect();
+    let widths = label_widths(area, &font, &entries);
     let (w, h) = area.dim_in_pixel();
     let total: i32 = widths.iter().map(|t| sw + gap + t + space).sum::<i32>() - space;
     let mut x = ((i32::try_from(w).unwrap_or(0) - total) / 2).max(4);
