@@ -429,10 +429,12 @@ fn a_period_too_short_for_the_substeps_is_refused_before_any_cycle() {
 fn a_realtime_run_measures_period_jitter_and_records_what_was_granted() {
     let _turn = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
+    // What it measures and records, not the safety stop: the last command is held
+    // through a late controller (its misses are still counted, below).
     let cfg = cell_config(
         dir.path(),
         &unique("rt_granted"),
-        "[process.plant]\npriority = 80\nmlockall = true\n",
+        "[process.plant]\npriority = 80\nmlockall = true\n\n[timing]\nhold_cycles = 1000000\nwatchdog_ms = 60000.0\n",
     );
     let (mut sup, out) = start(dir.path(), &cfg, 1);
     assert_eq!(sup.wait(), Some(0), "{}", sup.text());
