@@ -388,7 +388,9 @@ pub(crate) fn resumes(
     specs
         .iter()
         .map(|spec| {
-            let resume = scenario.resume(spec).map_err(Failure::Input)?;
+            let resume = scenario
+                .resume(spec)
+                .map_err(|e| Failure::Input(e.to_string()))?;
             if let Some(path) = &spec.memory {
                 match &resume.stored {
                     Some(s) => eprintln!(

@@ -31,5 +31,5 @@ pub use deltacell_runtime::{
 pub use scenario::{
     AuxiliarySpec, ConfigError, ControllerGains, ControllerSpec, DEFAULT_LEASE_MS, DEFAULT_SITE,
     FleetSpec, MAX_IPC_DIR_LEN, MAX_ITERATIONS, MAX_SETPOINT_LEAD, ModelErrorScope, Resume,
-    Scenario, is_tcp_endpoint,
+    ResumeError, Scenario, is_tcp_endpoint,
 };

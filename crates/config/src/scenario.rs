@@ -32,7 +32,7 @@ pub use cell::{MAX_IPC_DIR_LEN, MAX_ITERATIONS};
 pub use check::ConfigError;
 pub use controller::{ControllerGains, ControllerSpec};
 pub use fleet::{DEFAULT_LEASE_MS, DEFAULT_SITE, FleetSpec, is_tcp_endpoint};
-pub use memory::Resume;
+pub use memory::{Resume, ResumeError};
 pub use plant::ModelErrorScope;
 pub use process::AuxiliarySpec;
 pub use timing::MAX_SETPOINT_LEAD;

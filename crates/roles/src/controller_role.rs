@@ -168,7 +168,7 @@ fn begin_run(
                 ),
             );
         }
-        Err(e) => return refuse(ctx, &e),
+        Err(e) => return refuse(ctx, &e.to_string()),
     }
     let keeper = match spec.memory.as_deref() {
         Some(path) => match MemoryWriter::start(scenario.memory_identity(spec), path) {

@@ -5,10 +5,38 @@
 use std::path::Path;
 
 use deltacell_control::memory_file::{self, hash_values};
-use deltacell_control::{MemoryIdentity, StoredMemory};
+use deltacell_control::{MemoryError, MemoryIdentity, StoredMemory};
 use deltacell_trajectory::Transit;
 
 use super::{ControllerSpec, Scenario};
+
+/// Why a controller's run cannot start from its memory file (one line).
+#[derive(Debug, thiserror::Error)]
+pub enum ResumeError {
+    /// The file is unreadable, malformed or learned on something else.
+    #[error("controller {controller}: memory {cause}")]
+    Memory {
+        /// The controller's name.
+        controller: String,
+        /// What is wrong with the file.
+        cause: MemoryError,
+    },
+    /// The file is at `cell.iterations` already.
+    #[error(
+        "controller {controller}: memory {} is at iteration {at} already and cell.iterations = {iterations}: nothing left to run (raise cell.iterations, or delete the file to start from zero)",
+        file.display()
+    )]
+    NothingLeft {
+        /// The controller's name.
+        controller: String,
+        /// The memory file.
+        file: std::path::PathBuf,
+        /// The iteration it ends at.
+        at: u32,
+        /// `cell.iterations`.
+        iterations: u32,
+    },
+}
 
 /// Where a controller's run starts: from zero, or from its memory file.
 #[derive(Debug, Clone)]
@@ -65,24 +93,27 @@ impl Scenario {
     /// # Errors
     /// One line: the file unreadable, malformed, learned on something else, or
     /// already at the last iteration (`cell.iterations`).
-    pub fn resume(&self, spec: &ControllerSpec) -> Result<Resume, String> {
+    pub fn resume(&self, spec: &ControllerSpec) -> Result<Resume, ResumeError> {
         let Some(path) = &spec.memory else {
             return Ok(Resume {
                 stored: None,
                 first: 1,
             });
         };
-        let stored = memory_file::load(path, &self.memory_identity(spec))
-            .map_err(|e| format!("controller {}: memory {e}", spec.name))?;
+        let stored = memory_file::load(path, &self.memory_identity(spec)).map_err(|cause| {
+            ResumeError::Memory {
+                controller: spec.name.clone(),
+                cause,
+            }
+        })?;
         let first = stored.as_ref().map_or(1, |s| s.k.saturating_add(1));
         if first > self.iterations {
-            return Err(format!(
-                "controller {}: memory {} is at iteration {} already and cell.iterations = {}: nothing left to run (raise cell.iterations, or delete the file to start from zero)",
-                spec.name,
-                Path::new(path).display(),
-                first - 1,
-                self.iterations
-            ));
+            return Err(ResumeError::NothingLeft {
+                controller: spec.name.clone(),
+                file: Path::new(path).to_path_buf(),
+                at: first - 1,
+                iterations: self.iterations,
+            });
         }
         Ok(Resume { stored, first })
     }
