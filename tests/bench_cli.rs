@@ -61,15 +61,7 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
             }
             for placement in ["one core", "one per core"] {
                 for load in ["idle", "load on cpu 1"] {
-                    let r = rows
-                        .iter()
-                        .find(|r| {
-                            r["transport"] == transport
-                                && r["wait"] == wait
-                                && r["placement"] == placement
-                                && r["load"] == load
-                        })
-                        .unwrap_or_else(|| panic!("no row {transport}/{wait}/{placement}/{load}"));
+                    let r = pingpong_row(rows, transport, wait, placement, load);
                     assert!(r["error"].is_null(), "{r}");
                     assert_eq!(r["count"], 200, "{r}");
                     assert_ordered(r, r);
@@ -372,6 +364,24 @@ fn quick_bench_reports_every_case_with_percentiles_ratios_and_goals() {
 }
 
 /// p50 ≤ p99 ≤ p99.9 ≤ max in the summary `s` (of row `r`).
+/// The ping-pong row of `transport` in that wait, placement and load.
+fn pingpong_row<'a>(
+    rows: &'a [serde_json::Value],
+    transport: &str,
+    wait: &str,
+    placement: &str,
+    load: &str,
+) -> &'a serde_json::Value {
+    rows.iter()
+        .find(|r| {
+            r["transport"] == transport
+                && r["wait"] == wait
+                && r["placement"] == placement
+                && r["load"] == load
+        })
+        .unwrap_or_else(|| panic!("no row {transport}/{wait}/{placement}/{load}"))
+}
+
 /// The stacks a user would pick instead, event-driven, in every placement and
 /// load: with numbers from a run where their tool is there (`ddsperf` on PATH,
 /// `deltacell-fleet` beside the binary, as `cargo test --workspace` builds it),
@@ -412,15 +422,7 @@ fn assert_other_stacks(rows: &[serde_json::Value]) {
     for (transport, present, missing, install) in stacks {
         for placement in ["one core", "one per core"] {
             for load in ["idle", "load on cpu 1"] {
-                let r = rows
-                    .iter()
-                    .find(|r| {
-                        r["transport"] == transport
-                            && r["wait"] == "event"
-                            && r["placement"] == placement
-                            && r["load"] == load
-                    })
-                    .unwrap_or_else(|| panic!("no row {transport}/{placement}/{load}"));
+                let r = pingpong_row(rows, transport, "event", placement, load);
                 if !present {
                     let e = r["error"].as_str().unwrap_or_else(|| panic!("{r}"));
                     assert!(e.contains(missing) && e.contains(install), "{r}");

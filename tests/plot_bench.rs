@@ -9,7 +9,7 @@ mod common;
 use std::path::Path;
 use std::process::Output;
 
-use common::{run, sim, stderr};
+use common::{assert_bad_input, run, sim, stderr};
 use serde_json::{Value, json};
 
 fn stdout(o: &Output) -> String {
@@ -73,15 +73,6 @@ fn report() -> Value {
         "floor": {"cycles": 600, "plant_period_ns": 900, "hand_off_ns": 20000, "error": null},
         "goals": [{"goal": "g", "measured": "m", "met": true}],
     })
-}
-
-/// A bad-input failure: exit 2 and one line on stderr that contains `needle`.
-fn assert_bad_input(o: &Output, needle: &str) {
-    let err = stderr(o);
-    assert_eq!(o.status.code(), Some(2), "{err}");
-    assert_eq!(err.lines().count(), 1, "one line: {err}");
-    assert!(err.starts_with("deltacell: error: "), "{err}");
-    assert!(err.contains(needle), "{needle:?} not in: {err}");
 }
 
 #[test]

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::Output;
 
 use common::cell::{cell_config, cell_config_from, unique};
-use common::{config, exe, run, run_config, sim, stderr};
+use common::{assert_bad_input, config, exe, run, run_config, sim, stderr};
 
 const PNG_MAGIC: &[u8] = b"\x89PNG\r\n\x1a\n";
 
@@ -70,15 +70,6 @@ fn report(dir: &Path, run_dir: &Path, extra: &[&str]) -> Output {
     let mut args = vec!["report", path_str(run_dir)];
     args.extend_from_slice(extra);
     run(dir, &args)
-}
-
-/// A bad-input failure: exit 2 and one line on stderr that contains `needle`.
-fn assert_bad_input(o: &Output, needle: &str) {
-    let err = stderr(o);
-    assert_eq!(o.status.code(), Some(2), "{err}");
-    assert_eq!(err.lines().count(), 1, "one line: {err}");
-    assert!(err.starts_with("deltacell: error: "), "{err}");
-    assert!(err.contains(needle), "{needle:?} not in: {err}");
 }
 
 #[test]

@@ -162,3 +162,12 @@ pub fn rmse(summary: &serde_json::Value, name: &str, k: usize, axis: &str) -> f6
     assert_eq!(it["k"].as_u64(), Some(k as u64));
     it["rmse_mm"][axis].as_f64().unwrap()
 }
+
+/// A bad-input failure: exit 2 and one line on stderr that contains `needle`.
+pub fn assert_bad_input(o: &Output, needle: &str) {
+    let err = stderr(o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(err.lines().count(), 1, "one line: {err}");
+    assert!(err.starts_with("deltacell: error: "), "{err}");
+    assert!(err.contains(needle), "{needle:?} not in: {err}");
+}
