@@ -6,6 +6,7 @@ mod chaos;
 mod fit;
 mod fleet;
 mod gains;
+mod operate;
 mod plot;
 mod replay;
 mod report;
@@ -90,6 +91,17 @@ enum Command {
     /// identical to the bit, or (with --set or another build) the difference per
     /// controller and iteration.
     Replay(replay::ReplayArgs),
+    /// Change keys of a running cell (gains, μ, the robust term, the
+    /// disturbance, the payload, the traced iterations) from its next
+    /// iteration on; a model-based ILC's gains are checked against the theorem.
+    Set(operate::SetArgs),
+    /// Hand a running cell to another of its config's controllers at the next
+    /// iteration.
+    Switch(operate::SwitchArgs),
+    /// End a running cell's iteration and hold the robot at the path's start.
+    Hold(operate::HoldArgs),
+    /// Go on after a hold, at the next iteration.
+    Resume(operate::HoldArgs),
 }
 
 /// How a subcommand failed, and so the exit code.
@@ -144,6 +156,10 @@ fn main() -> ExitCode {
         Command::Fit(args) => fit::run(&args),
         Command::Fleet(args) => fleet::run(&args),
         Command::Replay(args) => replay::run(&args),
+        Command::Set(args) => operate::set(&args),
+        Command::Switch(args) => operate::switch(&args),
+        Command::Hold(args) => operate::hold(&args),
+        Command::Resume(args) => operate::resume(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -438,6 +438,7 @@ fn summary(scenario: &Scenario, results: Vec<ControllerResult>) -> Summary {
         controllers: results,
         record_ends: None,
         settings: scenario.settings.iter().map(ToString::to_string).collect(),
+        changes: Vec::new(),
     }
 }
 

@@ -159,6 +159,13 @@ pub trait Device {
         qd0: &Vector3<f64>,
     ) -> Result<Joints, DeviceFault>;
 
+    /// An operator's revision of the scenario (`deltacell set`) for the run about
+    /// to be enabled: a simulated robot takes its disturbance and payload; a
+    /// real one has none to take and ignores it.
+    fn revise(&mut self, scenario: &deltacell_config::Scenario) {
+        let _ = scenario;
+    }
+
     /// The run starts at iteration `first` of `samples` samples (a controller
     /// resumed from its learning memory): a simulated robot draws its
     /// disturbance as if iterations `1..first` had run. A real one ignores it.

@@ -15,6 +15,8 @@ const STEP_PROBES: usize = 400;
 pub struct ModelDevice<M: PlantModel> {
     name: &'static str,
     build: Box<dyn Fn() -> M>,
+    /// How a scenario builds the model: an operator's revision rebuilds it.
+    of_scenario: fn(&Scenario) -> Box<dyn Fn() -> M>,
     model: M,
     substeps: u32,
 }
@@ -30,9 +32,12 @@ impl SimDevice {
     #[must_use]
     pub fn sim(robot: DeltaParams, plant: PlantConfig) -> Self {
         let substeps = plant.substeps;
-        ModelDevice::new("simulated Delta", substeps, move || {
-            Plant::new(robot, plant.clone())
-        })
+        ModelDevice::new(
+            "simulated Delta",
+            substeps,
+            sim_builder(robot, plant),
+            |s| sim_builder(s.robot, s.plant.clone()),
+        )
     }
 
     /// The simulated Delta of `scenario`.
@@ -46,25 +51,42 @@ impl IdealDevice {
     /// The ideal robot following `scenario`'s references.
     #[must_use]
     pub fn of(scenario: &Scenario) -> Self {
-        let refs: Vec<_> = scenario
-            .references
-            .as_slice()
-            .iter()
-            .map(|r| (r.q, r.qd))
-            .collect();
-        let plant = scenario.plant.clone();
-        ModelDevice::new("ideal robot", plant.substeps, move || {
-            IdealPlant::new(refs.clone(), &plant)
-        })
+        ModelDevice::new(
+            "ideal robot",
+            scenario.plant.substeps,
+            ideal_builder(scenario),
+            ideal_builder,
+        )
     }
 }
 
+fn sim_builder(robot: DeltaParams, plant: PlantConfig) -> Box<dyn Fn() -> Plant> {
+    Box::new(move || Plant::new(robot, plant.clone()))
+}
+
+fn ideal_builder(scenario: &Scenario) -> Box<dyn Fn() -> IdealPlant> {
+    let refs: Vec<_> = scenario
+        .references
+        .as_slice()
+        .iter()
+        .map(|r| (r.q, r.qd))
+        .collect();
+    let plant = scenario.plant.clone();
+    Box::new(move || IdealPlant::new(refs.clone(), &plant))
+}
+
 impl<M: PlantModel> ModelDevice<M> {
-    fn new(name: &'static str, substeps: u32, build: impl Fn() -> M + 'static) -> Self {
+    fn new(
+        name: &'static str,
+        substeps: u32,
+        build: Box<dyn Fn() -> M>,
+        of_scenario: fn(&Scenario) -> Box<dyn Fn() -> M>,
+    ) -> Self {
         let model = build();
         Self {
             name,
-            build: Box::new(build),
+            build,
+            of_scenario,
             model,
             substeps,
         }
@@ -103,6 +125,10 @@ impl<M: PlantModel> Device for ModelDevice<M> {
                 ns as f64 * 1e-3
             ),
         }
+    }
+
+    fn revise(&mut self, scenario: &Scenario) {
+        self.build = (self.of_scenario)(scenario);
     }
 
     fn enable(&mut self, _realtime: bool) -> Result<(), DeviceFault> {

@@ -73,6 +73,18 @@ pub fn run(
     let cost = device.cycle_cost();
     ctx.wait_connected(|| plant.connected())?;
     while let Some(start) = ctx.next_start()? {
+        // An operator's revision (the disturbance, the payload): the device
+        // takes it before it is enabled for the run.
+        match scenario.for_run(&mut ctx, &start) {
+            Ok(revised) => device.revise(&revised),
+            Err(why) => {
+                ctx.status.run = start.run;
+                ctx.status
+                    .set_stop(stop_cause(StopKind::DeviceFault, Blame::Nobody, 0), &why);
+                ctx.report(RoleState::SafeStop);
+                continue;
+            }
+        }
         let Some(mut r) = plant.begin_run(&mut ctx, device, &start, &cost)? else {
             continue;
         };
@@ -194,6 +206,7 @@ impl Plant {
         ctx.status.cycle = 0;
         ctx.status.done = 0;
         ctx.status.published = 0;
+        ctx.status.ends_after = 0;
         let lateness = Lateness::new(&self.timing, self.h_ns);
         show(&mut ctx.status, &lateness);
         ctx.status.clear_stop();
@@ -219,6 +232,7 @@ impl Plant {
             realtime,
             iterations: start.iterations,
             first: start.first(),
+            hold: start.is_hold(),
             schedule: Schedule {
                 t0_ns,
                 h_ns: self.h_ns,
@@ -267,13 +281,26 @@ impl Plant {
         Ok(())
     }
 
-    /// Every cycle of the run, iteration by iteration, each homed first.
+    /// Every cycle of the run, iteration by iteration, each homed first; a hold's
+    /// at the path's start (iteration 0) until its `Cut`. An operator's change
+    /// (a `Cut`) ends the run after the iteration in progress, which the plant
+    /// names in its status for every other role to end there too.
     fn cycles(
         &self,
         ctx: &mut RoleContext,
         device: &mut dyn Device,
         r: &mut Run,
     ) -> Result<(), Halt> {
+        if r.hold {
+            let mut joints = match device.begin_iteration(0, &self.q0, &self.qd0) {
+                Ok(j) => j,
+                Err(e) => return Err(halt(fault(device, &e, r.n, 0, 0))),
+            };
+            while ctx.cut.is_none() {
+                self.cycle(ctx, device, r, (0, 0), &mut joints)?;
+            }
+            return Ok(());
+        }
         device.resume_at(r.first, self.n_samples);
         for k in r.first..=r.iterations {
             let mut joints = match device.begin_iteration(k, &self.q0, &self.qd0) {
@@ -283,6 +310,15 @@ impl Plant {
             r.unknown = false;
             for i in 0..self.n_samples {
                 self.cycle(ctx, device, r, (k, i), &mut joints)?;
+                if ctx.cut == Some(0) {
+                    // The iteration in progress is the run's last: said at once.
+                    ctx.cut = Some(k);
+                    ctx.status.ends_after = k;
+                    ctx.report(RoleState::Running);
+                }
+            }
+            if ctx.cut.is_some_and(|last| last > 0 && k >= last) {
+                return Ok(());
             }
         }
         Ok(())
@@ -601,6 +637,8 @@ struct Run {
     iterations: u32,
     /// The first iteration (1 unless the controller resumed from its memory).
     first: u32,
+    /// A hold (`deltacell hold`): cycles without iteration until a `Cut`.
+    hold: bool,
     schedule: Schedule,
     /// Time-triggered peers poll on the schedule: nobody notifies them.
     notify_controller: bool,

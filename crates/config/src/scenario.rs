@@ -90,6 +90,10 @@ pub struct Scenario {
     /// The `--set` settings applied over the file, in order (empty: the file as
     /// it is). A role started for this scenario is given them too.
     pub settings: Vec<Setting>,
+    /// The file's text as it was read, so that an operator's change in a
+    /// running cell ([`Scenario::revised`]) applies over what the session
+    /// began with, not over a file edited since (`None`: built from a table).
+    pub source: Option<std::sync::Arc<str>>,
 }
 
 impl Scenario {
@@ -133,16 +137,19 @@ impl Scenario {
         text: &str,
         settings: &[Setting],
     ) -> Result<Self, ConfigError> {
-        if settings.is_empty() {
+        let mut scenario = if settings.is_empty() {
             // The text itself, so that an error can name its line.
-            return validate(path, parse(path, text)?);
-        }
-        let doc = text.parse::<toml::Table>().map_err(|e| ConfigError {
-            file: path.to_path_buf(),
-            key: None,
-            detail: format!("not valid TOML: {}", one_line(e.message())),
-        })?;
-        Self::from_table(path, doc, settings)
+            validate(path, parse(path, text)?)?
+        } else {
+            let doc = text.parse::<toml::Table>().map_err(|e| ConfigError {
+                file: path.to_path_buf(),
+                key: None,
+                detail: format!("not valid TOML: {}", one_line(e.message())),
+            })?;
+            Self::from_table(path, doc, settings)?
+        };
+        scenario.source = Some(text.into());
+        Ok(scenario)
     }
 
     /// Validates the config table `doc` (a file read as a table, see
@@ -387,5 +394,6 @@ fn validate(path: &Path, f: raw::File) -> Result<Scenario, ConfigError> {
         mcap: f.output.mcap,
         record_queue: f.output.record_queue,
         settings: Vec::new(),
+        source: None,
     })
 }

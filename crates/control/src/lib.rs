@@ -134,6 +134,22 @@ impl AnyController {
             .is_some()
     }
 
+    /// Takes over what `from` has learned (the same kind of controller, other
+    /// gains: an operator's change between iterations): the next
+    /// [`Controller::begin_iteration`] learns from it as `from` would have. A
+    /// PID learns nothing; a controller of another kind is left as it is.
+    pub fn carry_learning(&mut self, from: &mut AnyController) {
+        match (self, from) {
+            (Self::MbIlc(to), Self::MbIlc(from)) => {
+                std::mem::swap(&mut to.memory, &mut from.memory)
+            }
+            (Self::PdIlc(to), Self::PdIlc(from)) => {
+                std::mem::swap(&mut to.memory, &mut from.memory)
+            }
+            _ => {}
+        }
+    }
+
     /// Takes over `stored` as the iteration just completed: the next
     /// [`Controller::begin_iteration`] learns from it. A PID ignores it.
     pub fn restore_memory(&mut self, stored: &StoredMemory) {

@@ -117,7 +117,10 @@ impl CellStatus {
     pub fn apply(&mut self, event: &Progress, samples: u64) {
         self.events_seen += 1;
         match event {
-            Progress::Started { .. } | Progress::Note { .. } | Progress::RunHealth { .. } => {}
+            Progress::Started { .. }
+            | Progress::Note { .. }
+            | Progress::RunHealth { .. }
+            | Progress::Change { .. } => {}
             Progress::Ready { .. } => self.state = RunState::Running,
             Progress::Iteration {
                 controller,

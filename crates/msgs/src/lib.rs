@@ -16,7 +16,7 @@ pub use error::__private;
 pub use error::{AccessError, CellError};
 pub use names::{Cell, Qos, SampleTopic, Topic, topic};
 pub use samples::{
-    Applied, Blame, Command, Control, ControlKind, DETAIL_LEN, LinkEvents, Mode, PlantState, Role,
-    RoleState, SKIPPED_DEVICE, SKIPPED_FIRST, SKIPPED_MORE, Setpoint, Stamp, Status, StopCause,
-    StopKind,
+    Applied, Blame, ChangeKind, Command, Control, ControlKind, DETAIL_LEN, LinkEvents, Mode,
+    Parameters, PlantState, Role, RoleState, SETTINGS_LEN, SKIPPED_DEVICE, SKIPPED_FIRST,
+    SKIPPED_MORE, Setpoint, Stamp, Status, StopCause, StopKind,
 };

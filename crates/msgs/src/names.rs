@@ -23,6 +23,8 @@ pub enum Topic {
     Status,
     /// [`crate::Control`], supervisor → every role.
     Control,
+    /// [`crate::Parameters`], supervisor → every role: an operator's change.
+    Parameters,
 }
 
 impl Topic {
@@ -34,6 +36,7 @@ impl Topic {
             Self::Applied => "plant/applied",
             Self::Status => "status",
             Self::Control => "supervisor/control",
+            Self::Parameters => "supervisor/parameters",
         }
     }
 }
@@ -85,7 +88,7 @@ impl<T> SampleTopic<T> {
 /// The cell's topics, each with its sample type.
 pub mod topic {
     use super::{SampleTopic, Topic};
-    use crate::{Applied, Command, Control, PlantState, Setpoint, Status};
+    use crate::{Applied, Command, Control, Parameters, PlantState, Setpoint, Status};
 
     /// `plant/state`: [`PlantState`], plant → controller, trajectory, logger.
     pub const STATE: SampleTopic<PlantState> = SampleTopic::of(Topic::State);
@@ -99,6 +102,8 @@ pub mod topic {
     pub const STATUS: SampleTopic<Status> = SampleTopic::of(Topic::Status);
     /// `supervisor/control`: [`Control`], supervisor → every role.
     pub const CONTROL: SampleTopic<Control> = SampleTopic::of(Topic::Control);
+    /// `supervisor/parameters`: [`Parameters`], supervisor → every role.
+    pub const PARAMETERS: SampleTopic<Parameters> = SampleTopic::of(Topic::Parameters);
 }
 
 /// One cell's view of the wire: its name, iceoryx2 config (own root path and
@@ -586,7 +591,7 @@ impl Cell {
                 subscribers: 4,
                 buffer: 256,
             },
-            Topic::Control => Qos {
+            Topic::Control | Topic::Parameters => Qos {
                 publishers: 1,
                 subscribers: 6,
                 buffer: 16,

@@ -211,6 +211,12 @@ pub enum ControlKind {
     SafeStop,
     /// Exit the process.
     Shutdown,
+    /// End run `run` at an iteration boundary, after iteration `iterations`
+    /// (0: the plant picks the one in progress and says which in its status,
+    /// [`Status::ends_after`]); a hold run ends at once. What comes next is
+    /// another `Start` (an operator's change: `deltacell set`, `switch`, `hold`,
+    /// `resume`).
+    Cut,
 }
 
 /// A supervisor request.
@@ -233,8 +239,19 @@ pub struct Control {
     /// How the run paces its cycles.
     pub mode: Mode,
     /// The run's first iteration (0 or 1: from the first; more: a controller
-    /// resumed from its learning memory).
+    /// resumed from its learning memory, or a run that continues a cut one).
     pub first_iteration: u32,
+    /// `Start`: the revision of the operator's settings in force (0: the config
+    /// as the session began; else the [`Parameters`] of that revision).
+    pub revision: u32,
+    /// `Start`: 1 if the run continues the cell's own controllers (a cut run's
+    /// law goes on learning where it was; a switched-to one that ran before in
+    /// this session goes on from where it left), 0 for a fresh start.
+    pub carry: u32,
+    /// `Start`: 1 for a hold (`deltacell hold`): no iterations; the trajectory
+    /// holds the path's start, the controller commands it, the plant's clock
+    /// runs, until a `Cut`.
+    pub hold: u32,
     /// Why (for `Stop` and `SafeStop`), UTF-8, zero-padded.
     pub detail: [u8; DETAIL_LEN],
 }
@@ -250,6 +267,9 @@ impl Default for Control {
             iterations: 0,
             mode: Mode::Lockstep,
             first_iteration: 0,
+            revision: 0,
+            carry: 0,
+            hold: 0,
             detail: [0; DETAIL_LEN],
         }
     }
@@ -262,36 +282,39 @@ impl Control {
         self.first_iteration.max(1)
     }
 
-    /// The run's cycles: iterations `first()..=iterations` of `n_samples` each.
+    /// The run's cycles: iterations `first()..=iterations` of `n_samples` each
+    /// (a hold: without end, until its `Cut`).
     #[must_use]
     pub fn cycles(&self, n_samples: u64) -> u64 {
+        if self.is_hold() {
+            return u64::MAX;
+        }
         u64::from((self.iterations + 1).saturating_sub(self.first())) * n_samples
+    }
+
+    /// A hold run (`hold = 1`).
+    #[must_use]
+    pub fn is_hold(&self) -> bool {
+        self.hold != 0
+    }
+
+    /// The cycles of this run when cut after iteration `last` (never more than
+    /// it has).
+    #[must_use]
+    pub fn cycles_to(&self, last: u32, n_samples: u64) -> u64 {
+        (u64::from((last + 1).saturating_sub(self.first())) * n_samples).min(self.cycles(n_samples))
     }
 
     /// Sets `detail` from text, truncated at a character boundary.
     pub fn set_detail(&mut self, text: &str) {
-        set_text(&mut self.detail, text);
+        put_text(&mut self.detail, text);
     }
 
     /// `detail` as text.
     #[must_use]
     pub fn detail(&self) -> String {
-        get_text(&self.detail)
+        text_of(&self.detail)
     }
-}
-
-fn set_text(buf: &mut [u8; DETAIL_LEN], text: &str) {
-    *buf = [0; DETAIL_LEN];
-    let mut end = text.len().min(DETAIL_LEN);
-    while !text.is_char_boundary(end) {
-        end -= 1;
-    }
-    buf[..end].copy_from_slice(&text.as_bytes()[..end]);
-}
-
-fn get_text(buf: &[u8; DETAIL_LEN]) -> String {
-    let end = buf.iter().position(|b| *b == 0).unwrap_or(DETAIL_LEN);
-    String::from_utf8_lossy(&buf[..end]).into_owned()
 }
 
 /// Where a role is in its life.
@@ -464,6 +487,9 @@ pub struct Status {
     /// requested, −2 refused, −3 `auto` declined (the host's CPU quota), −4
     /// `auto` without the supervisor's probe.
     pub granted_awake: i32,
+    /// Plant: the last iteration of a run it was asked to cut (`Cut` with 0):
+    /// the one it was in; 0 while not cut.
+    pub ends_after: u32,
     /// RMSE x of `last_iteration` (mm).
     pub last_rmse_x_mm: f64,
     /// RMSE z of `last_iteration` (mm).
@@ -497,6 +523,7 @@ impl Default for Status {
             granted_fifo: -1,
             granted_mlock: -1,
             granted_awake: -1,
+            ends_after: 0,
             last_rmse_x_mm: 0.0,
             last_rmse_z_mm: 0.0,
             cause: StopCause::default(),
@@ -520,22 +547,133 @@ impl Status {
 
     /// Sets `detail` from text, truncated at a character boundary.
     pub fn set_detail(&mut self, text: &str) {
-        self.detail = [0; DETAIL_LEN];
-        let mut end = text.len().min(DETAIL_LEN);
-        while !text.is_char_boundary(end) {
-            end -= 1;
-        }
-        self.detail[..end].copy_from_slice(&text.as_bytes()[..end]);
+        put_text(&mut self.detail, text);
     }
 
     /// `detail` as text.
     #[must_use]
     pub fn detail(&self) -> String {
-        let end = self
-            .detail
-            .iter()
-            .position(|b| *b == 0)
-            .unwrap_or(DETAIL_LEN);
-        String::from_utf8_lossy(&self.detail[..end]).into_owned()
+        text_of(&self.detail)
     }
+}
+
+/// What an operator's change is (`deltacell set`, `switch`, `hold`, `resume`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+pub enum ChangeKind {
+    /// New values of keys that may change in a running cell.
+    #[default]
+    Set,
+    /// Another `[[controller]]` of the config takes over.
+    Switch,
+    /// The robot held at the path's start.
+    Hold,
+    /// The iterations go on after a hold.
+    Resume,
+}
+
+impl ChangeKind {
+    /// As the commands and the records spell it.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Set => "set",
+            Self::Switch => "switch",
+            Self::Hold => "hold",
+            Self::Resume => "resume",
+        }
+    }
+}
+
+/// Length of [`Parameters::settings`].
+pub const SETTINGS_LEN: usize = 2048;
+
+/// An operator's change, as the supervisor published it before the run it
+/// takes effect in (`supervisor/parameters`): revision `revision` of the
+/// cell's settings. Every role reads the settings of the revision its `Start`
+/// names; the logger records each one in `run.mcap`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+pub struct Parameters {
+    /// Increases with every change (the revision too, but a hold's is kept).
+    pub seq: u64,
+    /// CLOCK_MONOTONIC at publication (ns).
+    pub time_ns: u64,
+    /// The revision of the settings, from 1 (0: the config as it began).
+    pub revision: u32,
+    /// What the change was.
+    pub kind: ChangeKind,
+    /// The first iteration it is in force in.
+    pub from_iteration: u32,
+    /// The controller (config index) in force from then.
+    pub controller: u32,
+    /// 1 if a model-based ILC gain was set past the theorem's check (`--unchecked`).
+    pub unchecked: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// The change as the operator gave it (`controller.mbilc.kp=601`, `mbilc`),
+    /// UTF-8, zero-padded.
+    pub change: [u8; DETAIL_LEN],
+    /// Every operator's setting in force, one `KEY=VALUE` a line, UTF-8,
+    /// zero-padded: what a role applies over the config (after its `--set`).
+    pub settings: [u8; SETTINGS_LEN],
+}
+
+impl Default for Parameters {
+    fn default() -> Self {
+        Self {
+            seq: 0,
+            time_ns: 0,
+            revision: 0,
+            kind: ChangeKind::Set,
+            from_iteration: 0,
+            controller: 0,
+            unchecked: 0,
+            reserved: 0,
+            change: [0; DETAIL_LEN],
+            settings: [0; SETTINGS_LEN],
+        }
+    }
+}
+
+impl Parameters {
+    /// `change` as text.
+    #[must_use]
+    pub fn change(&self) -> String {
+        text_of(&self.change)
+    }
+
+    /// `settings` as text.
+    #[must_use]
+    pub fn settings(&self) -> String {
+        text_of(&self.settings)
+    }
+
+    /// Sets `change`, truncated at a character boundary.
+    pub fn set_change(&mut self, text: &str) {
+        put_text(&mut self.change, text);
+    }
+
+    /// Sets `settings`; `false` (and nothing set) if they do not fit.
+    pub fn set_settings(&mut self, text: &str) -> bool {
+        if text.len() > SETTINGS_LEN {
+            return false;
+        }
+        put_text(&mut self.settings, text);
+        true
+    }
+}
+
+fn put_text(buf: &mut [u8], text: &str) {
+    buf.fill(0);
+    let mut end = text.len().min(buf.len());
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    buf[..end].copy_from_slice(&text.as_bytes()[..end]);
+}
+
+fn text_of(buf: &[u8]) -> String {
+    let end = buf.iter().position(|b| *b == 0).unwrap_or(buf.len());
+    String::from_utf8_lossy(&buf[..end]).into_owned()
 }

@@ -46,6 +46,11 @@ pub const FILE_NAME: &str = "run.mcap";
 /// the writer puts it there, [`recover`] cuts a lost file back to the last one.
 pub const ITERATION_MARK: &str = "deltacell.iteration";
 
+/// Name of the metadata record of an operator's change to a running cell
+/// (`deltacell set`, `switch`, `hold`, `resume`): its revision, kind, change,
+/// first iteration, controller and settings, as `summary.json`'s `changes`.
+pub const CHANGE_RECORD: &str = "deltacell.change";
+
 /// The recorded topics, in channel order: the cell's service names' topic part.
 pub const TOPICS: [&str; 5] = [
     "plant/state",

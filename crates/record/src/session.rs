@@ -75,6 +75,7 @@ enum Item {
     Applied(Applied),
     Status(Box<Status>),
     EndIteration(u32),
+    Change(BTreeMap<String, String>),
     EndRun {
         cycles_recorded: u64,
         failure: Option<String>,
@@ -196,6 +197,7 @@ fn write_all(
                 Ok(())
             }
             Item::EndIteration(k) => rec.end_iteration(k),
+            Item::Change(fields) => rec.change(fields),
             Item::EndRun {
                 cycles_recorded,
                 failure,
@@ -367,6 +369,24 @@ impl Session {
     /// Records an `Applied`.
     pub fn applied(&mut self, s: &Applied) {
         self.send(Item::Applied(*s));
+    }
+
+    /// Records an operator's change (a [`crate::CHANGE_RECORD`] metadata record);
+    /// nothing before the file is begun.
+    pub fn change(&mut self, change: &deltacell_run_folder::Change) {
+        let fields = BTreeMap::from([
+            ("revision".to_string(), change.revision.to_string()),
+            ("kind".to_string(), change.kind.clone()),
+            ("change".to_string(), change.change.clone()),
+            (
+                "from_iteration".to_string(),
+                change.from_iteration.to_string(),
+            ),
+            ("controller".to_string(), change.controller.clone()),
+            ("unchecked".to_string(), change.unchecked.to_string()),
+            ("settings".to_string(), change.settings.join("\n")),
+        ]);
+        self.send(Item::Change(fields));
     }
 
     /// Records a `Status`.

@@ -651,6 +651,21 @@ impl<W: Write> Recorder<W> {
         self.check()
     }
 
+    /// An operator's change to the running cell: a [`CHANGE_RECORD`] metadata
+    /// record, between the runs it came between.
+    ///
+    /// # Errors
+    /// The first error so far, or this record's.
+    pub fn change(&mut self, fields: BTreeMap<String, String>) -> io::Result<()> {
+        self.check()?;
+        self.encoder.close_chunk();
+        self.encoder
+            .pieces
+            .push(Piece::Metadata(crate::CHANGE_RECORD, fields));
+        self.drain();
+        self.check()
+    }
+
     /// The run ends ([`Encoder::end_run`]).
     ///
     /// # Errors

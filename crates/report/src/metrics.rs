@@ -95,6 +95,8 @@ impl Recorder {
             samples: m.n,
             skipped_samples: m.skipped,
             diverged: false,
+            revision: 0,
+            held_s: 0.0,
         };
         self.iterations.push(out);
         Some(out)

@@ -45,8 +45,11 @@ const SETPOINT_SLOTS: usize = 2 * deltacell_config::MAX_SETPOINT_LEAD as usize;
 /// Setup errors (iceoryx2, peers not connecting).
 pub fn run(mut ctx: RoleContext, scenario: &Scenario, fault: Fault) -> Result<(), RoleError> {
     let mut ports = Ports::open(&mut ctx)?;
+    // Each controller's law as its last run left it: a cut run's law goes on in
+    // the next (an operator's change), a switched-to one from where it left.
+    let mut laws: Vec<Option<AnyController>> = vec![None; scenario.controllers.len()];
     while let Some(start) = ctx.next_start()? {
-        let Some(mut r) = begin_run(&mut ctx, scenario, &mut ports, &start) else {
+        let Some(mut r) = begin_run(&mut ctx, scenario, &mut laws, &mut ports, &start) else {
             continue;
         };
         let mut end = loop {
@@ -64,6 +67,9 @@ pub fn run(mut ctx: RoleContext, scenario: &Scenario, fault: Fault) -> Result<()
                 &format!("memory: {e}"),
             );
             end = Ended::As(RoleState::SafeStop);
+        }
+        if let Some(index) = r.law {
+            laws[index] = Some(r.controller);
         }
         if end == Ended::Shutdown {
             return shutdown(ctx);
@@ -131,14 +137,21 @@ enum Ended {
     Shutdown,
 }
 
-/// A run's start: its controller built, the status reset; `None` (reported in
-/// safe stop) if the config has no such controller.
+/// A run's start: its controller built (or carried on, [`Control::carry`]),
+/// over the operator's settings of its revision, the status reset; `None`
+/// (reported in safe stop) if the config has no such controller.
 fn begin_run(
     ctx: &mut RoleContext,
-    scenario: &Scenario,
+    base: &Scenario,
+    laws: &mut [Option<AnyController>],
     ports: &mut Ports,
     start: &Control,
 ) -> Option<Run> {
+    let revised = match base.for_run(ctx, start) {
+        Ok(s) => s,
+        Err(why) => return refuse(ctx, &why),
+    };
+    let scenario = revised.as_ref();
     let Some(spec) = scenario.controllers.get(start.controller as usize) else {
         ctx.status.set_stop(
             StopCause::own(StopKind::NoController, 0),
@@ -147,35 +160,55 @@ fn begin_run(
         ctx.report(RoleState::SafeStop);
         return None;
     };
-    let mut controller = scenario.build_controller(spec);
-    // A learning memory: taken over (the supervisor checked it and starts the
-    // run after it), and kept at every iteration's end.
-    let resumed = scenario.resume(spec).map(|r| {
-        if let Some(stored) = &r.stored {
-            controller.restore_memory(stored);
+    let index = start.controller as usize;
+    let (controller, keeper) = if start.is_hold() {
+        // The hold: the robot kept at the path's start by a PID with the
+        // nominal gravity; the cell's laws wait, untouched, for the resume.
+        (scenario.hold_controller(), None)
+    } else {
+        let mut controller = scenario.build_controller(spec);
+        let carried = match laws[index].as_mut() {
+            Some(old) if start.carry != 0 => {
+                controller.carry_learning(old);
+                true
+            }
+            _ => false,
+        };
+        if !carried {
+            // A learning memory: taken over (the supervisor checked it and
+            // starts the run after it), and kept at every iteration's end.
+            let resumed = scenario.resume(spec).map(|r| {
+                if let Some(stored) = &r.stored {
+                    controller.restore_memory(stored);
+                }
+                r.first
+            });
+            match resumed {
+                // A switched-to controller starts from its memory wherever the
+                // cell is.
+                Ok(first)
+                    if first == start.first() || spec.memory.is_none() || start.carry != 0 => {}
+                Ok(first) => {
+                    return refuse(
+                        ctx,
+                        &format!(
+                            "controller {}: its memory starts at iteration {first}, the run at {}",
+                            spec.name,
+                            start.first()
+                        ),
+                    );
+                }
+                Err(e) => return refuse(ctx, &e.to_string()),
+            }
         }
-        r.first
-    });
-    match resumed {
-        Ok(first) if first == start.first() || spec.memory.is_none() => {}
-        Ok(first) => {
-            return refuse(
-                ctx,
-                &format!(
-                    "controller {}: its memory starts at iteration {first}, the run at {}",
-                    spec.name,
-                    start.first()
-                ),
-            );
-        }
-        Err(e) => return refuse(ctx, &e.to_string()),
-    }
-    let keeper = match spec.memory.as_deref() {
-        Some(path) => match MemoryWriter::start(scenario.memory_identity(spec), path) {
-            Ok(w) => Some(w),
-            Err(e) => return refuse(ctx, &format!("memory writer thread: {e}")),
-        },
-        None => None,
+        let keeper = match spec.memory.as_deref() {
+            Some(path) => match MemoryWriter::start(scenario.memory_identity(spec), path) {
+                Ok(w) => Some(w),
+                Err(e) => return refuse(ctx, &format!("memory writer thread: {e}")),
+            },
+            None => None,
+        };
+        (controller, keeper)
     };
     ctx.status.run = start.run;
     ctx.status.done = 0;
@@ -186,6 +219,8 @@ fn begin_run(
     let realtime = start.mode == Mode::Realtime;
     Some(Run {
         run: start.run,
+        start: *start,
+        law: (!start.is_hold()).then_some(index),
         controller,
         keeper,
         iteration: 0,
@@ -223,6 +258,10 @@ fn refuse(ctx: &mut RoleContext, why: &str) -> Option<Run> {
 /// One run's state, from its start to its end.
 struct Run {
     run: u32,
+    /// The run's `Start`.
+    start: Control,
+    /// Which of the cell's laws this run's is (`None`: a hold's).
+    law: Option<usize>,
     controller: AnyController,
     /// Writes the learning memory at each iteration's end (`memory = "FILE"`).
     keeper: Option<MemoryWriter>,
@@ -411,6 +450,20 @@ impl Run {
         Ok(end)
     }
 
+    /// A `Cut` of the run: a hold ends now; otherwise the run ends after the
+    /// iteration it names (the plant named it first), at once if every cycle of
+    /// it is answered.
+    fn cut(&mut self, ctx: &RoleContext) -> Option<Ended> {
+        let last = ctx.cut?;
+        if self.start.is_hold() {
+            return Some(Ended::As(RoleState::Finished));
+        }
+        if last > 0 {
+            self.total = self.start.cycles_to(last, self.n_samples);
+        }
+        (self.next >= self.total).then_some(Ended::As(RoleState::Finished))
+    }
+
     /// Nothing to answer: control and heartbeat, then sleep, spin or poll as the
     /// wait strategy and the schedule say. `Some` when a control ends the run.
     fn wait(
@@ -436,6 +489,9 @@ impl Run {
                     return Ok(Some(Ended::Shutdown));
                 }
                 return Ok(Some(Ended::As(i.end_state())));
+            }
+            if let Some(end) = self.cut(ctx) {
+                return Ok(Some(end));
             }
             ctx.heartbeat();
         }

@@ -9,8 +9,8 @@ use std::time::Duration;
 
 use deltacell_model::Delta;
 use deltacell_msgs::{
-    Applied, Command, Control, Mode, PlantState, Role, RoleState, SKIPPED_FIRST, SKIPPED_MORE,
-    Setpoint, Stamp, Status, StopCause, StopKind, topic,
+    Applied, Command, Control, Mode, Parameters, PlantState, Role, RoleState, SKIPPED_FIRST,
+    SKIPPED_MORE, Setpoint, Stamp, Status, StopCause, StopKind, topic,
 };
 use deltacell_report::Recorder;
 use deltacell_run_folder::{
@@ -227,6 +227,11 @@ struct Logger {
     total_lost: u64,
     /// The first error writing the files: what the logger exits with.
     write_error: Option<String>,
+    /// The controller (config index) whose results the files hold last: a run
+    /// that carries it on (an operator's change) adds to them.
+    last_controller: Option<u32>,
+    /// How long the cell was held (s), for the next iteration's row.
+    held_s: f64,
 }
 
 /// One run's recording: its controller, the recorder, the join and the counts.
@@ -246,6 +251,8 @@ struct Recording {
     trace_written: usize,
     /// The iteration samples are being recorded for, until committed.
     open: Option<u32>,
+    /// When the run began (CLOCK_MONOTONIC, ns): a hold's length.
+    began_ns: u64,
 }
 
 impl Recording {
@@ -325,6 +332,8 @@ impl Logger {
             roles: BTreeMap::new(),
             total_lost: 0,
             write_error: None,
+            last_controller: None,
+            held_s: 0.0,
         })
     }
 
@@ -333,6 +342,32 @@ impl Logger {
     /// cannot be written (any more)): reported in safe stop at once.
     fn begin_run(&mut self, ctx: &mut RoleContext, start: &Control) -> Option<Recording> {
         let run = start.run;
+        // The operator's changes since the last run, on record before it.
+        match ctx.take_changes() {
+            Ok(changes) => {
+                for p in changes {
+                    self.change(&p);
+                }
+            }
+            Err(e) => {
+                ctx.status.run = run;
+                let why = format!("operator's changes: {e}");
+                ctx.status
+                    .set_stop(StopCause::own(StopKind::Writing, 0), &why);
+                ctx.report(RoleState::SafeStop);
+                return None;
+            }
+        }
+        let traced = match self.scenario.for_run(ctx, start) {
+            Ok(s) => s.traced_for(start.iterations),
+            Err(why) => {
+                ctx.status.run = run;
+                ctx.status
+                    .set_stop(StopCause::own(StopKind::NoController, 0), &why);
+                ctx.report(RoleState::SafeStop);
+                return None;
+            }
+        };
         let controllers = &self.scenario.controllers;
         let Some(spec) = controllers.get(start.controller as usize).cloned() else {
             ctx.status.run = run;
@@ -357,10 +392,21 @@ impl Logger {
                 .map(ToString::to_string)
                 .collect(),
         };
-        let began = self
-            .files
-            .begin_controller(header, &spec.name, spec.kind())
-            .and_then(|()| self.mcap.begin_run(&self.out, &self.scenario, start, &spec));
+        // A hold has no iterations and no controller of the config: it adds no
+        // results and nothing to run.mcap (its cycles are counted, its timing
+        // kept in latency.json). A run that carries on the controller whose
+        // results the files hold last adds to them.
+        let continues = start.carry != 0 && self.last_controller == Some(start.controller);
+        let began = if start.is_hold() {
+            Ok(())
+        } else if continues {
+            self.mcap.begin_run(&self.out, &self.scenario, start, &spec)
+        } else {
+            self.last_controller = Some(start.controller);
+            self.files
+                .begin_controller(header, &spec.name, spec.kind())
+                .and_then(|()| self.mcap.begin_run(&self.out, &self.scenario, start, &spec))
+        };
         if let Err(why) = written(&mut self.write_error, began) {
             // summary.json says why, if it can still be written.
             let _ = self.files.end_controller(Some(why.clone()));
@@ -370,7 +416,7 @@ impl Logger {
             ctx.report(RoleState::SafeStop);
             return None;
         }
-        let rec = self.recording(start, spec);
+        let rec = self.recording(start, spec, &traced);
         ctx.status.run = run;
         ctx.status.cycle = 0;
         ctx.status.done = 0;
@@ -379,14 +425,14 @@ impl Logger {
         Some(rec)
     }
 
-    fn recording(&self, start: &Control, spec: ControllerSpec) -> Recording {
+    fn recording(&self, start: &Control, spec: ControllerSpec, traced: &[u32]) -> Recording {
         let n_samples = self.scenario.references.len();
         Recording {
             start: *start,
             spec,
             recorder: Recorder::new(
                 Delta::new(self.scenario.robot),
-                &self.scenario.traced_for(start.iterations),
+                traced,
                 start.iterations,
                 n_samples,
             ),
@@ -397,7 +443,30 @@ impl Logger {
             recorded: 0,
             trace_written: 0,
             open: None,
+            began_ns: deltacell_runtime::monotonic_ns(),
         }
+    }
+
+    /// An operator's change: listed in `summary.json` and a `deltacell.change`
+    /// metadata record of `run.mcap`.
+    fn change(&mut self, p: &Parameters) {
+        let controller = self
+            .scenario
+            .controllers
+            .get(p.controller as usize)
+            .map_or_else(|| p.controller.to_string(), |c| c.name.clone());
+        let change = deltacell_run_folder::Change {
+            revision: p.revision,
+            kind: p.kind.name().to_string(),
+            change: p.change(),
+            from_iteration: p.from_iteration,
+            controller,
+            unchecked: p.unchecked != 0,
+            settings: p.settings().lines().map(str::to_string).collect(),
+        };
+        self.mcap.change(&change);
+        let r = self.files.change(change);
+        let _ = written(&mut self.write_error, r);
     }
 
     /// Passes over the subscriptions until the run ends.
@@ -469,6 +538,23 @@ impl Logger {
             self.drain(ctx, subs, rec)?;
             return Err(Halt::End(End::interrupted(&interrupt)));
         }
+        // An operator's change: a hold ends now (what came is counted); a run
+        // after the iteration the plant named.
+        match ctx.cut {
+            Some(_) if rec.start.is_hold() => {
+                self.drain(ctx, subs, rec)?;
+                return Err(Halt::End(End::finished()));
+            }
+            Some(last) if last > 0 => {
+                rec.total = rec
+                    .start
+                    .cycles_to(last, self.scenario.references.len() as u64);
+                if rec.recorded >= rec.total {
+                    return Err(Halt::End(End::finished()));
+                }
+            }
+            _ => {}
+        }
         ctx.heartbeat();
         Ok(got)
     }
@@ -513,6 +599,9 @@ impl Logger {
         take: usize,
     ) -> Result<usize, LoggerError> {
         let (mcap, join, run) = (&mut self.mcap, &mut rec.join, rec.start.run);
+        // A hold's cycles are counted and timed, not recorded (no run of a
+        // controller to replay them by).
+        let record = !rec.start.is_hold();
         // Applied torques first: whatever a taken Applied n says happened was
         // published before it (setpoint n, state n, command n), so this pass
         // takes it too and an iteration the join closes has all its samples in
@@ -524,7 +613,9 @@ impl Logger {
             |s| s.stamp,
             &mut rec.seq[3],
             |s| {
-                mcap.applied(s);
+                if record {
+                    mcap.applied(s);
+                }
                 join.applied(*s);
             },
         )?;
@@ -536,7 +627,9 @@ impl Logger {
             |s| s.stamp,
             &mut rec.seq[2],
             |s| {
-                mcap.command(s);
+                if record {
+                    mcap.command(s);
+                }
                 compute.record(s.compute_ns);
             },
         )?;
@@ -547,7 +640,9 @@ impl Logger {
             |s| s.stamp,
             &mut rec.seq[0],
             |s| {
-                mcap.state(s);
+                if record {
+                    mcap.state(s);
+                }
                 join.state(*s);
             },
         )?;
@@ -558,7 +653,9 @@ impl Logger {
             |s| s.stamp,
             &mut rec.seq[1],
             |s| {
-                mcap.setpoint(s);
+                if record {
+                    mcap.setpoint(s);
+                }
                 join.setpoint(*s);
             },
         )?;
@@ -600,6 +697,15 @@ impl Logger {
         let c = st.stamp.cycle;
         let k = st.stamp.iteration;
         let i = st.stamp.sample as usize;
+        if rec.start.is_hold() {
+            // A hold's cycle: timed and shown, no iteration to measure.
+            if let Some(l) = &self.live_view {
+                l.cycle(st, sp, ap);
+            }
+            rec.timing.account(st, sp, ap, rec.realtime());
+            rec.recorded = c + 1;
+            return Ok(());
+        }
         // Samples of the open iteration's end were lost (the logger fell behind
         // in realtime): it is committed with the samples it has.
         if let Some(o) = rec.open.filter(|o| *o != k) {
@@ -649,9 +755,9 @@ impl Logger {
         let committed = commit(
             k,
             &mut rec.recorder,
-            &self.files,
-            &mut self.mcap,
+            (&self.files, &mut self.mcap),
             &mut rec.trace_written,
+            (rec.start.revision, std::mem::take(&mut self.held_s)),
         );
         committed_as(&mut self.write_error, ctx, committed, k).map_err(write_failed)
     }
@@ -660,6 +766,9 @@ impl Logger {
     /// into `latency.json`, and its end reported (a write error here makes it a
     /// safe stop; the first reason stays the one reported).
     fn end_run(&mut self, ctx: &mut RoleContext, mut rec: Recording, end: End) {
+        if rec.start.is_hold() {
+            self.held_s += (deltacell_runtime::monotonic_ns() - rec.began_ns) as f64 * 1e-9;
+        }
         let lost: u64 = rec.seq.iter().map(|s| s.lost).sum();
         self.total_lost += lost;
         ctx.status.lost = self.total_lost;
@@ -861,13 +970,15 @@ const STATUS_ROOM: usize = 512;
 fn commit(
     k: u32,
     recorder: &mut Recorder,
-    w: &RunFiles,
-    mcap: &mut deltacell_record::Session,
+    (w, mcap): (&RunFiles, &mut deltacell_record::Session),
     trace_written: &mut usize,
+    (revision, held_s): (u32, f64),
 ) -> std::io::Result<Option<deltacell_run_folder::IterationMetrics>> {
-    let Some(m) = recorder.end_iteration(k) else {
+    let Some(mut m) = recorder.end_iteration(k) else {
         return Ok(None);
     };
+    m.revision = revision;
+    m.held_s = held_s;
     let rows = &recorder.trace()[*trace_written..];
     // The record's end of the iteration first; the files commit it after.
     let mark = mcap.end_iteration(k)?;

@@ -21,7 +21,7 @@ use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::thread::JoinHandle;
 
 use deltacell_record::{FirstError, RecordMark};
-use deltacell_run_folder::{IterationMetrics, RunHeader, RunWriter, TraceRow};
+use deltacell_run_folder::{Change, IterationMetrics, RunHeader, RunWriter, TraceRow};
 
 /// Operations queued at most: a commit per iteration (a traced one holds its 800
 /// rows, ~100 KB), more than a session has.
@@ -37,6 +37,8 @@ enum Op {
     Iteration(IterationMetrics, Vec<TraceRow>, Option<RecordMark>),
     /// The controller's end; answers once it (and all before it) is written.
     End(Option<String>, SyncSender<()>),
+    /// An operator's change, listed in the summary.
+    Change(Box<Change>),
 }
 
 /// The run files of a logger's session, written off its loop.
@@ -75,6 +77,10 @@ fn serve(dir: &Path, rx: &Receiver<Op>, fault: &FirstError) {
                     None => Ok(()),
                 }
             }
+            Op::Change(c) => match writer.as_mut() {
+                Some(w) => w.change(*c),
+                None => Ok(()),
+            },
             Op::End(failure, done) => {
                 let r = writer
                     .as_mut()
@@ -159,6 +165,16 @@ impl RunFiles {
     ) -> io::Result<()> {
         self.check()?;
         self.send(Op::Iteration(*m, rows.to_vec(), mark));
+        Ok(())
+    }
+
+    /// An operator's change: into `summary.json` (after the iterations before it).
+    ///
+    /// # Errors
+    /// The first error so far.
+    pub fn change(&self, change: Change) -> io::Result<()> {
+        self.check()?;
+        self.send(Op::Change(Box::new(change)));
         Ok(())
     }
 

@@ -31,29 +31,40 @@ pub fn run(mut ctx: RoleContext, scenario: &Scenario) -> Result<(), RoleError> {
 
     while let Some(start) = ctx.next_start()? {
         let run = start.run;
-        let total = start.cycles(n_samples);
+        let mut total = start.cycles(n_samples);
         let first = start.first();
+        let hold = start.is_hold();
         ctx.status.run = run;
         ctx.status.done = 0;
         ctx.report(RoleState::Running);
         let mut seq = 0u64;
         let mut publish = |n: u64| -> Result<(), RoleError> {
-            let r = &refs.as_slice()[(n % n_samples) as usize];
+            // A hold: the path's start, at rest, without iteration (0).
+            let r = &refs.as_slice()[if hold { 0 } else { (n % n_samples) as usize }];
+            let (iteration, sample, rest) = if hold {
+                (0, 0, true)
+            } else {
+                (
+                    (n / n_samples) as u32 + first,
+                    (n % n_samples) as u32,
+                    false,
+                )
+            };
             seq += 1;
             setpoint_pub.send_copy(Setpoint {
                 stamp: Stamp {
                     cycle: n,
                     seq: seq - 1,
                     time_ns: monotonic_ns(),
-                    iteration: (n / n_samples) as u32 + first,
-                    sample: (n % n_samples) as u32,
+                    iteration,
+                    sample,
                     run,
                     reserved: 0,
                 },
                 t: r.t,
                 q: r.q.into(),
-                qd: r.qd.into(),
-                qdd: r.qdd.into(),
+                qd: if rest { [0.0; 3] } else { r.qd.into() },
+                qdd: if rest { [0.0; 3] } else { r.qdd.into() },
                 x: r.x.into(),
             })?;
             Ok(())
@@ -88,6 +99,13 @@ pub fn run(mut ctx: RoleContext, scenario: &Scenario) -> Result<(), RoleError> {
                     return Ok(());
                 }
                 break 'run i.end_state();
+            }
+            // An operator's change: a hold ends now, a run after the iteration
+            // the plant named (setpoints already out beyond it go unused).
+            match ctx.cut {
+                Some(_) if hold => break 'run RoleState::Finished,
+                Some(last) if last > 0 => total = start.cycles_to(last, n_samples),
+                _ => {}
             }
             ctx.heartbeat();
             ctx.wait_step(waited_from, u64::MAX);

@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use crate::Summary;
 
 /// The format of `summary.json` and `latency.json` this build writes.
-pub const FORMAT: u32 = 2;
+pub const FORMAT: u32 = 3;
 
 /// `summary.json`.
 pub const SUMMARY: &str = "summary.json";
@@ -37,6 +37,10 @@ pub(crate) const TRACE_HEADER: &str =
 
 /// Header of `iterations.csv`.
 pub(crate) const ITERATIONS_HEADER: &str = "controller,kind,k,rmse_x_mm,rmse_y_mm,rmse_z_mm,maxae_x_mm,maxae_y_mm,maxae_z_mm,\
+rmse_q1_rad,rmse_q2_rad,rmse_q3_rad,torque_rms_1_nm,torque_rms_2_nm,torque_rms_3_nm,torque_max_nm,torque_limit_hits,samples,skipped,diverged,revision,held_s";
+
+/// Header of `iterations.csv` in format 2 (no `revision`, `held_s` columns).
+pub(crate) const ITERATIONS_HEADER_2: &str = "controller,kind,k,rmse_x_mm,rmse_y_mm,rmse_z_mm,maxae_x_mm,maxae_y_mm,maxae_z_mm,\
 rmse_q1_rad,rmse_q2_rad,rmse_q3_rad,torque_rms_1_nm,torque_rms_2_nm,torque_rms_3_nm,torque_max_nm,torque_limit_hits,samples,skipped,diverged";
 
 /// Header of `iterations.csv` in format 1 and before (no `diverged` column).
@@ -169,7 +173,10 @@ pub fn iteration_rows(dir: &Path) -> Result<Vec<(String, u32)>, RunFolderError> 
     })?;
     let mut lines = text.lines();
     let header = lines.next();
-    if header != Some(ITERATIONS_HEADER) && header != Some(ITERATIONS_HEADER_1) {
+    if ![ITERATIONS_HEADER, ITERATIONS_HEADER_2, ITERATIONS_HEADER_1]
+        .iter()
+        .any(|h| header == Some(*h))
+    {
         return Err(RunFolderError::Invalid {
             file,
             detail: "not the header of iterations.csv".into(),

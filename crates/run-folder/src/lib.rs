@@ -17,5 +17,5 @@ pub use contract::{
     replace_summary, write_latency,
 };
 pub use rows::{Axes, IterationMetrics, SampleRecord, TraceRow};
-pub use summary::{ControllerResult, METRICS_OVER, Summary};
+pub use summary::{Change, ControllerResult, METRICS_OVER, Summary};
 pub use writer::{Fault, RunHeader, RunWriter, check_output_dir, write_run};

@@ -57,6 +57,24 @@ pub struct IterationMetrics {
     /// controller can be one.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub diverged: bool,
+    /// The revision of the operator's settings it ran under (`deltacell set`,
+    /// `switch`; 0: the config as the session began).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub revision: u32,
+    /// How long the cell was held (`deltacell hold`) right before this
+    /// iteration (s); 0 if it was not.
+    #[serde(default, skip_serializing_if = "is_nothing")]
+    pub held_s: f64,
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref)] // serde's skip_serializing_if signature
+fn is_zero(v: &u32) -> bool {
+    *v == 0
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref)] // serde's skip_serializing_if signature
+fn is_nothing(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl IterationMetrics {
@@ -86,6 +104,8 @@ impl IterationMetrics {
             samples: 100,
             skipped_samples: 0,
             diverged: false,
+            revision: 0,
+            held_s: 0.0,
         }
     }
 }

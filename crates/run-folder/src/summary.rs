@@ -80,6 +80,32 @@ pub struct Summary {
     /// The `--set KEY=VALUE` settings the run applied over `config`, in order.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub settings: Vec<String>,
+    /// The operator's changes to the running cell (`deltacell set`, `switch`,
+    /// `hold`, `resume`), in order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub changes: Vec<Change>,
+}
+
+/// One operator's change to a running cell, as `summary.json` lists it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Change {
+    /// The revision of the settings it made (a hold and a resume keep the one
+    /// in force).
+    pub revision: u32,
+    /// `set`, `switch`, `hold` or `resume`.
+    pub kind: String,
+    /// The change as given (`controller.mbilc.kp=601`, the controller switched to).
+    pub change: String,
+    /// The first iteration it is in force in.
+    pub from_iteration: u32,
+    /// The controller in force from then.
+    pub controller: String,
+    /// A model-based ILC gain set past the theorem's check (`--unchecked`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub unchecked: bool,
+    /// Every operator's setting in force from then.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub settings: Vec<String>,
 }
 
 impl Summary {

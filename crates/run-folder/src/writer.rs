@@ -7,7 +7,7 @@ use std::io::{self, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 use crate::contract::{ITERATIONS_HEADER, TRACE_HEADER};
-use crate::{ControllerResult, IterationMetrics, METRICS_OVER, Summary, TraceRow};
+use crate::{Change, ControllerResult, IterationMetrics, METRICS_OVER, Summary, TraceRow};
 
 /// Makes sure `dir` can take a run's files before anything runs: creates it (and
 /// its parents) and writes and removes a probe file in it.
@@ -274,6 +274,7 @@ impl RunWriter {
                 controllers: Vec::new(),
                 record_ends: None,
                 settings: header.settings,
+                changes: Vec::new(),
             },
             fault: Fault::default(),
             line: String::with_capacity(512),
@@ -338,6 +339,15 @@ impl RunWriter {
             return Err(self.iterations.cut_back(marks.1, e));
         }
         Ok(())
+    }
+
+    /// An operator's change to the running cell: listed in `summary.json`.
+    ///
+    /// # Errors
+    /// An I/O error writing `summary.json`.
+    pub fn change(&mut self, change: Change) -> io::Result<()> {
+        self.summary.changes.push(change);
+        self.write_summary()
     }
 
     /// Closes the current controller, with the reason it stopped early if it did.
@@ -420,7 +430,7 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
 fn iterations_row(s: &mut String, name: &str, kind: &str, m: &IterationMetrics) {
     let _ = writeln!(
         s,
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         name,
         kind,
         m.k,
@@ -440,7 +450,9 @@ fn iterations_row(s: &mut String, name: &str, kind: &str, m: &IterationMetrics) 
         m.torque_limit_hits,
         m.samples,
         m.skipped_samples,
-        u8::from(m.diverged)
+        u8::from(m.diverged),
+        m.revision,
+        m.held_s
     );
 }
 
@@ -613,6 +625,7 @@ mod tests {
             controllers: vec![c],
             record_ends: None,
             settings: Vec::new(),
+            changes: Vec::new(),
         };
         let e = write_run(&d, &summary).unwrap_err();
         assert!(

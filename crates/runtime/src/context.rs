@@ -5,7 +5,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use deltacell_msgs::{Cell, Control, ControlKind, Role, RoleState, Status, topic};
+use deltacell_msgs::{Cell, Control, ControlKind, Parameters, Role, RoleState, Status, topic};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -36,6 +36,14 @@ pub struct RoleContext {
     pub node: Node<ipc::Service>,
     status_pub: Publisher<ipc::Service, Status, ()>,
     control_sub: Subscriber<ipc::Service, Control, ()>,
+    parameters_sub: Subscriber<ipc::Service, Parameters, ()>,
+    /// The newest operator's change received.
+    parameters: Option<Parameters>,
+    /// The logger's: every change received and not yet taken (for the record).
+    changes: Vec<Parameters>,
+    /// A `Cut` of the current run not yet acted on: its `iterations` (0: the
+    /// plant picks). Cleared when a run starts.
+    pub cut: Option<u32>,
     bells: Arc<Bells>,
     /// This role's rings as its last wait saw them.
     seen: std::cell::Cell<u32>,
@@ -86,6 +94,10 @@ impl RoleContext {
             .open(&node, topic::CONTROL)?
             .subscriber_builder()
             .create()?;
+        let parameters_sub = cell
+            .open(&node, topic::PARAMETERS)?
+            .subscriber_builder()
+            .create()?;
         let bells = Arc::new(Bells::open(&cell)?);
         let seen = std::cell::Cell::new(bells.rung(role));
         let terminate = Arc::new(AtomicBool::new(false));
@@ -118,6 +130,10 @@ impl RoleContext {
             node,
             status_pub,
             control_sub,
+            parameters_sub,
+            parameters: None,
+            changes: Vec::new(),
+            cut: None,
             bells,
             seen,
             status,
@@ -268,7 +284,10 @@ impl RoleContext {
         loop {
             if let Some(c) = self.poll_control()? {
                 match c.kind {
-                    ControlKind::Start => return Ok(Some(c)),
+                    ControlKind::Start => {
+                        self.cut = None;
+                        return Ok(Some(c));
+                    }
                     ControlKind::Shutdown => return Ok(None),
                     _ => {}
                 }
@@ -320,13 +339,64 @@ impl RoleContext {
     ///
     /// # Errors
     /// iceoryx2 receive errors.
+    ///
+    /// A `Cut` of this run is no interruption: it is kept in [`Self::cut`] for
+    /// the role to end the run at the boundary it names.
     pub fn interruption(&mut self) -> Result<Option<Interrupt>, RoleError> {
-        Ok(self.poll_control()?.and_then(|c| match c.kind {
+        let Some(c) = self.poll_control()? else {
+            return Ok(None);
+        };
+        Ok(match c.kind {
             ControlKind::Stop => Some(Interrupt::Stop(c.detail())),
             ControlKind::SafeStop => Some(Interrupt::SafeStop(c.detail())),
             ControlKind::Shutdown => Some(Interrupt::Shutdown),
+            ControlKind::Cut => {
+                if c.run == self.status.run {
+                    // A named boundary replaces the plant's "you pick".
+                    self.cut = Some(match self.cut {
+                        Some(k) if c.iterations == 0 => k,
+                        _ => c.iterations,
+                    });
+                }
+                None
+            }
             ControlKind::Start | ControlKind::None => None,
-        }))
+        })
+    }
+
+    /// The settings of operator's revision `revision` (one `KEY=VALUE` a line),
+    /// published by the supervisor before the `Start` that names it; `None` if
+    /// it never came. Called at a run's start, never per cycle.
+    ///
+    /// # Errors
+    /// iceoryx2 receive errors.
+    pub fn settings_of(&mut self, revision: u32) -> Result<Option<String>, RoleError> {
+        self.receive_parameters()?;
+        Ok(self
+            .parameters
+            .filter(|p| p.revision == revision)
+            .map(|p| p.settings()))
+    }
+
+    /// The logger's: every operator's change received since the last call, in
+    /// order (at a run's start, never per cycle).
+    ///
+    /// # Errors
+    /// iceoryx2 receive errors.
+    pub fn take_changes(&mut self) -> Result<Vec<Parameters>, RoleError> {
+        self.receive_parameters()?;
+        Ok(std::mem::take(&mut self.changes))
+    }
+
+    fn receive_parameters(&mut self) -> Result<(), RoleError> {
+        while let Some(p) = self.parameters_sub.receive()? {
+            let p = *p.payload();
+            if self.role == Role::Logger {
+                self.changes.push(p);
+            }
+            self.parameters = Some(p);
+        }
+        Ok(())
     }
 }
 

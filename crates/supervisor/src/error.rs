@@ -11,6 +11,10 @@ pub enum SuperviseError {
     /// The cell's wire: a place this user may not use, or an iceoryx2 call.
     #[error(transparent)]
     Cell(#[from] CellError),
+    /// The cell's control endpoint (`deltacell set`, `switch`, `hold`,
+    /// `resume`) could not be opened.
+    #[error(transparent)]
+    Operate(#[from] deltacell_operate::OperateError),
     /// The cell's wake-up segment could not be opened.
     #[error(transparent)]
     Bells(#[from] deltacell_runtime::BellsError),

@@ -36,6 +36,7 @@ mod findings;
 pub mod health;
 mod launch;
 mod link;
+mod operate;
 mod session;
 mod stop;
 mod trim;

@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use deltacell_msgs::{Cell, Control, ControlKind, Mode, Role, Status, topic};
+use deltacell_msgs::{Cell, Control, ControlKind, Mode, Parameters, Role, Status, topic};
 use deltacell_runtime::{Bells, monotonic_ns};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -18,6 +18,7 @@ pub(crate) const START_LEAD_NS: u64 = 50_000_000;
 /// role last said.
 pub(crate) struct ControlLink {
     control: Publisher<ipc::Service, Control, ()>,
+    parameters: Publisher<ipc::Service, Parameters, ()>,
     status: Subscriber<ipc::Service, Status, ()>,
     bells: Bells,
     seq: u64,
@@ -40,6 +41,10 @@ impl ControlLink {
             .open(node, topic::CONTROL)?
             .publisher_builder()
             .create()?;
+        let parameters = cell
+            .open(node, topic::PARAMETERS)?
+            .publisher_builder()
+            .create()?;
         let status = cell
             .open(node, topic::STATUS)?
             .subscriber_builder()
@@ -47,6 +52,7 @@ impl ControlLink {
         let bells = Bells::open(cell)?;
         Ok(Self {
             control,
+            parameters,
             status,
             bells,
             seq: 0,
@@ -92,6 +98,70 @@ impl ControlLink {
         for r in Role::ALL {
             self.bells.ring(r);
         }
+        Ok(())
+    }
+
+    /// Starts run `run` as `seg` says: its controller from its first iteration,
+    /// the revision of the operator's settings, carried on or fresh, or a hold.
+    pub(crate) fn start(
+        &mut self,
+        run: u32,
+        seg: &crate::operate::Segment,
+    ) -> Result<(), SuperviseError> {
+        self.seq += 1;
+        let c = Control {
+            seq: self.seq,
+            t0_ns: monotonic_ns() + START_LEAD_NS,
+            kind: ControlKind::Start,
+            run,
+            controller: seg.controller,
+            iterations: self.iterations,
+            first_iteration: seg.first,
+            mode: self.mode,
+            revision: seg.revision,
+            carry: u32::from(seg.carry),
+            hold: u32::from(seg.hold),
+            ..Control::default()
+        };
+        self.control.send_copy(c)?;
+        for r in Role::ALL {
+            self.bells.ring(r);
+        }
+        Ok(())
+    }
+
+    /// The first iteration of a planned run of `controller` (later for one
+    /// resumed from its learning memory).
+    pub(crate) fn first_of(&self, controller: u32) -> u32 {
+        self.first_iterations
+            .get(controller as usize)
+            .copied()
+            .unwrap_or(1)
+            .max(1)
+    }
+
+    /// Tells every role to end run `run` after iteration `last` (0: the plant
+    /// picks the one in progress and names it).
+    pub(crate) fn cut(&mut self, run: u32, last: u32) -> Result<(), SuperviseError> {
+        self.seq += 1;
+        self.control.send_copy(Control {
+            seq: self.seq,
+            kind: ControlKind::Cut,
+            run,
+            iterations: last,
+            mode: self.mode,
+            ..Control::default()
+        })?;
+        for r in Role::ALL {
+            self.bells.ring(r);
+        }
+        Ok(())
+    }
+
+    /// Publishes an operator's change for every role (before the run it is in
+    /// force in starts).
+    pub(crate) fn publish_parameters(&mut self, p: Parameters) -> Result<(), SuperviseError> {
+        self.parameters.send_copy(p)?;
         Ok(())
     }
 

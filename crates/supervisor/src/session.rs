@@ -15,6 +15,7 @@ use crate::findings::{Finding, closed_run, left_run, logger_timeout_ns};
 use crate::health::{Health, RunShape};
 use crate::launch::{Launch, Procs, exited, exits, pid_of, shutdown, spawn};
 use crate::link::{ControlLink, START_LEAD_NS};
+use crate::operate::{Operator, Segment};
 use crate::stop::FaultStop;
 use crate::{Ended, Plan, Progress};
 
@@ -39,6 +40,9 @@ pub(crate) fn run(
         }
     }
     let node = cell.node("deltacell-supervisor")?;
+    // The control path (`deltacell set`, …): opened before anything starts, so
+    // that a cell that runs can be operated from its first iteration.
+    let operator = Operator::open(scenario)?;
     let link = ControlLink::open(
         &cell,
         &node,
@@ -59,6 +63,7 @@ pub(crate) fn run(
         link,
         interrupted,
         awake: crate::awake::Awake::default(),
+        operator,
     };
     if !plan.attach {
         session.awake = crate::awake::keep_awake(scenario);
@@ -70,9 +75,25 @@ pub(crate) fn run(
     if let Some(ended) = session.wait_ready(progress)? {
         return Ok(ended);
     }
-    for (run, controller) in plan.controllers.iter().enumerate() {
-        if let Some(ended) = session.watch_run(run as u32, *controller, progress)? {
-            return Ok(ended);
+    // Each planned controller's run, cut into several by the operator's
+    // changes (each change ends a run at an iteration boundary; the next goes on).
+    let mut run = 0u32;
+    for &controller in &plan.controllers {
+        let mut seg = Segment {
+            controller,
+            first: session.link.first_of(controller),
+            carry: false,
+            hold: false,
+            revision: session.operator.revision(),
+        };
+        loop {
+            let ended = session.watch_run(run, &mut seg, progress)?;
+            run += 1;
+            match ended {
+                RunEnd::Ended(ended) => return Ok(ended),
+                RunEnd::Done => break,
+                RunEnd::Continue(next) => seg = next,
+            }
         }
     }
     shutdown(&mut session.procs, &mut session.link, &session.cell);
@@ -90,6 +111,18 @@ struct Session<'a> {
     interrupted: Arc<AtomicBool>,
     /// How the cores are kept awake (held to the session's end).
     awake: crate::awake::Awake,
+    /// The control path: the operator's changes.
+    operator: Operator,
+}
+
+/// How a run ended for the session.
+enum RunEnd {
+    /// The session ended with it (a fault stop, an interruption).
+    Ended(Ended),
+    /// The planned controller's run is complete.
+    Done,
+    /// An operator's change cut it: this run follows.
+    Continue(Segment),
 }
 
 impl Session<'_> {
@@ -170,26 +203,24 @@ impl Session<'_> {
         Ok(None)
     }
 
-    /// Starts run `run` of controller `controller` and watches it to its end.
-    /// `Some` if the session ended with it (a fault stop, an interruption).
+    /// Starts run `run` as `seg` says and watches it to its end, taking the
+    /// operator's changes meanwhile.
     fn watch_run(
         &mut self,
         run: u32,
-        controller: u32,
+        seg: &mut Segment,
         progress: &mut dyn FnMut(Progress),
-    ) -> Result<Option<Ended>, SuperviseError> {
+    ) -> Result<RunEnd, SuperviseError> {
         let (scenario, plan) = (self.scenario, self.plan);
         let timing = scenario.timing;
-        let name = &scenario.controllers[controller as usize].name;
-        self.link.send(ControlKind::Start, run, controller, "")?;
-        let first = plan
-            .first_iterations
-            .get(controller as usize)
-            .copied()
-            .unwrap_or(1)
-            .max(1);
-        let total = u64::from((plan.iterations + 1).saturating_sub(first))
-            * scenario.references.len() as u64;
+        let name = scenario.controllers[seg.controller as usize].name.clone();
+        self.link.start(run, seg)?;
+        let total = if seg.hold {
+            u64::MAX
+        } else {
+            u64::from((plan.iterations + 1).saturating_sub(seg.first))
+                * scenario.references.len() as u64
+        };
         let realtime = plan.mode == Mode::Realtime;
         let mut health = Health::new(RunShape {
             mode: plan.mode,
@@ -203,6 +234,7 @@ impl Session<'_> {
         });
         let mut lag_named = false;
         let mut last_iteration = 0;
+        let mut next: Option<Segment> = None;
         loop {
             self.link.poll()?;
             let found = self.look(run, &mut health, &mut lag_named, progress);
@@ -214,12 +246,17 @@ impl Session<'_> {
                     run,
                     out: (!plan.attach).then_some(plan.out.as_path()),
                 };
-                return Ok(Some(stop.run(found, progress)));
+                return Ok(RunEnd::Ended(stop.run(found, progress)));
+            }
+            if next.is_none() {
+                next = self
+                    .operator
+                    .look(run, seg, plan.iterations, &mut self.link, progress)?;
             }
             if let Some(l) = self.link.status(Role::Logger)
                 && l.run == run
             {
-                if l.last_iteration != last_iteration {
+                if l.last_iteration != last_iteration && !seg.hold {
                     last_iteration = l.last_iteration;
                     let plant = self.link.status(Role::Plant).unwrap_or_default();
                     progress(Progress::Iteration {
@@ -234,21 +271,27 @@ impl Session<'_> {
                     });
                 }
                 if l.state == RoleState::Finished {
-                    progress(run_health(name, &health));
-                    return Ok(None);
+                    if !seg.hold {
+                        progress(run_health(&name, &health));
+                    }
+                    return Ok(match next {
+                        Some(n) => RunEnd::Continue(n),
+                        None => RunEnd::Done,
+                    });
                 }
             }
             if self.interrupted.load(Ordering::Relaxed) {
                 self.link.send(
                     ControlKind::Stop,
                     run,
-                    controller,
+                    seg.controller,
                     "interrupted (SIGINT/SIGTERM)",
                 )?;
                 wait_logger(&mut self.link, run, Duration::from_secs(3));
                 shutdown(&mut self.procs, &mut self.link, &self.cell);
-                return Ok(Some(Ended::Interrupted(format!(
-                    "interrupted during {name}"
+                return Ok(RunEnd::Ended(Ended::Interrupted(format!(
+                    "interrupted during {}",
+                    if seg.hold { "a hold" } else { name.as_str() }
                 ))));
             }
             std::thread::sleep(LOOK);

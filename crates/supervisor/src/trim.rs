@@ -94,6 +94,7 @@ mod tests {
             format: run_folder::FORMAT,
             mode: "lockstep".into(),
             settings: Vec::new(),
+            changes: Vec::new(),
             config: "c.toml".into(),
             cell: "c".into(),
             seed: 1,

@@ -89,6 +89,22 @@ pub enum Progress {
         /// What happened, in words (empty if completed).
         text: String,
     },
+    /// An operator's change to the running cell (`deltacell set`, `switch`,
+    /// `hold`, `resume`), as it was answered.
+    Change {
+        /// `set`, `switch`, `hold` or `resume`.
+        kind: String,
+        /// The change as given.
+        change: String,
+        /// The revision of the settings in force from then.
+        revision: u32,
+        /// The first iteration it is in force in (a hold: the one it ends).
+        from_iteration: u32,
+        /// The controller in force from then.
+        controller: String,
+        /// The answer the operator got.
+        answer: String,
+    },
     /// Anything else worth a line.
     Note {
         /// The line.
@@ -137,6 +153,7 @@ impl Progress {
                 ..
             } => format!("fault found: {text}; stopping the cell"),
             Self::Fault { text, .. } => format!("root cause found: {text}"),
+            Self::Change { answer, .. } => answer.clone(),
             Self::Stopped { outcome, text, .. } if text.is_empty() => format!("stopped: {outcome}"),
             Self::Stopped { outcome, text, .. } => format!("stopped: {outcome}: {text}"),
             Self::Note { text } => text.clone(),

@@ -203,6 +203,7 @@ mod tests {
                 ],
                 record_ends: None,
                 settings: Vec::new(),
+                changes: Vec::new(),
             },
             traces: vec![trace(1), trace(3)],
             latency: Some(Latency {
