@@ -391,6 +391,81 @@ fn a_remote_stop_is_taken_only_on_the_control_endpoint_from_an_authenticated_use
     assert!(done > 0 && done < 500, "{done} iterations");
 }
 
+#[test]
+fn a_remote_change_is_taken_only_on_the_control_endpoint_from_an_authenticated_user() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("users.txt"), "alice:s3cret\n").unwrap();
+    std::fs::write(d.join("right.txt"), "s3cret\n").unwrap();
+    let port = free_port();
+    let control = endpoint(free_port());
+    let name = unique("fleet_operate");
+    let fleet_section = format!(
+        "[fleet]\nsite = \"l1\"\nconnect = [\"{}\"]\nremote_stop = true\nremote_operate = true\ncontrol = [\"{control}\"]\nusers_file = \"users.txt\"\n",
+        endpoint(port)
+    );
+    let cfg = shipped_config("case1-delta-model.toml", d, &name, &fleet_section);
+    let viewer = Viewer::start(port);
+    let (mut cell, out) = start_cell(d, &cfg, 500, &[]);
+    let id = format!("l1/{name}");
+    viewer.wait_for(Duration::from_secs(30), "an iteration", |v| {
+        !v.ks(&id).is_empty()
+    });
+    let right = d.join("right.txt");
+    let as_alice = |args: &[&str]| {
+        let mut all = args.to_vec();
+        all.extend([
+            "--connect",
+            &control,
+            "--user",
+            "alice",
+            "--password-file",
+            right.to_str().unwrap(),
+        ]);
+        fleet(&all)
+    };
+    // Over the line: refused, nothing changed, and where to ask instead.
+    let o = fleet(&["hold", &id, "--connect", &endpoint(port)]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("only on its control endpoint"),
+        "{}",
+        stderr(&o)
+    );
+    // Without credentials the link itself is refused.
+    let o = fleet(&["hold", &id, "--connect", &control]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+
+    // Authenticated on the control endpoint: as `deltacell hold`, `resume`, `set`.
+    let o = as_alice(&["hold", &id]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("held after iteration"));
+    let o = as_alice(&["hold", &id]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("held already"), "{}", stderr(&o));
+    let o = as_alice(&["resume", &id]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = as_alice(&["set", &id, "cell.period_s=0.002"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("cannot change in a running cell"),
+        "{}",
+        stderr(&o)
+    );
+    let o = as_alice(&["stop", &id]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(cell.wait(), Some(0), "{}", cell.text());
+    assert!(cell.text().contains("remote change of"), "{}", cell.text());
+    let kinds: Vec<String> = common::summary(&out)["changes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["kind"].as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(kinds, ["hold", "resume"]);
+    assert_nothing_lost(&out);
+}
+
 /// Two network namespaces joined by a veth pair, removed on drop.
 struct Namespaces {
     names: [String; 2],

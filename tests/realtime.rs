@@ -180,7 +180,7 @@ fn a_stalled_plant_is_an_overrun_counted_and_marked_and_the_run_goes_on() {
         csv.lines()
             .next()
             .unwrap()
-            .ends_with(",samples,skipped,diverged")
+            .contains(",samples,skipped,diverged,")
     );
 }
 

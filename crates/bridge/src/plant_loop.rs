@@ -79,8 +79,10 @@ pub fn run(
             Ok(revised) => device.revise(&revised),
             Err(why) => {
                 ctx.status.run = start.run;
-                ctx.status
-                    .set_stop(stop_cause(StopKind::DeviceFault, Blame::Nobody, 0), &why);
+                ctx.status.set_stop(
+                    stop_cause(StopKind::DeviceFault, Blame::Nobody, 0),
+                    &why.to_string(),
+                );
                 ctx.report(RoleState::SafeStop);
                 continue;
             }

@@ -22,7 +22,7 @@ mod raw;
 mod scenario;
 
 pub use file::{ConfigFileError, read_table};
-pub use live::{LIVE_KEYS, LiveError, live_key};
+pub use live::{LIVE_KEYS, LiveError, RevisionError, live_key};
 pub use overlay::{Setting, SettingError, apply_settings};
 
 /// What the runtime is told, as this crate builds it from `[timing]` and

@@ -71,6 +71,30 @@ pub enum LiveError {
     },
 }
 
+/// A run's revision of the operator's settings that a role cannot take.
+#[derive(Debug, Error)]
+pub enum RevisionError {
+    /// Its `Parameters` never came (a supervisor of another build).
+    #[error("operator's revision {0} was not received before its run")]
+    NotReceived(u32),
+    /// The wire failed receiving it.
+    #[error("operator's revision {revision}: {source}")]
+    Wire {
+        /// The revision.
+        revision: u32,
+        /// The wire's error.
+        source: deltacell_runtime::RoleError,
+    },
+    /// Its settings do not validate here (a role of another config).
+    #[error("operator's revision {revision}: {source}")]
+    Invalid {
+        /// The revision.
+        revision: u32,
+        /// What is wrong.
+        source: ConfigError,
+    },
+}
+
 impl Scenario {
     /// This scenario with the operator's `settings` (one `KEY=VALUE` a line)
     /// over its own `--set` ones, validated as the file is; the cell's name
@@ -145,22 +169,18 @@ impl Scenario {
         &self,
         ctx: &mut deltacell_runtime::context::RoleContext,
         start: &deltacell_msgs::Control,
-    ) -> Result<std::borrow::Cow<'_, Scenario>, String> {
-        if start.revision == 0 {
+    ) -> Result<std::borrow::Cow<'_, Scenario>, RevisionError> {
+        let revision = start.revision;
+        if revision == 0 {
             return Ok(std::borrow::Cow::Borrowed(self));
         }
         let settings = ctx
-            .settings_of(start.revision)
-            .map_err(|e| format!("operator's revision {}: {e}", start.revision))?
-            .ok_or_else(|| {
-                format!(
-                    "operator's revision {} was not received before its run",
-                    start.revision
-                )
-            })?;
+            .settings_of(revision)
+            .map_err(|source| RevisionError::Wire { revision, source })?
+            .ok_or(RevisionError::NotReceived(revision))?;
         self.revised(&settings)
             .map(std::borrow::Cow::Owned)
-            .map_err(|e| format!("operator's revision {}: {e}", start.revision))
+            .map_err(|source| RevisionError::Invalid { revision, source })
     }
 
     /// What holds the robot at the path's start during `deltacell hold`: the

@@ -337,6 +337,7 @@ pub(crate) struct Fleet {
     pub control: Vec<String>,
     pub lease_ms: Option<f64>,
     pub remote_stop: bool,
+    pub remote_operate: bool,
     pub users_file: Option<String>,
     pub user: Option<String>,
     pub password_file: Option<String>,

@@ -117,17 +117,26 @@ pub fn run(args: &AgentArgs, input: impl BufRead + Send + 'static) -> Result<(),
         .callback(move |q| answer_summary(&q, &out))
         .wait()
         .map_err(z("summary queryable"))?;
+    // A stop or a change asked over the line is refused: only the control
+    // session takes one, if the config opts in.
+    let id = format!("{site}/{cell}");
     let stop_key = keys::topic(&site, &cell, Topic::Stop);
-    let refusal = stop_refusal(&spec, &format!("{site}/{cell}"), &args.config);
-    let _refuse = line
-        .declare_queryable(&stop_key)
-        .callback(move |q| {
-            eprintln!("deltacell: fleet: {refusal} (asked over the line)");
-            let _ = q.reply_err(refusal.clone()).wait();
-        })
-        .wait()
+    let operate_key = keys::topic(&site, &cell, Topic::Operate);
+    let _refuse_stop = refuse_over_line(&line, &stop_key, stop_refusal(&spec, &id, &args.config))
         .map_err(z("stop queryable"))?;
-    let control = open_control(&spec, &stop_key, &format!("{site}/{cell}"), args.supervisor)?;
+    let _refuse_operate = refuse_over_line(
+        &line,
+        &operate_key,
+        operate_refusal(&spec, &id, &args.config),
+    )
+    .map_err(z("operate queryable"))?;
+    let control = open_control(
+        &spec,
+        (&stop_key, &operate_key),
+        &format!("{site}/{cell}"),
+        args.supervisor,
+        scenario.cell(),
+    )?;
     let status_pub = line
         .declare_publisher(keys::topic(&site, &cell, Topic::Status))
         .wait()
@@ -192,30 +201,116 @@ fn stop_refusal(spec: &FleetSpec, id: &str, config: &Path) -> String {
     }
 }
 
-/// The control session and its stop queryable on `stop_key`, if `[fleet]
-/// remote_stop`: only links that authenticated against `users_file` reach it,
-/// and it reaches nothing else. A stop over it signals `supervisor`.
+/// A queryable on `key` of the line's session that answers every query with
+/// `refusal` (and logs it).
+fn refuse_over_line(
+    line: &zenoh::Session,
+    key: &str,
+    refusal: String,
+) -> zenoh::Result<zenoh::query::Queryable<()>> {
+    line.declare_queryable(key)
+        .callback(move |q| {
+            eprintln!("deltacell: fleet: {refusal} (asked over the line)");
+            let _ = q.reply_err(refusal.clone()).wait();
+        })
+        .wait()
+}
+
+/// The control session and what it answers (kept open while the cell runs).
+type ControlSession = (zenoh::Session, Vec<zenoh::query::Queryable<()>>);
+
+/// The answer to a change asked over the line: where the cell takes one, if
+/// anywhere.
+fn operate_refusal(spec: &FleetSpec, id: &str, config: &Path) -> String {
+    if spec.remote_operate {
+        format!(
+            "refused: {id} takes a remote change only on its control endpoint ({}), from an authenticated user",
+            spec.control.join(", ")
+        )
+    } else {
+        format!(
+            "refused: {id} does not take remote changes ({}: [fleet] remote_operate is false)",
+            config.display()
+        )
+    }
+}
+
+/// The control session, if `[fleet] remote_stop` or `remote_operate`: only
+/// links that authenticated against `users_file` reach it, and it reaches
+/// nothing else. A stop over it (`stop_key`, if `remote_stop`) signals
+/// `supervisor`; a change (`operate_key`, if `remote_operate`) goes to the
+/// cell's own control endpoint (the agent runs as the cell's user), the answer
+/// back as it came.
 fn open_control(
     spec: &FleetSpec,
-    stop_key: &str,
+    (stop_key, operate_key): (&str, &str),
     id: &str,
     supervisor: u32,
-) -> Result<Option<(zenoh::Session, zenoh::query::Queryable<()>)>, FleetError> {
-    if !spec.remote_stop {
+    cell: deltacell_operate::Cell,
+) -> Result<Option<ControlSession>, FleetError> {
+    if !spec.remote_stop && !spec.remote_operate {
         return Ok(None);
     }
     let mut c = Link::new(Mode::Peer, Vec::new(), spec.control.clone());
     c.lease_ms = spec.lease_ms;
     c.users_file = spec.users_file.clone();
     let session = link::open(&c)?;
-    let what = format!("control stop queryable of {id}");
-    let id = id.to_string();
-    let q = session
-        .declare_queryable(stop_key)
-        .callback(move |q| answer_stop(&q, &id, supervisor))
-        .wait()
-        .map_err(|e| FleetError::zenoh(what, e))?;
-    Ok(Some((session, q)))
+    let mut queryables = Vec::new();
+    if spec.remote_stop {
+        let what = format!("control stop queryable of {id}");
+        let id = id.to_string();
+        queryables.push(
+            session
+                .declare_queryable(stop_key)
+                .callback(move |q| answer_stop(&q, &id, supervisor))
+                .wait()
+                .map_err(|e| FleetError::zenoh(what, e))?,
+        );
+    }
+    if spec.remote_operate {
+        let what = format!("control operate queryable of {id}");
+        let id = id.to_string();
+        queryables.push(
+            session
+                .declare_queryable(operate_key)
+                .callback(move |q| answer_operate(&q, &id, &cell))
+                .wait()
+                .map_err(|e| FleetError::zenoh(what, e))?,
+        );
+    }
+    Ok(Some((session, queryables)))
+}
+
+/// A remote change over the control session: the request (the query's JSON
+/// payload) to the cell's control endpoint, its answer back (a refusal as an
+/// error reply), both logged.
+fn answer_operate(q: &zenoh::query::Query, id: &str, cell: &deltacell_operate::Cell) {
+    let text = q
+        .payload()
+        .and_then(|p| p.try_to_string().ok().map(|s| s.to_string()))
+        .unwrap_or_default();
+    let answer = match serde_json::from_str::<deltacell_operate::Request>(&text) {
+        Ok(request) => match deltacell_operate::send(cell, &request) {
+            Ok(a) => a,
+            Err(e) => deltacell_operate::Answer {
+                ok: false,
+                line: e.to_string(),
+            },
+        },
+        Err(e) => deltacell_operate::Answer {
+            ok: false,
+            line: format!("refused: not a request: {e}"),
+        },
+    };
+    eprintln!(
+        "deltacell: fleet: remote change of {id} from an authenticated user: {}",
+        answer.line
+    );
+    let _ = if answer.ok {
+        q.reply(q.key_expr().clone(), answer.line).wait()
+    } else {
+        q.reply_err(answer.line).wait()
+    };
 }
 
 /// The lines of `input`, read in a thread of their own until it ends.

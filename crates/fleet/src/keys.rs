@@ -16,6 +16,9 @@ pub enum Topic {
     Summary,
     /// Queryable: an orderly stop of the cell (as Ctrl-C).
     Stop,
+    /// Queryable: an operator's change (`set`, `switch`, `hold`, `resume`), its
+    /// request the query's payload (JSON).
+    Operate,
 }
 
 impl Topic {
@@ -28,6 +31,7 @@ impl Topic {
             Self::Fault => "fault",
             Self::Summary => "summary",
             Self::Stop => "stop",
+            Self::Operate => "operate",
         }
     }
 
@@ -38,6 +42,7 @@ impl Topic {
             Self::Fault,
             Self::Summary,
             Self::Stop,
+            Self::Operate,
         ]
         .into_iter()
         .find(|t| t.name() == name)

@@ -14,6 +14,7 @@ use deltacell_fleet::link::{Link, Mode};
 use deltacell_fleet::pingpong::{self, Ping, Pong};
 use deltacell_fleet::stop::{Answer, ask};
 use deltacell_fleet::view::{self, Output};
+use deltacell_operate::Request;
 
 /// Watch a line of deltacell cells over Zenoh, ask one for its summary, or stop
 /// one that allows it.
@@ -44,6 +45,44 @@ enum Command {
     /// Stop a cell in order, as Ctrl-C would: taken only if the cell's config
     /// enables it, on its control endpoint, from a user of its users_file.
     Stop {
+        /// The cell, as <site>/<cell>.
+        cell: String,
+        #[command(flatten)]
+        ask: AskArgs,
+    },
+    /// Change keys of a running cell from its next iteration on, as `deltacell
+    /// set` does: taken only if the cell's config enables it (`[fleet]
+    /// remote_operate`), on its control endpoint, from a user of its users_file.
+    Set {
+        /// The cell, as <site>/<cell>.
+        cell: String,
+        /// KEY=VALUE, as `deltacell set` takes them.
+        #[arg(required = true)]
+        settings: Vec<String>,
+        /// Set a model-based ILC's gains even where the theorem's check fails.
+        #[arg(long)]
+        unchecked: bool,
+        #[command(flatten)]
+        ask: AskArgs,
+    },
+    /// Hand a running cell to another of its controllers, as `deltacell switch`.
+    Switch {
+        /// The cell, as <site>/<cell>.
+        cell: String,
+        /// The `[[controller]]` to take over.
+        controller: String,
+        #[command(flatten)]
+        ask: AskArgs,
+    },
+    /// Hold a running cell at the path's start, as `deltacell hold`.
+    Hold {
+        /// The cell, as <site>/<cell>.
+        cell: String,
+        #[command(flatten)]
+        ask: AskArgs,
+    },
+    /// Go on after a hold, as `deltacell resume`.
+    Resume {
         /// The cell, as <site>/<cell>.
         cell: String,
         #[command(flatten)]
@@ -199,6 +238,26 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Summary { cell, ask: a } => asked(&cell, &a, Topic::Summary),
         Command::Stop { cell, ask: a } => asked(&cell, &a, Topic::Stop),
+        Command::Set {
+            cell,
+            settings,
+            unchecked,
+            ask: a,
+        } => operate(
+            &cell,
+            &a,
+            &Request::Set {
+                settings,
+                unchecked,
+            },
+        ),
+        Command::Switch {
+            cell,
+            controller,
+            ask: a,
+        } => operate(&cell, &a, &Request::Switch { controller }),
+        Command::Hold { cell, ask: a } => operate(&cell, &a, &Request::Hold),
+        Command::Resume { cell, ask: a } => operate(&cell, &a, &Request::Resume),
         Command::Publish {
             config,
             out,
@@ -281,26 +340,54 @@ fn with_user(link: Link, u: &UserArgs) -> anyhow::Result<Link> {
     })
 }
 
+/// A change asked of a cell's control endpoint: its answer (exit 0), its
+/// refusal (exit 2, nothing changed), or no answer (exit 1).
+fn operate(cell: &str, a: &AskArgs, request: &Request) -> anyhow::Result<ExitCode> {
+    let payload = serde_json::to_string(request)?;
+    Ok(answered(
+        cell,
+        a,
+        ask_cell(cell, a, Topic::Operate, Some(payload))?,
+        2,
+    ))
+}
+
+/// A cell's summary or stop: its answer (exit 0), else exit 1.
 fn asked(cell: &str, a: &AskArgs, topic: Topic) -> anyhow::Result<ExitCode> {
+    Ok(answered(cell, a, ask_cell(cell, a, topic, None)?, 1))
+}
+
+fn ask_cell(
+    cell: &str,
+    a: &AskArgs,
+    topic: Topic,
+    payload: Option<String>,
+) -> anyhow::Result<Answer> {
     let (site, name) = keys::site_cell(cell)?;
     let link = with_user(
         checked(Link::new(Mode::Client, a.connect.clone(), vec![]))?,
         &a.user,
     )?;
-    match ask(
+    Ok(ask(
         &link,
         &site,
         &name,
         topic,
+        payload,
         Duration::from_secs_f64(a.timeout),
-    )? {
+    )?)
+}
+
+/// Prints `answer`; the exit code: 0, `refused` for a refusal, 1 for silence.
+fn answered(cell: &str, a: &AskArgs, answer: Answer, refused: u8) -> ExitCode {
+    match answer {
         Answer::Ok(text) => {
             println!("{text}");
-            Ok(ExitCode::SUCCESS)
+            ExitCode::SUCCESS
         }
         Answer::Refused(why) => {
             eprintln!("deltacell fleet: {cell}: {why}");
-            Ok(ExitCode::from(1))
+            ExitCode::from(refused)
         }
         Answer::Silent => {
             eprintln!(
@@ -308,7 +395,7 @@ fn asked(cell: &str, a: &AskArgs, topic: Topic) -> anyhow::Result<ExitCode> {
                 a.timeout,
                 a.connect.join(", ")
             );
-            Ok(ExitCode::from(1))
+            ExitCode::from(1)
         }
     }
 }

@@ -21,7 +21,8 @@ pub enum Answer {
     Silent,
 }
 
-/// Asks `<site>/<cell>/<topic>` through `link`, waiting up to `timeout`.
+/// Asks `<site>/<cell>/<topic>` through `link` (with `payload`, a request's
+/// JSON, if any), waiting up to `timeout`.
 ///
 /// # Errors
 /// The session cannot be opened (no node reachable at the endpoints, or the
@@ -31,14 +32,16 @@ pub fn ask(
     site: &str,
     cell: &str,
     topic: Topic,
+    payload: Option<String>,
     timeout: Duration,
 ) -> Result<Answer, FleetError> {
     let session = link::open(link)?;
-    let replies = session
-        .get(keys::topic(site, cell, topic))
-        .timeout(timeout)
-        .wait()
-        .map_err(|e| FleetError::zenoh("query", e))?;
+    let get = session.get(keys::topic(site, cell, topic)).timeout(timeout);
+    let get = match payload {
+        Some(p) => get.payload(p),
+        None => get,
+    };
+    let replies = get.wait().map_err(|e| FleetError::zenoh("query", e))?;
     let answer = match replies.recv() {
         Ok(r) => match r.result() {
             Ok(s) => Answer::Ok(s.payload().try_to_string().unwrap_or_default().to_string()),

@@ -15,7 +15,7 @@ use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use deltacell_msgs::Cell;
+pub use deltacell_msgs::Cell;
 use serde::{Deserialize, Serialize};
 
 /// What an operator asks of a running cell.

@@ -14,7 +14,10 @@ use crate::recording::RecordedRun;
 /// Replays `run` through `controller` (built fresh, as the role builds it at a
 /// run's start) and compares each command with the recorded one.
 #[must_use]
-pub fn replay_run(mut controller: AnyController, run: &RecordedRun) -> ControllerDiff {
+pub fn replay_run(
+    mut controller: AnyController,
+    run: &RecordedRun,
+) -> (AnyController, ControllerDiff) {
     let mut diff = ControllerDiff::new(&run.controller, run.run);
     let mut iteration = 0u32;
     for c in &run.cycles {
@@ -39,5 +42,5 @@ pub fn replay_run(mut controller: AnyController, run: &RecordedRun) -> Controlle
             }
         }
     }
-    diff
+    (controller, diff)
 }

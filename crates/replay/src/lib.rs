@@ -66,15 +66,29 @@ pub fn replay(request: &Request) -> Result<Report, ReplayError> {
         }
     }
     let mut controllers = Vec::new();
+    // An operator's changes (`deltacell set`, `switch`, `hold`, `resume`) cut a
+    // controller's run in several: a run that begins where a change took effect
+    // runs under that change's settings and carries on the law its controller
+    // had in this cell, as the role does.
+    let mut changes = recording.changes.iter().peekable();
+    let mut in_force = scenario.clone();
+    let mut laws: std::collections::BTreeMap<String, deltacell_control::AnyController> =
+        std::collections::BTreeMap::new();
     for run in &recording.runs {
-        if request
-            .controller
-            .as_ref()
-            .is_some_and(|n| *n != run.controller)
+        let first = run.cycles.first().map_or(1, |c| c.iteration);
+        let mut continues = false;
+        while let Some(c) =
+            changes.next_if(|c| c.controller == run.controller && c.from_iteration == first)
         {
-            continue;
+            continues = true;
+            in_force = scenario.revised(&c.settings.join("\n")).map_err(|e| {
+                ReplayError(format!(
+                    "the change {:?} of revision {}: {e}",
+                    c.change, c.revision
+                ))
+            })?;
         }
-        let Some(spec) = scenario
+        let Some(spec) = in_force
             .controllers
             .iter()
             .find(|c| c.name == run.controller)
@@ -84,7 +98,20 @@ pub fn replay(request: &Request) -> Result<Report, ReplayError> {
                 run.run, run.controller
             )));
         };
-        controllers.push(feed::replay_run(scenario.build_controller(spec), run));
+        let mut law = in_force.build_controller(spec);
+        if continues && let Some(old) = laws.get_mut(&run.controller) {
+            law.carry_learning(old);
+        }
+        let (law, diff) = feed::replay_run(law, run);
+        laws.insert(run.controller.clone(), law);
+        if request
+            .controller
+            .as_ref()
+            .is_some_and(|n| *n != run.controller)
+        {
+            continue;
+        }
+        controllers.push(diff);
     }
     Ok(Report {
         recovered: recording.recovered.clone(),
@@ -177,7 +204,7 @@ mod tests {
             .iter()
             .find(|c| c.name == run.controller)
             .unwrap();
-        replay_run(scenario.build_controller(spec), run)
+        replay_run(scenario.build_controller(spec), run).1
     }
 
     #[test]

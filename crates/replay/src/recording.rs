@@ -67,6 +67,9 @@ pub struct RunRecording {
     pub config_text: Option<String>,
     /// The run's `--set` settings, in order.
     pub settings: Vec<Setting>,
+    /// The operator's changes to the running cell (`summary.json`'s `changes`),
+    /// in order.
+    pub changes: Vec<deltacell_run_folder::Change>,
     /// The controller runs, in session order.
     pub runs: Vec<RecordedRun>,
 }
@@ -114,6 +117,7 @@ impl RunRecording {
             config: summary.config,
             config_text,
             settings,
+            changes: summary.changes,
             runs,
         })
     }

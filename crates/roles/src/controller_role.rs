@@ -149,7 +149,7 @@ fn begin_run(
 ) -> Option<Run> {
     let revised = match base.for_run(ctx, start) {
         Ok(s) => s,
-        Err(why) => return refuse(ctx, &why),
+        Err(why) => return refuse(ctx, &why.to_string()),
     };
     let scenario = revised.as_ref();
     let Some(spec) = scenario.controllers.get(start.controller as usize) else {
@@ -161,54 +161,9 @@ fn begin_run(
         return None;
     };
     let index = start.controller as usize;
-    let (controller, keeper) = if start.is_hold() {
-        // The hold: the robot kept at the path's start by a PID with the
-        // nominal gravity; the cell's laws wait, untouched, for the resume.
-        (scenario.hold_controller(), None)
-    } else {
-        let mut controller = scenario.build_controller(spec);
-        let carried = match laws[index].as_mut() {
-            Some(old) if start.carry != 0 => {
-                controller.carry_learning(old);
-                true
-            }
-            _ => false,
-        };
-        if !carried {
-            // A learning memory: taken over (the supervisor checked it and
-            // starts the run after it), and kept at every iteration's end.
-            let resumed = scenario.resume(spec).map(|r| {
-                if let Some(stored) = &r.stored {
-                    controller.restore_memory(stored);
-                }
-                r.first
-            });
-            match resumed {
-                // A switched-to controller starts from its memory wherever the
-                // cell is.
-                Ok(first)
-                    if first == start.first() || spec.memory.is_none() || start.carry != 0 => {}
-                Ok(first) => {
-                    return refuse(
-                        ctx,
-                        &format!(
-                            "controller {}: its memory starts at iteration {first}, the run at {}",
-                            spec.name,
-                            start.first()
-                        ),
-                    );
-                }
-                Err(e) => return refuse(ctx, &e.to_string()),
-            }
-        }
-        let keeper = match spec.memory.as_deref() {
-            Some(path) => match MemoryWriter::start(scenario.memory_identity(spec), path) {
-                Ok(w) => Some(w),
-                Err(e) => return refuse(ctx, &format!("memory writer thread: {e}")),
-            },
-            None => None,
-        };
-        (controller, keeper)
+    let (controller, keeper) = match law_for_run(scenario, spec, &mut laws[index], start) {
+        Ok(law) => law,
+        Err(why) => return refuse(ctx, &why),
     };
     ctx.status.run = start.run;
     ctx.status.done = 0;
@@ -245,6 +200,64 @@ fn begin_run(
         polls: 0,
         loaned: None,
     })
+}
+
+/// The law of a run and its memory's writer: a hold's PID; the law this
+/// controller left (`last`) carried on with the run's gains ([`Control::carry`]);
+/// or a fresh one, from its memory file if it has one.
+fn law_for_run(
+    scenario: &Scenario,
+    spec: &deltacell_config::ControllerSpec,
+    last: &mut Option<AnyController>,
+    start: &Control,
+) -> Result<(AnyController, Option<MemoryWriter>), String> {
+    let law = if start.is_hold() {
+        // The hold: the robot kept at the path's start by a PID with the
+        // nominal gravity; the cell's laws wait, untouched, for the resume.
+        (scenario.hold_controller(), None)
+    } else {
+        let mut controller = scenario.build_controller(spec);
+        let carried = match last.as_mut() {
+            Some(old) if start.carry != 0 => {
+                controller.carry_learning(old);
+                true
+            }
+            _ => false,
+        };
+        if !carried {
+            // A learning memory: taken over (the supervisor checked it and
+            // starts the run after it), and kept at every iteration's end.
+            let resumed = scenario.resume(spec).map(|r| {
+                if let Some(stored) = &r.stored {
+                    controller.restore_memory(stored);
+                }
+                r.first
+            });
+            match resumed {
+                // A switched-to controller starts from its memory wherever the
+                // cell is.
+                Ok(first)
+                    if first == start.first() || spec.memory.is_none() || start.carry != 0 => {}
+                Ok(first) => {
+                    return Err(format!(
+                        "controller {}: its memory starts at iteration {first}, the run at {}",
+                        spec.name,
+                        start.first()
+                    ));
+                }
+                Err(e) => return Err(e.to_string()),
+            }
+        }
+        let keeper = match spec.memory.as_deref() {
+            Some(path) => match MemoryWriter::start(scenario.memory_identity(spec), path) {
+                Ok(w) => Some(w),
+                Err(e) => return Err(format!("memory writer thread: {e}")),
+            },
+            None => None,
+        };
+        (controller, keeper)
+    };
+    Ok(law)
 }
 
 /// A run refused before its first cycle: safe stop, saying why.

@@ -8,4 +8,5 @@ mod join;
 pub mod logger_role;
 mod memory_writer;
 mod run_files;
+mod run_timing;
 pub mod trajectory_role;

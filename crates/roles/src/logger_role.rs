@@ -9,146 +9,24 @@ use std::time::Duration;
 
 use deltacell_model::Delta;
 use deltacell_msgs::{
-    Applied, Command, Control, Mode, Parameters, PlantState, Role, RoleState, SKIPPED_FIRST,
-    SKIPPED_MORE, Setpoint, Stamp, Status, StopCause, StopKind, topic,
+    Applied, Command, Control, Mode, Parameters, PlantState, Role, RoleState, Setpoint, Stamp,
+    Status, StopCause, StopKind, topic,
 };
 use deltacell_report::Recorder;
 use deltacell_run_folder::{
-    self as run_folder, DeviceLink, LatencyFile, LatencyRun, MissRecord, OverrunRecord, RunHeader,
-    SampleRecord, SamplesLost,
+    self as run_folder, DeviceLink, LatencyFile, LatencyRun, RunHeader, SampleRecord, SamplesLost,
 };
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{ZeroCopySend, ipc};
 
 use crate::join::{Join, Sequence};
 use crate::run_files::RunFiles;
+use crate::run_timing::RunTiming;
 use deltacell_msgs::CellError;
-use deltacell_runtime::Latency;
 use deltacell_runtime::RoleError;
 use deltacell_runtime::context::{Interrupt, RoleContext};
 
 use deltacell_config::{ControllerSpec, Scenario};
-
-/// Timing of one controller run, from what the samples carry.
-#[derive(Debug, Default)]
-struct RunTiming {
-    round_trip: Latency,
-    /// State published → command published (the controller's wake-up, join,
-    /// law and publication).
-    controller_side: Latency,
-    /// Command published → received by the plant (the plant's wait).
-    plant_side: Latency,
-    jitter: Latency,
-    compute: Latency,
-    setpoint_lead: Latency,
-    overrun_length: Latency,
-    command_misses: u64,
-    miss_run: u64,
-    longest_miss_run: u64,
-    /// The first [`MAX_LISTED_OVERRUNS`] command misses: where, and how late the
-    /// plant's wake-up before that state was.
-    miss_list: Vec<MissRecord>,
-    overruns: u64,
-    skipped_cycles: u64,
-    /// The first [`MAX_LISTED_OVERRUNS`] overruns: where and how long.
-    overrun_list: Vec<OverrunRecord>,
-    early_wakeups: u64,
-    /// A bridge's device: torque sent → answer received over its link.
-    device_round_trip: Latency,
-    /// Answers of the device lost (each made the next cycle's state unknown).
-    device_losses: u64,
-    /// The device link's events, summed over the run.
-    link: [u64; 5],
-}
-
-impl RunTiming {
-    /// Accounts for one joined cycle: round trips of a live cycle, command misses
-    /// and their runs, the device's link, overruns (each once, on its first
-    /// skipped state) and the plant's wake-up lateness (realtime). Pure: no IPC,
-    /// no I/O; allocates only while the first [`MAX_LISTED_OVERRUNS`] misses and
-    /// overruns are listed.
-    fn account(&mut self, st: &PlantState, sp: &Setpoint, ap: &Applied, realtime: bool) {
-        let live = ap.skipped == 0 && ap.command_missed == 0;
-        if live {
-            self.round_trip.record(ap.round_trip_ns);
-            if ap.command_sent_ns > 0 {
-                self.controller_side
-                    .record(ap.command_sent_ns.saturating_sub(st.stamp.time_ns));
-                self.plant_side
-                    .record(ap.stamp.time_ns.saturating_sub(ap.command_sent_ns));
-            }
-        }
-        self.command_misses += u64::from(ap.command_missed);
-        if ap.device_round_trip_ns > 0 {
-            self.device_round_trip.record(ap.device_round_trip_ns);
-        }
-        self.device_losses += u64::from(ap.device_lost);
-        let l = &ap.link;
-        for (sum, v) in self.link.iter_mut().zip([
-            l.crc_failures,
-            l.malformed,
-            l.wrong_cycle,
-            l.stale,
-            l.retransmits,
-        ]) {
-            *sum += u64::from(v);
-        }
-        // Misses in a row, as the plant counts them against hold_cycles
-        // (a skipped cycle neither adds nor resets).
-        if ap.command_missed != 0 {
-            if self.miss_list.len() < MAX_LISTED_OVERRUNS {
-                self.miss_list.push(MissRecord {
-                    cycle: st.stamp.cycle,
-                    iteration: st.stamp.iteration,
-                    sample: st.stamp.sample as usize,
-                    state_late_ns: st.wake_late_ns,
-                });
-            }
-            self.miss_run += 1;
-            self.longest_miss_run = self.longest_miss_run.max(self.miss_run);
-        } else if ap.skipped == 0 {
-            self.miss_run = 0;
-        }
-        // The overrun under way is the last listed, unless the list was full.
-        if st.skipped == SKIPPED_MORE
-            && self.overruns as usize <= MAX_LISTED_OVERRUNS
-            && let Some(last) = self.overrun_list.last_mut()
-        {
-            last.skipped += 1;
-        }
-        self.skipped_cycles += u64::from(st.skipped != 0);
-        if realtime {
-            // Every wake-up of the plant once: each live cycle's, and the one
-            // that found an overrun (on the first state it skipped).
-            if st.skipped == SKIPPED_FIRST {
-                self.overruns += 1;
-                self.overrun_length.record(st.wake_late_ns.max(0) as u64);
-                if self.overrun_list.len() < MAX_LISTED_OVERRUNS {
-                    self.overrun_list.push(OverrunRecord {
-                        cycle: st.stamp.cycle,
-                        iteration: st.stamp.iteration,
-                        sample: st.stamp.sample as usize,
-                        late_ns: st.wake_late_ns,
-                        skipped: 1,
-                    });
-                }
-            }
-            if st.skipped != SKIPPED_MORE {
-                if st.wake_late_ns >= 0 {
-                    self.jitter.record(st.wake_late_ns as u64);
-                } else {
-                    self.early_wakeups += 1;
-                }
-            }
-        }
-        self.setpoint_lead
-            .record(st.stamp.time_ns.saturating_sub(sp.stamp.time_ns));
-    }
-}
-
-/// Overruns (and command misses) listed one by one in `latency.json` (all are
-/// counted).
-const MAX_LISTED_OVERRUNS: usize = 1000;
 
 /// Runs the logger until shutdown, writing into `out`.
 ///
@@ -363,7 +241,7 @@ impl Logger {
             Err(why) => {
                 ctx.status.run = run;
                 ctx.status
-                    .set_stop(StopCause::own(StopKind::NoController, 0), &why);
+                    .set_stop(StopCause::own(StopKind::NoController, 0), &why.to_string());
                 ctx.report(RoleState::SafeStop);
                 return None;
             }
@@ -860,11 +738,21 @@ fn producers_done(roles: &BTreeMap<&'static str, Status>, run: u32) -> bool {
 fn latency_run(rec: &mut Recording, safe_stop: bool) -> LatencyRun {
     let realtime = rec.realtime();
     let (timing, seq) = (&mut rec.timing, &rec.seq);
+    // A hold's row: its cycles, all it had (it has no end planned).
+    let hold = rec.start.is_hold();
     LatencyRun {
-        controller: rec.spec.name.clone(),
-        kind: rec.spec.kind().to_string(),
+        controller: if hold {
+            "hold".into()
+        } else {
+            rec.spec.name.clone()
+        },
+        kind: if hold {
+            "hold".into()
+        } else {
+            rec.spec.kind().to_string()
+        },
         cycles_recorded: rec.recorded,
-        cycles_expected: rec.total,
+        cycles_expected: if hold { rec.recorded } else { rec.total },
         round_trip: Some(timing.round_trip.summary()),
         round_trip_controller_side: Some(timing.controller_side.summary()),
         round_trip_plant_side: Some(timing.plant_side.summary()),
@@ -1041,7 +929,7 @@ fn write_latency(
 
 #[cfg(test)]
 mod tests {
-    use deltacell_msgs::Stamp;
+    use deltacell_msgs::{SKIPPED_FIRST, SKIPPED_MORE, Stamp};
 
     use super::*;
 

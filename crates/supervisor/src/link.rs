@@ -14,6 +14,22 @@ use crate::error::SuperviseError;
 /// How far after `Start` cycle 0 is due (ns).
 pub(crate) const START_LEAD_NS: u64 = 50_000_000;
 
+/// What a run of the session is: which controller from which iteration, under
+/// which revision of the operator's settings, carried on or fresh, or a hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Segment {
+    /// The controller (config index).
+    pub controller: u32,
+    /// Its first iteration (a hold: the one the resume goes on at).
+    pub first: u32,
+    /// It carries on the cell's law (a cut run's, or one that ran before).
+    pub carry: bool,
+    /// A hold.
+    pub hold: bool,
+    /// The revision of the operator's settings in force.
+    pub revision: u32,
+}
+
 /// The control publisher, the status subscriber, a waker per role, and what each
 /// role last said.
 pub(crate) struct ControlLink {
@@ -103,11 +119,7 @@ impl ControlLink {
 
     /// Starts run `run` as `seg` says: its controller from its first iteration,
     /// the revision of the operator's settings, carried on or fresh, or a hold.
-    pub(crate) fn start(
-        &mut self,
-        run: u32,
-        seg: &crate::operate::Segment,
-    ) -> Result<(), SuperviseError> {
+    pub(crate) fn start(&mut self, run: u32, seg: &Segment) -> Result<(), SuperviseError> {
         self.seq += 1;
         let c = Control {
             seq: self.seq,

@@ -13,23 +13,7 @@ use deltacell_runtime::monotonic_ns;
 
 use crate::Progress;
 use crate::error::SuperviseError;
-use crate::link::ControlLink;
-
-/// What a run of the session is: which controller from which iteration, under
-/// which revision of the operator's settings, carried on or fresh, or a hold.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) struct Segment {
-    /// The controller (config index).
-    pub controller: u32,
-    /// Its first iteration (a hold: the one the resume goes on at).
-    pub first: u32,
-    /// It carries on the cell's law (a cut run's, or one that ran before).
-    pub carry: bool,
-    /// A hold.
-    pub hold: bool,
-    /// The revision of the operator's settings in force.
-    pub revision: u32,
-}
+use crate::link::{ControlLink, Segment};
 
 /// A change taken, waiting for the plant to name the boundary.
 struct Waiting {
@@ -94,105 +78,17 @@ impl Operator {
         let Some(pending) = self.endpoint.poll() else {
             return Ok(None);
         };
-        let request = pending.request.clone();
-        let (kind, next, settings, scenario, unchecked) = match request {
-            Request::Set {
-                settings,
-                unchecked,
-            } => match self.validate(&settings, unchecked) {
-                Ok((all, scenario)) => {
-                    let next = Segment {
-                        revision: self.revision + 1,
-                        ..*seg
-                    };
-                    (ChangeKind::Set, next, all, Some(scenario), unchecked)
-                }
-                Err(why) => {
-                    pending.answer(false, &why);
-                    return Ok(None);
-                }
-            },
-            Request::Switch { controller } => {
-                let names: Vec<&str> = self
-                    .scenario
-                    .controllers
-                    .iter()
-                    .map(|c| c.name.as_str())
-                    .collect();
-                let Some(index) = names.iter().position(|n| *n == controller) else {
-                    pending.answer(
-                        false,
-                        &format!(
-                            "refused: no controller {controller:?} in {}: expected one of {}",
-                            self.scenario.file.display(),
-                            names.join(", ")
-                        ),
-                    );
-                    return Ok(None);
-                };
-                if index as u32 == seg.controller {
-                    pending.answer(
-                        false,
-                        &format!("refused: {controller} is the controller in force"),
-                    );
-                    return Ok(None);
-                }
-                let next = Segment {
-                    controller: index as u32,
-                    ..*seg
-                };
-                (ChangeKind::Switch, next, self.settings.clone(), None, false)
-            }
-            Request::Hold if seg.hold => {
-                pending.answer(
-                    false,
-                    &format!(
-                        "refused: the cell is held already (iteration {} follows the resume)",
-                        seg.first
-                    ),
-                );
-                return Ok(None);
-            }
-            Request::Hold => (
-                ChangeKind::Hold,
-                Segment { hold: true, ..*seg },
-                self.settings.clone(),
-                None,
-                false,
-            ),
-            Request::Resume if !seg.hold => {
-                pending.answer(false, "refused: the cell is not held");
-                return Ok(None);
-            }
-            Request::Resume => {
-                let next = Segment {
-                    hold: false,
-                    carry: true,
-                    ..*seg
-                };
-                link.cut(run, 0)?;
-                let line = format!("resumed: iteration {} follows", seg.first);
-                self.record(
-                    link,
-                    ChangeKind::Resume,
-                    &next,
-                    "resume",
-                    false,
-                    progress,
-                    &line,
-                )?;
-                pending.answer(true, &line);
-                return Ok(Some(next));
-            }
+        let Some(waiting) = self.judge(pending, seg) else {
+            return Ok(None);
         };
-        let waiting = Waiting {
-            pending,
-            kind,
-            next,
-            settings,
-            scenario,
-            unchecked,
-        };
+        let (kind, next) = (waiting.kind, waiting.next);
+        if kind == ChangeKind::Resume {
+            link.cut(run, 0)?;
+            let line = format!("resumed: iteration {} follows", seg.first);
+            self.record(link, kind, &next, "resume", false, progress, &line)?;
+            waiting.pending.answer(true, &line);
+            return Ok(Some(next));
+        }
         if seg.hold {
             // Held: no iteration runs; the change waits for the resume, which
             // goes on at the iteration the hold kept.
@@ -220,6 +116,101 @@ impl Operator {
         link.cut(run, 0)?;
         self.waiting = Some(waiting);
         self.boundary(run, seg, last, link, progress)
+    }
+
+    /// A request judged: refused (answered here, `None`), or what it would
+    /// change.
+    fn judge(&self, pending: Pending, seg: &Segment) -> Option<Waiting> {
+        let request = pending.request.clone();
+        let (kind, next, settings, scenario, unchecked) = match request {
+            Request::Set {
+                settings,
+                unchecked,
+            } => match self.validate(&settings, unchecked) {
+                Ok((all, scenario)) => {
+                    let next = Segment {
+                        revision: self.revision + 1,
+                        ..*seg
+                    };
+                    (ChangeKind::Set, next, all, Some(scenario), unchecked)
+                }
+                Err(why) => {
+                    pending.answer(false, &why);
+                    return None;
+                }
+            },
+            Request::Switch { controller } => {
+                let names: Vec<&str> = self
+                    .scenario
+                    .controllers
+                    .iter()
+                    .map(|c| c.name.as_str())
+                    .collect();
+                let Some(index) = names.iter().position(|n| *n == controller) else {
+                    pending.answer(
+                        false,
+                        &format!(
+                            "refused: no controller {controller:?} in {}: expected one of {}",
+                            self.scenario.file.display(),
+                            names.join(", ")
+                        ),
+                    );
+                    return None;
+                };
+                if index as u32 == seg.controller {
+                    pending.answer(
+                        false,
+                        &format!("refused: {controller} is the controller in force"),
+                    );
+                    return None;
+                }
+                let next = Segment {
+                    controller: index as u32,
+                    ..*seg
+                };
+                (ChangeKind::Switch, next, self.settings.clone(), None, false)
+            }
+            Request::Hold if seg.hold => {
+                pending.answer(
+                    false,
+                    &format!(
+                        "refused: the cell is held already (iteration {} follows the resume)",
+                        seg.first
+                    ),
+                );
+                return None;
+            }
+            Request::Hold => (
+                ChangeKind::Hold,
+                Segment { hold: true, ..*seg },
+                self.settings.clone(),
+                None,
+                false,
+            ),
+            Request::Resume if !seg.hold => {
+                pending.answer(false, "refused: the cell is not held");
+                return None;
+            }
+            Request::Resume => (
+                ChangeKind::Resume,
+                Segment {
+                    hold: false,
+                    carry: true,
+                    ..*seg
+                },
+                self.settings.clone(),
+                None,
+                false,
+            ),
+        };
+        Some(Waiting {
+            pending,
+            kind,
+            next,
+            settings,
+            scenario,
+            unchecked,
+        })
     }
 
     /// A change waiting for its boundary: once the plant names the last

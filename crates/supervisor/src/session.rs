@@ -14,8 +14,8 @@ use crate::error::SuperviseError;
 use crate::findings::{Finding, closed_run, left_run, logger_timeout_ns};
 use crate::health::{Health, RunShape};
 use crate::launch::{Launch, Procs, exited, exits, pid_of, shutdown, spawn};
-use crate::link::{ControlLink, START_LEAD_NS};
-use crate::operate::{Operator, Segment};
+use crate::link::{ControlLink, START_LEAD_NS, Segment};
+use crate::operate::Operator;
 use crate::stop::FaultStop;
 use crate::{Ended, Plan, Progress};
 

@@ -25,6 +25,9 @@ pub struct FleetSpec {
     /// `deltacell fleet stop` may stop this cell, over its own authenticated
     /// endpoints (`control`) and only from a user of `users_file`.
     pub remote_stop: bool,
+    /// `deltacell fleet set|switch|hold|resume` may change this cell, on the same
+    /// terms as `remote_stop`: over `control`, from a user of `users_file`.
+    pub remote_operate: bool,
     /// Zenoh user-password dictionary (`user:password` lines) of who may connect
     /// to the cell's control endpoints; required by `remote_stop`.
     pub users_file: Option<PathBuf>,
@@ -53,6 +56,7 @@ impl FleetSpec {
             control: Vec::new(),
             lease_ms: DEFAULT_LEASE_MS,
             remote_stop: false,
+            remote_operate: false,
             users_file: None,
             user: None,
             password_file: None,
@@ -121,23 +125,30 @@ pub(super) fn fleet(c: &Check<'_>, path: &Path, f: &raw::Fleet) -> Result<FleetS
             "fleet.user and fleet.password_file go together: expected both or neither".to_string(),
         ));
     }
-    if f.remote_stop {
+    for (key, on, what) in [
+        ("fleet.remote_stop", f.remote_stop, "a remote stop"),
+        ("fleet.remote_operate", f.remote_operate, "a remote change"),
+    ] {
+        if !on {
+            continue;
+        }
         if users_file.is_none() {
             return Err(c.fail(
-                "fleet.remote_stop",
-                "true without fleet.users_file: a remote stop is taken only from a user who authenticates (a `user:password` file)".to_string(),
+                key,
+                format!("true without fleet.users_file: {what} is taken only from a user who authenticates (a `user:password` file)"),
             ));
         }
         if f.control.is_empty() {
             return Err(c.fail(
-                "fleet.remote_stop",
-                "true without fleet.control: a remote stop comes to the cell's own control endpoint, where the user authenticates".to_string(),
+                key,
+                format!("true without fleet.control: {what} comes to the cell's own control endpoint, where the user authenticates"),
             ));
         }
-    } else if !f.control.is_empty() {
+    }
+    if !f.remote_stop && !f.remote_operate && !f.control.is_empty() {
         return Err(c.fail(
             "fleet.control",
-            "a control endpoint without fleet.remote_stop = true: expected both or neither"
+            "a control endpoint without fleet.remote_stop or fleet.remote_operate = true: expected both or neither"
                 .to_string(),
         ));
     }
@@ -158,6 +169,7 @@ pub(super) fn fleet(c: &Check<'_>, path: &Path, f: &raw::Fleet) -> Result<FleetS
         control: f.control.clone(),
         lease_ms: lease_ms.round() as u64,
         remote_stop: f.remote_stop,
+        remote_operate: f.remote_operate,
         users_file,
         user: f.user.clone(),
         password_file,
