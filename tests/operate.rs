@@ -266,6 +266,15 @@ fn a_gain_set_in_lockstep_takes_effect_at_the_next_iteration_exactly_and_bad_req
         meta[0]["change"],
         "controller.mbilc.kp=750 controller.mbilc.kd=50"
     );
+
+    // The recorded run replays through the same code, the change included.
+    let o = run(d, &["replay", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        report.starts_with("replay: identical to the bit: 120000 cycles, 60 iterations"),
+        "{report}"
+    );
 }
 
 /// The commands, states and setpoints of `run.mcap` by (run, cycle).
@@ -394,6 +403,8 @@ fn switch_pid_mbilc_pid_and_a_hold_in_realtime_lose_nothing_and_show_the_pause()
     let to_pid = taken(d, &["switch", &name, "pid"], "takes over at iteration");
     wait_row(&out, &mut sup, to_pid);
     let held_after = taken(d, &["hold", &name], "held after iteration");
+    // The hold begins when that iteration ends (its row is written then).
+    wait_row(&out, &mut sup, held_after);
     std::thread::sleep(std::time::Duration::from_millis(1200));
     refused(d, &["hold", &name], "held already");
     let resumed_at = taken(d, &["resume", &name], "resumed: iteration");
@@ -418,7 +429,7 @@ fn switch_pid_mbilc_pid_and_a_hold_in_realtime_lose_nothing_and_show_the_pause()
     for (k, held) in (1..).zip(column(&csv, "held_s")) {
         let held: f64 = held.parse().unwrap();
         if k == resumed_at {
-            assert!(held >= 1.0, "iteration {k} follows a hold of {held} s");
+            assert!(held >= 1.2, "iteration {k} follows a hold of {held} s");
         } else {
             assert_eq!(held, 0.0, "iteration {k}");
         }
@@ -461,6 +472,15 @@ fn switch_pid_mbilc_pid_and_a_hold_in_realtime_lose_nothing_and_show_the_pause()
     let rec = Recorded::open(&out, &name);
     boundary_torque(&rec, &scenario, "mbilc", to_mbilc);
     boundary_torque(&rec, &scenario, "pid", to_pid);
+
+    // Replayed, the switches and the hold included: identical to the bit.
+    let o = run(d, &["replay", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        report.starts_with("replay: identical to the bit: "),
+        "{report}"
+    );
 }
 
 #[test]
@@ -518,4 +538,85 @@ fn another_users_request_is_refused() {
     let _ = sup.wait();
     let summary = std::fs::read_to_string(d.join("run").join("summary.json")).unwrap();
     assert!(!summary.contains("\"changes\""), "{summary}");
+}
+
+/// `deltacell run configs/case1-realtime.toml --controller pid` as cell `name`,
+/// with 0.2 s legs, `iterations`, its events and its folder in `d`.
+fn realtime_cell(d: &Path, name: &str, iterations: u32) -> (Supervisor, std::path::PathBuf) {
+    let cfg = config("case1-realtime.toml");
+    let out = d.join("run");
+    let sup = Supervisor::start(
+        d,
+        &[
+            "run",
+            cfg.to_str().unwrap(),
+            "--controller",
+            "pid",
+            "--iterations",
+            &iterations.to_string(),
+            "--set",
+            &format!("cell.name={name}"),
+            "--set",
+            "trajectory.leg_duration_s=0.2",
+            "--out",
+            out.to_str().unwrap(),
+            "--events",
+            common::cell::events_file(d).to_str().unwrap(),
+        ],
+    );
+    (sup, out)
+}
+
+#[test]
+fn a_hold_beside_a_busy_loop_per_core_stays_healthy_for_3_s() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let name = unique("hold_load");
+    let load = common::load::Load::per_core();
+    let (mut sup, out) = realtime_cell(d, &name, 4);
+    wait_row(&out, &mut sup, 1);
+    let after = taken(d, &["hold", &name], "held after iteration");
+    // The detectors stay on through the hold: 3 s of it under the load, and
+    // nothing is found. (It begins when iteration `after` ends.)
+    wait_row(&out, &mut sup, after);
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    sup.still_running();
+    taken(d, &["resume", &name], "resumed: iteration");
+    assert_eq!(sup.wait(), Some(0), "{}", sup.text());
+    drop(load);
+    let csv = std::fs::read_to_string(out.join("iterations.csv")).unwrap();
+    let held: f64 = column(&csv, "held_s")[after as usize].parse().unwrap();
+    assert!(held >= 3.0, "held {held} s before iteration {}", after + 1);
+    let events = common::cell::events(d);
+    assert!(
+        !events
+            .iter()
+            .any(|e| matches!(e.event, deltacell_supervisor::Progress::Fault { .. })),
+        "{events:?}"
+    );
+}
+
+#[test]
+fn a_controller_killed_while_held_is_found_as_in_any_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let name = unique("hold_kill");
+    let (mut sup, out) = realtime_cell(d, &name, 8);
+    let controller = sup.pid_of("controller");
+    wait_row(&out, &mut sup, 1);
+    taken(d, &["hold", &name], "held after iteration");
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(controller as i32),
+        nix::sys::signal::Signal::SIGKILL,
+    )
+    .unwrap();
+    assert_eq!(sup.wait(), Some(1), "{}", sup.text());
+    let (root, (outcome, code)) = common::cell::fault_and_end(d);
+    assert_eq!(root.who, "controller", "{root:?}");
+    assert_eq!(root.kind, deltacell_supervisor::CauseKind::Died, "{root:?}");
+    assert_eq!((outcome.as_str(), code), ("fault", 1));
+    // What was complete before the hold is kept.
+    let csv = std::fs::read_to_string(out.join("iterations.csv")).unwrap();
+    assert!(csv.lines().count() >= 2, "{csv}");
 }
