@@ -429,7 +429,9 @@ fn switch_pid_mbilc_pid_and_a_hold_in_realtime_lose_nothing_and_show_the_pause()
     for (k, held) in (1..).zip(column(&csv, "held_s")) {
         let held: f64 = held.parse().unwrap();
         if k == resumed_at {
-            assert!(held >= 1.2, "iteration {k} follows a hold of {held} s");
+            // The logger times it from the hold's start, a few ms after the
+            // row the test waited for.
+            assert!(held >= 1.1, "iteration {k} follows a hold of {held} s");
         } else {
             assert_eq!(held, 0.0, "iteration {k}");
         }
@@ -586,7 +588,9 @@ fn a_hold_beside_a_busy_loop_per_core_stays_healthy_for_3_s() {
     drop(load);
     let csv = std::fs::read_to_string(out.join("iterations.csv")).unwrap();
     let held: f64 = column(&csv, "held_s")[after as usize].parse().unwrap();
-    assert!(held >= 3.0, "held {held} s before iteration {}", after + 1);
+    // Timed by the logger from the hold's start, a few ms after the row above
+    // was written (the handover from the cut run), to the resume.
+    assert!(held >= 2.9, "held {held} s before iteration {}", after + 1);
     let events = common::cell::events(d);
     assert!(
         !events
