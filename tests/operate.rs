@@ -27,6 +27,17 @@ use deltacell_record::payload::{CommandMsg, SetpointMsg, StateMsg};
 use deltacell_trajectory::Reference;
 use nalgebra::Vector3;
 
+/// The realtime cells of these tests, one at a time: two cells pinned to the
+/// same cores at SCHED_FIFO (or one beside the busy loops of another test)
+/// would be each other's load, not the one their test measures.
+static REALTIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    REALTIME
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 /// `deltacell <op> <args…>` in `dir`.
 fn op(dir: &Path, args: &[&str]) -> Output {
     run(dir, args)
@@ -372,6 +383,7 @@ fn boundary_torque(rec: &Recorded, scenario: &Scenario, controller: &str, k: u32
 
 #[test]
 fn switch_pid_mbilc_pid_and_a_hold_in_realtime_lose_nothing_and_show_the_pause() {
+    let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let name = unique("switch");
@@ -571,6 +583,7 @@ fn realtime_cell(d: &Path, name: &str, iterations: u32) -> (Supervisor, std::pat
 
 #[test]
 fn a_hold_beside_a_busy_loop_per_core_stays_healthy_for_3_s() {
+    let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let name = unique("hold_load");
@@ -602,6 +615,7 @@ fn a_hold_beside_a_busy_loop_per_core_stays_healthy_for_3_s() {
 
 #[test]
 fn a_controller_killed_while_held_is_found_as_in_any_run() {
+    let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let name = unique("hold_kill");
