@@ -139,7 +139,7 @@ fn assert_values_are_the_trace(rec: &Recording, cell: &str, dir: &Path, traced: 
 /// schema.
 fn assert_channels(rec: &Recording, cell: &str) {
     let topics: Vec<String> = rec.channels.iter().map(|c| c.topic.clone()).collect();
-    let expected: Vec<String> = (0..5).map(|t| topic(cell, t)).collect();
+    let expected: Vec<String> = (0..6).map(|t| topic(cell, t)).collect();
     assert_eq!(topics, expected);
     let schemas = deltacell_record::payload::schemas();
     for ((c, name), (title, schema)) in rec
@@ -151,10 +151,11 @@ fn assert_channels(rec: &Recording, cell: &str) {
             "deltacell/msg/Command",
             "deltacell/msg/Applied",
             "deltacell.Status",
+            "deltacell.Parameters",
         ])
         .zip(&schemas)
     {
-        let encodings = if name == "deltacell.Status" {
+        let encodings = if name.starts_with("deltacell.") {
             ("json", "jsonschema")
         } else {
             ("cdr", "ros2msg")

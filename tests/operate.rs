@@ -272,6 +272,15 @@ fn a_gain_set_in_lockstep_takes_effect_at_the_next_iteration_exactly_and_bad_req
     let rec = deltacell_record::Recording::open(&out.join("run.mcap")).unwrap();
     let meta = rec.metadata_named(deltacell_record::CHANGE_RECORD);
     assert_eq!(meta.len(), 1);
+    // And a message on the parameters channel, as its schema says.
+    let topic = deltacell_record::topic_name(&name, "parameters");
+    let msgs = rec.topic(&topic);
+    assert_eq!(msgs.len(), 1, "{topic}");
+    let m: deltacell_record::payload::ParametersMsg = msgs[0].decode().unwrap();
+    assert_eq!(
+        (m.kind.as_str(), m.from_iteration, m.revision),
+        ("set", e, 1)
+    );
     assert_eq!(meta[0]["from_iteration"], e.to_string());
     assert_eq!(
         meta[0]["change"],
@@ -588,7 +597,9 @@ fn a_hold_beside_a_busy_loop_per_core_stays_healthy_for_3_s() {
     let d = dir.path();
     let name = unique("hold_load");
     let load = common::load::Load::per_core();
-    let (mut sup, out) = realtime_cell(d, &name, 4);
+    // Under the load the logger's rows may trail the plant by a few
+    // iterations: enough of them that one is left to hold after.
+    let (mut sup, out) = realtime_cell(d, &name, 12);
     wait_row(&out, &mut sup, 1);
     let after = taken(d, &["hold", &name], "held after iteration");
     // The detectors stay on through the hold: 3 s of it under the load, and

@@ -52,12 +52,13 @@ pub const ITERATION_MARK: &str = "deltacell.iteration";
 pub const CHANGE_RECORD: &str = "deltacell.change";
 
 /// The recorded topics, in channel order: the cell's service names' topic part.
-pub const TOPICS: [&str; 5] = [
+pub const TOPICS: [&str; 6] = [
     "plant/state",
     "trajectory/setpoint",
     "controller/command",
     "plant/applied",
     "status",
+    "parameters",
 ];
 
 /// A recorded topic (index into [`TOPICS`]).
@@ -73,6 +74,8 @@ pub enum Topic {
     Applied = 3,
     /// `Status`.
     Status = 4,
+    /// An operator's change (`Parameters`), as `summary.json`'s `changes`.
+    Parameters = 5,
 }
 
 /// The MCAP topic of `topic` in cell `cell`: `/deltacell/<cell>/<topic>`.

@@ -375,10 +375,32 @@ impl WriteCdr for AppliedMsg {
     }
 }
 
+/// An operator's change to the running cell (`deltacell set`, `switch`, `hold`,
+/// `resume`; topic parameters): what `summary.json`'s `changes` lists. Publish
+/// time: the supervisor's clock.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[schemars(rename = "deltacell.Parameters")]
+pub struct ParametersMsg {
+    /// The revision of the settings in force from it (a hold and a resume keep it).
+    pub revision: u32,
+    /// `set`, `switch`, `hold` or `resume`.
+    pub kind: String,
+    /// The change as given (`controller.mbilc.kp=601`, the controller switched to).
+    pub change: String,
+    /// The first iteration it is in force in.
+    pub from_iteration: u32,
+    /// The controller in force from then.
+    pub controller: String,
+    /// A model-based ILC gain set past the theorem's check (`--unchecked`).
+    pub unchecked: bool,
+    /// Every operator's setting in force from then, `KEY=VALUE`.
+    pub settings: Vec<String>,
+}
+
 /// The JSON Schema of each topic, in [`crate::TOPICS`] order, with its name (the
 /// schema's title).
 #[must_use]
-pub fn schemas() -> [(String, Value); 5] {
+pub fn schemas() -> [(String, Value); 6] {
     fn named<T: JsonSchema>() -> (String, Value) {
         (T::schema_name().into_owned(), deltacell_schema::of::<T>())
     }
@@ -388,6 +410,7 @@ pub fn schemas() -> [(String, Value); 5] {
         named::<CommandMsg>(),
         named::<AppliedMsg>(),
         named::<StatusMsg>(),
+        named::<ParametersMsg>(),
     ]
 }
 
@@ -409,7 +432,7 @@ pub struct ChannelSchema {
 /// per-cycle timing in the cycle topics' definitions (their payloads carry it
 /// then only: [`StateMsg::of`] …).
 #[must_use]
-pub fn channel_schemas(realtime: bool) -> [ChannelSchema; 5] {
+pub fn channel_schemas(realtime: bool) -> [ChannelSchema; 6] {
     fn cdr_of<T: JsonSchema + Serialize>(full: &T, realtime: bool) -> ChannelSchema {
         let schema = deltacell_schema::of::<T>();
         let text = cdr::definition(&schema, &field_order(full), realtime);
@@ -420,18 +443,20 @@ pub fn channel_schemas(realtime: bool) -> [ChannelSchema; 5] {
             message_encoding: cdr::MESSAGE_ENCODING,
         }
     }
-    let [_, _, _, _, (status, status_schema)] = schemas();
+    let json = |(name, schema): (String, Value)| ChannelSchema {
+        name,
+        encoding: "jsonschema",
+        data: serde_json::to_vec(&schema).expect("a JSON value serialises"),
+        message_encoding: "json",
+    };
+    let [_, _, _, _, status, parameters] = schemas();
     [
         cdr_of(&StateMsg::of(&PlantState::default(), true), realtime),
         cdr_of(&SetpointMsg::of(&Setpoint::default()), realtime),
         cdr_of(&CommandMsg::of(&Command::default(), true), realtime),
         cdr_of(&AppliedMsg::of(&Applied::default(), true), realtime),
-        ChannelSchema {
-            name: status,
-            encoding: "jsonschema",
-            data: serde_json::to_vec(&status_schema).expect("a JSON value serialises"),
-            message_encoding: "json",
-        },
+        json(status),
+        json(parameters),
     ]
 }
 
@@ -579,7 +604,8 @@ mod tests {
                 "deltacell.Setpoint",
                 "deltacell.Command",
                 "deltacell.Applied",
-                "deltacell.Status"
+                "deltacell.Status",
+                "deltacell.Parameters"
             ]
         );
         for (name, schema) in schemas() {
@@ -644,6 +670,15 @@ mod tests {
                     status.message_encoding
                 ),
                 ("deltacell.Status", "jsonschema", "json")
+            );
+            let parameters = &channels[5];
+            assert_eq!(
+                (
+                    parameters.name.as_str(),
+                    parameters.encoding,
+                    parameters.message_encoding
+                ),
+                ("deltacell.Parameters", "jsonschema", "json")
             );
         }
     }

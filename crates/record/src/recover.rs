@@ -424,7 +424,7 @@ mod tests {
         // Indexed: the summary names every channel and chunk, and every message
         // of the three iterations is reached through the chunk indexes.
         let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
-        assert_eq!(summary.channels.len(), 5);
+        assert_eq!(summary.channels.len(), crate::TOPICS.len());
         let stats = summary.stats.as_ref().unwrap();
         assert_eq!(stats.message_count, 3 * N * 4);
         let mut by_index = 0u64;

@@ -24,6 +24,7 @@ use deltacell_run_folder::Fault;
 use deltacell_telemetry::{Grant, Granted};
 use serde_json::Value;
 
+use crate::payload::ParametersMsg;
 use crate::{Header, Recorder, RunEnd, RunStart, Timeline};
 
 /// Bytes one queued item takes: the queue's memory is `record_queue` times this
@@ -75,7 +76,7 @@ enum Item {
     Applied(Applied),
     Status(Box<Status>),
     EndIteration(u32),
-    Change(BTreeMap<String, String>),
+    Change(Box<ParametersMsg>, u64),
     EndRun {
         cycles_recorded: u64,
         failure: Option<String>,
@@ -197,7 +198,7 @@ fn write_all(
                 Ok(())
             }
             Item::EndIteration(k) => rec.end_iteration(k),
-            Item::Change(fields) => rec.change(fields),
+            Item::Change(c, time_ns) => rec.change(&c, time_ns),
             Item::EndRun {
                 cycles_recorded,
                 failure,
@@ -371,22 +372,20 @@ impl Session {
         self.send(Item::Applied(*s));
     }
 
-    /// Records an operator's change (a [`crate::CHANGE_RECORD`] metadata record);
-    /// nothing before the file is begun.
-    pub fn change(&mut self, change: &deltacell_run_folder::Change) {
-        let fields = BTreeMap::from([
-            ("revision".to_string(), change.revision.to_string()),
-            ("kind".to_string(), change.kind.clone()),
-            ("change".to_string(), change.change.clone()),
-            (
-                "from_iteration".to_string(),
-                change.from_iteration.to_string(),
-            ),
-            ("controller".to_string(), change.controller.clone()),
-            ("unchecked".to_string(), change.unchecked.to_string()),
-            ("settings".to_string(), change.settings.join("\n")),
-        ]);
-        self.send(Item::Change(fields));
+    /// Records an operator's change (its message on the parameters channel and
+    /// a [`crate::CHANGE_RECORD`] metadata record); nothing before the file is
+    /// begun.
+    pub fn change(&mut self, change: &deltacell_run_folder::Change, time_ns: u64) {
+        let msg = ParametersMsg {
+            revision: change.revision,
+            kind: change.kind.clone(),
+            change: change.change.clone(),
+            from_iteration: change.from_iteration,
+            controller: change.controller.clone(),
+            unchecked: change.unchecked,
+            settings: change.settings.clone(),
+        };
+        self.send(Item::Change(Box::new(msg), time_ns));
     }
 
     /// Records a `Status`.

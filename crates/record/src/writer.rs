@@ -14,7 +14,9 @@ use serde_json::{Value, json};
 
 use crate::cdr::WriteCdr;
 use crate::mcap_file::{Chunk, ChunkBuilder, McapFile};
-use crate::payload::{AppliedMsg, CommandMsg, SetpointMsg, StateMsg, StatusMsg, channel_schemas};
+use crate::payload::{
+    AppliedMsg, CommandMsg, ParametersMsg, SetpointMsg, StateMsg, StatusMsg, channel_schemas,
+};
 use crate::{FILE_NAME, ITERATION_MARK, TOPICS, Topic, topic_name};
 
 /// Uncompressed size at which a chunk is closed, compressed and written, if the
@@ -161,6 +163,7 @@ pub struct Encoder {
     /// The latest log time written (a status's, on a schedule timeline).
     last_log_ns: u64,
     status_sequence: u32,
+    change_sequence: u32,
     buf: Vec<u8>,
     chunk: ChunkBuilder,
     pieces: Vec<Piece>,
@@ -192,6 +195,7 @@ impl Encoder {
             next_base_cycle: 0,
             last_log_ns: 0,
             status_sequence: 0,
+            change_sequence: 0,
             buf: Vec::with_capacity(1024),
             chunk: ChunkBuilder::new()?,
             pieces: Vec::new(),
@@ -314,6 +318,32 @@ impl Encoder {
         let times = self.times(&s.stamp);
         let p = AppliedMsg::of(s, self.timeline.realtime());
         self.put(Topic::Applied, &s.stamp, times, &p);
+    }
+
+    /// An operator's change (see [`Recorder::change`]): on a schedule timeline
+    /// logged where the run was, as a status is.
+    pub fn change(&mut self, c: &ParametersMsg, time_ns: u64) {
+        let log = match self.timeline {
+            Timeline::Realtime => time_ns,
+            Timeline::Sim | Timeline::Lockstep => self.last_log_ns,
+        };
+        let sequence = self.change_sequence;
+        self.change_sequence = sequence.wrapping_add(1);
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, c).expect("a change serialises");
+        self.put_buf(Topic::Parameters, sequence, (log, time_ns));
+        self.close_chunk();
+        let fields = BTreeMap::from([
+            ("revision".to_string(), c.revision.to_string()),
+            ("kind".to_string(), c.kind.clone()),
+            ("change".to_string(), c.change.clone()),
+            ("from_iteration".to_string(), c.from_iteration.to_string()),
+            ("controller".to_string(), c.controller.clone()),
+            ("unchecked".to_string(), c.unchecked.to_string()),
+            ("settings".to_string(), c.settings.join("\n")),
+        ]);
+        self.pieces
+            .push(Piece::Metadata(crate::CHANGE_RECORD, fields));
     }
 
     /// Records a `Status` sample (a heartbeat). On a schedule timeline its log
@@ -651,17 +681,15 @@ impl<W: Write> Recorder<W> {
         self.check()
     }
 
-    /// An operator's change to the running cell: a [`CHANGE_RECORD`] metadata
-    /// record, between the runs it came between.
+    /// An operator's change to the running cell, between the runs it came
+    /// between: a message on the parameters channel and a
+    /// [`crate::CHANGE_RECORD`] metadata record.
     ///
     /// # Errors
     /// The first error so far, or this record's.
-    pub fn change(&mut self, fields: BTreeMap<String, String>) -> io::Result<()> {
+    pub fn change(&mut self, change: &ParametersMsg, time_ns: u64) -> io::Result<()> {
         self.check()?;
-        self.encoder.close_chunk();
-        self.encoder
-            .pieces
-            .push(Piece::Metadata(crate::CHANGE_RECORD, fields));
+        self.encoder.change(change, time_ns);
         self.drain();
         self.check()
     }

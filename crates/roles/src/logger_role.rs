@@ -342,7 +342,7 @@ impl Logger {
             unchecked: p.unchecked != 0,
             settings: p.settings().lines().map(str::to_string).collect(),
         };
-        self.mcap.change(&change);
+        self.mcap.change(&change, p.time_ns);
         let r = self.files.change(change);
         let _ = written(&mut self.write_error, r);
     }
