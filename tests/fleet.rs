@@ -321,27 +321,61 @@ fn a_cell_answers_a_summary_query_and_refuses_a_remote_stop_without_consent() {
     assert!(stderr(&o).contains("no answer"), "{}", stderr(&o));
 }
 
-#[test]
-fn a_remote_stop_is_taken_only_on_the_control_endpoint_from_an_authenticated_user() {
-    let dir = tempfile::tempdir().unwrap();
-    let d = dir.path();
+/// A cell of line `l1` with a control endpoint that alice (`users.txt`,
+/// password in `right.txt`) may use for what `opt_in` allows, its viewer (the
+/// line's router) started and an iteration seen.
+struct Controlled {
+    viewer: Viewer,
+    cell: Supervisor,
+    out: PathBuf,
+    /// `l1/<cell>`.
+    id: String,
+    /// The line's port.
+    port: u16,
+    /// The cell's control endpoint.
+    control: String,
+}
+
+fn controlled_cell(d: &Path, tag: &str, opt_in: &str) -> Controlled {
     std::fs::write(d.join("users.txt"), "alice:s3cret\n").unwrap();
     std::fs::write(d.join("right.txt"), "s3cret\n").unwrap();
-    std::fs::write(d.join("wrong.txt"), "guess\n").unwrap();
     let port = free_port();
     let control = endpoint(free_port());
-    let name = unique("fleet_stop");
+    let name = unique(tag);
     let fleet_section = format!(
-        "[fleet]\nsite = \"l1\"\nconnect = [\"{}\"]\nremote_stop = true\ncontrol = [\"{control}\"]\nusers_file = \"users.txt\"\n",
+        "[fleet]\nsite = \"l1\"\nconnect = [\"{}\"]\n{opt_in}control = [\"{control}\"]\nusers_file = \"users.txt\"\n",
         endpoint(port)
     );
     let cfg = shipped_config("case1-delta-model.toml", d, &name, &fleet_section);
     let viewer = Viewer::start(port);
-    let (mut cell, out) = start_cell(d, &cfg, 500, &[]);
+    let (cell, out) = start_cell(d, &cfg, 500, &[]);
     let id = format!("l1/{name}");
     viewer.wait_for(Duration::from_secs(30), "an iteration", |v| {
         !v.ks(&id).is_empty()
     });
+    Controlled {
+        viewer,
+        cell,
+        out,
+        id,
+        port,
+        control,
+    }
+}
+
+#[test]
+fn a_remote_stop_is_taken_only_on_the_control_endpoint_from_an_authenticated_user() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("wrong.txt"), "guess\n").unwrap();
+    let Controlled {
+        viewer,
+        mut cell,
+        out,
+        id,
+        port,
+        control,
+    } = controlled_cell(d, "fleet_stop", "remote_stop = true\n");
 
     // Over the line: refused, and where to ask instead.
     let o = fleet(&["stop", &id, "--connect", &endpoint(port)]);
@@ -395,22 +429,18 @@ fn a_remote_stop_is_taken_only_on_the_control_endpoint_from_an_authenticated_use
 fn a_remote_change_is_taken_only_on_the_control_endpoint_from_an_authenticated_user() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    std::fs::write(d.join("users.txt"), "alice:s3cret\n").unwrap();
-    std::fs::write(d.join("right.txt"), "s3cret\n").unwrap();
-    let port = free_port();
-    let control = endpoint(free_port());
-    let name = unique("fleet_operate");
-    let fleet_section = format!(
-        "[fleet]\nsite = \"l1\"\nconnect = [\"{}\"]\nremote_stop = true\nremote_operate = true\ncontrol = [\"{control}\"]\nusers_file = \"users.txt\"\n",
-        endpoint(port)
+    let Controlled {
+        viewer: _viewer,
+        mut cell,
+        out,
+        id,
+        port,
+        control,
+    } = controlled_cell(
+        d,
+        "fleet_operate",
+        "remote_stop = true\nremote_operate = true\n",
     );
-    let cfg = shipped_config("case1-delta-model.toml", d, &name, &fleet_section);
-    let viewer = Viewer::start(port);
-    let (mut cell, out) = start_cell(d, &cfg, 500, &[]);
-    let id = format!("l1/{name}");
-    viewer.wait_for(Duration::from_secs(30), "an iteration", |v| {
-        !v.ks(&id).is_empty()
-    });
     let right = d.join("right.txt");
     let as_alice = |args: &[&str]| {
         let mut all = args.to_vec();

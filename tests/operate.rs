@@ -117,15 +117,13 @@ fn a_gain_set_in_lockstep_takes_effect_at_the_next_iteration_exactly_and_bad_req
     let name = unique("set");
     let cfg = config("case1.toml");
     let cfg = cfg.to_str().unwrap();
-    let out = d.join("run");
-    let events = d.join("events.jsonl");
+    let events = common::cell::events_file(d);
     let legs = "trajectory.leg_duration_s=0.3";
-    let cell_name = format!("cell.name={name}");
-    let mut sup = Supervisor::start(
+    let (mut sup, out) = start_cell(
         d,
+        "case1.toml",
+        &name,
         &[
-            "run",
-            cfg,
             "--mode",
             "lockstep",
             "--controller",
@@ -133,13 +131,7 @@ fn a_gain_set_in_lockstep_takes_effect_at_the_next_iteration_exactly_and_bad_req
             "--iterations",
             "60",
             "--set",
-            &cell_name,
-            "--set",
             legs,
-            "--out",
-            out.to_str().unwrap(),
-            "--events",
-            events.to_str().unwrap(),
         ],
     );
     wait_row(&out, &mut sup, 2);
@@ -398,26 +390,7 @@ fn switch_pid_mbilc_pid_and_a_hold_in_realtime_lose_nothing_and_show_the_pause()
     let name = unique("switch");
     let cfg = config("case1-realtime.toml");
     let cfg = cfg.to_str().unwrap();
-    let out = d.join("run");
-    let cell_name = format!("cell.name={name}");
-    let legs = "trajectory.leg_duration_s=0.2";
-    let mut sup = Supervisor::start(
-        d,
-        &[
-            "run",
-            cfg,
-            "--controller",
-            "pid",
-            "--iterations",
-            "14",
-            "--set",
-            &cell_name,
-            "--set",
-            legs,
-            "--out",
-            out.to_str().unwrap(),
-        ],
-    );
+    let (mut sup, out) = realtime_cell(d, &name, 14);
     wait_row(&out, &mut sup, 1);
     let to_mbilc = taken(d, &["switch", &name, "mbilc"], "takes over at iteration");
     wait_row(&out, &mut sup, to_mbilc);
@@ -489,7 +462,7 @@ fn switch_pid_mbilc_pid_and_a_hold_in_realtime_lose_nothing_and_show_the_pause()
 
     let scenario = Scenario::load_with(
         Path::new(cfg),
-        &[legs.parse::<Setting>().unwrap(), cell_name.parse().unwrap()],
+        &["trajectory.leg_duration_s=0.2".parse::<Setting>().unwrap()],
     )
     .unwrap();
     let rec = Recorded::open(&out, &name);
@@ -511,24 +484,13 @@ fn another_users_request_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let name = unique("user");
-    let cfg = config("case1.toml");
-    let cell_name = format!("cell.name={name}");
-    let mut sup = Supervisor::start(
+    let (mut sup, out) = start_cell(
         d,
-        &[
-            "run",
-            cfg.to_str().unwrap(),
-            "--mode",
-            "lockstep",
-            "--controller",
-            "mbilc",
-            "--set",
-            &cell_name,
-            "--out",
-            d.join("run").to_str().unwrap(),
-        ],
+        "case1.toml",
+        &name,
+        &["--mode", "lockstep", "--controller", "mbilc"],
     );
-    wait_row(&d.join("run"), &mut sup, 1);
+    wait_row(&out, &mut sup, 1);
     if nix::unistd::geteuid().is_root() {
         // Another user (nobody): the cell's folder (0700) and endpoint (0600)
         // are this user's. The binary must be reachable by that user.
@@ -559,35 +521,44 @@ fn another_users_request_is_refused() {
         nix::sys::signal::Signal::SIGINT,
     );
     let _ = sup.wait();
-    let summary = std::fs::read_to_string(d.join("run").join("summary.json")).unwrap();
+    let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
     assert!(!summary.contains("\"changes\""), "{summary}");
 }
 
-/// `deltacell run configs/case1-realtime.toml --controller pid` as cell `name`,
-/// with 0.2 s legs, `iterations`, its events and its folder in `d`.
-fn realtime_cell(d: &Path, name: &str, iterations: u32) -> (Supervisor, std::path::PathBuf) {
-    let cfg = config("case1-realtime.toml");
+/// `deltacell run configs/<file> <args…>` as cell `name`, its folder `d/run`
+/// and its events `d/events.jsonl`.
+fn start_cell(d: &Path, file: &str, name: &str, args: &[&str]) -> (Supervisor, std::path::PathBuf) {
+    let cfg = config(file);
     let out = d.join("run");
-    let sup = Supervisor::start(
+    let cell_name = format!("cell.name={name}");
+    let mut all = vec!["run", cfg.to_str().unwrap(), "--set", &cell_name];
+    all.extend_from_slice(args);
+    let events = common::cell::events_file(d);
+    all.extend([
+        "--out",
+        out.to_str().unwrap(),
+        "--events",
+        events.to_str().unwrap(),
+    ]);
+    (Supervisor::start(d, &all), out)
+}
+
+/// `case1-realtime.toml`'s pid as cell `name`, 0.2 s legs, `iterations`.
+fn realtime_cell(d: &Path, name: &str, iterations: u32) -> (Supervisor, std::path::PathBuf) {
+    let n = iterations.to_string();
+    start_cell(
         d,
+        "case1-realtime.toml",
+        name,
         &[
-            "run",
-            cfg.to_str().unwrap(),
             "--controller",
             "pid",
             "--iterations",
-            &iterations.to_string(),
-            "--set",
-            &format!("cell.name={name}"),
+            &n,
             "--set",
             "trajectory.leg_duration_s=0.2",
-            "--out",
-            out.to_str().unwrap(),
-            "--events",
-            common::cell::events_file(d).to_str().unwrap(),
         ],
-    );
-    (sup, out)
+    )
 }
 
 #[test]
