@@ -27,9 +27,9 @@ use deltacell_record::payload::{CommandMsg, SetpointMsg, StateMsg};
 use deltacell_trajectory::Reference;
 use nalgebra::Vector3;
 
-/// The realtime cells of these tests, one at a time: two cells pinned to the
-/// same cores at SCHED_FIFO (or one beside the busy loops of another test)
-/// would be each other's load, not the one their test measures.
+/// The cells of these tests, one at a time: two cells pinned to the same
+/// cores (a realtime one at SCHED_FIFO, or one beside the busy loops of another
+/// test) would be each other's load, not the one their test measures.
 static REALTIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
@@ -112,6 +112,7 @@ fn column<'a>(csv: &'a str, name: &str) -> Vec<&'a str> {
 #[test]
 fn a_gain_set_in_lockstep_takes_effect_at_the_next_iteration_exactly_and_bad_requests_change_nothing()
  {
+    let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let name = unique("set");
@@ -272,6 +273,17 @@ fn a_gain_set_in_lockstep_takes_effect_at_the_next_iteration_exactly_and_bad_req
     assert_eq!(
         (m.kind.as_str(), m.from_iteration, m.revision),
         ("set", e, 1)
+    );
+    // Each of the two runs says how many cycles it had: the cut one to e − 1.
+    let expected: Vec<String> = rec
+        .metadata_named("deltacell.run")
+        .iter()
+        .map(|r| r["cycles_expected"].clone())
+        .collect();
+    let n = 2000;
+    assert_eq!(
+        expected,
+        [(n * (e - 1)).to_string(), (n * (61 - e)).to_string()]
     );
     assert_eq!(meta[0]["from_iteration"], e.to_string());
     assert_eq!(
@@ -481,6 +493,7 @@ fn switch_pid_mbilc_pid_and_a_hold_in_realtime_lose_nothing_and_show_the_pause()
 
 #[test]
 fn another_users_request_is_refused() {
+    let _one = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let name = unique("user");

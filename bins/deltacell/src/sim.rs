@@ -211,6 +211,7 @@ impl RunRecord {
             safe_stop: false,
             granted: None,
             backlog_peak: None,
+            cycles_expected: None,
         });
         self.send();
     }

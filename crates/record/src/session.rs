@@ -79,6 +79,7 @@ enum Item {
     Change(Box<ParametersMsg>, u64),
     EndRun {
         cycles_recorded: u64,
+        cycles_expected: u64,
         failure: Option<String>,
         safe_stop: bool,
         granted: Value,
@@ -135,7 +136,8 @@ pub struct Session {
     /// `[output] record_queue`: the queue's bound (items).
     queue: usize,
     writer: Option<Writer>,
-    outcome: (u64, Option<String>),
+    /// Cycles recorded, cycles the run had, why it stopped early.
+    outcome: (u64, u64, Option<String>),
 }
 
 impl std::fmt::Debug for Session {
@@ -201,6 +203,7 @@ fn write_all(
             Item::Change(c, time_ns) => rec.change(&c, time_ns),
             Item::EndRun {
                 cycles_recorded,
+                cycles_expected,
                 failure,
                 safe_stop,
                 granted,
@@ -210,6 +213,7 @@ fn write_all(
                 safe_stop,
                 granted: Some(&granted),
                 backlog_peak: Some(backlog),
+                cycles_expected: Some(cycles_expected),
             }),
         };
         if let Err(e) = r {
@@ -232,7 +236,7 @@ impl Session {
             enabled: scenario.mcap,
             queue: scenario.record_queue,
             writer: None,
-            outcome: (0, None),
+            outcome: (0, 0, None),
         }
     }
 
@@ -348,7 +352,7 @@ impl Session {
             kind: spec.kind().to_string(),
             iterations: start.iterations,
         });
-        self.outcome = (0, None);
+        self.outcome = (0, 0, None);
         Ok(())
     }
 
@@ -416,10 +420,15 @@ impl Session {
         }))
     }
 
-    /// What the run came to: cycles recorded and why it stopped early (kept for
-    /// [`Session::end_run`]).
-    pub fn outcome(&mut self, cycles_recorded: u64, failure: Option<&str>) {
-        self.outcome = (cycles_recorded, failure.map(str::to_string));
+    /// What the run came to: cycles recorded of the `cycles_expected` it had
+    /// (after an operator's cut: fewer than its iterations say), and why it
+    /// stopped early (kept for [`Session::end_run`]).
+    pub fn outcome(&mut self, cycles_recorded: u64, cycles_expected: u64, failure: Option<&str>) {
+        self.outcome = (
+            cycles_recorded,
+            cycles_expected,
+            failure.map(str::to_string),
+        );
     }
 
     /// The run ends: its metadata record, with what each role was granted.
@@ -441,9 +450,10 @@ impl Session {
                 ((*k).to_string(), g)
             })
             .collect();
-        let (cycles_recorded, failure) = std::mem::take(&mut self.outcome);
+        let (cycles_recorded, cycles_expected, failure) = std::mem::take(&mut self.outcome);
         self.send(Item::EndRun {
             cycles_recorded,
+            cycles_expected,
             failure,
             safe_stop,
             granted: Value::Object(granted),

@@ -110,6 +110,10 @@ pub struct RunEnd<'a> {
     /// The logger's writer thread: the most samples that waited behind the one
     /// being written during the run (how far it fell behind); `None` for `sim`.
     pub backlog_peak: Option<u64>,
+    /// The cycles the run had (a run cut by an operator's change has fewer than
+    /// its iterations say; one resumed from a memory starts later); `None`: its
+    /// iterations × the samples per iteration.
+    pub cycles_expected: Option<u64>,
 }
 
 /// One iteration's place on the timeline, from its states.
@@ -390,7 +394,9 @@ impl Encoder {
         let Some(run) = self.run.take() else {
             return;
         };
-        let cycles = u64::from(run.iterations) * self.samples_per_iteration;
+        let cycles = end
+            .cycles_expected
+            .unwrap_or(u64::from(run.iterations) * self.samples_per_iteration);
         let boundaries: Vec<Value> = run
             .boundaries
             .iter()

@@ -661,7 +661,8 @@ impl Logger {
             why: failure.clone().filter(|_| state == RoleState::SafeStop),
             stop,
         };
-        self.mcap.outcome(rec.recorded, failure.as_deref());
+        self.mcap
+            .outcome(rec.recorded, rec.total, failure.as_deref());
         if let Err(e) = written(&mut self.write_error, self.files.end_controller(failure)) {
             verdict.write_failed(e);
         }
