@@ -11,6 +11,7 @@
 use deltacell_control::gains;
 use thiserror::Error;
 
+use crate::raw;
 use crate::scenario::{ControllerGains, Scenario};
 use crate::{ConfigError, Setting};
 
@@ -18,19 +19,15 @@ use crate::{ConfigError, Setting};
 pub const LIVE_KEYS: &str = "controller.<name>.{kp,kd,ki,lambda,gamma,zeta,mu,robust,sat_width,learn_from}, \
 disturbance.{amplitude_nm,frequency_hz}, payload (or payload.<i>.<key>), output.trace_iterations";
 
-/// The keys of a `[[controller]]` that may change in a running cell.
-const CONTROLLER_KEYS: [&str; 10] = [
-    "kp",
-    "kd",
-    "ki",
-    "lambda",
-    "gamma",
-    "zeta",
-    "mu",
-    "robust",
-    "sat_width",
-    "learn_from",
-];
+/// The keys of a `[[controller]]` fixed for a session: what the law is built
+/// of, not its gains (every other key some kind takes may change).
+const FIXED_CONTROLLER_KEYS: [&str; 3] = ["memory", "gain_unit", "gravity"];
+
+/// Whether `key` is one of a `[[controller]]`'s keys that may change.
+fn live_controller_key(key: &str) -> bool {
+    !FIXED_CONTROLLER_KEYS.contains(&key)
+        && raw::Kind::ALL.iter().any(|k| k.accepted().contains(&key))
+}
 
 /// Whether `key` may change in a running cell; the refusal says which may.
 ///
@@ -39,7 +36,7 @@ const CONTROLLER_KEYS: [&str; 10] = [
 pub fn live_key(key: &str) -> Result<(), LiveError> {
     let parts: Vec<&str> = key.split('.').collect();
     let live = match parts.as_slice() {
-        ["controller", _, k] => CONTROLLER_KEYS.contains(k),
+        ["controller", _, k] => live_controller_key(k),
         ["disturbance", "amplitude_nm" | "frequency_hz"] | ["output", "trace_iterations"] => true,
         ["payload", ..] => true,
         _ => false,
@@ -198,6 +195,25 @@ impl Scenario {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_refusal_names_every_live_controller_key() {
+        let mut keys: Vec<&str> = raw::Kind::ALL
+            .iter()
+            .flat_map(|k| k.accepted().iter().copied())
+            .filter(|k| live_controller_key(k))
+            .collect();
+        keys.sort_unstable();
+        keys.dedup();
+        let listed = LIVE_KEYS
+            .split_once('{')
+            .and_then(|(_, r)| r.split_once('}'))
+            .map(|(l, _)| l)
+            .unwrap();
+        let mut listed: Vec<&str> = listed.split(',').collect();
+        listed.sort_unstable();
+        assert_eq!(keys, listed);
+    }
 
     #[test]
     fn only_the_keys_a_running_cell_takes_are_live() {

@@ -207,6 +207,9 @@ impl Kind {
     }
 
     /// Its name in the file.
+    /// Every kind.
+    pub(crate) const ALL: [Kind; 3] = [Self::Mbilc, Self::Pid, Self::Pdilc];
+
     pub(crate) fn name(self) -> &'static str {
         match self {
             Self::Mbilc => "mbilc",

@@ -467,13 +467,8 @@ impl Run {
     /// iteration it names (the plant named it first), at once if every cycle of
     /// it is answered.
     fn cut(&mut self, ctx: &RoleContext) -> Option<Ended> {
-        let last = ctx.cut?;
-        if self.start.is_hold() {
-            return Some(Ended::As(RoleState::Finished));
-        }
-        if last > 0 {
-            self.total = self.start.cycles_to(last, self.n_samples);
-        }
+        ctx.cut?;
+        self.total = ctx.cycles_of(&self.start, self.n_samples);
         (self.next >= self.total).then_some(Ended::As(RoleState::Finished))
     }
 

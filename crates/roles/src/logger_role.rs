@@ -58,7 +58,7 @@ pub fn run(
     ctx.wait_connected(|| true)?;
     let mut logger = Logger::start(scenario, out, live_view)?;
     while let Some(start) = ctx.next_start()? {
-        let Some(mut rec) = logger.begin_run(&mut ctx, &start) else {
+        let Some(mut rec) = logger.begin_run(&mut ctx, &subs, &start) else {
             continue;
         };
         let end = logger.record(&mut ctx, &subs, &mut rec)?;
@@ -74,6 +74,9 @@ struct Subscriptions {
     command: Subscriber<ipc::Service, Command, ()>,
     applied: Subscriber<ipc::Service, Applied, ()>,
     status: Subscriber<ipc::Service, Status, ()>,
+    /// Every operator's change, for the record (the role's context keeps only
+    /// the newest, for the settings of a run).
+    parameters: Subscriber<ipc::Service, Parameters, ()>,
 }
 
 impl Subscriptions {
@@ -85,6 +88,7 @@ impl Subscriptions {
             command: cell.subscriber(node, topic::COMMAND)?,
             applied: cell.subscriber(node, topic::APPLIED)?,
             status: cell.subscriber(node, topic::STATUS)?,
+            parameters: cell.subscriber(node, topic::PARAMETERS)?,
         })
     }
 }
@@ -218,22 +222,26 @@ impl Logger {
     /// A run's start: its controller found, its files begun, its recording
     /// fresh. `None` if it cannot be recorded (no such controller, files that
     /// cannot be written (any more)): reported in safe stop at once.
-    fn begin_run(&mut self, ctx: &mut RoleContext, start: &Control) -> Option<Recording> {
+    fn begin_run(
+        &mut self,
+        ctx: &mut RoleContext,
+        subs: &Subscriptions,
+        start: &Control,
+    ) -> Option<Recording> {
         let run = start.run;
         // The operator's changes since the last run, on record before it.
-        match ctx.take_changes() {
-            Ok(changes) => {
-                for p in changes {
-                    self.change(&p);
+        loop {
+            match subs.parameters.receive() {
+                Ok(Some(p)) => self.change(p.payload()),
+                Ok(None) => break,
+                Err(e) => {
+                    ctx.status.run = run;
+                    let why = format!("operator's changes: {e}");
+                    ctx.status
+                        .set_stop(StopCause::own(StopKind::Writing, 0), &why);
+                    ctx.report(RoleState::SafeStop);
+                    return None;
                 }
-            }
-            Err(e) => {
-                ctx.status.run = run;
-                let why = format!("operator's changes: {e}");
-                ctx.status
-                    .set_stop(StopCause::own(StopKind::Writing, 0), &why);
-                ctx.report(RoleState::SafeStop);
-                return None;
             }
         }
         let traced = match self.scenario.for_run(ctx, start) {
@@ -418,20 +426,12 @@ impl Logger {
         }
         // An operator's change: a hold ends now (what came is counted); a run
         // after the iteration the plant named.
-        match ctx.cut {
-            Some(_) if rec.start.is_hold() => {
+        rec.total = ctx.cycles_of(&rec.start, self.scenario.references.len() as u64);
+        if rec.recorded >= rec.total {
+            if rec.start.is_hold() {
                 self.drain(ctx, subs, rec)?;
-                return Err(Halt::End(End::finished()));
             }
-            Some(last) if last > 0 => {
-                rec.total = rec
-                    .start
-                    .cycles_to(last, self.scenario.references.len() as u64);
-                if rec.recorded >= rec.total {
-                    return Err(Halt::End(End::finished()));
-                }
-            }
-            _ => {}
+            return Err(Halt::End(End::finished()));
         }
         ctx.heartbeat();
         Ok(got)

@@ -102,10 +102,9 @@ pub fn run(mut ctx: RoleContext, scenario: &Scenario) -> Result<(), RoleError> {
             }
             // An operator's change: a hold ends now, a run after the iteration
             // the plant named (setpoints already out beyond it go unused).
-            match ctx.cut {
-                Some(_) if hold => break 'run RoleState::Finished,
-                Some(last) if last > 0 => total = start.cycles_to(last, n_samples),
-                _ => {}
+            total = ctx.cycles_of(&start, n_samples);
+            if next >= total {
+                break 'run RoleState::Finished;
             }
             ctx.heartbeat();
             ctx.wait_step(waited_from, u64::MAX);

@@ -39,8 +39,6 @@ pub struct RoleContext {
     parameters_sub: Subscriber<ipc::Service, Parameters, ()>,
     /// The newest operator's change received.
     parameters: Option<Parameters>,
-    /// The logger's: every change received and not yet taken (for the record).
-    changes: Vec<Parameters>,
     /// A `Cut` of the current run not yet acted on: its `iterations` (0: the
     /// plant picks). Cleared when a run starts.
     pub cut: Option<u32>,
@@ -132,7 +130,6 @@ impl RoleContext {
             control_sub,
             parameters_sub,
             parameters: None,
-            changes: Vec::new(),
             cut: None,
             bells,
             seen,
@@ -371,32 +368,26 @@ impl RoleContext {
     /// # Errors
     /// iceoryx2 receive errors.
     pub fn settings_of(&mut self, revision: u32) -> Result<Option<String>, RoleError> {
-        self.receive_parameters()?;
+        while let Some(p) = self.parameters_sub.receive()? {
+            self.parameters = Some(*p.payload());
+        }
         Ok(self
             .parameters
             .filter(|p| p.revision == revision)
             .map(|p| p.settings()))
     }
 
-    /// The logger's: every operator's change received since the last call, in
-    /// order (at a run's start, never per cycle).
-    ///
-    /// # Errors
-    /// iceoryx2 receive errors.
-    pub fn take_changes(&mut self) -> Result<Vec<Parameters>, RoleError> {
-        self.receive_parameters()?;
-        Ok(std::mem::take(&mut self.changes))
-    }
-
-    fn receive_parameters(&mut self) -> Result<(), RoleError> {
-        while let Some(p) = self.parameters_sub.receive()? {
-            let p = *p.payload();
-            if self.role == Role::Logger {
-                self.changes.push(p);
-            }
-            self.parameters = Some(p);
+    /// The cycles of run `start` as the last `Cut` of it leaves them: all of
+    /// them without one; after a cut, those to the iteration it names; a hold
+    /// cut has none left (it ends now). A role whose next cycle is past this
+    /// has finished the run.
+    #[must_use]
+    pub fn cycles_of(&self, start: &Control, n_samples: u64) -> u64 {
+        match self.cut {
+            Some(_) if start.is_hold() => 0,
+            Some(last) if last > 0 => start.cycles_to(last, n_samples),
+            _ => start.cycles(n_samples),
         }
-        Ok(())
     }
 }
 

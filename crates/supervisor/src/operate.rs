@@ -21,9 +21,9 @@ struct Waiting {
     kind: ChangeKind,
     /// The run after the boundary, its `first` still to be set.
     next: Segment,
-    /// The settings after the change, and whether they passed unchecked.
-    settings: Vec<Setting>,
-    scenario: Option<Scenario>,
+    /// A `set`'s: the settings after it and the scenario they make.
+    revised: Option<(Vec<Setting>, Scenario)>,
+    /// A `set` past the theorem's check.
     unchecked: bool,
 }
 
@@ -122,17 +122,17 @@ impl Operator {
     /// change.
     fn judge(&self, pending: Pending, seg: &Segment) -> Option<Waiting> {
         let request = pending.request.clone();
-        let (kind, next, settings, scenario, unchecked) = match request {
+        let (kind, next, revised, unchecked) = match request {
             Request::Set {
                 settings,
                 unchecked,
             } => match self.validate(&settings, unchecked) {
-                Ok((all, scenario)) => {
+                Ok(revised) => {
                     let next = Segment {
                         revision: self.revision + 1,
                         ..*seg
                     };
-                    (ChangeKind::Set, next, all, Some(scenario), unchecked)
+                    (ChangeKind::Set, next, Some(revised), unchecked)
                 }
                 Err(why) => {
                     pending.answer(false, &why);
@@ -168,7 +168,7 @@ impl Operator {
                     controller: index as u32,
                     ..*seg
                 };
-                (ChangeKind::Switch, next, self.settings.clone(), None, false)
+                (ChangeKind::Switch, next, None, false)
             }
             Request::Hold if seg.hold => {
                 pending.answer(
@@ -183,7 +183,6 @@ impl Operator {
             Request::Hold => (
                 ChangeKind::Hold,
                 Segment { hold: true, ..*seg },
-                self.settings.clone(),
                 None,
                 false,
             ),
@@ -198,7 +197,6 @@ impl Operator {
                     carry: true,
                     ..*seg
                 },
-                self.settings.clone(),
                 None,
                 false,
             ),
@@ -207,8 +205,7 @@ impl Operator {
             pending,
             kind,
             next,
-            settings,
-            scenario,
+            revised,
             unchecked,
         })
     }
@@ -286,9 +283,9 @@ impl Operator {
         progress: &mut dyn FnMut(Progress),
         line: &str,
     ) -> Result<(), SuperviseError> {
-        self.settings = w.settings;
-        if let Some(s) = w.scenario {
-            self.scenario = s;
+        if let Some((settings, scenario)) = w.revised {
+            self.settings = settings;
+            self.scenario = scenario;
         }
         self.revision = next.revision;
         let change = w.pending.request.describe();
